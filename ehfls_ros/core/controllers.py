@@ -1,0 +1,437 @@
+"""The four force controllers behind one interface: configure, activate (reset), update.
+
+``pid_vf``       PID with disturbance-velocity feedforward (and reference-rate feedforward).
+``backstepping`` the weighted backstepping law of docs/controllers.md, nominal parameters,
+                 smooth robust terms F_j tanh(z_j / eps_j) at every step.
+``abc``          the same plus the adaptive laws for theta_2, theta_4, theta_5 with projection.
+``nafbc``        ``abc`` with adaptive fuzzy systems xi_j^T psi(z_j) in place of the robust terms.
+
+The three model-based laws compute a load flow Q and turn it into a voltage by eq. (48).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from .errors import ControllerError
+from .params import RigParams
+from .schema import param, validate_fields
+from .valve import saturate, voltage_for_flow
+
+ALGORITHMS = ("pid_vf", "backstepping", "abc", "nafbc")
+
+
+@dataclass(frozen=True)
+class ControlSample:
+    """One sensor sample as the controller sees it, with the reference and its derivatives."""
+
+    t: float
+    force: float
+    position: float
+    velocity: float
+    pressure: float
+    dist_position: float
+    dist_velocity: float
+    dist_acceleration: float
+    ref: float
+    ref_d1: float
+    ref_d2: float
+    ref_d3: float
+
+
+@dataclass(frozen=True)
+class PidVfGains:
+    kp: float = param(7e-4, "V/N", "proportional gain on the force error", 0.0, 1.0)
+    ki: float = param(2e-3, "V/(N s)", "integral gain", 0.0, 100.0)
+    kd: float = param(0.0, "V s/N", "derivative gain (filtered)", 0.0, 1e-2)
+    derivative_cutoff: float = param(100.0, "Hz", "first-order filter on the derivative", 1.0, 499.0)
+    kvf: float = param(26.0, "V s/m", "feedforward of -(disturbance velocity)", 0.0, 1e4)
+    krf: float = param(1.4e-6, "V s/N", "feedforward of the reference rate", 0.0, 1e-3)
+
+    def __post_init__(self) -> None:
+        validate_fields(self)
+
+
+@dataclass(frozen=True)
+class BacksteppingGains:
+    k1: float = param(150.0, "1/s", "step-1 gain", 1e-3, 1e5)
+    k2: float = param(150.0, "1/s", "step-2 gain", 1e-3, 1e5)
+    k3: float = param(150.0, "1/s", "step-3 gain", 1e-3, 1e5)
+    c2: float = param(1e3, "1/s^2", "Lyapunov weight and coupling z1-z2", 1e-6, 1e9)
+    c3: float = param(1e3, "1/s^2", "Lyapunov weight and coupling z2-z3", 1e-6, 1e9)
+    f1: float = param(500.0, "N/s", "robust gain, step 1 (Table 2: F1)", 0.0, 1e9)
+    f2: float = param(5e5, "N/s^2", "robust gain, step 2", 0.0, 1e12)
+    f3: float = param(5e7, "N/s^3", "robust gain, step 3", 0.0, 1e15)
+    eps1: float = param(50.0, "N", "boundary layer of the step-1 robust term", 1e-6, 1e6)
+    eps2: float = param(5e3, "N/s", "boundary layer of the step-2 robust term", 1e-6, 1e9)
+    eps3: float = param(5e5, "N/s^2", "boundary layer of the step-3 robust term", 1e-6, 1e12)
+    gamma2: float = param(1e-10, "s^3/(N m)", "adaptation rate of theta_2 = B/m", 0.0, 1e6)
+    gamma4: float = param(1e-6, "Pa s^3/(N m)", "adaptation rate of theta_4 = 4 beta A/V", 0.0, 1e13)
+    gamma5: float = param(1e-12, "s^3/(N m)", "adaptation rate of theta_5 = 4 beta C_t/V", 0.0, 1e6)
+    theta_low: float = param(0.25, "1", "projection: lower bound as a fraction of nominal", 0.0, 1.0)
+    theta_high: float = param(4.0, "1", "projection: upper bound as a multiple of nominal", 1.0, 100.0)
+    phi1: float = param(1e-2, "1/(N s)", "fuzzy adaptation rate, step 1 (Table 2: phi1)", 0.0, 1e9)
+    phi2: float = param(50.0, "1/s", "fuzzy adaptation rate, step 2", 0.0, 1e12)
+    phi3: float = param(150.0, "1/s", "fuzzy adaptation rate, step 3", 0.0, 1e15)
+    fuzzy_sets: int = param(7, "1", "Gaussian fuzzy sets per error (odd)", 3, 31)
+    fuzzy_weight_bound: float = param(3.0, "1", "|xi| <= bound * F_j (projection)", 1.0, 100.0)
+    fuzzy_leakage: float = param(1.0, "1/s", "sigma-modification pulling xi back to its start", 0.0, 1e3)
+    blend_time: float = param(0.02, "s", "bumpless switch: time the command offset decays over", 0.0, 1.0)
+
+    def __post_init__(self) -> None:
+        validate_fields(self)
+        if self.fuzzy_sets % 2 == 0:
+            from .errors import ConfigError
+
+            raise ConfigError("BacksteppingGains.fuzzy_sets must be odd")
+
+
+class Controller(Protocol):
+    algorithm: str
+
+    def activate(self, sample: ControlSample | None, previous_command: float) -> None: ...
+
+    def update(self, sample: ControlSample) -> float: ...
+
+
+@dataclass
+class _Nominal:
+    """Nominal (controller-side) model constants from the rig config."""
+
+    kf: float
+    theta1: float
+    theta2: float
+    theta3: float
+    theta4: float
+    theta5: float
+    theta6: float
+    supply_pressure: float
+
+    @classmethod
+    def from_rig(cls, rig: RigParams) -> _Nominal:
+        c = rig.load_cylinder
+        g = 4.0 * c.bulk_modulus / c.total_volume
+        return cls(
+            kf=rig.sensor_stiffness,
+            theta1=c.piston_area / c.moving_mass,
+            theta2=c.viscous_damping / c.moving_mass,
+            theta3=1.0 / c.moving_mass,
+            theta4=g * c.piston_area,
+            theta5=g * c.leakage_coefficient,
+            theta6=g,
+            supply_pressure=c.supply_pressure,
+        )
+
+
+class PidVf:
+    """PID on the force error with feedforward of the velocity the load piston must have.
+
+    u = kp e + ki int(e) + kd de_f/dt - kvf xdot_ex + krf rdot, e = r - F; the integrator stops
+    while the output is saturated in the direction it would push (anti-windup), and
+    :meth:`activate` loads it so that the first output equals the previous command (bumpless).
+    """
+
+    algorithm = "pid_vf"
+
+    def __init__(self, rig: RigParams, gains: PidVfGains):
+        self.rig = rig
+        self.gains = gains
+        self.dt = rig.integration.sample_time
+        self.umax = rig.valve.max_voltage
+        self.integral = 0.0
+        self._de = 0.0
+        self._e_prev: float | None = None
+
+    def _terms(self, s: ControlSample) -> tuple[float, float, float]:
+        g = self.gains
+        e = s.ref - s.force
+        if self._e_prev is None:
+            de = 0.0
+        else:
+            a = math.exp(-2.0 * math.pi * g.derivative_cutoff * self.dt)
+            de = a * self._de + (1.0 - a) * (e - self._e_prev) / self.dt
+        ff = -g.kvf * s.dist_velocity + g.krf * s.ref_d1
+        return e, de, g.kp * e + g.kd * de + ff
+
+    def activate(self, sample: ControlSample | None, previous_command: float) -> None:
+        self._de = 0.0
+        self._e_prev = None
+        self.integral = 0.0
+        if sample is not None and self.gains.ki > 0.0:
+            _, _, rest = self._terms(sample)
+            self.integral = (previous_command - rest) / self.gains.ki
+
+    def update(self, s: ControlSample) -> float:
+        g = self.gains
+        e, de, rest = self._terms(s)
+        self._de, self._e_prev = de, e
+        u_free = rest + g.ki * (self.integral + e * self.dt)
+        if abs(u_free) < self.umax or (u_free > 0) != (e > 0):
+            self.integral += e * self.dt
+        return saturate(rest + g.ki * self.integral, self.umax)
+
+
+class _TanhTerm:
+    """Robust term R(z) = F tanh(z / eps) and its z-derivatives."""
+
+    def __init__(self, gain: float, eps: float):
+        self.gain, self.eps = gain, eps
+
+    def eval(self, z: float) -> tuple[float, float, float]:
+        th = math.tanh(z / self.eps)
+        d1 = self.gain / self.eps * (1.0 - th * th)
+        return self.gain * th, d1, -2.0 / self.eps * th * d1
+
+
+class _FuzzyTerm:
+    """Adaptive fuzzy system R(z) = xi^T psi(z) (eqs. (36)-(40)).
+
+    ``n`` Gaussian sets with centres at (l - (n-1)/2) eps and width eps; normalised basis psi
+    (product inference, singleton fuzzifier, centre-average defuzzifier). The weights start
+    at F tanh(centre / eps), the robust term they replace, and adapt by
+    xi_dot = phi (z / w) psi(z) - sigma (xi - xi_0), projected onto |xi_l| <= bound F.
+    """
+
+    def __init__(self, gain: float, eps: float, n: int, rate: float, weight: float,
+                 bound: float, leakage: float):
+        half = (n - 1) / 2.0
+        self.centres = (np.arange(n) - half) * eps
+        self.sigma = eps
+        self.xi0 = gain * np.tanh(self.centres / eps)
+        self.xi = self.xi0.copy()
+        self.limit = max(bound * gain, 1e-300)
+        self.rate, self.weight, self.leakage = rate, weight, leakage
+
+    def reset(self) -> None:
+        self.xi = self.xi0.copy()
+
+    def basis(self, z: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        d = (z - self.centres) / self.sigma
+        # a common factor in g cancels in psi and its derivatives: subtract the largest exponent
+        g = np.exp(-0.5 * (d * d - float(np.min(d * d))))
+        gp = -d / self.sigma * g
+        gpp = (d * d - 1.0) / self.sigma**2 * g
+        s, sp, spp = g.sum(), gp.sum(), gpp.sum()
+        psi = g / s
+        dpsi = gp / s - g * sp / s**2
+        ddpsi = gpp / s - 2.0 * gp * sp / s**2 - g * spp / s**2 + 2.0 * g * sp**2 / s**3
+        return psi, dpsi, ddpsi
+
+    def xi_rate(self, z: float, psi: np.ndarray, xi: np.ndarray | None = None) -> np.ndarray:
+        xi = self.xi if xi is None else xi
+        rate = self.rate * (z / self.weight) * psi - self.leakage * (xi - self.xi0)
+        outward = ((xi >= self.limit) & (rate > 0)) | ((xi <= -self.limit) & (rate < 0))
+        return np.where(outward, 0.0, rate)
+
+
+@dataclass
+class LawOutput:
+    """Everything one evaluation of the backstepping law computes (for update and for tests)."""
+
+    flow: float
+    z1: float
+    z2: float
+    z3: float
+    r1: float
+    r2: float
+    r3: float
+    theta2_rate: float
+    theta4_rate: float
+    theta5_rate: float
+    xi_rates: list[np.ndarray] = field(default_factory=list)
+
+
+class Backstepping:
+    """Backstepping force control in the weighted coordinates of docs/controllers.md.
+
+    z1 = F - r, z2 = z1_dot_nom + k1 z1 + R1(z1), z3 = k_f theta1 P_L - N; the closed loop is
+    z1' = -k1 z1 - R1 + z2, z2' = -c2 z1 - k2 z2 - R2 + z3, z3' = -c3 z2 - k3 z3 - R3 (nominal),
+    so V = z1^2/2 + z2^2/(2 c2) + z3^2/(2 c2 c3) + sum theta~^2/(2 gamma) decreases.
+    """
+
+    def __init__(self, rig: RigParams, gains: BacksteppingGains, adaptive: bool, fuzzy: bool,
+                 algorithm: str):
+        self.rig = rig
+        self.gains = gains
+        self.adaptive = adaptive
+        self.fuzzy = fuzzy
+        self.algorithm = algorithm
+        self.nom = _Nominal.from_rig(rig)
+        self.dt = rig.integration.sample_time
+        g = gains
+        w = (1.0, g.c2, g.c2 * g.c3)
+        self.weights = w
+        self._tanh = [_TanhTerm(g.f1, g.eps1), _TanhTerm(g.f2, g.eps2), _TanhTerm(g.f3, g.eps3)]
+        self._fuzzy = [
+            _FuzzyTerm(f, e, g.fuzzy_sets, phi, wj, g.fuzzy_weight_bound, g.fuzzy_leakage)
+            for f, e, phi, wj in zip(
+                (g.f1, g.f2, g.f3), (g.eps1, g.eps2, g.eps3), (g.phi1, g.phi2, g.phi3), w
+            )
+        ]
+        n = self.nom
+        self.bounds = [
+            (g.theta_low * t, g.theta_high * t) for t in (n.theta2, n.theta4, n.theta5)
+        ]
+        self.theta = [n.theta2, n.theta4, n.theta5]
+        self._offset = 0.0
+        self._blend_left = 0
+
+    # -- life cycle -----------------------------------------------------------------------
+    def activate(self, sample: ControlSample | None, previous_command: float) -> None:
+        """Reset estimates and fuzzy weights; decay the jump to ``previous_command`` smoothly."""
+        n = self.nom
+        self.theta = [n.theta2, n.theta4, n.theta5]
+        for f in self._fuzzy:
+            f.reset()
+        self._offset, self._blend_left = 0.0, 0
+        if sample is not None and self.gains.blend_time > 0.0:
+            u = self._voltage(self.law(sample).flow, sample)
+            self._offset = previous_command - u
+            self._blend_left = max(1, int(round(self.gains.blend_time / self.dt)))
+            self._blend_total = self._blend_left
+
+    # -- the law --------------------------------------------------------------------------
+    def _robust(self, j: int, z: float) -> tuple[float, float, float, np.ndarray | None,
+                                                 np.ndarray | None, np.ndarray | None]:
+        if not self.fuzzy:
+            r, rp, rpp = self._tanh[j].eval(z)
+            return r, rp, rpp, None, None, None
+        f = self._fuzzy[j]
+        psi, dpsi, ddpsi = f.basis(z)
+        return (float(f.xi @ psi), float(f.xi @ dpsi), float(f.xi @ ddpsi), psi, dpsi, ddpsi)
+
+    def law(self, s: ControlSample, theta: list[float] | None = None,
+            xis: list[np.ndarray] | None = None) -> LawOutput:
+        """Evaluate the law at one sample without changing any state."""
+        n, g = self.nom, self.gains
+        th2, th4, th5 = self.theta if theta is None else theta
+        if xis is not None:
+            saved = [f.xi for f in self._fuzzy]
+            for f, xi in zip(self._fuzzy, xis):
+                f.xi = xi
+        kf, t1, t3, t6 = n.kf, n.theta1, n.theta3, n.theta6
+        k1, k2, k3, c2, c3 = g.k1, g.k2, g.k3, g.c2, g.c3
+        F, v, P = s.force, s.velocity, s.pressure
+        ve, ae = s.dist_velocity, s.dist_acceleration
+        z1 = F - s.ref
+        s1 = kf * (v + ve) - s.ref_d1  # z1_dot (nominal)
+        R1, R1p, R1pp, psi1, dpsi1, _ = self._robust(0, z1)
+        z2 = s1 + k1 * z1 + R1
+        rho1 = k1 + R1p
+        # time derivatives of the fuzzy terms through their adapting weights
+        T1 = dT1 = rho1_w = 0.0
+        xi_rates: list[np.ndarray] = []
+        if self.fuzzy:
+            f1 = self._fuzzy[0]
+            assert psi1 is not None and dpsi1 is not None
+            xr1 = f1.xi_rate(z1, psi1)
+            T1 = float(xr1 @ psi1)
+            rho1_w = float(xr1 @ dpsi1)
+            # d/dt of xi_rate (projection frozen over the instant)
+            active = xr1 != 0.0
+            xacc1 = np.where(
+                active, f1.rate / f1.weight * s1 * (psi1 + z1 * dpsi1) - f1.leakage * xr1, 0.0
+            )
+            dT1 = float(xacc1 @ psi1) + float(xr1 @ dpsi1) * s1
+            xi_rates.append(xr1)
+        R2, R2p, _, psi2, dpsi2, _ = self._robust(1, z2)
+        rho2 = k2 + R2p
+        T2 = 0.0
+        if self.fuzzy:
+            assert psi2 is not None
+            xr2 = self._fuzzy[1].xi_rate(z2, psi2)
+            T2 = float(xr2 @ psi2)
+            xi_rates.append(xr2)
+        N = kf * th2 * v + kf * t3 * F - kf * ae + s.ref_d2 - rho1 * s1 - T1 - c2 * z1 - k2 * z2 - R2
+        z3 = kf * t1 * P - N
+        R3, _, _, psi3, _, _ = self._robust(2, z3)
+        if self.fuzzy:
+            assert psi3 is not None
+            xi_rates.append(self._fuzzy[2].xi_rate(z3, psi3))
+        w2, w3 = c2, c2 * c3
+        # adaptation (eqs. (31)-(33) re-derived): rates before projection
+        if self.adaptive:
+            th2_rate = -g.gamma2 * kf * v * (z2 / w2 - (th2 - rho1 - rho2) * z3 / w3)
+            th4_rate = -g.gamma4 * kf * t1 * v * z3 / w3
+            th5_rate = -g.gamma5 * kf * t1 * P * z3 / w3
+            rates = [th2_rate, th4_rate, th5_rate]
+            for i, (lo, hi) in enumerate(self.bounds):
+                est = (th2, th4, th5)[i]
+                if (est >= hi and rates[i] > 0) or (est <= lo and rates[i] < 0):
+                    rates[i] = 0.0
+            th2_rate, th4_rate, th5_rate = rates
+        else:
+            th2_rate = th4_rate = th5_rate = 0.0
+        # N_dot with the unknown accelerations replaced by their nominal estimates
+        x2dot = t1 * P - th2 * v - t3 * F
+        s1dot = kf * (x2dot + ae) - s.ref_d2
+        z2dot = s1dot + rho1 * s1 + T1
+        rho1dot = R1pp * s1 + rho1_w
+        Fdot = kf * (v + ve)
+        Ndot = (
+            kf * th2_rate * v + kf * th2 * x2dot + kf * t3 * Fdot + s.ref_d3
+            - rho1dot * s1 - rho1 * s1dot - dT1 - c2 * s1 - rho2 * z2dot - T2
+        )
+        flow = (Ndot + kf * t1 * (th4 * v + th5 * P) - c3 * z2 - k3 * z3 - R3) / (kf * t1 * t6)
+        if xis is not None:
+            for f, xi in zip(self._fuzzy, saved):
+                f.xi = xi
+        return LawOutput(flow, z1, z2, z3, R1, R2, R3, th2_rate, th4_rate, th5_rate, xi_rates)
+
+    def lyapunov(self, out: LawOutput, true_theta: tuple[float, float, float],
+                 theta: list[float] | None = None) -> float:
+        """V of docs/controllers.md (without the fuzzy-weight terms) at one law evaluation."""
+        g = self.gains
+        w2, w3 = g.c2, g.c2 * g.c3
+        v = 0.5 * out.z1**2 + 0.5 * out.z2**2 / w2 + 0.5 * out.z3**2 / w3
+        if self.adaptive:
+            est_all = self.theta if theta is None else theta
+            for est, true, gam in zip(est_all, true_theta, (g.gamma2, g.gamma4, g.gamma5)):
+                if gam > 0:
+                    v += 0.5 * (est - true) ** 2 / gam
+        return v
+
+    def _voltage(self, flow: float, s: ControlSample) -> float:
+        return voltage_for_flow(flow, s.pressure, self.rig.valve, self.nom.supply_pressure)
+
+    def update(self, s: ControlSample) -> float:
+        out = self.law(s)
+        u = self._voltage(out.flow, s)
+        if self._blend_left > 0:
+            u += self._offset * self._blend_left / self._blend_total
+            self._blend_left -= 1
+            u = saturate(u, self.rig.valve.max_voltage)
+        dt = self.dt
+        if self.adaptive:
+            rates = (out.theta2_rate, out.theta4_rate, out.theta5_rate)
+            self.theta = [
+                min(max(t + dt * r, lo), hi)
+                for t, r, (lo, hi) in zip(self.theta, rates, self.bounds)
+            ]
+        if self.fuzzy:
+            for f, rate in zip(self._fuzzy, out.xi_rates):
+                f.xi = np.clip(f.xi + dt * rate, -f.limit, f.limit)
+        return u
+
+    @property
+    def fuzzy_weights(self) -> list[np.ndarray]:
+        return [f.xi.copy() for f in self._fuzzy]
+
+
+def make_controller(algorithm: str, rig: RigParams, pid: PidVfGains,
+                    bs: BacksteppingGains) -> Controller:
+    if algorithm == "pid_vf":
+        return PidVf(rig, pid)
+    if algorithm == "backstepping":
+        return Backstepping(rig, bs, adaptive=False, fuzzy=False, algorithm=algorithm)
+    if algorithm == "abc":
+        return Backstepping(rig, bs, adaptive=True, fuzzy=False, algorithm=algorithm)
+    if algorithm == "nafbc":
+        return Backstepping(rig, bs, adaptive=True, fuzzy=True, algorithm=algorithm)
+    raise ControllerError(
+        f"unknown algorithm {algorithm!r} (known: {', '.join(ALGORITHMS)})"
+    )

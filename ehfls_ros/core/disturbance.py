@@ -1,0 +1,183 @@
+"""The disturbance cylinder: a second hydraulic actuator in its own position servo loop.
+
+It tracks a position profile (the paper's ``random`` and ``step`` scenarios) and its true
+motion enters the load side through eq. (6); its sensed motion feeds the controllers.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import ConfigError
+from .params import RigParams
+from .rig import DisturbanceMotion, NoiseSource, SecondOrderDifferentiator, rk4_steps
+from .schema import param, validate_fields
+from .signals import Multisine
+from .valve import flow_gain, load_flow, quantize, saturate
+
+SCENARIOS = ("random", "step", "none")
+
+
+@dataclass(frozen=True)
+class DisturbanceProfileParams:
+    scenario: str = param("random", "", "disturbance position profile", choices=SCENARIOS)
+    amplitude: float = param(1e-3, "m", "peak position of the profile", 0.0, 0.04)
+    max_frequency: float = param(10.0, "Hz", "highest frequency in the random profile", 0.1, 200.0)
+    random_period: float = param(10.0, "s", "period of the random multisine", 0.5, 1000.0)
+    step_frequency: float = param(2.0, "Hz", "square-wave frequency of the step profile", 0.01, 100.0)
+
+    def __post_init__(self) -> None:
+        validate_fields(self)
+
+
+class PositionProfile:
+    """Seeded position profile x(t) with analytic velocity and acceleration.
+
+    ``random``: a periodic multisine with equal amplitudes at k / random_period for every k up
+    to max_frequency, random phases from the seed, scaled so that its peak is the amplitude.
+    ``step``: a square wave between +amplitude and -amplitude at step_frequency.
+    """
+
+    def __init__(self, params: DisturbanceProfileParams, seed: int = 0):
+        self.params = params
+        self.seed = seed
+        self._multisine: Multisine | None = None
+        if params.scenario == "random":
+            try:
+                self._multisine = Multisine(
+                    params.amplitude, params.max_frequency, params.random_period, [seed, 17]
+                )
+            except ValueError as exc:
+                raise ConfigError(f"disturbance: {exc}") from None
+
+    def evaluate(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        t = np.asarray(t, dtype=float)
+        p = self.params
+        if self._multisine is not None:
+            x, v, a, _ = self._multisine.evaluate(t)
+            return x, v, a
+        if p.scenario == "step":
+            phase = np.mod(t * p.step_frequency, 1.0)
+            x = np.where(phase < 0.5, p.amplitude, -p.amplitude)
+            return x, np.zeros_like(t), np.zeros_like(t)
+        z = np.zeros_like(t)
+        return z, z.copy(), z.copy()
+
+
+@dataclass(frozen=True)
+class DisturbanceSample:
+    """The disturbance cylinder at a sample instant: true motion and what its sensors give."""
+
+    true: DisturbanceMotion
+    position: float
+    velocity: float
+    acceleration: float
+
+
+class DisturbanceActuator:
+    """Valve + cylinder + position loop with pressure feedback and feedforward, at 1 kHz.
+
+    The loop computes u = K_p (x_ref - x_meas) + K_P (P_ref - P_L) + v_ref / K_v at each
+    sample and holds it
+    (its own D/A); the specimen's reaction force is not fed back to this cylinder (the paper's
+    model treats x_ex as an exogenous input; docs/model.md).
+    """
+
+    def __init__(self, rig: RigParams, profile: PositionProfile, seed: int = 0):
+        self.rig = rig
+        self.profile = profile
+        cyl, valve = rig.disturbance_cylinder, rig.disturbance_valve
+        self._dt = rig.integration.sample_time
+        self._n = rig.integration.substeps
+        self._kq = flow_gain(valve)
+        self._area, self._mass, self._ps = cyl.piston_area, cyl.moving_mass, cyl.supply_pressure
+        self._b, self._ct = cyl.viscous_damping, cyl.leakage_coefficient
+        self._c_hyd = 4.0 * cyl.bulk_modulus / cyl.total_volume
+        self._umax = valve.max_voltage
+        self._kv = self._kq * math.sqrt(self._ps) / self._area  # no-load velocity gain, m/(s V)
+        self._spool = rig.effects.spool_dynamics
+        wn = 2.0 * math.pi * valve.spool_natural_frequency
+        self._wn2, self._2zwn = wn * wn, 2.0 * valve.spool_damping_ratio * wn
+        self._noise = [NoiseSource([seed, 200 + i]) for i in range(2)]
+        self._diff = SecondOrderDifferentiator(rig.sensors.velocity_filter_cutoff, self._dt)
+        self._k = 0
+        self._block_start = -1
+        self._block: tuple[list[float], list[float], list[float]] = ([], [], [])
+        self.x = self.v = self.p = self.s = self.sd = 0.0
+        self.u = 0.0
+        self.reset()
+
+    BLOCK = 1000
+
+    def _reference(self, k: int) -> tuple[float, float, float]:
+        start = (k // self.BLOCK) * self.BLOCK
+        if start != self._block_start:
+            t = (start + np.arange(self.BLOCK)) * self._dt
+            x, v, a = self.profile.evaluate(t)
+            self._block = (x.tolist(), v.tolist(), a.tolist())
+            self._block_start = start
+        i = k - start
+        return self._block[0][i], self._block[1][i], self._block[2][i]
+
+    def reset(self) -> None:
+        self._k = 0
+        x0, v0, _ = self._reference(0)
+        self.x, self.v, self.p, self.s, self.sd = x0, v0, 0.0, 0.0, 0.0
+        self._diff.reset(x0, v0)
+
+    def _accel(self, x: float, v: float, p: float) -> float:
+        return (p * self._area - self._b * v) / self._mass
+
+    def sample(self) -> DisturbanceSample:
+        """Measure the current instant and compute (and hold) the servo's valve command."""
+        rig, fx = self.rig, self.rig.effects
+        sens = rig.sensors
+        acc = self._accel(self.x, self.v, self.p)
+        true = DisturbanceMotion(self.x, self.v, acc)
+        pos, meas_acc = self.x, acc
+        if fx.sensor_noise:
+            pos += sens.disturbance_position.noise_std * self._noise[0]()
+            meas_acc += sens.disturbance_acceleration.noise_std * self._noise[1]()
+        if fx.adc_quantization:
+            ch = sens.disturbance_position
+            pos = quantize(pos, ch.full_scale, ch.bits)
+            ch = sens.disturbance_acceleration
+            meas_acc = quantize(meas_acc, ch.full_scale, ch.bits)
+        vel = self._diff(pos) if (fx.sensor_noise or fx.adc_quantization) else self.v
+        x_ref, v_ref, a_ref = self._reference(self._k)
+        servo = rig.disturbance_servo
+        # the pressure feedback uses the load pressure the reference motion needs as its set
+        # point, so it damps the hydraulic mode without a static tracking error
+        p_ref = (self._mass * a_ref + self._b * v_ref) / self._area
+        u = servo.position_gain * (x_ref - pos) + servo.pressure_feedback * (p_ref - self.p)
+        if servo.velocity_feedforward:
+            u += v_ref / self._kv
+        u = saturate(u, self._umax)
+        if fx.dac_quantization:
+            u = quantize(u, self._umax, sens.dac_bits)
+        self.u = u
+        return DisturbanceSample(true, pos, vel, meas_acc)
+
+    def advance(self) -> None:
+        """Integrate one sample with the held command (RK4, the rig's substeps)."""
+        u, h = self.u, self._dt / self._n
+        area, mass, b, ct, ps, kq, chyd = (
+            self._area, self._mass, self._b, self._ct, self._ps, self._kq, self._c_hyd
+        )
+        spool, wn2, zw = self._spool, self._wn2, self._2zwn
+
+        def deriv(tau: float, x: float, v: float, p: float, s: float, sd: float) -> tuple[float, ...]:
+            acc = (p * area - b * v) / mass
+            q = load_flow(s if spool else u, p, ps, kq)
+            pd = chyd * (q - area * v - ct * p)
+            if spool:
+                return (v, acc, pd, sd, wn2 * (u - s) - zw * sd)
+            return (v, acc, pd, 0.0, 0.0)
+
+        self.x, self.v, self.p, self.s, self.sd = rk4_steps(
+            deriv, (self.x, self.v, self.p, self.s, self.sd), h, self._n
+        )
+        self._k += 1

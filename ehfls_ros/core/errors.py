@@ -1,0 +1,23 @@
+"""One exception class per subsystem of the numeric core."""
+
+from __future__ import annotations
+
+
+class EhflsError(Exception):
+    """Base of every error this package raises on purpose."""
+
+
+class ConfigError(EhflsError):
+    """A configuration file or value is missing, misspelled, ill-typed or out of range."""
+
+
+class ReferenceError_(EhflsError):
+    """A reference signal cannot be built (bad CSV, bad parameters)."""
+
+
+class ControllerError(EhflsError):
+    """A controller cannot be configured or asked for an unknown algorithm."""
+
+
+class SimulationError(EhflsError):
+    """The offline simulation cannot run as asked."""

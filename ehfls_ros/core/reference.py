@@ -1,0 +1,109 @@
+"""Force reference signals with analytic derivatives up to the third (what backstepping needs)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .errors import ReferenceError_
+from .schema import param, validate_fields
+from .signals import Derivs, Multisine
+
+KINDS = ("sine", "step", "chirp", "random", "csv")
+
+
+@dataclass(frozen=True)
+class ReferenceParams:
+    kind: str = param("sine", "", "reference signal", choices=KINDS)
+    amplitude: float = param(5000.0, "N", "amplitude (sine, chirp, random) or step height", 0.0, 1e6)
+    frequency: float = param(15.0, "Hz", "sine frequency", 0.0, 500.0)
+    offset: float = param(0.0, "N", "constant added to the signal", -1e6, 1e6)
+    step_time: float = param(0.1, "s", "time of the step", 0.0, 1e6)
+    chirp_start_frequency: float = param(1.0, "Hz", "chirp frequency at t = 0", 0.0, 500.0)
+    chirp_end_frequency: float = param(30.0, "Hz", "chirp frequency at t = chirp_duration", 0.0, 500.0)
+    chirp_duration: float = param(10.0, "s", "duration of the sweep (it then repeats)", 1e-3, 1e6)
+    random_max_frequency: float = param(15.0, "Hz", "band limit of the random reference", 0.1, 500.0)
+    random_period: float = param(10.0, "s", "period of the random multisine", 0.5, 1e4)
+    csv_file: str = param("", "", "CSV with columns time (s), force (N) for kind csv")
+
+    def __post_init__(self) -> None:
+        validate_fields(self)
+
+
+class Reference:
+    """r(t) and its first three time derivatives, evaluated on arrays of times."""
+
+    def __init__(self, params: ReferenceParams, seed: int = 0):
+        self.params = params
+        self._multisine: Multisine | None = None
+        self._spline = None
+        if params.kind == "random":
+            self._multisine = Multisine(
+                params.amplitude, params.random_max_frequency, params.random_period, [seed, 29]
+            )
+        elif params.kind == "csv":
+            self._spline = _load_csv(params.csv_file)
+
+    def evaluate(self, t: np.ndarray) -> Derivs:
+        t = np.asarray(t, dtype=float)
+        p = self.params
+        zero = np.zeros_like(t)
+        if p.kind == "sine":
+            w = 2.0 * math.pi * p.frequency
+            s, c = np.sin(w * t), np.cos(w * t)
+            a = p.amplitude
+            return (p.offset + a * s, a * w * c, -a * w**2 * s, -a * w**3 * c)
+        if p.kind == "step":
+            return (p.offset + np.where(t >= p.step_time, p.amplitude, 0.0), zero, zero, zero)
+        if p.kind == "chirp":
+            tt = np.mod(t, p.chirp_duration)
+            k = (p.chirp_end_frequency - p.chirp_start_frequency) / p.chirp_duration
+            ph = 2.0 * math.pi * (p.chirp_start_frequency * tt + 0.5 * k * tt**2)
+            d1 = 2.0 * math.pi * (p.chirp_start_frequency + k * tt)
+            d2 = 2.0 * math.pi * k
+            s, c = np.sin(ph), np.cos(ph)
+            a = p.amplitude
+            return (
+                p.offset + a * s,
+                a * c * d1,
+                a * (-s * d1**2 + c * d2),
+                a * (-c * d1**3 - 3.0 * s * d1 * d2),
+            )
+        if self._multisine is not None:
+            r, r1, r2, r3 = self._multisine.evaluate(t)
+            return (p.offset + r, r1, r2, r3)
+        assert self._spline is not None
+        sp = self._spline
+        tc = np.clip(t, sp.x[0], sp.x[-1])
+        inside = (t >= sp.x[0]) & (t <= sp.x[-1])
+        return (
+            p.offset + sp(tc),
+            np.where(inside, sp(tc, 1), 0.0),
+            np.where(inside, sp(tc, 2), 0.0),
+            np.where(inside, sp(tc, 3), 0.0),
+        )
+
+
+def _load_csv(path_text: str):  # type: ignore[no-untyped-def]
+    from scipy.interpolate import CubicSpline
+
+    if not path_text:
+        raise ReferenceError_("reference: kind csv needs csv_file")
+    path = Path(path_text)
+    try:
+        data = np.loadtxt(path, delimiter=",", comments="#", ndmin=2)
+    except OSError as exc:
+        raise ReferenceError_(f"{path}: cannot read ({exc.strerror or exc})") from None
+    except ValueError as exc:
+        raise ReferenceError_(f"{path}: not a numeric CSV of time,force ({exc})") from None
+    if data.shape[1] < 2 or data.shape[0] < 4:
+        raise ReferenceError_(f"{path}: needs two columns (time s, force N) and >= 4 rows")
+    t, f = data[:, 0], data[:, 1]
+    if not (np.all(np.isfinite(t)) and np.all(np.isfinite(f))):
+        raise ReferenceError_(f"{path}: contains non-finite values")
+    if np.any(np.diff(t) <= 0):
+        raise ReferenceError_(f"{path}: time column must be strictly increasing")
+    return CubicSpline(t, f, bc_type="natural")

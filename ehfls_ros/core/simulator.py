@@ -1,0 +1,159 @@
+"""Offline closed loop: the same sample-by-sample loop the ROS graph runs in lockstep mode.
+
+Timing (identical to lockstep): at sample k the plant and the disturbance cylinder are
+sampled, the controller answers with u_k, and the D/A holds u_k over [t_k, t_(k+1)): like the
+xPC target, which reads the A/D, computes and writes the D/A within one tick, the
+computation time (well under 1 ms) is neglected; the zero-order hold is the only delay
+(half a sample on average). In lockstep the plant waits for u_k before it integrates sample
+k; in realtime it integrates with the newest command that has arrived (docs/timing.md).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from .config import ControllerConfig, ExperimentParams
+from .controllers import ControlSample, Controller, PidVfGains, make_controller
+from .disturbance import DisturbanceActuator, DisturbanceSample, PositionProfile
+from .errors import SimulationError
+from .metrics import Metrics, compute_metrics
+from .params import RigParams
+from .reference import Reference
+from .rig import LoadRig, dac_output
+
+TRACE_FIELDS = (
+    "t", "reference", "force", "force_true", "command", "valve_voltage", "position",
+    "velocity", "pressure", "dist_position", "dist_velocity", "dist_acceleration",
+    "dist_position_true",
+)
+
+
+@dataclass
+class Trace:
+    """Per-sample signals of a run (SI units); arrays of equal length."""
+
+    arrays: dict[str, np.ndarray]
+
+    def __getitem__(self, key: str) -> np.ndarray:
+        return self.arrays[key]
+
+
+@dataclass
+class SimResult:
+    algorithm: str
+    scenario: str
+    preset: str
+    seed: int
+    trace: Trace
+    metrics: Metrics
+
+    def row(self) -> dict[str, Any]:
+        return {
+            "algorithm": self.algorithm,
+            "scenario": self.scenario,
+            "preset": self.preset,
+            "seed": self.seed,
+            **self.metrics.as_dict(),
+        }
+
+
+class ClosedLoop:
+    """Plant + disturbance actuator + reference + controller, advanced one sample per call.
+
+    Used by the offline simulator and, piece by piece, by the ROS nodes, so the two compute
+    the same numbers.
+    """
+
+    def __init__(self, rig: RigParams, experiment: ExperimentParams, scenario: str, seed: int,
+                 controller: Controller):
+        self.rig = rig
+        self.dt = rig.integration.sample_time
+        self.reference = Reference(experiment.reference, seed)
+        self.dist = DisturbanceActuator(rig, PositionProfile(experiment.disturbance(scenario), seed),
+                                        seed)
+        self.plant = LoadRig(rig, seed)
+        first = self.dist.sample()
+        self.plant.reset(first.true)
+        self.dist.reset()
+        self.controller = controller
+        self.controller.activate(None, 0.0)
+        self.k = 0
+        self.applied = 0.0
+        self.true_force = 0.0
+        self._ref_block_start = -1
+        self._ref: tuple[list[float], ...] = ()
+
+    def reference_at(self, k: int) -> tuple[float, float, float, float]:
+        block = 1000
+        start = (k // block) * block
+        if start != self._ref_block_start:
+            t = (start + np.arange(block)) * self.dt
+            self._ref = tuple(a.tolist() for a in self.reference.evaluate(t))
+            self._ref_block_start = start
+        i = k - start
+        return self._ref[0][i], self._ref[1][i], self._ref[2][i], self._ref[3][i]
+
+    def sense(self) -> tuple[ControlSample, DisturbanceSample]:
+        """Sample the disturbance cylinder and the load side at t_k (what the A/D delivers)."""
+        d = self.dist.sample()
+        self.plant.set_disturbance_position(d.true.position)
+        m = self.plant.measure()
+        self.true_force = self.plant.true_force()
+        r, r1, r2, r3 = self.reference_at(self.k)
+        sample = ControlSample(self.k * self.dt, m.force, m.position, m.velocity, m.pressure,
+                               d.position, d.velocity, d.acceleration, r, r1, r2, r3)
+        return sample, d
+
+    def actuate(self, command: float, d: DisturbanceSample) -> float:
+        """Hold ``command`` through the D/A over [t_k, t_(k+1)) and integrate the sample."""
+        self.applied = dac_output(command, self.rig)
+        self.plant.advance(self.applied, d.true)
+        self.dist.advance()
+        self.k += 1
+        return self.applied
+
+
+def make_from_config(algorithm: str, rig: RigParams, gains: ControllerConfig) -> Controller:
+    g = gains.gains(algorithm)
+    if isinstance(g, PidVfGains):
+        return make_controller(algorithm, rig, g, gains.backstepping)
+    return make_controller(algorithm, rig, gains.pid_vf, g)
+
+
+def simulate(
+    algorithm: str,
+    scenario: str,
+    rig: RigParams,
+    gains: ControllerConfig,
+    experiment: ExperimentParams,
+    seed: int = 0,
+    controller: Controller | None = None,
+) -> SimResult:
+    """Run one experiment offline and return its trace and metrics."""
+    if controller is None:
+        controller = make_from_config(algorithm, rig, gains)
+    loop = ClosedLoop(rig, experiment, scenario, seed, controller)
+    n = int(round(experiment.duration / rig.integration.sample_time))
+    if n < 2:
+        raise SimulationError("duration must cover at least two samples")
+    out = {name: np.empty(n) for name in TRACE_FIELDS}
+    cols = [out[name] for name in TRACE_FIELDS]
+    for k in range(n):
+        s, d = loop.sense()
+        u = controller.update(s)
+        if not math.isfinite(u):
+            u = 0.0
+        applied = loop.actuate(u, d)
+        values = (s.t, s.ref, s.force, loop.true_force, u,
+                  applied, s.position, s.velocity, s.pressure, s.dist_position,
+                  s.dist_velocity, s.dist_acceleration, d.true.position)
+        for col, val in zip(cols, values):
+            col[k] = val
+    trace = Trace(out)
+    metrics = compute_metrics(out["t"], out["reference"], out["force"], out["command"],
+                              rig.valve.max_voltage, experiment.settle_time)
+    return SimResult(algorithm, scenario, rig.preset, seed, trace, metrics)

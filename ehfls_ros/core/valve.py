@@ -1,0 +1,62 @@
+"""Servo-valve flow model, eqs. (2), (4), (44)-(48), and A/D, D/A converter models."""
+
+from __future__ import annotations
+
+import math
+
+from .params import ValveParams
+
+
+def flow_gain(valve: ValveParams) -> float:
+    """K_q in m^3/(s V sqrt(Pa)) from the rated-flow calibration (45): Q_r = K_q u_max sqrt(dP_r)."""
+    return valve.rated_flow / (valve.max_voltage * math.sqrt(valve.rated_pressure_drop))
+
+
+def load_flow(u: float, load_pressure: float, supply_pressure: float, kq: float) -> float:
+    """Load flow Q_L of eq. (44) for an effective spool input ``u`` (V).
+
+    The square root takes the sign of its argument so that a load pressure beyond the supply
+    reverses the flow (physically right) instead of producing NaN.
+    """
+    if u > 0.0:
+        drop = supply_pressure - load_pressure
+    elif u < 0.0:
+        drop = supply_pressure + load_pressure
+    else:
+        return 0.0
+    root = math.sqrt(drop) if drop >= 0.0 else -math.sqrt(-drop)
+    return kq * u * root
+
+
+def voltage_for_flow(
+    flow: float,
+    load_pressure: float,
+    valve: ValveParams,
+    supply_pressure: float,
+    min_drop_fraction: float = 0.05,
+) -> float:
+    """Eq. (48): the voltage that gives load flow ``flow`` at ``load_pressure``, saturated.
+
+    When the available drop P_s - sgn(Q) P_L falls below ``min_drop_fraction`` P_s (the valve
+    cannot deliver that flow), the drop is floored there instead of dividing by ~0.
+    """
+    if flow == 0.0:
+        return 0.0
+    sign = 1.0 if flow > 0.0 else -1.0
+    drop = max(supply_pressure - sign * load_pressure, min_drop_fraction * supply_pressure)
+    u = flow / (valve.rated_flow * math.sqrt(drop / valve.rated_pressure_drop)) * valve.max_voltage
+    return saturate(u, valve.max_voltage)
+
+
+def saturate(value: float, limit: float) -> float:
+    return limit if value > limit else (-limit if value < -limit else value)
+
+
+def quantize(value: float, full_scale: float, bits: int) -> float:
+    """Mid-tread converter over [-full_scale, full_scale] with 2**bits codes, clipped at the ends."""
+    lsb = 2.0 * full_scale / (1 << bits)
+    code = math.floor(value / lsb + 0.5)
+    top = (1 << (bits - 1)) - 1
+    bottom = -(1 << (bits - 1))
+    code = top if code > top else (bottom if code < bottom else code)
+    return code * lsb
