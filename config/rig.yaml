@@ -59,7 +59,7 @@ effects:
   clearance: 20.0e-6           # m, total dead band of the spherical hinges
 integration:
   sample_time: 1.0e-3          # s, 1 kHz like the xPC target
-  substeps: 2                  # RK4 steps per sample (docs/model.md: accuracy)
+  substeps: 1                  # RK4 steps per sample (docs/model.md: accuracy study)
 disturbance_cylinder:          # same cylinder as the load side (the paper: two identical actuators)
   bulk_modulus: 1.0e9
   total_volume: 3.8e-4

@@ -77,7 +77,8 @@ def _vdot_check(rig, experiment, gains, algorithm):
                 ve_h, ae_h = ve + h * ae + 0.5 * h * h * jerk, ae + h * jerk
                 smp = ControlSample(t, kf * (xx + xe_h), xx, vv, pp, xe_h, ve_h, ae_h, *r)
                 th = list(np.array(ctrl.theta) + h * rates)
-                xis = [f.xi + h * xr for f, xr in zip(ctrl._fuzzy, xi_rates)] if ctrl.fuzzy else None
+                xis = ([list(np.asarray(f.xi) + h * np.asarray(xr)) for f, xr in zip(ctrl._fuzzy, xi_rates)]
+                       if ctrl.fuzzy else None)
                 o = ctrl.law(smp, theta=th, xis=xis)
                 return ctrl.lyapunov(o, true_theta, theta=th)
 
@@ -99,7 +100,7 @@ def _vdot_check(rig, experiment, gains, algorithm):
         moved = np.abs(np.array(ctrl.theta) / np.array(true_theta) - 1)
         assert moved.max() > 0.02, moved
     if ctrl.fuzzy:
-        drift = max(float(np.max(np.abs(f.xi - f.xi0)) / f.limit) for f in ctrl._fuzzy)
+        drift = max(float(np.max(np.abs(np.subtract(f.xi, f.xi0)))) / f.limit for f in ctrl._fuzzy)
         assert drift > 0.02, drift
 
 

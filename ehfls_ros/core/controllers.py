@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import NamedTuple, Protocol
 
 import numpy as np
 
@@ -25,8 +25,7 @@ from .valve import saturate, voltage_for_flow
 ALGORITHMS = ("pid_vf", "backstepping", "abc", "nafbc")
 
 
-@dataclass(frozen=True)
-class ControlSample:
+class ControlSample(NamedTuple):
     """One sensor sample as the controller sees it, with the reference and its derivatives."""
 
     t: float
@@ -187,6 +186,13 @@ class _TanhTerm:
         return self.gain * th, d1, -2.0 / self.eps * th * d1
 
 
+Vec = list[float]
+
+
+def _dot(a: Vec, b: Vec) -> float:
+    return sum(x * y for x, y in zip(a, b))
+
+
 class _FuzzyTerm:
     """Adaptive fuzzy system R(z) = xi^T psi(z) (eqs. (36)-(40)).
 
@@ -194,38 +200,54 @@ class _FuzzyTerm:
     (product inference, singleton fuzzifier, centre-average defuzzifier). The weights start
     at F tanh(centre / eps), the robust term they replace, and adapt by
     xi_dot = phi (z / w) psi(z) - sigma (xi - xi_0), projected onto |xi_l| <= bound F.
+    Plain floats: numpy's per-call overhead dominates on vectors this short.
     """
 
     def __init__(self, gain: float, eps: float, n: int, rate: float, weight: float,
                  bound: float, leakage: float):
         half = (n - 1) / 2.0
-        self.centres = (np.arange(n) - half) * eps
+        self.centres = [(i - half) * eps for i in range(n)]
         self.sigma = eps
-        self.xi0 = gain * np.tanh(self.centres / eps)
-        self.xi = self.xi0.copy()
+        self.xi0 = [gain * math.tanh(c / eps) for c in self.centres]
+        self.xi = list(self.xi0)
         self.limit = max(bound * gain, 1e-300)
         self.rate, self.weight, self.leakage = rate, weight, leakage
 
     def reset(self) -> None:
-        self.xi = self.xi0.copy()
+        self.xi = list(self.xi0)
 
-    def basis(self, z: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        d = (z - self.centres) / self.sigma
-        # a common factor in g cancels in psi and its derivatives: subtract the largest exponent
-        g = np.exp(-0.5 * (d * d - float(np.min(d * d))))
-        gp = -d / self.sigma * g
-        gpp = (d * d - 1.0) / self.sigma**2 * g
-        s, sp, spp = g.sum(), gp.sum(), gpp.sum()
-        psi = g / s
-        dpsi = gp / s - g * sp / s**2
-        ddpsi = gpp / s - 2.0 * gp * sp / s**2 - g * spp / s**2 + 2.0 * g * sp**2 / s**3
+    def basis(self, z: float) -> tuple[Vec, Vec, Vec]:
+        """psi(z) and its first two derivatives in z."""
+        sig = self.sigma
+        d = [(z - c) / sig for c in self.centres]
+        d2 = [x * x for x in d]
+        m = min(d2)  # a common factor cancels in psi: keep exp() in range
+        g = [math.exp(-0.5 * (x - m)) for x in d2]
+        gp = [-x / sig * y for x, y in zip(d, g)]
+        gpp = [(x - 1.0) / (sig * sig) * y for x, y in zip(d2, g)]
+        s, sp, spp = sum(g), sum(gp), sum(gpp)
+        psi = [y / s for y in g]
+        dpsi = [(yp - y * sp / s) / s for y, yp in zip(g, gp)]
+        ddpsi = [
+            (ypp - 2.0 * yp * sp / s - y * spp / s + 2.0 * y * sp * sp / (s * s)) / s
+            for y, yp, ypp in zip(g, gp, gpp)
+        ]
         return psi, dpsi, ddpsi
 
-    def xi_rate(self, z: float, psi: np.ndarray, xi: np.ndarray | None = None) -> np.ndarray:
-        xi = self.xi if xi is None else xi
-        rate = self.rate * (z / self.weight) * psi - self.leakage * (xi - self.xi0)
-        outward = ((xi >= self.limit) & (rate > 0)) | ((xi <= -self.limit) & (rate < 0))
-        return np.where(outward, 0.0, rate)
+    def xi_rate(self, z: float, psi: Vec) -> Vec:
+        k = self.rate * z / self.weight
+        lim, leak = self.limit, self.leakage
+        out = []
+        for xi, x0, p in zip(self.xi, self.xi0, psi):
+            r = k * p - leak * (xi - x0)
+            if (xi >= lim and r > 0.0) or (xi <= -lim and r < 0.0):
+                r = 0.0
+            out.append(r)
+        return out
+
+    def step(self, rate: Vec, dt: float) -> None:
+        lim = self.limit
+        self.xi = [min(max(x + dt * r, -lim), lim) for x, r in zip(self.xi, rate)]
 
 
 @dataclass
@@ -242,7 +264,7 @@ class LawOutput:
     theta2_rate: float
     theta4_rate: float
     theta5_rate: float
-    xi_rates: list[np.ndarray] = field(default_factory=list)
+    xi_rates: list[Vec] = field(default_factory=list)
 
 
 class Backstepping:
@@ -295,62 +317,58 @@ class Backstepping:
             self._blend_total = self._blend_left
 
     # -- the law --------------------------------------------------------------------------
-    def _robust(self, j: int, z: float) -> tuple[float, float, float, np.ndarray | None,
-                                                 np.ndarray | None, np.ndarray | None]:
+    def _robust(self, j: int, z: float) -> tuple[float, float, float, Vec, Vec]:
         if not self.fuzzy:
             r, rp, rpp = self._tanh[j].eval(z)
-            return r, rp, rpp, None, None, None
+            return r, rp, rpp, [], []
         f = self._fuzzy[j]
         psi, dpsi, ddpsi = f.basis(z)
-        return (float(f.xi @ psi), float(f.xi @ dpsi), float(f.xi @ ddpsi), psi, dpsi, ddpsi)
+        return (_dot(f.xi, psi), _dot(f.xi, dpsi), _dot(f.xi, ddpsi), psi, dpsi)
 
     def law(self, s: ControlSample, theta: list[float] | None = None,
-            xis: list[np.ndarray] | None = None) -> LawOutput:
+            xis: list[Vec] | None = None) -> LawOutput:
         """Evaluate the law at one sample without changing any state."""
         n, g = self.nom, self.gains
         th2, th4, th5 = self.theta if theta is None else theta
         if xis is not None:
             saved = [f.xi for f in self._fuzzy]
             for f, xi in zip(self._fuzzy, xis):
-                f.xi = xi
+                f.xi = list(xi)
         kf, t1, t3, t6 = n.kf, n.theta1, n.theta3, n.theta6
         k1, k2, k3, c2, c3 = g.k1, g.k2, g.k3, g.c2, g.c3
         F, v, P = s.force, s.velocity, s.pressure
         ve, ae = s.dist_velocity, s.dist_acceleration
         z1 = F - s.ref
         s1 = kf * (v + ve) - s.ref_d1  # z1_dot (nominal)
-        R1, R1p, R1pp, psi1, dpsi1, _ = self._robust(0, z1)
+        R1, R1p, R1pp, psi1, dpsi1 = self._robust(0, z1)
         z2 = s1 + k1 * z1 + R1
         rho1 = k1 + R1p
         # time derivatives of the fuzzy terms through their adapting weights
         T1 = dT1 = rho1_w = 0.0
-        xi_rates: list[np.ndarray] = []
+        xi_rates: list[Vec] = []
         if self.fuzzy:
             f1 = self._fuzzy[0]
-            assert psi1 is not None and dpsi1 is not None
             xr1 = f1.xi_rate(z1, psi1)
-            T1 = float(xr1 @ psi1)
-            rho1_w = float(xr1 @ dpsi1)
-            # d/dt of xi_rate (projection frozen over the instant)
-            active = xr1 != 0.0
-            xacc1 = np.where(
-                active, f1.rate / f1.weight * s1 * (psi1 + z1 * dpsi1) - f1.leakage * xr1, 0.0
-            )
-            dT1 = float(xacc1 @ psi1) + float(xr1 @ dpsi1) * s1
+            T1 = _dot(xr1, psi1)
+            rho1_w = _dot(xr1, dpsi1)
+            # d/dt of the weight rate (projection frozen over the instant)
+            kz = f1.rate / f1.weight * s1
+            dT1 = sum(
+                (kz * (p + z1 * dp) - f1.leakage * r) * p if r != 0.0 else 0.0
+                for r, p, dp in zip(xr1, psi1, dpsi1)
+            ) + rho1_w * s1
             xi_rates.append(xr1)
-        R2, R2p, _, psi2, dpsi2, _ = self._robust(1, z2)
+        R2, R2p, _, psi2, _ = self._robust(1, z2)
         rho2 = k2 + R2p
         T2 = 0.0
         if self.fuzzy:
-            assert psi2 is not None
             xr2 = self._fuzzy[1].xi_rate(z2, psi2)
-            T2 = float(xr2 @ psi2)
+            T2 = _dot(xr2, psi2)
             xi_rates.append(xr2)
         N = kf * th2 * v + kf * t3 * F - kf * ae + s.ref_d2 - rho1 * s1 - T1 - c2 * z1 - k2 * z2 - R2
         z3 = kf * t1 * P - N
-        R3, _, _, psi3, _, _ = self._robust(2, z3)
+        R3, _, _, psi3, _ = self._robust(2, z3)
         if self.fuzzy:
-            assert psi3 is not None
             xi_rates.append(self._fuzzy[2].xi_rate(z3, psi3))
         w2, w3 = c2, c2 * c3
         # adaptation (eqs. (31)-(33) re-derived): rates before projection
@@ -414,12 +432,12 @@ class Backstepping:
             ]
         if self.fuzzy:
             for f, rate in zip(self._fuzzy, out.xi_rates):
-                f.xi = np.clip(f.xi + dt * rate, -f.limit, f.limit)
+                f.step(rate, dt)
         return u
 
     @property
-    def fuzzy_weights(self) -> list[np.ndarray]:
-        return [f.xi.copy() for f in self._fuzzy]
+    def fuzzy_weights(self) -> list[Vec]:
+        return [list(f.xi) for f in self._fuzzy]
 
 
 def make_controller(algorithm: str, rig: RigParams, pid: PidVfGains,

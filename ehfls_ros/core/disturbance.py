@@ -9,6 +9,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from typing import NamedTuple
+
 import numpy as np
 
 from .errors import ConfigError
@@ -67,8 +69,7 @@ class PositionProfile:
         return z, z.copy(), z.copy()
 
 
-@dataclass(frozen=True)
-class DisturbanceSample:
+class DisturbanceSample(NamedTuple):
     """The disturbance cylinder at a sample instant: true motion and what its sensors give."""
 
     true: DisturbanceMotion

@@ -13,14 +13,15 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
+from typing import NamedTuple
+
 import numpy as np
 
 from .params import RigParams
 from .valve import flow_gain, load_flow, quantize
 
 
-@dataclass(frozen=True)
-class DisturbanceMotion:
+class DisturbanceMotion(NamedTuple):
     """True motion of the disturbance cylinder at a sample instant (m, m/s, m/s^2)."""
 
     position: float
@@ -28,8 +29,7 @@ class DisturbanceMotion:
     acceleration: float
 
 
-@dataclass(frozen=True)
-class LoadMeasurement:
+class LoadMeasurement(NamedTuple):
     """What the load side's A/D delivers at a sample instant (SI units)."""
 
     force: float
@@ -234,6 +234,7 @@ class LoadRig:
         gap, fc, vs = self._half_gap, self._fc, self._vs
         spool, wn2, zw = self._spool, self._wn2, self._2zwn
         h = self._h
+        sqrt, tanh = math.sqrt, math.tanh
 
         def deriv(tau: float, x: float, v: float, p: float, s: float, sd: float) -> tuple[float, ...]:
             d = x + xe0 + ve0 * tau + 0.5 * ae0 * tau * tau
@@ -243,10 +244,17 @@ class LoadRig:
                 force = kf * (d + gap)
             else:
                 force = 0.0
-            fr = fc * math.tanh(v / vs) if fc else 0.0
+            fr = fc * tanh(v / vs) if fc else 0.0
             acc = (p * area - b * v - force - fr) / mass
             drive = s if spool else u
-            q = load_flow(drive, p, ps, kq)
+            # load_flow() inlined: this is the innermost loop of every simulation
+            if drive > 0.0:
+                drop = ps - p
+            elif drive < 0.0:
+                drop = ps + p
+            else:
+                drop = 0.0
+            q = kq * drive * (sqrt(drop) if drop >= 0.0 else -sqrt(-drop))
             pd = chyd * (q - area * v - ct * p)
             if spool:
                 return (v, acc, pd, sd, wn2 * (u - s) - zw * sd)

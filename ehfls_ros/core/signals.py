@@ -24,9 +24,11 @@ class Multisine:
 
     def _sum(self, t: np.ndarray, order: int) -> np.ndarray:
         arg = np.outer(t, self.omega) + self.phase + order * (np.pi / 2.0)
-        return np.asarray((np.sin(arg) * self.omega**order).sum(axis=1))
+        return np.asarray(np.sin(arg) @ (self.omega**order))
 
     def evaluate(self, t: np.ndarray) -> Derivs:
         t = np.asarray(t, dtype=float)
-        s = self.scale
-        return (s * self._sum(t, 0), s * self._sum(t, 1), s * self._sum(t, 2), s * self._sum(t, 3))
+        arg = np.outer(t, self.omega) + self.phase
+        sin, cos = np.sin(arg), np.cos(arg)
+        w, s = self.omega, self.scale
+        return (s * (sin @ np.ones_like(w)), s * (cos @ w), -s * (sin @ w**2), -s * (cos @ w**3))
