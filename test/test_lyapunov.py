@@ -19,10 +19,9 @@ import math
 import numpy as np
 import pytest
 
-from ehfls_ros.core.controllers import Backstepping, ControlSample
+from ehfls_ros.core.controllers import Backstepping, BacksteppingGains, ControlSample
 from ehfls_ros.core.simulator import ClosedLoop, make_from_config
 from ehfls_ros.core.valve import load_flow
-
 
 # Residuals measured with the correct law are ~3e-7 of the scale (numerical differentiation);
 # the tolerance 1e-5 leaves a 30x margin and still catches any dropped term of the law.
@@ -32,8 +31,8 @@ FAST = dict(gamma2=1e-8, gamma4=3e8, gamma5=3e-9, phi1=300.0, phi2=1e4, phi3=1e7
 
 
 def _vdot_check(rig, experiment, gains, algorithm):
-    fast = dataclasses.replace(gains.gains(algorithm), **FAST)
-    gains = dataclasses.replace(gains, **{algorithm: fast})
+    # the schema's start gains, not the tuned ones: the check must not depend on tuning
+    gains = dataclasses.replace(gains, **{algorithm: BacksteppingGains(**FAST)})
     ctrl = make_from_config(algorithm, rig, gains)
     assert isinstance(ctrl, Backstepping)
     loop = ClosedLoop(rig, experiment, "random", 5, ctrl)

@@ -18,7 +18,6 @@ def test_integrator_matches_solve_ivp_on_the_papers_experiment(ideal_rig, experi
     dt = ideal_rig.integration.sample_time
     t, u = tr["t"], tr["valve_voltage"]
     xe, ve, ae = tr["dist_position_true"], tr["dist_velocity"], tr["dist_acceleration"]
-    kf = ideal_rig.sensor_stiffness
 
     def rhs(time, x):
         k = min(int(time / dt + 1e-9), len(t) - 1)

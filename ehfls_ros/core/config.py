@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from .controllers import ALGORITHMS, BacksteppingGains, PidVfGains
 from .disturbance import DisturbanceProfileParams
@@ -13,8 +14,14 @@ from .params import RigParams, config_dir, load_rig
 from .reference import ReferenceParams
 from .schema import from_mapping, param, read_yaml, validate_fields
 
-__all__ = ["ControllerConfig", "ExperimentParams", "load_controllers", "load_experiment", "load_rig",
-           "RigParams"]
+__all__ = [
+    "ControllerConfig",
+    "ExperimentParams",
+    "RigParams",
+    "load_controllers",
+    "load_experiment",
+    "load_rig",
+]
 
 
 @dataclass(frozen=True)
@@ -58,6 +65,12 @@ class ControllerConfig:
             raise ConfigError(f"unknown algorithm {algorithm!r} (known: {', '.join(ALGORITHMS)})")
         value: PidVfGains | BacksteppingGains = getattr(self, algorithm)
         return value
+
+    def with_gains(self, algorithm: str, **values: Any) -> ControllerConfig:
+        """A copy with some of ``algorithm``'s gains replaced (validated by the schema)."""
+        current: Any = self.gains(algorithm)
+        changes: dict[str, Any] = {algorithm: dataclasses.replace(current, **values)}
+        return dataclasses.replace(self, **changes)
 
 
 def load_experiment(path: Path | None = None) -> ExperimentParams:

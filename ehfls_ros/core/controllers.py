@@ -15,8 +15,6 @@ import math
 from dataclasses import dataclass, field
 from typing import NamedTuple, Protocol
 
-import numpy as np
-
 from .errors import ControllerError
 from .params import RigParams
 from .schema import param, validate_fields
@@ -313,7 +311,7 @@ class Backstepping:
         if sample is not None and self.gains.blend_time > 0.0:
             u = self._voltage(self.law(sample).flow, sample)
             self._offset = previous_command - u
-            self._blend_left = max(1, int(round(self.gains.blend_time / self.dt)))
+            self._blend_left = max(1, round(self.gains.blend_time / self.dt))
             self._blend_total = self._blend_left
 
     # -- the law --------------------------------------------------------------------------

@@ -11,8 +11,8 @@ class ConfigError(EhflsError):
     """A configuration file or value is missing, misspelled, ill-typed or out of range."""
 
 
-class ReferenceError_(EhflsError):
-    """A reference signal cannot be built (bad CSV, bad parameters)."""
+class SignalError(EhflsError):
+    """A reference or disturbance signal cannot be built (bad CSV, bad parameters)."""
 
 
 class ControllerError(EhflsError):

@@ -27,7 +27,7 @@ def config_dir() -> Path:
         from ament_index_python.packages import get_package_share_directory
 
         return Path(get_package_share_directory("ehfls_ros")) / "config"
-    except Exception as exc:  # noqa: BLE001 - any failure means the same thing here
+    except Exception as exc:
         raise ConfigError(f"cannot find the ehfls_ros config directory ({exc})") from None
 
 
@@ -77,7 +77,7 @@ class ChannelParams:
 
     @property
     def lsb(self) -> float:
-        return 2.0 * self.full_scale / (2**self.bits)
+        return 2.0 * self.full_scale / float(1 << self.bits)
 
 
 @dataclass(frozen=True)

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import ReferenceError_
+from .errors import SignalError
 from .schema import param, validate_fields
 from .signals import Derivs, Multisine
 
@@ -91,19 +91,19 @@ def _load_csv(path_text: str):  # type: ignore[no-untyped-def]
     from scipy.interpolate import CubicSpline
 
     if not path_text:
-        raise ReferenceError_("reference: kind csv needs csv_file")
+        raise SignalError("reference: kind csv needs csv_file")
     path = Path(path_text)
     try:
         data = np.loadtxt(path, delimiter=",", comments="#", ndmin=2)
     except OSError as exc:
-        raise ReferenceError_(f"{path}: cannot read ({exc.strerror or exc})") from None
+        raise SignalError(f"{path}: cannot read ({exc.strerror or exc})") from None
     except ValueError as exc:
-        raise ReferenceError_(f"{path}: not a numeric CSV of time,force ({exc})") from None
+        raise SignalError(f"{path}: not a numeric CSV of time,force ({exc})") from None
     if data.shape[1] < 2 or data.shape[0] < 4:
-        raise ReferenceError_(f"{path}: needs two columns (time s, force N) and >= 4 rows")
+        raise SignalError(f"{path}: needs two columns (time s, force N) and >= 4 rows")
     t, f = data[:, 0], data[:, 1]
     if not (np.all(np.isfinite(t)) and np.all(np.isfinite(f))):
-        raise ReferenceError_(f"{path}: contains non-finite values")
+        raise SignalError(f"{path}: contains non-finite values")
     if np.any(np.diff(t) <= 0):
-        raise ReferenceError_(f"{path}: time column must be strictly increasing")
+        raise SignalError(f"{path}: time column must be strictly increasing")
     return CubicSpline(t, f, bc_type="natural")

@@ -41,7 +41,7 @@ _Loader.add_implicit_resolver(
 
 
 def load_yaml_text(text: str) -> Any:
-    return yaml.load(text, Loader=_Loader)  # noqa: S506 - _Loader is a SafeLoader
+    return yaml.load(text, Loader=_Loader)
 
 
 @dataclass(frozen=True)

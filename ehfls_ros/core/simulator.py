@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from .config import ControllerConfig, ExperimentParams
-from .controllers import ControlSample, Controller, PidVfGains, make_controller
+from .controllers import Controller, ControlSample, PidVfGains, make_controller
 from .disturbance import DisturbanceActuator, DisturbanceSample, PositionProfile
 from .errors import SimulationError
 from .metrics import Metrics, compute_metrics
@@ -76,9 +76,6 @@ class ClosedLoop:
         self.dist = DisturbanceActuator(rig, PositionProfile(experiment.disturbance(scenario), seed),
                                         seed)
         self.plant = LoadRig(rig, seed)
-        first = self.dist.sample()
-        self.plant.reset(first.true)
-        self.dist.reset()
         self.controller = controller
         self.controller.activate(None, 0.0)
         self.k = 0
@@ -100,6 +97,8 @@ class ClosedLoop:
     def sense(self) -> tuple[ControlSample, DisturbanceSample]:
         """Sample the disturbance cylinder and the load side at t_k (what the A/D delivers)."""
         d = self.dist.sample()
+        if self.k == 0:
+            self.plant.reset(d.true)  # at rest, the sensor unloaded, wherever x_ex starts
         self.plant.set_disturbance_position(d.true.position)
         m = self.plant.measure()
         self.true_force = self.plant.true_force()
@@ -137,7 +136,7 @@ def simulate(
     if controller is None:
         controller = make_from_config(algorithm, rig, gains)
     loop = ClosedLoop(rig, experiment, scenario, seed, controller)
-    n = int(round(experiment.duration / rig.integration.sample_time))
+    n = round(experiment.duration / rig.integration.sample_time)
     if n < 2:
         raise SimulationError("duration must cover at least two samples")
     out = {name: np.empty(n) for name in TRACE_FIELDS}

@@ -2,8 +2,9 @@
 
 Objective: the mean RMSE of the ``random`` and ``step`` scenarios on the ``rig`` preset, over
 a short run with a seed reserved for tuning (never used for evaluation). Search, in log10 of
-each tuned gain inside a box: ``sobol`` scrambled quasi-random points (the config's current
-gains first), then Nelder-Mead from the best point for the rest of the budget.
+each tuned gain inside a box: ``sobol_points`` scrambled quasi-random points (the schema's
+start point first), then Nelder-Mead from each of the three best, sharing the rest of the
+budget equally.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from scipy.optimize import minimize
 from scipy.stats import qmc
 
 from .config import ControllerConfig, ExperimentParams
+from .errors import ConfigError
 from .params import RigParams
 from .simulator import simulate
 
@@ -62,10 +64,9 @@ def objective_for(algorithm: str, rig: RigParams, base: ControllerConfig,
                   ) -> Callable[[dict[str, float]], float]:
     def objective(values: dict[str, float]) -> float:
         try:
-            gains = dataclasses.replace(base.gains(algorithm), **values)  # type: ignore[type-var]
-        except Exception:  # noqa: BLE001 - a value outside the schema is simply infeasible
+            cfg = base.with_gains(algorithm, **values)
+        except ConfigError:  # a value outside the schema is simply infeasible
             return PENALTY
-        cfg = dataclasses.replace(base, **{algorithm: gains})
         total = 0.0
         for scenario in ("random", "step"):
             rmse = simulate(algorithm, scenario, rig, cfg, experiment, seed).metrics.rmse
@@ -76,7 +77,7 @@ def objective_for(algorithm: str, rig: RigParams, base: ControllerConfig,
 
 
 def tune(algorithm: str, rig: RigParams, base: ControllerConfig, experiment: ExperimentParams,
-         budget: int = 160, sobol_points: int = 64,
+         budget: int = 600, sobol_points: int = 128,
          progress: Callable[[str], None] | None = None) -> TuningResult:
     space = SPACES[algorithm]
     names = list(space)
@@ -97,17 +98,30 @@ def tune(algorithm: str, rig: RigParams, base: ControllerConfig, experiment: Exp
         return value
 
     points = [start]
-    sobol = qmc.Sobol(d=len(names), scramble=True, seed=0).random(sobol_points - 1)
+    # the first points of a 2^m Sobol' sequence (the start point takes the place of one)
+    m = max(1, math.ceil(math.log2(sobol_points)))
+    sobol = qmc.Sobol(d=len(names), scramble=True, seed=0).random_base2(m)[: sobol_points - 1]
     points += list(lo + sobol * (hi - lo))
     values = [evaluate(p) for p in points]
-    best = points[int(np.argmin(values))]
-    remaining = budget - len(points)
-    simplex = [best] + [best + 0.3 * np.eye(len(names))[i] for i in range(len(names))]
-    res = minimize(evaluate, best, method="Nelder-Mead",
-                   options={"maxfev": remaining, "initial_simplex": np.array(simplex),
-                            "xatol": 1e-3, "fatol": 0.1})
-    candidates = [(values[int(np.argmin(values))], best), (float(res.fun), np.clip(res.x, lo, hi))]
-    best_value, best_x = min(candidates, key=lambda c: c[0])
+    order = np.argsort(values)
+    best_value, best_x = float(values[order[0]]), points[int(order[0])]
+    # Nelder-Mead from each of the best `starts` points in turn, restarting from the best
+    # found when a search converges early, until the budget is spent: every controller
+    # gets exactly the same number of objective evaluations
+    starts = [points[int(i)] for i in order[:3]]
+    for i, x0 in enumerate(starts):
+        share = (budget - len(history)) // (len(starts) - i)
+        stop_at = len(history) + share
+        x = x0
+        while len(history) < stop_at:
+            simplex = [x] + [x + 0.3 * np.eye(len(names))[j] for j in range(len(names))]
+            res = minimize(evaluate, x, method="Nelder-Mead",
+                           options={"maxfev": stop_at - len(history),
+                                    "initial_simplex": np.array(simplex),
+                                    "xatol": 1e-3, "fatol": 0.1})
+            x = np.clip(res.x, lo, hi)
+            if float(res.fun) < best_value:
+                best_value, best_x = float(res.fun), x
     return TuningResult(
         algorithm=algorithm,
         best_gains={n: float(10.0**v) for n, v in zip(names, best_x)},
@@ -117,3 +131,49 @@ def tune(algorithm: str, rig: RigParams, base: ControllerConfig, experiment: Exp
         seconds=time.perf_counter() - t0,
         history=history,
     )
+
+
+def _tune_one(job: tuple[str, RigParams, ControllerConfig, ExperimentParams, int]) -> TuningResult:
+    algorithm, rig, base, experiment, budget = job
+    return tune(algorithm, rig, base, experiment, budget,
+                progress=lambda m: print(m, flush=True))
+
+
+def run_tuning(rig: RigParams, base: ControllerConfig, experiment: ExperimentParams,
+               algorithms: list[str], budget: int, duration: float, out: Any, report: Any,
+               jobs: int = 2) -> list[TuningResult]:
+    """Tune ``algorithms`` (in parallel processes), write the gains YAML and a JSON report."""
+    import json
+    from concurrent.futures import ProcessPoolExecutor
+
+    import yaml
+
+    from .schema import to_mapping
+
+    exp = experiment.with_duration(duration)
+    work = [(a, rig, base, exp, budget) for a in algorithms]
+    # the slowest law first so the two workers finish together
+    work.sort(key=lambda w: ("nafbc", "abc", "backstepping", "pid_vf").index(w[0]))
+    with ProcessPoolExecutor(max_workers=max(1, jobs)) as pool:
+        results = list(pool.map(_tune_one, work))
+    cfg = base
+    for r in results:
+        cfg = cfg.with_gains(r.algorithm, **r.best_gains)
+    header = (
+        "# Controller gains, SI units (see the schema in ehfls_ros/core/controllers.py).\n"
+        "# Written by `ehfls tune` (docs/tuning.md): every controller tuned by the same procedure\n"
+        f"# and budget ({budget} evaluations of {duration:g} s random + step runs on the rig preset,\n"
+        f"# tuning seed {TUNING_SEED}). Table 2 mapping: docs/controllers.md.\n"
+    )
+    out.write_text(header + yaml.safe_dump(to_mapping(cfg), sort_keys=False))
+    report.write_text(json.dumps({
+        "procedure": {"budget": budget, "duration": duration, "seed": TUNING_SEED,
+                      "objective": "mean RMSE (N) of random and step on the rig preset",
+                      "search": ("128 scrambled Sobol points in a log10 box (start point first), then "
+                   "Nelder-Mead from the best three, restarted until the budget is spent")},
+        "results": [r.as_dict() for r in results],
+    }, indent=1) + "\n")
+    for r in results:
+        print(f"{r.algorithm}: {r.start_objective:.1f} N -> {r.best_objective:.1f} N "
+              f"in {r.evaluations} evaluations, {r.seconds:.0f} s")
+    return results

@@ -1,0 +1,219 @@
+"""``ehfls``: the package's command line (offline simulation, tuning, and the ROS graph tools)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from .core.errors import EhflsError
+
+PAPER_TABLES = {  # Tables 3 and 4 of the paper: (peak error, RMSE) in N
+    "random": {"pid_vf": (2435.7, 858.675), "backstepping": (2215.9, 654.325),
+               "abc": (1995.6, 603.215), "nafbc": (1405.2, 445.389)},
+    "step": {"pid_vf": (3952.3, 1160.837), "backstepping": (3743.8, 1070.723),
+             "abc": (2914.6, 957.904), "nafbc": (2610.5, 909.292)},
+}
+LABELS = {"pid_vf": "PID + VF", "backstepping": "Backstepping", "abc": "ABC", "nafbc": "NAFBC"}
+
+
+class CliError(EhflsError):
+    """A command was given arguments it cannot act on."""
+
+
+def _positive(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
+    return value
+
+
+def _load(preset: str, rig_file: str | None, controllers_file: str | None,
+          experiment_file: str | None):  # type: ignore[no-untyped-def]
+    from .core.config import load_controllers, load_experiment, load_rig
+
+    rig = load_rig(preset, Path(rig_file) if rig_file else None)
+    gains = load_controllers(Path(controllers_file) if controllers_file else None)
+    experiment = load_experiment(Path(experiment_file) if experiment_file else None)
+    return rig, gains, experiment
+
+
+def _add_config_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--preset", choices=("rig", "ideal"), default="rig")
+    p.add_argument("--rig-config", metavar="FILE", help="rig YAML (default config/rig.yaml)")
+    p.add_argument("--controllers", metavar="FILE",
+                   help="controller gains YAML (default config/controllers.yaml)")
+    p.add_argument("--experiment", metavar="FILE",
+                   help="experiment YAML (default config/experiment.yaml)")
+
+
+def format_table(rows: list[dict[str, Any]]) -> str:
+    """Paper-style table: per scenario, peak error and RMSE beside the paper's."""
+    lines = []
+    for scenario in ("random", "step"):
+        sel = [r for r in rows if r["scenario"] == scenario]
+        if not sel:
+            continue
+        table = "Table 3" if scenario == "random" else "Table 4"
+        lines.append(f"{scenario} disturbance (paper's {table}); errors in N")
+        lines.append(f"  {'algorithm':<14}{'peak':>10}{'RMSE':>10}{'paper peak':>12}"
+                     f"{'paper RMSE':>12}{'sat %':>8}{'chatter V/s':>13}")
+        for r in sel:
+            paper = PAPER_TABLES[scenario].get(r["algorithm"], (float("nan"),) * 2)
+            lines.append(
+                f"  {LABELS.get(r['algorithm'], r['algorithm']):<14}{r['peak_error']:>10.1f}"
+                f"{r['rmse']:>10.1f}{paper[0]:>12.1f}{paper[1]:>12.1f}"
+                f"{100 * r['saturation_fraction']:>8.2f}{r['chattering']:>13.1f}")
+        if sel:
+            lines.append(f"  window {sel[0]['window_start']:.3f}-{sel[0]['window_end']:.3f} s")
+    return "\n".join(lines)
+
+
+def cmd_sim(args: argparse.Namespace) -> int:
+    from .core.simulator import simulate
+
+    rig, gains, experiment = _load(args.preset, args.rig_config, args.controllers, args.experiment)
+    if args.duration is not None:
+        experiment = experiment.with_duration(args.duration)
+    if args.all:
+        runs = [(a, s) for s in ("random", "step") for a in LABELS]
+    else:
+        if not args.algorithm:
+            raise CliError("sim: give --algorithm NAME or --all")
+        runs = [(args.algorithm, args.scenario)]
+    results = []
+    for algorithm, scenario in runs:
+        res = simulate(algorithm, scenario, rig, gains, experiment, args.seed)
+        results.append(res)
+    rows = [r.row() for r in results]
+    if args.all:
+        print(format_table(rows))
+    else:
+        m = results[0].metrics
+        print(f"{runs[0][0]} / {runs[0][1]} / preset {rig.preset} / seed {args.seed}: "
+              f"RMSE {m.rmse:.1f} N, peak error {m.peak_error:.1f} N, IAE {m.iae:.2f} N s, "
+              f"peak command {m.peak_command:.2f} V, saturated {100 * m.saturation_fraction:.2f} %, "
+              f"chattering {m.chattering:.1f} V/s, command HF RMS {m.command_hf_rms:.3f} V "
+              f"(window {m.window_start:.3f}-{m.window_end:.3f} s)")
+    if args.json:
+        Path(args.json).write_text(json.dumps({"runs": rows}, indent=2) + "\n")
+    if args.plot:
+        from .plots import plot_tracking
+
+        plot_tracking(results, Path(args.plot))
+    return 0
+
+
+def cmd_tune(args: argparse.Namespace) -> int:
+    from .core.params import config_dir
+    from .core.tuning import run_tuning
+
+    start = args.start or str(config_dir() / "controllers.start.yaml")
+    rig, gains, experiment = _load("rig", args.rig_config, start, args.experiment)
+    out = Path(args.out) if args.out else config_dir() / "controllers.yaml"
+    run_tuning(rig, gains, experiment, args.algorithms, args.budget, args.duration, out,
+               Path(args.report), jobs=args.jobs)
+    return 0
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from .nodes.common import run_nodes
+    from .nodes.registry import NODES, node_factory
+
+    names = args.node.split("+")
+    for n in names:
+        if n not in NODES:
+            raise CliError(f"run: unknown node {n!r} (known: {', '.join(NODES)})")
+    return run_nodes([node_factory(n) for n in names], ["ehfls", *args.ros_args])
+
+
+def cmd_launch(args: argparse.Namespace) -> int:
+    from .launch import LaunchOptions, launch
+
+    o = LaunchOptions(scenario=args.scenario, algorithm=args.algorithm, duration=args.duration,
+                      clock=args.clock, preset=args.preset, seed=args.seed,
+                      namespace=args.namespace, processes=args.processes,
+                      params_file=args.params_file, bag=args.bag, storage=args.storage,
+                      out_dir=args.out)
+    res = launch(o)
+    s = res.summary
+    m = s.get("metrics")
+    if m is None:
+        raise CliError(f"launch: the run produced no evaluation window (logs in {res.out_dir})")
+    print(f"{args.algorithm} / {args.scenario} / {args.clock} / preset {args.preset} / seed "
+          f"{args.seed}: RMSE {m['rmse']:.1f} N, peak error {m['peak_error']:.1f} N, "
+          f"{m['samples']} samples in the window, {s['lost_samples']} lost, "
+          f"wall {res.wall_time:.1f} s (logs: {res.out_dir})")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="ehfls", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("sim", help="run the closed loop offline (no ROS) and print its metrics")
+    p.add_argument("--algorithm", choices=tuple(LABELS))
+    p.add_argument("--scenario", choices=("random", "step", "none"), default="random")
+    p.add_argument("--all", action="store_true", help="all four controllers, both scenarios")
+    p.add_argument("--duration", type=_positive, help="seconds (default: experiment config)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--plot", metavar="FILE.png")
+    p.add_argument("--json", metavar="FILE")
+    _add_config_args(p)
+    p.set_defaults(func=cmd_sim)
+
+    p = sub.add_parser("tune", help="tune controllers by the common procedure (docs/tuning.md)")
+    p.add_argument("algorithms", nargs="*", default=list(LABELS))
+    p.add_argument("--budget", type=int, default=600, help="objective evaluations per controller")
+    p.add_argument("--duration", type=_positive, default=2.0, help="seconds per tuning run")
+    p.add_argument("--jobs", type=int, default=2)
+    p.add_argument("--report", default="docs/tuning_results.json")
+    p.add_argument("--rig-config", metavar="FILE")
+    p.add_argument("--start", metavar="FILE", default=None,
+                   help="start gains (default config/controllers.start.yaml)")
+    p.add_argument("--out", metavar="FILE", help="tuned gains (default config/controllers.yaml)")
+    p.add_argument("--experiment", metavar="FILE")
+    p.set_defaults(func=cmd_tune)
+
+    p = sub.add_parser("run", help="run node(s) in one process: ehfls run NODE[+NODE] [--ros-args ...]")
+    p.add_argument("node")
+    p.add_argument("ros_args", nargs=argparse.REMAINDER)
+    p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("launch", help="run one experiment on the whole ROS graph")
+    p.add_argument("--scenario", choices=("random", "step", "none"), default="random")
+    p.add_argument("--algorithm", choices=tuple(LABELS), default="nafbc")
+    p.add_argument("--duration", type=_positive, default=5.0)
+    p.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep")
+    p.add_argument("--preset", choices=("rig", "ideal"), default="rig")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--params-file", metavar="FILE")
+    p.add_argument("--bag", metavar="DIR")
+    p.add_argument("--storage", choices=("mcap", "sqlite3"), default="mcap")
+    p.add_argument("--namespace", default="/ehfls")
+    p.add_argument("--processes", choices=("grouped", "per-node"), default="grouped")
+    p.add_argument("--out", metavar="DIR", help="where logs, stats and the summary go")
+    p.set_defaults(func=cmd_launch)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args))
+    except EhflsError as exc:
+        print(f"ehfls {args.command}: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

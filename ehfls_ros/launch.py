@@ -1,0 +1,215 @@
+"""``ehfls launch``: the whole graph as separate processes, one experiment, clean stop.
+
+Each process is ``python -m ehfls_ros run NODE[+NODE...] --ros-args --params-file P -r
+__ns:=NS``; ``P`` is a YAML file with one ``ros__parameters`` section per node that this
+module writes from the options (and merges with the user's ``--params-file``).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from .core.errors import EhflsError
+
+PER_NODE = [["plant_sim"], ["disturbance_actuator"], ["reference_generator"], ["controller"],
+            ["metrics"]]
+# the controller and the plant in separate processes (the rig's I/O boundary); the open-loop
+# sources share the plant's process; the host-PC side (metrics, recorder) shares one
+GROUPED = [["plant_sim", "disturbance_actuator", "reference_generator"], ["controller"],
+           ["metrics"]]
+STARTUP_MARGIN = 4.0  # s between launching and sample 0 in realtime (imports + discovery)
+
+
+class LaunchError(EhflsError):
+    """The graph could not be started, run or stopped as asked."""
+
+
+@dataclass
+class LaunchOptions:
+    scenario: str = "random"
+    algorithm: str = "nafbc"
+    duration: float = 5.0
+    clock: str = "lockstep"
+    preset: str = "rig"
+    seed: int = 0
+    namespace: str = "/ehfls"
+    processes: str = "grouped"
+    params_file: str | None = None
+    bag: str | None = None
+    storage: str = "mcap"
+    out_dir: str | None = None
+    extra: dict[str, dict[str, Any]] = field(default_factory=dict)
+    quiet: bool = False
+
+
+@dataclass
+class LaunchResult:
+    summary: dict[str, Any]
+    out_dir: Path
+    returncodes: dict[str, int]
+    wall_time: float
+    stats: dict[str, Any]
+
+
+def _node_params(o: LaunchOptions, out: Path, start_time: float) -> dict[str, dict[str, Any]]:
+    common = {"clock_mode": o.clock}
+    rt = {"start_time": start_time} if o.clock == "realtime" else {}
+    sim_time = {"use_sim_time": o.clock == "lockstep"}
+    rec = 1 if o.bag else 0  # controller on all three, the monitor on force, the recorder
+    params: dict[str, dict[str, Any]] = {
+        "plant_sim": {**common, **rt, "preset": o.preset, "seed": o.seed, "duration": o.duration,
+                      "expected_subscribers": [2 + rec, 1 + rec, 1 + rec],
+                      "stats_file": str(out / "plant_sim.stats.json")},
+        "disturbance_actuator": {**common, **rt, **sim_time, "preset": o.preset, "seed": o.seed,
+                                 "scenario": o.scenario, "duration": o.duration,
+                                 "stats_file": str(out / "disturbance_actuator.stats.json")},
+        "reference_generator": {**common, **rt, **sim_time, "seed": o.seed, "duration": o.duration,
+                                "stats_file": str(out / "reference_generator.stats.json")},
+        "controller": {**common, **sim_time, "algorithm": o.algorithm,
+                       "stats_file": str(out / "controller.stats.json")},
+        "metrics": {**common, **sim_time, "summary_file": str(out / "metrics.summary.json")},
+    }
+    if o.params_file:
+        try:
+            user = yaml.safe_load(Path(o.params_file).read_text()) or {}
+        except (OSError, yaml.YAMLError) as exc:
+            raise LaunchError(f"{o.params_file}: cannot read the params file ({exc})") from None
+        if not isinstance(user, dict):
+            raise LaunchError(f"{o.params_file}: expected node sections with ros__parameters")
+        for key, section in user.items():
+            name = str(key).rsplit("/", 1)[-1]
+            if not isinstance(section, dict) or "ros__parameters" not in section:
+                raise LaunchError(f"{o.params_file}: section {key!r} has no ros__parameters")
+            if name == "**":
+                for p in params.values():
+                    p.update(section["ros__parameters"])
+            elif name in params:
+                params[name].update(section["ros__parameters"])
+            else:
+                raise LaunchError(f"{o.params_file}: unknown node {key!r} "
+                                  f"(known: {', '.join(params)})")
+    for name, extra in o.extra.items():
+        params.setdefault(name, {}).update(extra)
+    return params
+
+
+def _command(nodes: list[str], params_path: Path, namespace: str, clock_remap: bool) -> list[str]:
+    cmd = [sys.executable, "-m", "ehfls_ros", "run", "+".join(nodes), "--ros-args",
+           "--params-file", str(params_path), "-r", f"__ns:={namespace}"]
+    if clock_remap:
+        cmd += ["-r", f"/clock:={namespace.rstrip('/')}/clock"]
+    return cmd
+
+
+def launch(o: LaunchOptions) -> LaunchResult:
+    if o.clock not in ("lockstep", "realtime"):
+        raise LaunchError(f"--clock must be lockstep or realtime, got {o.clock!r}")
+    if not o.namespace.startswith("/"):
+        o.namespace = "/" + o.namespace
+    out = Path(o.out_dir) if o.out_dir else Path(tempfile.mkdtemp(prefix="ehfls-run-"))
+    out.mkdir(parents=True, exist_ok=True)
+    start_time = time.time() + STARTUP_MARGIN if o.clock == "realtime" else 0.0
+    params = _node_params(o, out, start_time)
+    groups = [list(g) for g in (PER_NODE if o.processes == "per-node" else GROUPED)]
+    if o.bag:
+        params["bag_recorder"] = {**params.get("bag_recorder", {}), "output": o.bag,
+                                  "storage": o.storage, "clock_mode": o.clock,
+                                  "run_config": json.dumps(_run_config(o)),
+                                  "stats_file": str(out / "bag_recorder.stats.json")}
+        groups[-1].append("bag_recorder") if o.processes != "per-node" else groups.append(
+            ["bag_recorder"])
+    ns = o.namespace.rstrip("/")
+    doc = {f"{ns}/{name}": {"ros__parameters": values} for name, values in params.items()}
+    params_path = out / "params.yaml"
+    params_path.write_text(yaml.safe_dump(doc, sort_keys=False))
+    env = dict(os.environ)
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    root = str(Path(__file__).resolve().parents[1])
+    env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+    clock_remap = o.clock == "lockstep" and o.namespace != "/ehfls"
+    procs: dict[str, subprocess.Popen[bytes]] = {}
+    logs: dict[str, Any] = {}
+    t0 = time.monotonic()
+    try:
+        for g in groups:
+            name = "+".join(g)
+            logs[name] = open(out / f"{name}.log", "wb")  # noqa: SIM115 - closed in finally
+            procs[name] = subprocess.Popen(_command(g, params_path, o.namespace, clock_remap),
+                                           stdout=logs[name], stderr=subprocess.STDOUT, env=env)
+        plant = next(n for n in procs if n.split("+")[0] == "plant_sim")
+        if o.clock == "lockstep":
+            limit = 60.0 + 20.0 * o.duration  # generous: the graph runs faster than real time
+        else:
+            limit = STARTUP_MARGIN + o.duration + 30.0
+        _wait_plant(procs, plant, limit, o)
+        time.sleep(0.3)  # let the last messages reach the monitor and the recorder
+    finally:
+        codes = _stop_all(procs)
+        for f in logs.values():
+            f.close()
+    wall = time.monotonic() - t0
+    failed = {n: c for n, c in codes.items() if c not in (0, -signal.SIGINT, 130)}
+    if failed:
+        tails = "; ".join(f"{n}: exit {c}: {_tail(out / (n + '.log'))}" for n, c in failed.items())
+        raise LaunchError(f"a process failed ({tails}); logs in {out}")
+    summary_path = out / "metrics.summary.json"
+    if not summary_path.exists():
+        raise LaunchError(f"the metrics node wrote no summary; logs in {out}")
+    stats = {}
+    for p in out.glob("*.stats.json"):
+        stats[p.name.split(".")[0]] = json.loads(p.read_text())
+    return LaunchResult(json.loads(summary_path.read_text()), out, codes, wall, stats)
+
+
+def _run_config(o: LaunchOptions) -> dict[str, Any]:
+    return {"algorithm": o.algorithm, "scenario": o.scenario, "preset": o.preset, "seed": o.seed,
+            "duration": o.duration, "clock": o.clock, "namespace": o.namespace}
+
+
+def _wait_plant(procs: dict[str, subprocess.Popen[bytes]], plant: str, limit: float,
+                o: LaunchOptions) -> None:
+    end = time.monotonic() + limit
+    while time.monotonic() < end:
+        if procs[plant].poll() is not None:
+            return
+        for name, p in procs.items():
+            # a source that has published its last sample exits 0; anything else is a failure
+            if p.poll() is not None and p.returncode != 0 and name != plant:
+                raise LaunchError(f"process {name} exited early with {p.returncode}: "
+                                  f"{_tail(Path(p.args[0]).parent)}" if False else
+                                  f"process {name} exited early with {p.returncode}")
+        time.sleep(0.05)
+    raise LaunchError(f"the experiment did not finish within {limit:.0f} s")
+
+
+def _stop_all(procs: dict[str, subprocess.Popen[bytes]]) -> dict[str, int]:
+    for p in procs.values():
+        if p.poll() is None:
+            p.send_signal(signal.SIGINT)
+    codes = {}
+    for name, p in procs.items():
+        try:
+            codes[name] = p.wait(timeout=10.0)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            codes[name] = p.wait()
+    return codes
+
+
+def _tail(path: Path) -> str:
+    try:
+        lines = [ln for ln in path.read_text(errors="replace").splitlines() if ln.strip()]
+    except OSError:
+        return "no log"
+    return lines[-1][-300:] if lines else "empty log"

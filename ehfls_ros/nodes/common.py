@@ -1,0 +1,199 @@
+"""What every ehfls node shares: QoS, stamps, schema-driven parameters, start-up and main()."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import sys
+import time
+from collections.abc import Callable
+from typing import Any
+
+import rclpy
+from builtin_interfaces.msg import Time
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    SetParametersResult,
+)
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from ..core.errors import EhflsError
+from ..core.schema import ParamSpec, check_value
+
+# Per-sample signals: RELIABLE so that a recorder and the lockstep handshake lose nothing;
+# KEEP_LAST 200 absorbs a 200 ms stall of a subscriber without dropping (1 kHz topics).
+SIGNAL_QOS = QoSProfile(
+    reliability=ReliabilityPolicy.RELIABLE,
+    history=HistoryPolicy.KEEP_LAST,
+    depth=200,
+    durability=DurabilityPolicy.VOLATILE,
+)
+# The lockstep clock: RELIABLE, a late joiner needs no history.
+CLOCK_QOS = QoSProfile(
+    reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=50,
+    durability=DurabilityPolicy.VOLATILE,
+)
+# Low-rate status (metrics, faults): the last value is kept for late joiners.
+STATUS_QOS = QoSProfile(
+    reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+
+CLOCK_MODES = ("realtime", "lockstep")
+DEFAULT_NAMESPACE = "/ehfls"
+
+
+def ns_to_stamp(ns: int, out: Time | None = None) -> Time:
+    msg = out if out is not None else Time()
+    msg.sec, msg.nanosec = divmod(ns, 1_000_000_000)
+    return msg
+
+
+def stamp_to_ns(stamp: Time) -> int:
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def sample_ns(k: int, sample_time: float, origin_ns: int = 0) -> int:
+    """The stamp of sample k: exact integer nanoseconds, identical in every node."""
+    return origin_ns + k * round(sample_time * 1e9)
+
+
+def descriptor(spec: ParamSpec, name: str) -> ParameterDescriptor:
+    unit = f" [{spec.unit}]" if spec.unit else ""
+    extra = f" (one of: {', '.join(spec.choices)})" if spec.choices else ""
+    d = ParameterDescriptor(name=name, description=f"{spec.description}{unit}{extra}")
+    if spec.low is not None and spec.high is not None:
+        if isinstance(spec.low, int) and isinstance(spec.high, int):
+            d.integer_range = [IntegerRange(from_value=spec.low, to_value=spec.high, step=1)]
+        else:
+            d.floating_point_range = [
+                FloatingPointRange(from_value=float(spec.low), to_value=float(spec.high), step=0.0)
+            ]
+    return d
+
+
+def declare_dataclass(node: Node, prefix: str, value: Any) -> None:
+    """Declare one ROS parameter per schema field of ``value`` (its values are the defaults)."""
+    for f in dataclasses.fields(value):
+        spec = f.metadata.get("spec")
+        name = f"{prefix}{f.name}"
+        current = getattr(value, f.name)
+        if dataclasses.is_dataclass(current):
+            declare_dataclass(node, f"{name}.", current)
+            continue
+        if isinstance(spec, ParamSpec):
+            node.declare_parameter(name, current, descriptor(spec, name))
+        else:
+            node.declare_parameter(name, current, ParameterDescriptor(name=name))
+
+
+def read_dataclass(node: Node, prefix: str, value: Any) -> Any:
+    """Rebuild ``value`` from the node's current parameters (the schema validates it)."""
+    changes: dict[str, Any] = {}
+    for f in dataclasses.fields(value):
+        name = f"{prefix}{f.name}"
+        current = getattr(value, f.name)
+        if dataclasses.is_dataclass(current):
+            changes[f.name] = read_dataclass(node, f"{name}.", current)
+        else:
+            changes[f.name] = node.get_parameter(name).value
+    return dataclasses.replace(value, **changes)
+
+
+def check_parameter(spec: ParamSpec | None, param: Parameter, expected: Any) -> str | None:
+    """Why ``param`` is not an acceptable new value for a field like ``expected``, or None."""
+    value = param.value
+    if isinstance(expected, bool):
+        ok = isinstance(value, bool)
+    elif isinstance(expected, float):
+        ok = isinstance(value, (int, float)) and not isinstance(value, bool)
+    elif isinstance(expected, int):
+        ok = isinstance(value, int) and not isinstance(value, bool)
+    else:
+        ok = isinstance(value, type(expected))
+    if not ok:
+        return f"{param.name}: expected {type(expected).__name__}, got {value!r}"
+    if isinstance(value, float) and not math.isfinite(value):
+        return f"{param.name}: must be finite, got {value!r}"
+    if spec is not None:
+        reason = check_value(spec, value)
+        if reason is not None:
+            return f"{param.name} {reason}"
+    return None
+
+
+def result(reason: str | None) -> SetParametersResult:
+    return SetParametersResult(successful=reason is None, reason=reason or "")
+
+
+def make_executor() -> Any:
+    """EventsExecutor (about 2.5x less CPU here); set EHFLS_EXECUTOR=single to fall back."""
+    choice = os.environ.get("EHFLS_EXECUTOR", "events")
+    if choice == "events":
+        try:
+            from rclpy.experimental import EventsExecutor
+
+            return EventsExecutor()
+        except Exception as exc:
+            print(f"ehfls: EventsExecutor unavailable ({exc}); using SingleThreadedExecutor",
+                  file=sys.stderr)
+    from rclpy.executors import SingleThreadedExecutor
+
+    return SingleThreadedExecutor()
+
+
+def wait_until(node: Node, executor: Any, condition: Callable[[], bool], timeout: float) -> bool:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if condition():
+            return True
+        executor.spin_once(timeout_sec=0.02)
+    return condition()
+
+
+def run_nodes(factories: list[Callable[[list[str] | None], Node]], args: list[str] | None = None
+              ) -> int:
+    """Create the nodes, spin them on one executor until shutdown (SIGINT), clean up.
+
+    A configuration error prints one line and returns 2 (no traceback). Without a namespace
+    remap the nodes run in the default namespace ``/ehfls``.
+    """
+    args = list(sys.argv if args is None else args)
+    if not any(a.startswith("__ns:=") for a in args):
+        args += ["--ros-args", "-r", f"__ns:={DEFAULT_NAMESPACE}"]
+    rclpy.init(args=args)
+    nodes: list[Node] = []
+    executor = None
+    try:
+        for factory in factories:
+            nodes.append(factory(args))
+        executor = make_executor()
+        for n in nodes:
+            executor.add_node(n)
+        while rclpy.ok() and not all(getattr(n, "finished", False) for n in nodes):
+            executor.spin_once(timeout_sec=0.1)
+        return 0
+    except EhflsError as exc:
+        print(f"ehfls: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 0
+    except Exception as exc:
+        if rclpy.ok():
+            raise
+        del exc
+        return 0
+    finally:
+        for n in nodes:
+            close = getattr(n, "close", None)
+            if close is not None:
+                close()
+            n.destroy_node()
+        if executor is not None:
+            executor.shutdown()
+        rclpy.try_shutdown()

@@ -1,0 +1,252 @@
+"""controller: the force controller; ``algorithm`` picks the law and can change while running.
+
+Subscribes ``force``, ``displacement``, ``pressure``, ``disturbance/displacement`` and
+``reference``; when the plant's three sensor messages of one sample are in (and, in lockstep,
+the disturbance and reference samples with the same stamp) it computes the command and
+publishes ``valve_command`` (geometry_msgs/Vector3Stamped): ``vector.x`` the command (V),
+``header.stamp`` that of the sensor sample it answers, ``header.frame_id`` the algorithm that
+computed it (so a bag records when a swap happened).
+
+Parameters: ``algorithm`` and every gain of every law as ``<algorithm>.<gain>`` with the
+schema's description, unit and range. A new value is validated first (on-set callback: an
+unknown algorithm or an out-of-range gain is rejected with its reason and the running law goes
+on); a valid one takes effect at the next sample boundary, where the new law is activated from
+the current sample and the previous command (bumpless: PID+VF loads its integrator, the
+backstepping laws decay the command offset over ``blend_time``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from pathlib import Path
+from typing import Any
+
+from geometry_msgs.msg import Vector3Stamped, WrenchStamped
+from rclpy.node import Node
+from sensor_msgs.msg import FluidPressure, JointState
+
+from ..core.config import ControllerConfig, load_controllers, load_rig
+from ..core.controllers import ALGORITHMS, Controller, ControlSample, make_controller
+from ..core.errors import ConfigError
+from ..core.schema import ParamSpec
+from .common import (
+    CLOCK_MODES,
+    SIGNAL_QOS,
+    check_parameter,
+    declare_dataclass,
+    descriptor,
+    read_dataclass,
+    result,
+    stamp_to_ns,
+)
+from .timing import Stats, write_json
+
+ALGORITHM_SPEC = ParamSpec("", "force control law", choices=ALGORITHMS)
+SENSED_JOINT = "disturbance_cylinder"
+MAX_PENDING = 200
+
+
+class ControllerNode(Node):
+    def __init__(self, args: list[str] | None = None):
+        super().__init__("controller")
+        self.declare_parameter("algorithm", "nafbc", descriptor(ALGORITHM_SPEC, "algorithm"))
+        self.declare_parameter("clock_mode", "realtime")
+        self.declare_parameter("controllers_config", "")
+        self.declare_parameter("rig_config", "")
+        self.declare_parameter("stats_file", "")
+        mode = self.get_parameter("clock_mode").value
+        if mode not in CLOCK_MODES:
+            raise ConfigError(f"controller: clock_mode must be one of {CLOCK_MODES}, got {mode!r}")
+        self.lockstep = mode == "lockstep"
+        algorithm = self.get_parameter("algorithm").value
+        if algorithm not in ALGORITHMS:
+            raise ConfigError(f"controller: algorithm must be one of {', '.join(ALGORITHMS)}, "
+                              f"got {algorithm!r}")
+        cpath = self.get_parameter("controllers_config").value
+        self.config: ControllerConfig = load_controllers(Path(cpath) if cpath else None)
+        for name in ALGORITHMS:
+            declare_dataclass(self, f"{name}.", self.config.gains(name))
+        self.config = ControllerConfig(**{
+            name: read_dataclass(self, f"{name}.", self.config.gains(name)) for name in ALGORITHMS})
+        rpath = self.get_parameter("rig_config").value
+        # the controller's model is the nominal one: rig.yaml's values, not the preset's truth
+        self.rig = load_rig("ideal", Path(rpath) if rpath else None)
+        self.algorithm = algorithm
+        self.law: Controller = self._build(algorithm)
+        self.law.activate(None, 0.0)
+        self._pending: str | None = None
+        self.switches = 0
+        self.add_on_set_parameters_callback(self._on_set)
+        self.add_post_set_parameters_callback(self._after_set)
+
+        self.pub = self.create_publisher(Vector3Stamped, "valve_command", SIGNAL_QOS)
+        self.msg = Vector3Stamped()
+        self.create_subscription(WrenchStamped, "force", self._on_force, SIGNAL_QOS)
+        self.create_subscription(JointState, "displacement", self._on_disp, SIGNAL_QOS)
+        self.create_subscription(FluidPressure, "pressure", self._on_pressure, SIGNAL_QOS)
+        self.create_subscription(JointState, "disturbance/displacement", self._on_dist, SIGNAL_QOS)
+        self.create_subscription(WrenchStamped, "reference", self._on_ref, SIGNAL_QOS)
+        self.force: dict[int, float] = {}
+        self.disp: dict[int, tuple[float, float]] = {}
+        self.pres: dict[int, float] = {}
+        self.dist: dict[int, tuple[float, float, float]] = {}
+        self.ref: dict[int, tuple[float, float, float, float]] = {}
+        self.latest_dist: tuple[float, float, float] | None = None
+        self.latest_ref: tuple[float, float, float, float] | None = None
+        self.last_command = 0.0
+        self.last_sample: ControlSample | None = None
+        self.samples = 0
+        self.stale_inputs = 0
+        self.compute_time = Stats()
+        self.finished = False
+
+    # -- parameters ----------------------------------------------------------------------------
+    def _build(self, algorithm: str) -> Controller:
+        return make_controller(algorithm, self.rig, self.config.pid_vf,
+                               self.config.gains(algorithm) if algorithm != "pid_vf"  # type: ignore[arg-type]
+                               else self.config.backstepping)
+
+    def _on_set(self, params: list[Any]) -> Any:
+        for prm in params:
+            if prm.name == "algorithm":
+                reason = check_parameter(ALGORITHM_SPEC, prm, "")
+                if reason:
+                    return result(f"{reason} (the running law {self.algorithm} goes on)")
+            elif "." in prm.name and prm.name.split(".", 1)[0] in ALGORITHMS:
+                algo, field = prm.name.split(".", 1)
+                gains = self.config.gains(algo)
+                if field not in {f.name for f in dataclasses.fields(gains)}:
+                    return result(f"{prm.name}: unknown gain")
+                spec = next(f.metadata.get("spec") for f in dataclasses.fields(gains)
+                            if f.name == field)
+                reason = check_parameter(spec, prm, getattr(gains, field))
+                if reason is None:
+                    try:
+                        self.config.with_gains(algo, **{field: prm.value})
+                    except ConfigError as exc:
+                        reason = str(exc)
+                if reason:
+                    return result(f"{reason} (gain unchanged)")
+            elif prm.name in ("clock_mode", "controllers_config", "rig_config"):
+                return result(f"{prm.name} is fixed while the node runs (restart it)")
+        return result(None)
+
+    def _after_set(self, params: list[Any]) -> None:
+        changed = False
+        for prm in params:
+            if prm.name == "algorithm":
+                self._pending = prm.value
+            elif "." in prm.name and prm.name.split(".", 1)[0] in ALGORITHMS:
+                algo, field = prm.name.split(".", 1)
+                self.config = self.config.with_gains(algo, **{field: prm.value})
+                changed = changed or algo == self.algorithm
+        if changed and self._pending is None:
+            self._pending = self.algorithm
+
+    # -- inputs ----------------------------------------------------------------------------------
+    def _on_force(self, msg: WrenchStamped) -> None:
+        ns = stamp_to_ns(msg.header.stamp)
+        self.force[ns] = msg.wrench.force.x
+        self._try(ns)
+
+    def _on_disp(self, msg: JointState) -> None:
+        ns = stamp_to_ns(msg.header.stamp)
+        try:
+            self.disp[ns] = (float(msg.position[0]), float(msg.velocity[0]))
+        except IndexError:
+            self.get_logger().warn("displacement without position/velocity ignored",
+                                   throttle_duration_sec=5.0)
+            return
+        self._try(ns)
+
+    def _on_pressure(self, msg: FluidPressure) -> None:
+        ns = stamp_to_ns(msg.header.stamp)
+        self.pres[ns] = msg.fluid_pressure
+        self._try(ns)
+
+    def _on_dist(self, msg: JointState) -> None:
+        try:
+            i = msg.name.index(SENSED_JOINT)
+            value = (float(msg.position[i]), float(msg.velocity[i]), float(msg.effort[i]))
+        except (ValueError, IndexError):
+            self.get_logger().warn("disturbance/displacement without disturbance_cylinder ignored",
+                                   throttle_duration_sec=5.0)
+            return
+        ns = stamp_to_ns(msg.header.stamp)
+        self.dist[ns] = value
+        self.latest_dist = value
+        if self.lockstep:
+            self._try(ns)
+
+    def _on_ref(self, msg: WrenchStamped) -> None:
+        w = msg.wrench
+        value = (w.force.x, w.torque.x, w.torque.y, w.torque.z)
+        ns = stamp_to_ns(msg.header.stamp)
+        self.ref[ns] = value
+        self.latest_ref = value
+        if self.lockstep:
+            self._try(ns)
+
+    # -- the control step ------------------------------------------------------------------------
+    def _try(self, ns: int) -> None:
+        if ns not in self.force or ns not in self.disp or ns not in self.pres:
+            self._trim()
+            return
+        if self.lockstep:
+            if ns not in self.dist or ns not in self.ref:
+                return
+            d, r = self.dist.pop(ns), self.ref.pop(ns)
+        else:
+            # realtime: the sample with this stamp when it is in (the sources run one sample
+            # ahead), else the newest one, counted as stale
+            d_exact, r_exact = self.dist.pop(ns, None), self.ref.pop(ns, None)
+            if d_exact is None or r_exact is None:
+                if self.latest_dist is None or self.latest_ref is None:
+                    return
+                self.stale_inputs += 1
+            d = d_exact if d_exact is not None else self.latest_dist
+            r = r_exact if r_exact is not None else self.latest_ref
+        force, (pos, vel), pres = self.force.pop(ns), self.disp.pop(ns), self.pres.pop(ns)
+        t0 = time.perf_counter()
+        sample = ControlSample(ns * 1e-9, force, pos, vel, pres, d[0], d[1], d[2], *r)
+        if self._pending is not None:
+            self._swap(self._pending, sample)
+        u = self.law.update(sample)
+        if u != u:  # NaN never leaves this node
+            u = 0.0
+        self.last_command, self.last_sample = u, sample
+        self.msg.header.stamp.sec, self.msg.header.stamp.nanosec = divmod(ns, 1_000_000_000)
+        self.msg.header.frame_id = self.algorithm
+        self.msg.vector.x = u
+        self.pub.publish(self.msg)
+        self.samples += 1
+        self.compute_time.add(time.perf_counter() - t0)
+        if self.samples % 100 == 0:
+            self._trim()
+
+    def _swap(self, algorithm: str, sample: ControlSample) -> None:
+        self._pending = None
+        new = self._build(algorithm)
+        new.activate(sample, self.last_command)
+        previous, self.law, self.algorithm = self.algorithm, new, algorithm
+        self.switches += 1
+        self.get_logger().info(f"controller: {previous} -> {algorithm} at t = {sample.t:.3f} s "
+                               f"(bumpless from {self.last_command:+.3f} V)")
+
+    def _trim(self) -> None:  # keep unmatched buffers bounded (a lost message, a late peer)
+        for buf in (self.force, self.disp, self.pres, self.dist, self.ref):
+            while len(buf) > MAX_PENDING:
+                buf.pop(next(iter(buf)))
+
+    def close(self) -> None:
+        write_json(self.get_parameter("stats_file").value, {
+            "node": self.get_fully_qualified_name(), "samples": self.samples,
+            "switches": self.switches, "stale_inputs": self.stale_inputs,
+            "compute_time_s": self.compute_time.summary()})
+
+
+def main(args: list[str] | None = None) -> int:
+    from .common import run_nodes
+
+    return run_nodes([ControllerNode], args)

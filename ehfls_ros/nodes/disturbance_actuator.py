@@ -1,0 +1,90 @@
+"""disturbance_actuator: the second cylinder and its position servo.
+
+Publishes ``disturbance/displacement`` (sensor_msgs/JointState) every sample with two joints:
+
+- ``disturbance_cylinder``: what its sensors give — position (LVDT, m), velocity (filtered
+  differentiator, m/s) and, in ``effort``, the platform accelerometer's acceleration (m/s^2).
+  JointState has no acceleration field; for this prismatic joint ``effort`` carries it.
+- ``disturbance_cylinder_true``: the emulator's ground truth (position, velocity, acceleration
+  in ``effort``), which the plant needs for the physical coupling of eq. (6). A real rig has
+  no such signal; controllers must use the first entry.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Any
+
+from sensor_msgs.msg import JointState
+
+from ..core.config import load_experiment, load_rig
+from ..core.disturbance import SCENARIOS, DisturbanceActuator, DisturbanceProfileParams, PositionProfile
+from ..core.errors import ConfigError
+from ..core.schema import spec_of
+from .common import SIGNAL_QOS, check_parameter, declare_dataclass, ns_to_stamp, read_dataclass, result
+from .source import ClockedSource
+
+
+class DisturbanceNode(ClockedSource):
+    def __init__(self, args: list[str] | None = None):
+        super().__init__("disturbance_actuator")
+        self.declare_parameter("preset", "rig")
+        self.declare_parameter("seed", 0)
+        self.declare_parameter("rig_config", "")
+        self.declare_parameter("experiment_config", "")
+        self.declare_parameter("scenario", "random")
+        scenario = self.get_parameter("scenario").value
+        if scenario not in SCENARIOS:
+            raise ConfigError(f"disturbance_actuator: scenario must be one of {SCENARIOS}, "
+                              f"got {scenario!r}")
+        exp_path = self.get_parameter("experiment_config").value
+        experiment = load_experiment(Path(exp_path) if exp_path else None)
+        defaults = dataclasses.replace(experiment.disturbance(scenario), scenario=scenario)
+        declare_dataclass(self, "profile.", dataclasses.replace(defaults, scenario=scenario))
+        profile = read_dataclass(self, "profile.", defaults)
+        rig_path = self.get_parameter("rig_config").value
+        rig = load_rig(self.get_parameter("preset").value, Path(rig_path) if rig_path else None)
+        self.dt = rig.integration.sample_time
+        seed = int(self.get_parameter("seed").value)
+        self.actuator = DisturbanceActuator(rig, PositionProfile(profile, seed), seed)
+        self.pub = self.create_publisher(JointState, "disturbance/displacement", SIGNAL_QOS)
+        self.msg = JointState()
+        self.msg.header.frame_id = "disturbance_cylinder"
+        self.msg.name = ["disturbance_cylinder", "disturbance_cylinder_true"]
+        self.msg.position = [0.0, 0.0]
+        self.msg.velocity = [0.0, 0.0]
+        self.msg.effort = [0.0, 0.0]
+        self.add_on_set_parameters_callback(self._on_set)
+        self.start()
+
+    def _on_set(self, params: list[Any]) -> Any:
+        for prm in params:
+            if prm.name.startswith("profile."):
+                field = prm.name.split(".", 1)[1]
+                reason = check_parameter(spec_of(DisturbanceProfileParams, field), prm,
+                                         getattr(self.actuator.profile.params, field))
+                if reason is None:
+                    reason = "the profile is fixed while the experiment runs (restart the node)"
+                return result(reason)
+            if prm.name in ("scenario", "seed", "preset"):
+                return result(f"{prm.name} is fixed while the experiment runs (restart the node)")
+        return result(None)
+
+    def has_subscribers(self) -> bool:
+        return self.pub.get_subscription_count() > 0
+
+    def emit(self, k: int, stamp_ns: int) -> None:
+        s = self.actuator.sample()
+        ns_to_stamp(stamp_ns, self.msg.header.stamp)
+        self.msg.position[0], self.msg.position[1] = s.position, s.true.position
+        self.msg.velocity[0], self.msg.velocity[1] = s.velocity, s.true.velocity
+        self.msg.effort[0], self.msg.effort[1] = s.acceleration, s.true.acceleration
+        self.pub.publish(self.msg)
+        self.actuator.advance()
+
+
+def main(args: list[str] | None = None) -> int:
+    from .common import run_nodes
+
+    return run_nodes([DisturbanceNode], args)

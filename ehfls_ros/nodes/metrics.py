@@ -1,0 +1,156 @@
+"""metrics: the host-PC monitor.
+
+Subscribes ``reference``, ``force`` and ``valve_command``; pairs them by sample stamp and
+publishes ``metrics`` (diagnostic_msgs/DiagnosticArray, a few Hz): running RMSE and peak error
+over the evaluation window (t >= settle_time after the first sample), sample count, the active
+algorithm and every swap, and timing health (force message rate, stamp gaps = lost samples,
+sensor-to-command latency in realtime). On shutdown it writes the full end-of-run metrics,
+computed by the same function as the offline simulator, to ``summary_file``.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import Vector3Stamped, WrenchStamped
+from rclpy.node import Node
+
+from ..core.config import load_experiment, load_rig
+from ..core.metrics import RunningMetrics, compute_metrics
+from .common import CLOCK_MODES, SIGNAL_QOS, STATUS_QOS, stamp_to_ns
+from .timing import Stats, write_json
+
+
+class MetricsNode(Node):
+    def __init__(self, args: list[str] | None = None):
+        super().__init__("metrics")
+        self.declare_parameter("clock_mode", "realtime")
+        self.declare_parameter("experiment_config", "")
+        self.declare_parameter("publish_rate", 5.0)
+        self.declare_parameter("summary_file", "")
+        self.declare_parameter("settle_time", -1.0)  # s; < 0 takes experiment.yaml's
+        self.lockstep = self.get_parameter("clock_mode").value == "lockstep"
+        if self.get_parameter("clock_mode").value not in CLOCK_MODES:
+            from ..core.errors import ConfigError
+
+            raise ConfigError(f"metrics: clock_mode must be one of {CLOCK_MODES}")
+        path = self.get_parameter("experiment_config").value
+        settle = float(self.get_parameter("settle_time").value)
+        if settle < 0:
+            settle = load_experiment(Path(path) if path else None).settle_time
+        self.settle_time = settle
+        self.umax = load_rig("ideal").valve.max_voltage
+        self.dt = load_rig("ideal").integration.sample_time
+        self.running = RunningMetrics(settle)
+        self.pub = self.create_publisher(DiagnosticArray, "metrics", STATUS_QOS)
+        self.create_subscription(WrenchStamped, "reference", self._on_ref, SIGNAL_QOS)
+        self.create_subscription(WrenchStamped, "force", self._on_force, SIGNAL_QOS)
+        self.create_subscription(Vector3Stamped, "valve_command", self._on_command, SIGNAL_QOS)
+        self.refs: dict[int, float] = {}
+        self.forces: dict[int, float] = {}
+        self.cmds: dict[int, float] = {}
+        self.origin_ns: int | None = None
+        self.t: list[float] = []
+        self.r: list[float] = []
+        self.f: list[float] = []
+        self.u: list[float] = []
+        self.algorithm = ""
+        self.switches: list[tuple[float, str]] = []
+        self.last_force_ns: int | None = None
+        self.gaps = 0
+        self.force_count = 0
+        self.latency = Stats()
+        self._rate_mark = (time.monotonic(), 0)
+        self.rate = 0.0
+        self.finished = False
+        rate = float(self.get_parameter("publish_rate").value)
+        self.create_timer(1.0 / max(rate, 0.1), self._publish)
+
+    def _on_ref(self, msg: WrenchStamped) -> None:
+        ns = stamp_to_ns(msg.header.stamp)
+        self.refs[ns] = msg.wrench.force.x
+        self._pair(ns)
+
+    def _on_force(self, msg: WrenchStamped) -> None:
+        ns = stamp_to_ns(msg.header.stamp)
+        self.force_count += 1
+        if self.last_force_ns is not None and ns - self.last_force_ns > 1.5 * self.dt * 1e9:
+            self.gaps += round((ns - self.last_force_ns) / (self.dt * 1e9)) - 1
+        self.last_force_ns = ns
+        self.forces[ns] = msg.wrench.force.x
+        self._pair(ns)
+
+    def _on_command(self, msg: Vector3Stamped) -> None:
+        ns = stamp_to_ns(msg.header.stamp)
+        if not self.lockstep:
+            self.latency.add(time.time_ns() / 1e9 - ns / 1e9)
+        algo = msg.header.frame_id
+        if algo != self.algorithm:
+            t = (ns - (self.origin_ns or ns)) / 1e9
+            if self.algorithm:
+                self.get_logger().info(f"metrics: algorithm {self.algorithm} -> {algo} at {t:.3f} s")
+            self.switches.append((t, algo))
+            self.algorithm = algo
+        self.cmds[ns] = msg.vector.x
+        self._pair(ns)
+
+    def _pair(self, ns: int) -> None:
+        if ns in self.refs and ns in self.forces and ns in self.cmds:
+            if self.origin_ns is None:
+                self.origin_ns = ns
+            t = (ns - self.origin_ns) / 1e9
+            r, f, u = self.refs.pop(ns), self.forces.pop(ns), self.cmds.pop(ns)
+            self.running.add(t, r, f)
+            self.t.append(t)
+            self.r.append(r)
+            self.f.append(f)
+            self.u.append(u)
+        for buf in (self.refs, self.forces, self.cmds):
+            while len(buf) > 2000:
+                buf.pop(next(iter(buf)))
+
+    def _publish(self) -> None:
+        now = time.monotonic()
+        t0, c0 = self._rate_mark
+        if now - t0 >= 1.0:
+            self.rate = (self.force_count - c0) / (now - t0)
+            self._rate_mark = (now, self.force_count)
+        arr = DiagnosticArray()
+        arr.header.stamp = self.get_clock().now().to_msg()
+        st = DiagnosticStatus(name=f"{self.get_namespace().rstrip('/')}/metrics", hardware_id="ehfls")
+        st.level = DiagnosticStatus.OK if self.gaps == 0 else DiagnosticStatus.WARN
+        st.message = f"{self.algorithm or 'waiting'}: RMSE {self.running.rmse:.1f} N"
+        values: dict[str, Any] = {
+            "rmse_N": f"{self.running.rmse:.6f}", "peak_error_N": f"{self.running.peak:.6f}",
+            "samples": self.running.count, "paired_samples": len(self.t),
+            "algorithm": self.algorithm,
+            "switches": ";".join(f"{t:.3f}:{a}" for t, a in self.switches),
+            "force_rate_hz": f"{self.rate:.1f}", "lost_samples": self.gaps,
+            "latency_p50_s": f"{self.latency.percentile(50):.6f}",
+            "latency_p99_s": f"{self.latency.percentile(99):.6f}",
+        }
+        st.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
+        arr.status = [st]
+        self.pub.publish(arr)
+
+    def summary(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"samples": len(self.t), "lost_samples": self.gaps,
+                               "switches": self.switches, "algorithm": self.algorithm,
+                               "latency_s": self.latency.summary(), "settle_time": self.settle_time,
+                               "running_rmse": self.running.rmse, "running_peak": self.running.peak}
+        if len(self.t) > 2 and self.t[-1] >= self.settle_time:
+            m = compute_metrics(self.t, self.r, self.f, self.u, self.umax, self.settle_time)
+            out["metrics"] = m.as_dict()
+        return out
+
+    def close(self) -> None:
+        write_json(self.get_parameter("summary_file").value, self.summary())
+
+
+def main(args: list[str] | None = None) -> int:
+    from .common import run_nodes
+
+    return run_nodes([MetricsNode], args)

@@ -1,0 +1,293 @@
+"""plant_sim: the emulated hardware (load cylinder, servo-valve, force sensor, A/D, D/A).
+
+Publishes ``force`` (WrenchStamped, wrench.force.x in N), ``displacement`` (JointState
+``load_cylinder``: position m, velocity m/s) and ``pressure`` (FluidPressure: P_L in Pa) for
+every sample; subscribes ``valve_command`` and ``disturbance/displacement``.
+
+realtime: a 1 kHz wall timer; each tick integrates the last sample with the newest command
+that has arrived, then samples the sensors. lockstep: the node is the clock master; it
+publishes ``/clock`` = t_k, samples when the disturbance sample k is in, and integrates sample
+k only when the command answering sample k has arrived (docs/timing.md).
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+from geometry_msgs.msg import Vector3Stamped, WrenchStamped
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import FluidPressure, JointState
+
+from ..core.config import load_rig
+from ..core.errors import ConfigError
+from ..core.rig import DisturbanceMotion, LoadRig, dac_output
+from .common import (
+    CLOCK_MODES,
+    CLOCK_QOS,
+    SIGNAL_QOS,
+    ns_to_stamp,
+    result,
+    sample_ns,
+    stamp_to_ns,
+)
+from .timing import Stats, TickTimer, write_json
+
+TRUE_JOINT = "disturbance_cylinder_true"
+
+
+class PlantSim(Node):
+    def __init__(self, args: list[str] | None = None, name: str = "plant_sim"):
+        super().__init__(name)
+        p = self.declare_parameter
+        p("preset", "rig")
+        p("seed", 0)
+        p("clock_mode", "realtime")
+        p("duration", 0.0)  # s of emulated time; 0 runs until stopped
+        p("rig_config", "")
+        p("start_time", 0.0)  # realtime: wall time (s since epoch) of sample 0; 0 = when ready
+        # subscribers each sensor topic must have before the experiment starts: force,
+        # displacement, pressure (the controller on all three, the monitor on force, a recorder)
+        p("expected_subscribers", [1, 1, 1])
+        p("peer_timeout", 20.0)  # s to wait for peers
+        p("command_timeout", 2.0)  # lockstep: s of wall time before a missing command is reported
+        p("stats_file", "")
+        mode = self.get_parameter("clock_mode").value
+        if mode not in CLOCK_MODES:
+            raise ConfigError(f"plant_sim: clock_mode must be one of {CLOCK_MODES}, got {mode!r}")
+        self.lockstep = mode == "lockstep"
+        path = self.get_parameter("rig_config").value
+        self.rig_params = load_rig(self.get_parameter("preset").value, Path(path) if path else None)
+        self.dt = self.rig_params.integration.sample_time
+        self.rig = LoadRig(self.rig_params, int(self.get_parameter("seed").value))
+        duration = float(self.get_parameter("duration").value)
+        self.n_samples = round(duration / self.dt) if duration > 0 else -1
+        self.add_on_set_parameters_callback(self._on_set)
+
+        self.pub_force = self.create_publisher(WrenchStamped, "force", SIGNAL_QOS)
+        self.pub_disp = self.create_publisher(JointState, "displacement", SIGNAL_QOS)
+        self.pub_pres = self.create_publisher(FluidPressure, "pressure", SIGNAL_QOS)
+        self.pub_clock = self.create_publisher(Clock, "/clock", CLOCK_QOS) if self.lockstep else None
+        self.create_subscription(Vector3Stamped, "valve_command", self._on_command, SIGNAL_QOS)
+        self.create_subscription(JointState, "disturbance/displacement", self._on_disturbance,
+                                 SIGNAL_QOS)
+        # preallocated messages, reused every sample
+        self.m_force = WrenchStamped()
+        self.m_force.header.frame_id = "load_cell"
+        self.m_disp = JointState()
+        self.m_disp.name = ["load_cylinder"]
+        self.m_disp.position = [0.0]
+        self.m_disp.velocity = [0.0]
+        self.m_pres = FluidPressure()
+        self.m_pres.header.frame_id = "load_cylinder"
+        self.m_clock = Clock()
+
+        self.k = 0
+        self.origin_ns = 0
+        self.started = False
+        self.finished = False
+        self.sampled = False  # sample k measured and published
+        self.dist: dict[int, DisturbanceMotion] = {}
+        self.commands: dict[int, float] = {}
+        self.latest_dist: DisturbanceMotion | None = None
+        self.last_dist = DisturbanceMotion(0.0, 0.0, 0.0)
+        self.held = 0.0
+        self.latest_command = 0.0
+        self.latest_command_ns = -1
+        self.late_commands = 0
+        self.stale_disturbance = 0
+        self.timeouts = 0
+        self.latency = Stats()
+        self.wait_disturbance = Stats()  # lockstep: /clock sent -> disturbance sample k in
+        self.wait_command = Stats()  # lockstep: sample k sent -> its command in
+        self._clock_sent = self._sample_sent = 0.0
+        self.ticks = TickTimer(self.dt)
+        self._wait_since = time.monotonic()
+        self._peer_deadline = time.monotonic() + float(self.get_parameter("peer_timeout").value)
+        self._ready_timer = self.create_timer(0.05, self._check_peers)
+        self._tick_timer: Any = None
+
+    # -- parameters: none of these can change once running --------------------------------
+    def _on_set(self, params: list[Any]) -> Any:
+        for prm in params:
+            if prm.name in ("preset", "seed", "clock_mode", "duration", "rig_config") and self.started:
+                return result(f"{prm.name} cannot change while the rig runs")
+        return result(None)
+
+    # -- start-up ------------------------------------------------------------------------
+    def _peers_ready(self) -> bool:
+        need = list(self.get_parameter("expected_subscribers").value)
+        have = [self.pub_force.get_subscription_count(), self.pub_disp.get_subscription_count(),
+                self.pub_pres.get_subscription_count()]
+        have_ctrl = self.count_publishers(self.resolve_topic_name("valve_command")) > 0
+        have_dist = self.count_publishers(self.resolve_topic_name("disturbance/displacement")) > 0
+        ok = all(h >= n for h, n in zip(have, need)) and have_ctrl and have_dist
+        if self.lockstep and self.pub_clock is not None:
+            ok = ok and self.pub_clock.get_subscription_count() >= 1
+        return ok
+
+    def _check_peers(self) -> None:
+        if self.started:
+            return
+        if not self._peers_ready():
+            if time.monotonic() > self._peer_deadline:
+                self.get_logger().error("peers did not appear in time; starting anyway")
+            else:
+                return
+        self._ready_timer.cancel()
+        self.started = True
+        if self.lockstep:
+            # discovery is asymmetric: give the reverse direction a moment to match as well
+            time.sleep(0.5)
+            self.get_logger().info("lockstep: starting")
+            self._publish_clock()
+            self._lockstep_progress()
+            self._timeout_timer = self.create_timer(0.5, self._check_timeout)
+        else:
+            start = float(self.get_parameter("start_time").value)
+            self.origin_ns = round(start * 1e9) if start > 0 else time.time_ns() + 500_000_000
+            delay = max(0.0, self.origin_ns / 1e9 - time.time())
+            self.get_logger().info(f"realtime: sample 0 in {delay:.3f} s")
+            self._start_timer = self.create_timer(delay, self._start_realtime)
+
+    def _start_realtime(self) -> None:
+        self._start_timer.cancel()
+        self._tick_timer = self.create_timer(self.dt, self._tick)
+        self._tick()
+
+    # -- subscriptions -----------------------------------------------------------------------
+    def _on_disturbance(self, msg: JointState) -> None:
+        try:
+            i = msg.name.index(TRUE_JOINT)
+            motion = DisturbanceMotion(float(msg.position[i]), float(msg.velocity[i]),
+                                       float(msg.effort[i]))
+        except (ValueError, IndexError):
+            self.get_logger().warn("disturbance/displacement without a true-motion entry; ignored",
+                                   throttle_duration_sec=5.0)
+            return
+        if not all(map(_finite, motion)):
+            self.get_logger().warn("non-finite disturbance motion ignored", throttle_duration_sec=5.0)
+            return
+        self.dist[stamp_to_ns(msg.header.stamp)] = motion
+        if self.lockstep:
+            self._lockstep_progress()
+        else:
+            self.latest_dist = motion
+            while len(self.dist) > 50:
+                self.dist.pop(next(iter(self.dist)))
+
+    def _on_command(self, msg: Vector3Stamped) -> None:
+        u = float(msg.vector.x)
+        if not _finite(u):
+            self.get_logger().warn("non-finite valve command ignored", throttle_duration_sec=5.0)
+            return
+        ns = stamp_to_ns(msg.header.stamp)
+        if self.lockstep:
+            self.commands[ns] = u
+            self._lockstep_progress()
+            return
+        if ns > self.latest_command_ns:
+            self.latest_command, self.latest_command_ns = u, ns
+            self.latency.add(time.time_ns() / 1e9 - ns / 1e9)
+
+    # -- the sample ----------------------------------------------------------------------------
+    def _measure_and_publish(self, stamp_ns: int, dist: DisturbanceMotion) -> None:
+        if self.k == 0:
+            self.rig.reset(dist)  # at rest, the sensor unloaded, wherever x_ex starts
+        self.rig.set_disturbance_position(dist.position)
+        m = self.rig.measure()
+        for hdr in (self.m_force.header, self.m_disp.header, self.m_pres.header):
+            ns_to_stamp(stamp_ns, hdr.stamp)
+        self.m_force.wrench.force.x = m.force
+        self.m_disp.position[0] = m.position
+        self.m_disp.velocity[0] = m.velocity
+        self.m_pres.fluid_pressure = m.pressure
+        self.pub_force.publish(self.m_force)
+        self.pub_disp.publish(self.m_disp)
+        self.pub_pres.publish(self.m_pres)
+
+    def _publish_clock(self) -> None:
+        assert self.pub_clock is not None
+        ns_to_stamp(sample_ns(self.k, self.dt), self.m_clock.clock)
+        self.pub_clock.publish(self.m_clock)
+        self._wait_since = time.monotonic()
+        self._clock_sent = time.perf_counter()
+
+    def _lockstep_progress(self) -> None:
+        while self.started and not self.finished:
+            t_ns = sample_ns(self.k, self.dt)
+            if not self.sampled:
+                d = self.dist.get(t_ns)
+                if d is None:
+                    return
+                self.last_dist = d
+                self._measure_and_publish(t_ns, d)
+                self.sampled = True
+                now = time.perf_counter()
+                self.wait_disturbance.add(now - self._clock_sent)
+                self._sample_sent = now
+            u = self.commands.pop(t_ns, None)
+            if u is None:
+                return
+            self.wait_command.add(time.perf_counter() - self._sample_sent)
+            self.rig.advance(dac_output(u, self.rig_params), self.last_dist)
+            self.dist.pop(t_ns, None)
+            self.k += 1
+            self.sampled = False
+            if self.n_samples >= 0 and self.k >= self.n_samples:
+                self.get_logger().info(f"lockstep: {self.k} samples done")
+                self.finished = True
+                return
+            self._publish_clock()
+
+    def _check_timeout(self) -> None:
+        limit = float(self.get_parameter("command_timeout").value)
+        if not self.finished and time.monotonic() - self._wait_since > limit:
+            self.timeouts += 1
+            what = "command" if self.sampled else "disturbance sample"
+            self.get_logger().error(f"lockstep: no {what} for sample {self.k} after {limit:.1f} s")
+            self._wait_since = time.monotonic()
+
+    def _tick(self) -> None:
+        self.ticks.tick(time.monotonic())
+        if self.k > 0:
+            prev_ns = sample_ns(self.k - 1, self.dt, self.origin_ns)
+            if self.latest_command_ns < prev_ns:
+                self.late_commands += 1  # the command answering sample k-1 has not arrived
+            self.held = dac_output(self.latest_command, self.rig_params)
+            self.rig.advance(self.held, self.last_dist)
+        stamp = sample_ns(self.k, self.dt, self.origin_ns)
+        exact = self.dist.pop(stamp, None)
+        if exact is not None:
+            self.last_dist = exact
+        elif self.latest_dist is not None:
+            self.last_dist = self.latest_dist
+            self.stale_disturbance += 1
+        self._measure_and_publish(stamp, self.last_dist)
+        self.k += 1
+        if self.n_samples >= 0 and self.k >= self.n_samples:
+            self.finished = True
+            if self._tick_timer is not None:
+                self._tick_timer.cancel()
+
+    def close(self) -> None:
+        write_json(self.get_parameter("stats_file").value, {
+            "node": self.get_fully_qualified_name(), "samples": self.k,
+            "late_commands": self.late_commands, "lockstep_timeouts": self.timeouts,
+            "stale_disturbance_samples": self.stale_disturbance,
+            "timer": self.ticks.summary(), "command_latency_s": self.latency.summary(),
+            "lockstep_wait_disturbance_s": self.wait_disturbance.summary(),
+            "lockstep_wait_command_s": self.wait_command.summary(),
+        })
+
+
+def _finite(x: float) -> bool:
+    return x == x and x not in (float("inf"), float("-inf"))
+
+
+def main(args: list[str] | None = None) -> int:
+    from .common import run_nodes
+
+    return run_nodes([lambda a: PlantSim(a)], args)

@@ -1,0 +1,75 @@
+"""reference_generator: the force reference, every sample.
+
+Publishes ``reference`` (geometry_msgs/WrenchStamped): ``wrench.force.x`` is the reference
+force (N); ``wrench.torque.x/y/z`` carry its first three time derivatives (N/s, N/s^2, N/s^3),
+the analytic derivatives the model-based laws need (the controller never differentiates a
+sampled signal). Signal parameters: ``reference.*`` (docs, schema in core/reference.py).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from geometry_msgs.msg import WrenchStamped
+
+from ..core.config import load_experiment
+from ..core.reference import Reference, ReferenceParams
+from ..core.schema import spec_of
+from .common import SIGNAL_QOS, check_parameter, declare_dataclass, ns_to_stamp, read_dataclass, result
+from .source import ClockedSource
+
+BLOCK = 1000
+
+
+class ReferenceNode(ClockedSource):
+    def __init__(self, args: list[str] | None = None):
+        super().__init__("reference_generator")
+        self.declare_parameter("seed", 0)
+        self.declare_parameter("experiment_config", "")
+        exp_path = self.get_parameter("experiment_config").value
+        defaults = load_experiment(Path(exp_path) if exp_path else None).reference
+        declare_dataclass(self, "reference.", defaults)
+        self.params = read_dataclass(self, "reference.", defaults)
+        self.reference = Reference(self.params, int(self.get_parameter("seed").value))
+        self.pub = self.create_publisher(WrenchStamped, "reference", SIGNAL_QOS)
+        self.msg = WrenchStamped()
+        self.msg.header.frame_id = "load_cell"
+        self._block_start = -1
+        self._block: tuple[list[float], ...] = ()
+        self.add_on_set_parameters_callback(self._on_set)
+        self.start()
+
+    def _on_set(self, params: list[Any]) -> Any:
+        for prm in params:
+            if prm.name.startswith("reference."):
+                field = prm.name.split(".", 1)[1]
+                reason = check_parameter(spec_of(ReferenceParams, field), prm,
+                                         getattr(self.params, field))
+                if reason is None:
+                    reason = "the reference is fixed while the experiment runs (restart the node)"
+                return result(reason)
+        return result(None)
+
+    def has_subscribers(self) -> bool:
+        return self.pub.get_subscription_count() > 0
+
+    def emit(self, k: int, stamp_ns: int) -> None:
+        start = (k // BLOCK) * BLOCK
+        if start != self._block_start:
+            t = (start + np.arange(BLOCK)) * self.dt
+            self._block = tuple(a.tolist() for a in self.reference.evaluate(t))
+            self._block_start = start
+        i = k - start
+        w = self.msg.wrench
+        w.force.x = self._block[0][i]
+        w.torque.x, w.torque.y, w.torque.z = self._block[1][i], self._block[2][i], self._block[3][i]
+        ns_to_stamp(stamp_ns, self.msg.header.stamp)
+        self.pub.publish(self.msg)
+
+
+def main(args: list[str] | None = None) -> int:
+    from .common import run_nodes
+
+    return run_nodes([ReferenceNode], args)

@@ -1,0 +1,99 @@
+"""Base of the open-loop sources (disturbance actuator, reference generator).
+
+Their outputs do not depend on the closed loop, so in lockstep they run one sample ahead of
+``/clock``: when the clock reads t_k they publish samples up to k+1, and the plant finds
+sample k+1 waiting when it gets there. In realtime they run their own 1 kHz wall timer from
+the common ``start_time`` and also publish one sample ahead, so that the plant and the
+controller find the sample with their own stamp (docs/timing.md).
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+
+from ..core.errors import ConfigError
+from .common import CLOCK_MODES, CLOCK_QOS, sample_ns, stamp_to_ns
+from .timing import TickTimer, write_json
+
+LOOKAHEAD = 2
+
+
+class ClockedSource(Node):
+    """Calls ``emit(k, stamp_ns)`` once per sample, in order, lockstep or realtime."""
+
+    def __init__(self, name: str, sample_time: float = 1e-3):
+        super().__init__(name)
+        self.declare_parameter("clock_mode", "realtime")
+        self.declare_parameter("start_time", 0.0)
+        self.declare_parameter("duration", 0.0)
+        self.declare_parameter("stats_file", "")
+        mode = self.get_parameter("clock_mode").value
+        if mode not in CLOCK_MODES:
+            raise ConfigError(f"{name}: clock_mode must be one of {CLOCK_MODES}, got {mode!r}")
+        self.lockstep = mode == "lockstep"
+        self.dt = sample_time
+        duration = float(self.get_parameter("duration").value)
+        self.n_samples = round(duration / self.dt) if duration > 0 else -1
+        self.next_k = 0
+        self.origin_ns = 0
+        self.finished = False
+        self.ticks = TickTimer(self.dt)
+        self._timer: Any = None
+        self._start_timer: Any = None
+
+    def start(self) -> None:
+        """Call at the end of the subclass constructor, when emit() can run."""
+        if self.lockstep:
+            self.create_subscription(Clock, "/clock", self._on_clock, CLOCK_QOS)
+        else:
+            self._wait_timer = self.create_timer(0.05, self._arm_realtime)
+
+    def emit(self, k: int, stamp_ns: int) -> None:
+        raise NotImplementedError
+
+    def has_subscribers(self) -> bool:
+        raise NotImplementedError
+
+    def _on_clock(self, msg: Clock) -> None:
+        k = round(stamp_to_ns(msg.clock) / (self.dt * 1e9))
+        while self.next_k <= k + LOOKAHEAD and not self.finished:
+            self._emit_next(sample_ns(self.next_k, self.dt))
+
+    def _emit_next(self, stamp_ns: int) -> None:
+        self.emit(self.next_k, stamp_ns)
+        self.next_k += 1
+        if self.n_samples >= 0 and self.next_k >= self.n_samples + LOOKAHEAD:
+            self.finished = True
+
+    def _arm_realtime(self) -> None:
+        start = float(self.get_parameter("start_time").value)
+        if start <= 0 and not self.has_subscribers():
+            return
+        self._wait_timer.cancel()
+        self.origin_ns = round(start * 1e9) if start > 0 else time.time_ns() + 500_000_000
+        # fire a little early and then on the 1 ms grid: the stamps are the nominal instants
+        delay = max(0.0, self.origin_ns / 1e9 - time.time())
+        self._start_timer = self.create_timer(delay, self._begin)
+
+    def _begin(self) -> None:
+        self._start_timer.cancel()
+        self._timer = self.create_timer(self.dt, self._tick)
+        self._tick()
+
+    def _tick(self) -> None:
+        # tick j runs at wall time t_j and publishes up to sample j+1, like lockstep
+        j = self.ticks.ticks
+        self.ticks.tick(time.monotonic())
+        while self.next_k <= j + LOOKAHEAD and not self.finished:
+            self._emit_next(sample_ns(self.next_k, self.dt, self.origin_ns))
+        if self.finished and self._timer is not None:
+            self._timer.cancel()
+
+    def close(self) -> None:
+        write_json(self.get_parameter("stats_file").value, {
+            "node": self.get_fully_qualified_name(), "samples": self.next_k,
+            "timer": self.ticks.summary()})

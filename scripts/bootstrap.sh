@@ -1,0 +1,29 @@
+#!/usr/bin/env bash
+# Create or refresh the project venv (.venv) from the pinned requirements; idempotent and quick
+# when nothing changed. Python 3.11 is required: the ROS 2 Jazzy wheels are cp311.
+set -euo pipefail
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+VENV="${EHFLS_VENV:-$ROOT/.venv}"
+PY="${EHFLS_PYTHON:-}"
+if [[ -z "$PY" ]]; then
+  for cand in python3.11 python3; do
+    if command -v "$cand" >/dev/null && "$cand" -c 'import sys; sys.exit(sys.version_info[:2] != (3, 11))'; then
+      PY="$cand"; break
+    fi
+  done
+fi
+if [[ -z "$PY" ]]; then
+  echo "bootstrap: Python 3.11 not found (the ROS 2 Jazzy wheels are cp311)" >&2
+  exit 2
+fi
+STAMP="$VENV/.ehfls-requirements"
+WANT="$(cat "$ROOT/requirements.txt" "$ROOT/requirements-dev.txt" | sha256sum | cut -d' ' -f1)"
+if [[ ! -x "$VENV/bin/python" ]]; then
+  echo "bootstrap: creating $VENV" >&2
+  "$PY" -m venv "$VENV"
+fi
+if [[ "$(cat "$STAMP" 2>/dev/null || true)" != "$WANT" ]]; then
+  echo "bootstrap: installing requirements into $VENV" >&2
+  "$VENV/bin/python" -m pip install --quiet --disable-pip-version-check -r "$ROOT/requirements-dev.txt"
+  echo "$WANT" > "$STAMP"
+fi

@@ -1,0 +1,107 @@
+"""Reference derivatives, disturbance profiles and metrics against hand-computed values."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from ehfls_ros.core.disturbance import DisturbanceProfileParams, PositionProfile
+from ehfls_ros.core.errors import SignalError
+from ehfls_ros.core.metrics import RunningMetrics, compute_metrics
+from ehfls_ros.core.reference import Reference, ReferenceParams
+
+
+def _check_derivatives(ref, t, rtol=1e-5):
+    h = 1e-6
+    a, up, dn = ref.evaluate(t), ref.evaluate(t + h), ref.evaluate(t - h)
+    for i in range(3):
+        numeric = (up[i] - dn[i]) / (2 * h)
+        scale = np.max(np.abs(a[i + 1])) + 1e-12
+        assert np.max(np.abs(numeric - a[i + 1])) / scale < rtol, i
+
+
+@pytest.mark.parametrize("kind", ["sine", "chirp", "random"])
+def test_reference_derivatives_are_consistent(kind):
+    ref = Reference(ReferenceParams(kind=kind), seed=3)
+    _check_derivatives(ref, np.linspace(0.013, 4.7, 301))
+
+
+def test_paper_sine_values():
+    r, r1, _, _ = Reference(ReferenceParams()).evaluate(np.array([0.0, 1 / 60]))
+    np.testing.assert_allclose(r, [0.0, 5000.0], atol=1e-9)
+    np.testing.assert_allclose(r1[0], 5000 * 2 * np.pi * 15, rtol=1e-12)
+
+
+def test_csv_reference(tmp_path):
+    t = np.linspace(0, 1, 201)
+    path = tmp_path / "ref.csv"
+    np.savetxt(path, np.c_[t, 1000 * np.sin(2 * np.pi * 2 * t)], delimiter=",",
+               header="time,force")
+    ref = Reference(ReferenceParams(kind="csv", csv_file=str(path)))
+    r, r1, _, _ = ref.evaluate(np.array([0.125, 0.25]))
+    np.testing.assert_allclose(r, [1000.0, 0.0], atol=0.5)
+    np.testing.assert_allclose(r1[1], -1000 * 4 * np.pi, rtol=1e-3)
+    _check_derivatives(ref, np.linspace(0.1, 0.9, 41) + 1.3e-3, rtol=1e-4)  # off the knots
+
+
+def test_bad_csv_is_one_clear_error(tmp_path):
+    bad = tmp_path / "bad.csv"
+    bad.write_text("0,1\n0.1,oops\n")
+    with pytest.raises(SignalError, match=r"bad\.csv"):
+        Reference(ReferenceParams(kind="csv", csv_file=str(bad)))
+    with pytest.raises(SignalError, match="cannot read"):
+        Reference(ReferenceParams(kind="csv", csv_file=str(tmp_path / "missing.csv")))
+
+
+def test_disturbance_profiles_match_the_paper():
+    rnd = PositionProfile(DisturbanceProfileParams(), seed=1)
+    x, _, _ = rnd.evaluate(np.arange(0, 10, 1e-3))
+    np.testing.assert_allclose(np.max(np.abs(x)), 1e-3, rtol=1e-3)  # 1 mm peak per period
+    spec = np.abs(np.fft.rfft(x))
+    f = np.fft.rfftfreq(x.size, 1e-3)
+    assert spec[f > 10.05].max() < 1e-6 * spec.max()  # nothing above 10 Hz
+    h = 1e-6
+    np.testing.assert_allclose((rnd.evaluate(np.array([1 + h]))[0] - rnd.evaluate(np.array([1 - h]))[0]) / (2 * h),
+                               rnd.evaluate(np.array([1.0]))[1], rtol=1e-5)
+    again = PositionProfile(DisturbanceProfileParams(), seed=1).evaluate(np.array([2.5]))[0]
+    np.testing.assert_array_equal(again, rnd.evaluate(np.array([2.5]))[0])
+    other = PositionProfile(DisturbanceProfileParams(), seed=2).evaluate(np.array([2.5]))[0]
+    assert other[0] != again[0]
+    step = PositionProfile(DisturbanceProfileParams(scenario="step", amplitude=5e-4))
+    xs = step.evaluate(np.array([0.1, 0.3, 0.6, 0.8]))[0]
+    np.testing.assert_allclose(xs, [5e-4, -5e-4, 5e-4, -5e-4])
+
+
+def test_metrics_against_hand_computed_values():
+    t = np.arange(10) * 1e-3
+    ref = np.zeros(10)
+    force = np.array([9, 9, 1, -2, 2, -1, 0, 3, -4, 0], float)
+    u = np.array([0, 0, 1, 1, 10, 10, -10, 2, 2, 2], float)
+    m = compute_metrics(t, ref, force, u, max_voltage=10.0, settle_time=2e-3)
+    e = -force[2:]
+    np.testing.assert_allclose(m.rmse, np.sqrt(np.mean(e**2)), rtol=1e-12)
+    assert m.rmse == pytest.approx(np.sqrt(35 / 8))
+    assert m.peak_error == 4.0
+    np.testing.assert_allclose(m.iae, 13 * 1e-3, rtol=1e-12)
+    assert m.peak_command == 10.0
+    assert m.saturation_fraction == pytest.approx(3 / 8)
+    assert m.chattering == pytest.approx((0 + 9 + 0 + 20 + 12 + 0 + 0) / 7 / 1e-3)
+    assert m.samples == 8 and m.window_start == pytest.approx(2e-3)
+    run = RunningMetrics(settle_time=2e-3)
+    for ti, fi in zip(t, force):
+        run.add(ti, 0.0, fi)
+    assert run.count == 8 and run.peak == 4.0
+    np.testing.assert_allclose(run.rmse, m.rmse, rtol=1e-12)
+
+
+def test_metrics_reject_an_empty_window():
+    with pytest.raises(ValueError, match="settle"):
+        compute_metrics(np.arange(3.0), np.zeros(3), np.zeros(3), np.zeros(3), 10.0, 5.0)
+
+
+def test_step_reference():
+    p = dataclasses.replace(ReferenceParams(), kind="step", amplitude=2000.0, step_time=0.2)
+    r = Reference(p).evaluate(np.array([0.1, 0.2, 0.3]))[0]
+    np.testing.assert_array_equal(r, [0.0, 2000.0, 2000.0])
