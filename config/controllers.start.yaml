@@ -29,7 +29,7 @@ backstepping:
   fuzzy_sets: 7
   fuzzy_weight_bound: 3.0
   fuzzy_leakage: 1.0
-  blend_time: 0.02
+  blend_time: 0.1
 abc:
   k1: 150.0
   k2: 150.0
@@ -53,7 +53,7 @@ abc:
   fuzzy_sets: 7
   fuzzy_weight_bound: 3.0
   fuzzy_leakage: 1.0
-  blend_time: 0.02
+  blend_time: 0.1
 nafbc:
   k1: 150.0
   k2: 150.0
@@ -77,4 +77,4 @@ nafbc:
   fuzzy_sets: 7
   fuzzy_weight_bound: 3.0
   fuzzy_leakage: 1.0
-  blend_time: 0.02
+  blend_time: 0.1

@@ -32,7 +32,7 @@ backstepping:
   fuzzy_sets: 7
   fuzzy_weight_bound: 3.0
   fuzzy_leakage: 1.0
-  blend_time: 0.02
+  blend_time: 0.1
 abc:
   k1: 11.928986668936
   k2: 38.965879058572106
@@ -56,7 +56,7 @@ abc:
   fuzzy_sets: 7
   fuzzy_weight_bound: 3.0
   fuzzy_leakage: 1.0
-  blend_time: 0.02
+  blend_time: 0.1
 nafbc:
   k1: 405.9161544566899
   k2: 50.04017349652892
@@ -80,4 +80,4 @@ nafbc:
   fuzzy_sets: 7
   fuzzy_weight_bound: 3.0
   fuzzy_leakage: 1.0
-  blend_time: 0.02
+  blend_time: 0.1

@@ -153,6 +153,53 @@ def cmd_launch(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_param(args: argparse.Namespace) -> int:
+    from .tools import GraphClient, parse_value, qualify
+
+    node = qualify(args.node, args.namespace)
+    with GraphClient() as g:
+        if args.action == "list":
+            for name in g.param_list(node):
+                print(name)
+        elif args.action == "get":
+            if not args.name:
+                raise CliError("param get: give NODE NAME")
+            print(g.param_get(node, args.name))
+        else:
+            if not args.name or args.value is None:
+                raise CliError("param set: give NODE NAME VALUE")
+            ok, reason = g.param_set(node, args.name, parse_value(args.value))
+            if not ok:
+                print(f"ehfls param set: rejected: {reason}", file=sys.stderr)
+                return 1
+            print(f"{node} {args.name} = {args.value}")
+    return 0
+
+
+def cmd_topic(args: argparse.Namespace) -> int:
+    import yaml
+
+    from .tools import GraphClient, qualify, to_plain
+
+    with GraphClient() as g:
+        if args.action == "list":
+            for name, types in g.topics():
+                print(f"{name} [{', '.join(types)}]")
+            return 0
+        if not args.topic:
+            raise CliError(f"topic {args.action}: give TOPIC")
+        topic = qualify(args.topic, args.namespace)
+        if args.action == "hz":
+            n, rate = g.hz(topic, args.window)
+            print(f"{topic}: {rate:.1f} Hz ({n} messages in {args.window:g} s)")
+            return 0 if n else 1
+        msgs = g.echo(topic, args.count, args.window)
+        for m in msgs:
+            print(yaml.safe_dump(to_plain(m), sort_keys=False).rstrip())
+            print("---")
+        return 0 if msgs else 1
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="ehfls", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -200,6 +247,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--processes", choices=("grouped", "per-node"), default="grouped")
     p.add_argument("--out", metavar="DIR", help="where logs, stats and the summary go")
     p.set_defaults(func=cmd_launch)
+
+    p = sub.add_parser("param", help="list, get or set a running node's parameters")
+    p.add_argument("action", choices=("list", "get", "set"))
+    p.add_argument("node", help="node name (in --namespace) or a fully qualified /ns/name")
+    p.add_argument("name", nargs="?")
+    p.add_argument("value", nargs="?")
+    p.add_argument("--namespace", default="/ehfls")
+    p.set_defaults(func=cmd_param)
+
+    p = sub.add_parser("topic", help="list topics, measure a rate, print messages")
+    p.add_argument("action", choices=("list", "hz", "echo"))
+    p.add_argument("topic", nargs="?")
+    p.add_argument("--namespace", default="/ehfls")
+    p.add_argument("--window", type=_positive, default=3.0, help="seconds to listen")
+    p.add_argument("--count", type=int, default=1, help="echo: messages to print")
+    p.set_defaults(func=cmd_topic)
     return parser
 
 
@@ -213,6 +276,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     except KeyboardInterrupt:
         return 130
+    except BrokenPipeError:  # `ehfls ... | head`
+        sys.stderr.close()
+        return 0
 
 
 if __name__ == "__main__":

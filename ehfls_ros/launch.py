@@ -24,10 +24,12 @@ from .core.errors import EhflsError
 
 PER_NODE = [["plant_sim"], ["disturbance_actuator"], ["reference_generator"], ["controller"],
             ["metrics"]]
-# the controller and the plant in separate processes (the rig's I/O boundary); the open-loop
-# sources share the plant's process; the host-PC side (metrics, recorder) shares one
-GROUPED = [["plant_sim", "disturbance_actuator", "reference_generator"], ["controller"],
-           ["metrics"]]
+# The controller and the plant in separate processes (the rig's I/O boundary, and a crashed
+# controller must not take the hardware down). The plant's process carries only the plant:
+# its tick -> three publications -> command path is the latency-critical one, and one
+# publication costs ~100 us here. The open-loop sources run two samples ahead, so they can
+# share a process with the host-PC side (monitor, recorder). Measurements: docs/timing.md.
+GROUPED = [["plant_sim"], ["controller"], ["disturbance_actuator", "reference_generator", "metrics"]]
 STARTUP_MARGIN = 4.0  # s between launching and sample 0 in realtime (imports + discovery)
 
 
@@ -78,7 +80,8 @@ def _node_params(o: LaunchOptions, out: Path, start_time: float) -> dict[str, di
                                 "stats_file": str(out / "reference_generator.stats.json")},
         "controller": {**common, **sim_time, "algorithm": o.algorithm,
                        "stats_file": str(out / "controller.stats.json")},
-        "metrics": {**common, **sim_time, "summary_file": str(out / "metrics.summary.json")},
+        "metrics": {**common, **sim_time, "summary_file": str(out / "metrics.summary.json"),
+                    "record_file": str(out / "metrics.record.npz")},
     }
     if o.params_file:
         try:
@@ -102,6 +105,18 @@ def _node_params(o: LaunchOptions, out: Path, start_time: float) -> dict[str, di
     for name, extra in o.extra.items():
         params.setdefault(name, {}).update(extra)
     return params
+
+
+def _die_with_parent() -> None:
+    """In the child: get SIGTERM when the launching thread dies, so no node is orphaned."""
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+        pr_set_pdeathsig = 1
+        libc.prctl(pr_set_pdeathsig, signal.SIGTERM)
+    except OSError:
+        pass
 
 
 def _command(nodes: list[str], params_path: Path, namespace: str, clock_remap: bool) -> list[str]:
@@ -146,7 +161,8 @@ def launch(o: LaunchOptions) -> LaunchResult:
             name = "+".join(g)
             logs[name] = open(out / f"{name}.log", "wb")  # noqa: SIM115 - closed in finally
             procs[name] = subprocess.Popen(_command(g, params_path, o.namespace, clock_remap),
-                                           stdout=logs[name], stderr=subprocess.STDOUT, env=env)
+                                           stdout=logs[name], stderr=subprocess.STDOUT, env=env,
+                                           preexec_fn=_die_with_parent)
         plant = next(n for n in procs if n.split("+")[0] == "plant_sim")
         if o.clock == "lockstep":
             limit = 60.0 + 20.0 * o.duration  # generous: the graph runs faster than real time

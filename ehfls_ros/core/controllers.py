@@ -77,7 +77,7 @@ class BacksteppingGains:
     fuzzy_sets: int = param(7, "1", "Gaussian fuzzy sets per error (odd)", 3, 31)
     fuzzy_weight_bound: float = param(3.0, "1", "|xi| <= bound * F_j (projection)", 1.0, 100.0)
     fuzzy_leakage: float = param(1.0, "1/s", "sigma-modification pulling xi back to its start", 0.0, 1e3)
-    blend_time: float = param(0.02, "s", "bumpless switch: time the command offset decays over", 0.0, 1.0)
+    blend_time: float = param(0.1, "s", "bumpless switch: time the command offset decays over", 0.0, 1.0)
 
     def __post_init__(self) -> None:
         validate_fields(self)
@@ -127,8 +127,8 @@ class _Nominal:
 class PidVf:
     """PID on the force error with feedforward of the velocity the load piston must have.
 
-    u = kp e + ki int(e) + kd de_f/dt - kvf xdot_ex + krf rdot, e = r - F; the integrator stops
-    while the output is saturated in the direction it would push (anti-windup), and
+    u = kp e + ki int(e) + kd de_f/dt - kvf xdot_ex + krf rdot, e = r - F; in saturation the integrator
+    is clamped to the value that puts the output exactly at the limit (anti-windup), and
     :meth:`activate` loads it so that the first output equals the previous command (bumpless).
     """
 
@@ -166,10 +166,14 @@ class PidVf:
         g = self.gains
         e, de, rest = self._terms(s)
         self._de, self._e_prev = de, e
-        u_free = rest + g.ki * (self.integral + e * self.dt)
-        if abs(u_free) < self.umax or (u_free > 0) != (e > 0):
-            self.integral += e * self.dt
-        return saturate(rest + g.ki * self.integral, self.umax)
+        self.integral += e * self.dt
+        u = rest + g.ki * self.integral
+        if g.ki > 0.0 and abs(u) > self.umax:
+            # anti-windup by clamping: the integrator holds exactly what keeps u at the limit
+            limit = self.umax if u > 0 else -self.umax
+            self.integral = (limit - rest) / g.ki
+            u = limit
+        return saturate(u, self.umax)
 
 
 class _TanhTerm:

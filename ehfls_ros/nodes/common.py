@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+import signal
 import sys
 import time
 from collections.abc import Callable
@@ -167,6 +168,11 @@ def run_nodes(factories: list[Callable[[list[str] | None], Node]], args: list[st
     if not any(a.startswith("__ns:=") for a in args):
         args += ["--ros-args", "-r", f"__ns:={DEFAULT_NAMESPACE}"]
     rclpy.init(args=args)
+
+    def _terminate(_sig: int, _frame: object) -> None:
+        raise KeyboardInterrupt  # SIGTERM stops as cleanly as SIGINT (stats, bag closed)
+
+    signal.signal(signal.SIGTERM, _terminate)
     nodes: list[Node] = []
     executor = None
     try:

@@ -31,6 +31,7 @@ class MetricsNode(Node):
         self.declare_parameter("experiment_config", "")
         self.declare_parameter("publish_rate", 5.0)
         self.declare_parameter("summary_file", "")
+        self.declare_parameter("record_file", "")  # .npz of the paired signals, at shutdown
         self.declare_parameter("settle_time", -1.0)  # s; < 0 takes experiment.yaml's
         self.lockstep = self.get_parameter("clock_mode").value == "lockstep"
         if self.get_parameter("clock_mode").value not in CLOCK_MODES:
@@ -89,7 +90,7 @@ class MetricsNode(Node):
             self.latency.add(time.time_ns() / 1e9 - ns / 1e9)
         algo = msg.header.frame_id
         if algo != self.algorithm:
-            t = (ns - (self.origin_ns or ns)) / 1e9
+            t = (ns - (ns if self.origin_ns is None else self.origin_ns)) / 1e9
             if self.algorithm:
                 self.get_logger().info(f"metrics: algorithm {self.algorithm} -> {algo} at {t:.3f} s")
             self.switches.append((t, algo))
@@ -148,6 +149,12 @@ class MetricsNode(Node):
 
     def close(self) -> None:
         write_json(self.get_parameter("summary_file").value, self.summary())
+        record = self.get_parameter("record_file").value
+        if record:
+            import numpy as np
+
+            np.savez(record, t=np.asarray(self.t), reference=np.asarray(self.r),
+                     force=np.asarray(self.f), command=np.asarray(self.u))
 
 
 def main(args: list[str] | None = None) -> int:

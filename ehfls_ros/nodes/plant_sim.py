@@ -98,6 +98,7 @@ class PlantSim(Node):
         self.latest_command_ns = -1
         self.late_commands = 0
         self.stale_disturbance = 0
+        self.catch_up = 0
         self.timeouts = 0
         self.latency = Stats()
         self.wait_disturbance = Stats()  # lockstep: /clock sent -> disturbance sample k in
@@ -251,7 +252,16 @@ class PlantSim(Node):
             self._wait_since = time.monotonic()
 
     def _tick(self) -> None:
+        # the sample due follows the wall clock (rcl timers skip late periods); samples missed
+        # by a late tick are integrated and published in a burst, and counted as catch-ups
         self.ticks.tick(time.monotonic())
+        due = (time.time_ns() - self.origin_ns) // round(self.dt * 1e9)
+        if due > self.k:
+            self.catch_up += due - self.k
+        while self.k <= due and not self.finished:
+            self._realtime_sample()
+
+    def _realtime_sample(self) -> None:
         if self.k > 0:
             prev_ns = sample_ns(self.k - 1, self.dt, self.origin_ns)
             if self.latest_command_ns < prev_ns:
@@ -277,6 +287,7 @@ class PlantSim(Node):
             "node": self.get_fully_qualified_name(), "samples": self.k,
             "late_commands": self.late_commands, "lockstep_timeouts": self.timeouts,
             "stale_disturbance_samples": self.stale_disturbance,
+            "catch_up_samples": self.catch_up,
             "timer": self.ticks.summary(), "command_latency_s": self.latency.summary(),
             "lockstep_wait_disturbance_s": self.wait_disturbance.summary(),
             "lockstep_wait_command_s": self.wait_command.summary(),

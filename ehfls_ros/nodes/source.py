@@ -85,8 +85,9 @@ class ClockedSource(Node):
         self._tick()
 
     def _tick(self) -> None:
-        # tick j runs at wall time t_j and publishes up to sample j+1, like lockstep
-        j = self.ticks.ticks
+        # the sample index follows the wall clock, not the tick count: rcl timers skip late
+        # periods, and every node must agree on which sample is due (catch up, never drift)
+        j = (time.time_ns() - self.origin_ns) // round(self.dt * 1e9)
         self.ticks.tick(time.monotonic())
         while self.next_k <= j + LOOKAHEAD and not self.finished:
             self._emit_next(sample_ns(self.next_k, self.dt, self.origin_ns))

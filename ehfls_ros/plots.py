@@ -1,0 +1,59 @@
+"""Figures like the paper's Figs. 6-13: force tracking and error, with a zoomed panel."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+LABELS = {"pid_vf": "PID + VF", "backstepping": "Backstepping", "abc": "ABC", "nafbc": "NAFBC"}
+
+
+def tracking_figure(t: np.ndarray, reference: np.ndarray, force: np.ndarray, title: str,
+                    path: Path, zoom: tuple[float, float] | None = None) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t, reference, force = np.asarray(t), np.asarray(reference), np.asarray(force)
+    if zoom is None:
+        mid = 0.5 * (t[0] + t[-1])
+        zoom = (mid, min(mid + 0.2, t[-1]))
+    fig, axes = plt.subplots(3, 1, figsize=(8, 8), constrained_layout=True)
+    ax = axes[0]
+    ax.plot(t, reference, "k--", lw=0.8, label="reference")
+    ax.plot(t, force, "C0", lw=0.8, label="force")
+    ax.set_ylabel("force (N)")
+    ax.set_title(f"{title}: (a) force loading tracking")
+    ax.legend(loc="upper right")
+    ax = axes[1]
+    sel = (t >= zoom[0]) & (t <= zoom[1])
+    ax.plot(t[sel], reference[sel], "k--", lw=1.0, label="reference")
+    ax.plot(t[sel], force[sel], "C0", lw=1.0, label="force")
+    ax.set_ylabel("force (N)")
+    ax.set_title(f"partially enlarged view, {zoom[0]:.2f}-{zoom[1]:.2f} s")
+    ax = axes[2]
+    ax.plot(t, reference - force, "C3", lw=0.8)
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("error (N)")
+    ax.set_title("(b) force loading tracking error")
+    for a in axes:
+        a.grid(True, alpha=0.3)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_tracking(results: Sequence[Any], path: Path) -> list[Path]:
+    """One figure per simulated run; with several runs, ``path``'s stem gets a suffix."""
+    out = []
+    for r in results:
+        p = path if len(results) == 1 else path.with_name(
+            f"{path.stem}_{r.algorithm}_{r.scenario}{path.suffix}")
+        title = f"{LABELS.get(r.algorithm, r.algorithm)}, {r.scenario} disturbance"
+        out.append(tracking_figure(r.trace["t"], r.trace["reference"], r.trace["force"], title, p))
+    return out

@@ -1,0 +1,187 @@
+"""``ehfls param`` and ``ehfls topic``: what a user checks and changes while a graph runs
+(the package's stand-ins for ros2 param / ros2 topic, which are not installable here)."""
+
+from __future__ import annotations
+
+import importlib
+import time
+from typing import Any
+
+import rclpy
+from rcl_interfaces.msg import Parameter as ParameterMsg
+from rcl_interfaces.msg import ParameterType, ParameterValue
+from rcl_interfaces.srv import GetParameters, ListParameters, SetParameters
+from rclpy.node import Node
+
+from .core.errors import EhflsError
+from .core.schema import load_yaml_text
+from .nodes.common import DEFAULT_NAMESPACE, SIGNAL_QOS
+
+DISCOVERY_WAIT = 2.5  # s: the graph needs this long to be discovered here
+
+
+class ToolError(EhflsError):
+    """A graph tool could not reach its node or topic."""
+
+
+def qualify(name: str, namespace: str = DEFAULT_NAMESPACE) -> str:
+    return name if name.startswith("/") else f"{namespace.rstrip('/')}/{name}"
+
+
+def _value_msg(value: Any) -> ParameterValue:
+    v = ParameterValue()
+    if isinstance(value, bool):
+        v.type, v.bool_value = ParameterType.PARAMETER_BOOL, value
+    elif isinstance(value, int):
+        v.type, v.integer_value = ParameterType.PARAMETER_INTEGER, value
+    elif isinstance(value, float):
+        v.type, v.double_value = ParameterType.PARAMETER_DOUBLE, value
+    elif isinstance(value, str):
+        v.type, v.string_value = ParameterType.PARAMETER_STRING, value
+    elif isinstance(value, list) and all(isinstance(x, float) for x in value):
+        v.type, v.double_array_value = ParameterType.PARAMETER_DOUBLE_ARRAY, value
+    elif isinstance(value, list) and all(isinstance(x, int) for x in value):
+        v.type, v.integer_array_value = ParameterType.PARAMETER_INTEGER_ARRAY, value
+    else:
+        raise ToolError(f"unsupported parameter value {value!r}")
+    return v
+
+
+def _from_value_msg(v: ParameterValue) -> Any:
+    t = v.type
+    return {
+        ParameterType.PARAMETER_BOOL: lambda: v.bool_value,
+        ParameterType.PARAMETER_INTEGER: lambda: v.integer_value,
+        ParameterType.PARAMETER_DOUBLE: lambda: v.double_value,
+        ParameterType.PARAMETER_STRING: lambda: v.string_value,
+        ParameterType.PARAMETER_DOUBLE_ARRAY: lambda: list(v.double_array_value),
+        ParameterType.PARAMETER_INTEGER_ARRAY: lambda: list(v.integer_array_value),
+        ParameterType.PARAMETER_STRING_ARRAY: lambda: list(v.string_array_value),
+        ParameterType.PARAMETER_BOOL_ARRAY: lambda: list(v.bool_array_value),
+        ParameterType.PARAMETER_NOT_SET: lambda: None,
+    }.get(t, lambda: None)()
+
+
+class GraphClient:
+    """A short-lived node for one tool call (context manager)."""
+
+    def __init__(self) -> None:
+        self._own = not rclpy.ok()
+        if self._own:
+            rclpy.init(args=["ehfls-tool", "--ros-args", "--log-level", "warn"])
+        self.node = Node(f"ehfls_tool_{int(time.time() * 1e3) % 1_000_000}")
+
+    def __enter__(self) -> GraphClient:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.node.destroy_node()
+        if self._own:
+            rclpy.try_shutdown()
+
+    def call(self, srv_type: Any, name: str, request: Any, timeout: float = 5.0) -> Any:
+        client = self.node.create_client(srv_type, name)
+        try:
+            if not client.wait_for_service(timeout_sec=timeout):
+                raise ToolError(f"no service {name} (is the node running? namespace?)")
+            future = client.call_async(request)
+            rclpy.spin_until_future_complete(self.node, future, timeout_sec=timeout)
+            if not future.done() or future.result() is None:
+                raise ToolError(f"{name}: no answer within {timeout:g} s")
+            return future.result()
+        finally:
+            self.node.destroy_client(client)
+
+    # -- parameters -------------------------------------------------------------------------
+    def param_list(self, node: str) -> list[str]:
+        req = ListParameters.Request()
+        return sorted(self.call(ListParameters, f"{node}/list_parameters", req).result.names)
+
+    def param_get(self, node: str, name: str) -> Any:
+        req = GetParameters.Request(names=[name])
+        values = self.call(GetParameters, f"{node}/get_parameters", req).values
+        if not values or values[0].type == ParameterType.PARAMETER_NOT_SET:
+            raise ToolError(f"{node} has no parameter {name!r}")
+        return _from_value_msg(values[0])
+
+    def param_set(self, node: str, name: str, value: Any) -> tuple[bool, str]:
+        # `-5` for a double parameter means -5.0, as a user typing it means
+        if isinstance(value, int) and not isinstance(value, bool):
+            try:
+                if isinstance(self.param_get(node, name), float):
+                    value = float(value)
+            except ToolError:
+                pass
+        req = SetParameters.Request(parameters=[ParameterMsg(name=name, value=_value_msg(value))])
+        res = self.call(SetParameters, f"{node}/set_parameters", req).results[0]
+        return bool(res.successful), str(res.reason)
+
+    # -- topics -----------------------------------------------------------------------------
+    def topics(self, wait: float = DISCOVERY_WAIT) -> list[tuple[str, list[str]]]:
+        end = time.monotonic() + wait
+        while time.monotonic() < end:
+            rclpy.spin_once(self.node, timeout_sec=0.05)
+        return sorted(self.node.get_topic_names_and_types())
+
+    def topic_type(self, topic: str, wait: float = DISCOVERY_WAIT) -> Any:
+        end = time.monotonic() + wait
+        while time.monotonic() < end:
+            for name, types in self.node.get_topic_names_and_types():
+                if name == topic and types:
+                    return message_class(types[0])
+            rclpy.spin_once(self.node, timeout_sec=0.05)
+        raise ToolError(f"no publisher on {topic}")
+
+    def hz(self, topic: str, seconds: float) -> tuple[int, float]:
+        cls = self.topic_type(topic)
+        stamps: list[float] = []
+        self.node.create_subscription(cls, topic, lambda _m: stamps.append(time.monotonic()),
+                                      SIGNAL_QOS, raw=True)
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            rclpy.spin_once(self.node, timeout_sec=0.05)
+        if len(stamps) < 2:
+            return len(stamps), 0.0
+        return len(stamps), (len(stamps) - 1) / (stamps[-1] - stamps[0])
+
+    def hz_many(self, topics: list[str], seconds: float) -> dict[str, float]:
+        """Mean message rate of several topics over the same window (raw subscriptions)."""
+        counts: dict[str, list[float]] = {t: [] for t in topics}
+        for t in topics:
+            cls = self.topic_type(t)
+            self.node.create_subscription(
+                cls, t, lambda _m, key=t: counts[key].append(time.monotonic()), SIGNAL_QOS, raw=True)
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            rclpy.spin_once(self.node, timeout_sec=0.05)
+        return {t: (len(c) - 1) / (c[-1] - c[0]) if len(c) > 1 else 0.0 for t, c in counts.items()}
+
+    def echo(self, topic: str, count: int, timeout: float) -> list[Any]:
+        cls = self.topic_type(topic)
+        got: list[Any] = []
+        self.node.create_subscription(cls, topic, got.append, SIGNAL_QOS)
+        end = time.monotonic() + timeout
+        while len(got) < count and time.monotonic() < end:
+            rclpy.spin_once(self.node, timeout_sec=0.05)
+        return got[:count]
+
+
+def message_class(type_name: str) -> Any:
+    pkg, kind, name = type_name.split("/")
+    return getattr(importlib.import_module(f"{pkg}.{kind}"), name)
+
+
+def to_plain(msg: Any) -> Any:
+    if hasattr(msg, "get_fields_and_field_types"):
+        return {f: to_plain(getattr(msg, f)) for f in msg.get_fields_and_field_types()}
+    if isinstance(msg, (list, tuple)) or type(msg).__name__ == "array":
+        return [to_plain(x) for x in msg]
+    if isinstance(msg, bytes):
+        return int.from_bytes(msg, "little") if len(msg) == 1 else list(msg)
+    return msg
+
+
+def parse_value(text: str) -> Any:
+    """A parameter value as `ros2 param set` reads it (YAML: 1e3 is a float, true a bool)."""
+    value = load_yaml_text(text)
+    return text if value is None else value

@@ -1,0 +1,58 @@
+"""Helpers for the tests that run real nodes over DDS on loopback."""
+
+from __future__ import annotations
+
+import os
+import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
+from typing import Any
+
+from ehfls_ros.launch import LaunchOptions, LaunchResult, launch
+
+
+@contextmanager
+def ros_domain(domain: int) -> Iterator[None]:
+    """Every ROS test gets its own domain; traffic stays on this machine."""
+    old = {k: os.environ.get(k) for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")}
+    os.environ["ROS_DOMAIN_ID"] = str(domain)
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    try:
+        yield
+    finally:
+        for k, v in old.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
+class Background:
+    """``launch(options)`` in a thread; ``join()`` returns its result or raises its error."""
+
+    def __init__(self, options: LaunchOptions):
+        self.options = options
+        self.result: LaunchResult | None = None
+        self.error: BaseException | None = None
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        try:
+            self.result = launch(self.options)
+        except BaseException as exc:
+            self.error = exc
+
+    def join(self, timeout: float = 180.0) -> LaunchResult:
+        self._thread.join(timeout)
+        if self._thread.is_alive():
+            raise TimeoutError("launch did not finish")
+        if self.error is not None:
+            raise self.error
+        assert self.result is not None
+        return self.result
+
+
+def opts(tmp_path: Any, **kw: Any) -> LaunchOptions:
+    kw.setdefault("out_dir", str(tmp_path / "run"))
+    return LaunchOptions(**kw)

@@ -1,0 +1,95 @@
+"""Controller behaviour: activation without a bump, projection bounds, bad input."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from ehfls_ros.core.controllers import ALGORITHMS, Backstepping, ControlSample, PidVf, make_controller
+from ehfls_ros.core.errors import ControllerError
+from ehfls_ros.core.simulator import ClosedLoop, make_from_config, simulate
+
+
+def _sample(**kw):
+    base = dict(t=0.1, force=1200.0, position=1e-4, velocity=0.01, pressure=2e5,
+                dist_position=2e-4, dist_velocity=0.005, dist_acceleration=0.3,
+                ref=2000.0, ref_d1=3e5, ref_d2=-1e7, ref_d3=-2e9)
+    base.update(kw)
+    return ControlSample(**base)
+
+
+@pytest.mark.parametrize("algorithm", ALGORITHMS)
+def test_activation_continues_from_the_previous_command(ideal_rig, gains, algorithm):
+    ctrl = make_from_config(algorithm, ideal_rig, gains)
+    s = _sample()
+    ctrl.activate(s, previous_command=1.234)
+    u = ctrl.update(s)
+    assert u == pytest.approx(1.234, abs=0.01)  # PID: + ki e dt; backstepping: exact
+
+
+def test_backstepping_blend_decays_to_the_new_law(ideal_rig, gains):
+    ctrl = make_from_config("backstepping", ideal_rig, gains)
+    s = _sample()
+    ctrl.activate(s, previous_command=3.0)
+    first = ctrl.update(s)
+    n = round(gains.backstepping.blend_time / ideal_rig.integration.sample_time)
+    outs = [ctrl.update(s) for _ in range(n + 5)]
+    fresh = make_from_config("backstepping", ideal_rig, gains)
+    fresh.activate(None, 0.0)
+    assert first == pytest.approx(3.0, abs=1e-12)
+    assert outs[-1] == pytest.approx(fresh.update(s), abs=1e-9)
+    assert max(abs(a - b) for a, b in zip([first, *outs], outs)) <= abs(3.0 - outs[-1]) / n * 1.01 + 1e-9
+
+
+def test_pid_anti_windup_stops_integrating_in_saturation(ideal_rig, gains):
+    pid = PidVf(ideal_rig, dataclasses.replace(gains.pid_vf, ki=1.0))
+    pid.activate(None, 0.0)
+    for _ in range(2000):
+        u = pid.update(_sample(force=0.0, ref=1e5, ref_d1=0.0, dist_velocity=0.0))
+    assert u == ideal_rig.valve.max_voltage
+    assert pid.integral * pid.gains.ki < 2 * ideal_rig.valve.max_voltage
+
+
+@pytest.mark.parametrize("algorithm", ["abc", "nafbc"])
+def test_estimates_and_weights_stay_in_their_bounds_with_a_saturated_valve(real_rig, gains,
+                                                                          experiment, algorithm):
+    # a reference far beyond what the valve can deliver: saturated for seconds, with
+    # adaptation 1000x faster than tuned
+    g = gains.gains(algorithm)
+    fast = gains.with_gains(algorithm, gamma2=g.gamma2 * 1e3 + 1e-12, gamma4=g.gamma4 * 1e3 + 1.0,
+                            gamma5=g.gamma5 * 1e3 + 1e-12, phi1=g.phi1 * 1e3, phi2=g.phi2 * 1e3,
+                            phi3=g.phi3 * 1e3)
+    exp = dataclasses.replace(experiment.with_duration(3.0),
+                              reference=dataclasses.replace(experiment.reference, amplitude=60000.0))
+    ctrl = make_from_config(algorithm, real_rig, fast)
+    res = simulate(algorithm, "random", real_rig, fast, exp, seed=2, controller=ctrl)
+    assert res.metrics.saturation_fraction > 0.3
+    assert isinstance(ctrl, Backstepping)
+    for est, (lo, hi) in zip(ctrl.theta, ctrl.bounds):
+        assert lo <= est <= hi
+    for f in ctrl._fuzzy:
+        assert max(abs(x) for x in f.xi) <= f.limit
+    assert np.all(np.isfinite(res.trace["command"]))
+
+
+def test_unknown_algorithm_is_a_clear_error(ideal_rig, gains):
+    with pytest.raises(ControllerError, match="unknown algorithm 'lqr'"):
+        make_controller("lqr", ideal_rig, gains.pid_vf, gains.backstepping)
+
+
+def test_closed_loop_never_applies_nan(ideal_rig, gains, experiment):
+    class Broken:
+        algorithm = "broken"
+
+        def activate(self, sample, previous_command):
+            pass
+
+        def update(self, sample):
+            return math.nan
+
+    loop = ClosedLoop(ideal_rig, experiment, "random", 0, Broken())
+    s, d = loop.sense()
+    assert loop.actuate(math.nan, d) == 0.0

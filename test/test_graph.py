@@ -1,0 +1,133 @@
+"""The ROS 2 graph over real DDS on loopback (issue: 1 kHz node graph).
+
+Each test has its own ROS_DOMAIN_ID and waits for discovery through the launcher (the
+nodes wait for matched peers before sample 0). Realtime assertions are deliberately loose
+(the machine is shared); the strict timing figures are in bench/.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+from ehfls_ros.core.config import load_controllers, load_experiment, load_rig
+from ehfls_ros.core.simulator import simulate
+from ehfls_ros.launch import LaunchError
+
+from .rosutil import Background, opts, ros_domain
+
+TYPES = {
+    "/ehfls/force": "geometry_msgs/msg/WrenchStamped",
+    "/ehfls/displacement": "sensor_msgs/msg/JointState",
+    "/ehfls/pressure": "sensor_msgs/msg/FluidPressure",
+    "/ehfls/disturbance/displacement": "sensor_msgs/msg/JointState",
+    "/ehfls/reference": "geometry_msgs/msg/WrenchStamped",
+    "/ehfls/valve_command": "geometry_msgs/msg/Vector3Stamped",
+    "/ehfls/metrics": "diagnostic_msgs/msg/DiagnosticArray",
+}
+
+
+def _offline(algorithm, scenario, seed, duration, preset="rig"):
+    exp = load_experiment().with_duration(duration)
+    return simulate(algorithm, scenario, load_rig(preset), load_controllers(), exp, seed)
+
+
+def _record(result):
+    return np.load(result.out_dir / "metrics.record.npz")
+
+
+def test_lockstep_is_bit_identical_to_offline_and_to_itself(tmp_path):
+    with ros_domain(111):
+        a = Background(opts(tmp_path / "a", algorithm="abc", scenario="step", seed=4,
+                            duration=1.5)).join()
+        b = Background(opts(tmp_path / "b", algorithm="abc", scenario="step", seed=4,
+                            duration=1.5)).join()
+    off = _offline("abc", "step", 4, 1.5)
+    ra, rb = _record(a), _record(b)
+    assert ra["t"].size == 1500
+    for key, trace_key in (("reference", "reference"), ("force", "force"), ("command", "command")):
+        np.testing.assert_array_equal(ra[key], rb[key])  # lockstep == lockstep
+        np.testing.assert_array_equal(ra[key], off.trace[trace_key])  # lockstep == offline
+    assert a.summary["metrics"] == off.metrics.as_dict()
+    assert a.summary["lost_samples"] == 0
+
+
+def test_realtime_graph_comes_up_with_the_interface_types_and_rates(tmp_path):
+    from ehfls_ros.tools import GraphClient
+
+    with ros_domain(112):
+        run = Background(opts(tmp_path, clock="realtime", duration=9.0, algorithm="pid_vf"))
+        time.sleep(6.0)  # imports, discovery and the common start time
+        with GraphClient() as g:
+            types = dict(g.topics())
+            rates = g.hz_many([t for t in TYPES if t != "/ehfls/metrics"], 2.0)
+        res = run.join()
+    for topic, type_name in TYPES.items():
+        assert types.get(topic) == [type_name], topic
+    for topic, rate in rates.items():
+        assert rate >= 950.0, f"{topic}: {rate:.0f} msg/s"
+    assert res.summary["metrics"]["samples"] > 0
+    assert res.stats["plant_sim"]["samples"] == 9000
+
+
+def test_controller_swaps_between_all_four_without_a_bump_and_rejects_bad_values(tmp_path):
+    from ehfls_ros.tools import GraphClient
+
+    order = ["pid_vf", "backstepping", "abc", "nafbc"]
+    with ros_domain(113):
+        run = Background(opts(tmp_path, algorithm="nafbc", duration=12.0, scenario="random"))
+        with GraphClient() as g:
+            deadline = time.monotonic() + 30
+            while time.monotonic() < deadline:
+                try:
+                    assert g.param_get("/ehfls/controller", "algorithm") == "nafbc"
+                    break
+                except Exception:
+                    time.sleep(0.3)
+            ok, reason = g.param_set("/ehfls/controller", "algorithm", "fuzzy_pid")
+            assert not ok and "must be one of" in reason and "nafbc goes on" in reason
+            ok, reason = g.param_set("/ehfls/controller", "abc.k1", -3.0)
+            assert not ok and "abc.k1" in reason and ("range" in reason or ">=" in reason), reason
+            ok, reason = g.param_set("/ehfls/controller", "abc.k1", "fast")
+            assert not ok
+            assert g.param_get("/ehfls/controller", "algorithm") == "nafbc"
+            time.sleep(1.0)
+            for algo in order:
+                ok, reason = g.param_set("/ehfls/controller", "algorithm", algo)
+                assert ok, reason
+                time.sleep(1.2)
+        res = run.join()
+    switches = [a for _, a in res.summary["switches"]]
+    assert switches == ["nafbc", *order], switches
+    rec = _record(res)
+    t, u = rec["t"], rec["command"]
+    assert np.all(np.isfinite(u))
+    du = np.abs(np.diff(u))
+    for when, algo in res.summary["switches"][1:]:
+        i = int(np.searchsorted(t, when))
+        assert 100 < i < t.size - 5, (algo, when)
+        typical = np.percentile(du[i - 100:i - 1], 95)
+        jump = du[i - 1:i + 1].max()
+        assert jump <= 3 * typical + 0.02, f"{algo}: jump {jump:.3f} V vs typical {typical:.3f} V"
+
+
+def test_two_namespaced_rigs_run_side_by_side_without_crosstalk(tmp_path):
+    with ros_domain(114):
+        one = Background(opts(tmp_path / "one", namespace="/rig1", algorithm="backstepping",
+                              scenario="random", seed=1, duration=1.0))
+        two = Background(opts(tmp_path / "two", namespace="/rig2", algorithm="pid_vf",
+                              scenario="step", seed=2, duration=1.0))
+        r1, r2 = one.join(), two.join()
+    for res, (algo, scen, seed) in ((r1, ("backstepping", "random", 1)), (r2, ("pid_vf", "step", 2))):
+        off = _offline(algo, scen, seed, 1.0)
+        np.testing.assert_array_equal(_record(res)["force"], off.trace["force"])
+        assert res.summary["algorithm"] == algo
+
+
+def test_launch_reports_a_bad_params_file(tmp_path):
+    bad = tmp_path / "p.yaml"
+    bad.write_text("plant_sim:\n  seed: 3\n")
+    with ros_domain(115), pytest.raises(LaunchError, match="ros__parameters"):
+        Background(opts(tmp_path, params_file=str(bad), duration=0.5)).join()
