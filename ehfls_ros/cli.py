@@ -200,6 +200,79 @@ def cmd_topic(args: argparse.Namespace) -> int:
         return 0 if msgs else 1
 
 
+def cmd_bag(args: argparse.Namespace) -> int:
+    from .bag import recover
+    from .experiments import bag_info
+
+    if args.action == "info":
+        info = bag_info(Path(args.path))
+        print(f"bag {info['path']}: {info['duration_s']:.3f} s")
+        print("  configuration: " + ", ".join(f"{k}={v}" for k, v in info["config"].items()))
+        for topic, t in info["topics"].items():
+            print(f"  {topic:<28} {t['type']:<38} {t['count']:>8} messages")
+        return 0
+    rec = recover(Path(args.path))
+    print(f"recovered {rec.path} ({rec.storage}): {rec.messages} messages up to "
+          f"t = {rec.last_stamp_ns / 1e9:.3f} s; the damaged files are in {rec.path / 'broken'}")
+    return 0
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    from .experiments import evaluate_bag
+
+    rows = []
+    for path in args.bags:
+        ev = evaluate_bag(Path(path))
+        row = {"bag": str(path), "algorithm": ev.config.get("algorithm", "?"),
+               "scenario": ev.config.get("scenario", "?"), **ev.metrics.as_dict()}
+        rows.append(row)
+        if args.plot:
+            from .plots import tracking_figure
+
+            tracking_figure(ev.t, ev.reference, ev.force, f"{row['algorithm']}, {row['scenario']}",
+                            Path(args.plot) / f"{Path(path).name}.png")
+    print(f"{'bag':<40}{'algorithm':<14}{'scenario':<10}{'RMSE N':>10}{'peak N':>10}{'samples':>9}")
+    for r in rows:
+        print(f"{r['bag']:<40}{r['algorithm']:<14}{r['scenario']:<10}{r['rmse']:>10.1f}"
+              f"{r['peak_error']:>10.1f}{r['samples']:>9}")
+    if args.json:
+        Path(args.json).write_text(json.dumps({"runs": rows}, indent=2) + "\n")
+    return 0
+
+
+def cmd_resim(args: argparse.Namespace) -> int:
+    from .experiments import evaluate_bag, resim_bag
+
+    res, sig = resim_bag(Path(args.bag), args.algorithm)
+    recorded = evaluate_bag(Path(args.bag)).metrics
+    m = res.metrics
+    print(f"recorded {sig.config.get('algorithm', '?')}: RMSE {recorded.rmse:.1f} N, peak "
+          f"{recorded.peak_error:.1f} N")
+    print(f"resim    {args.algorithm}: RMSE {m.rmse:.1f} N, peak {m.peak_error:.1f} N "
+          f"(same reference and disturbance motion, {m.samples} samples)")
+    if args.json:
+        Path(args.json).write_text(json.dumps({"recorded": recorded.as_dict(),
+                                               "resim": m.as_dict()}, indent=2) + "\n")
+    return 0
+
+
+def cmd_reproduce(args: argparse.Namespace) -> int:
+    from .experiments import report_tables, reproduce
+
+    result = reproduce(Path(args.out), args.clock, args.duration, args.seed,
+                       progress=lambda m: print(m, flush=True))
+    print()
+    print(report_tables(result["runs"]))
+    return 0
+
+
+def cmd_play(args: argparse.Namespace) -> int:
+    from .play import play
+
+    return play(Path(args.bag), rate=args.rate, topics=args.topics, clock=args.clock,
+                loop=args.loop)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="ehfls", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -263,6 +336,38 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--window", type=_positive, default=3.0, help="seconds to listen")
     p.add_argument("--count", type=int, default=1, help="echo: messages to print")
     p.set_defaults(func=cmd_topic)
+
+    p = sub.add_parser("bag", help="inspect or recover a bag")
+    p.add_argument("action", choices=("info", "recover"))
+    p.add_argument("path")
+    p.set_defaults(func=cmd_bag)
+
+    p = sub.add_parser("evaluate", help="metrics from bags alone")
+    p.add_argument("bags", nargs="+")
+    p.add_argument("--json", metavar="FILE")
+    p.add_argument("--plot", metavar="DIR")
+    p.set_defaults(func=cmd_evaluate)
+
+    p = sub.add_parser("resim", help="re-simulate a bag's conditions with another controller")
+    p.add_argument("bag")
+    p.add_argument("--algorithm", choices=tuple(LABELS), required=True)
+    p.add_argument("--json", metavar="FILE")
+    p.set_defaults(func=cmd_resim)
+
+    p = sub.add_parser("play", help="republish a bag's topics with their recorded timing")
+    p.add_argument("bag")
+    p.add_argument("--rate", type=_positive, default=1.0)
+    p.add_argument("--topics", nargs="*")
+    p.add_argument("--clock", action="store_true", help="also publish /clock")
+    p.add_argument("--loop", action="store_true")
+    p.set_defaults(func=cmd_play)
+
+    p = sub.add_parser("reproduce", help="the paper's experiment end to end through the graph")
+    p.add_argument("--out", default="out/reproduce")
+    p.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep")
+    p.add_argument("--duration", type=_positive, default=5.0)
+    p.add_argument("--seed", type=int, default=0)
+    p.set_defaults(func=cmd_reproduce)
     return parser
 
 

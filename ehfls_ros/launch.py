@@ -72,6 +72,7 @@ def _node_params(o: LaunchOptions, out: Path, start_time: float) -> dict[str, di
     params: dict[str, dict[str, Any]] = {
         "plant_sim": {**common, **rt, "preset": o.preset, "seed": o.seed, "duration": o.duration,
                       "expected_subscribers": [2 + rec, 1 + rec, 1 + rec],
+                      "expected_source_subscribers": [2 + rec, 2 + rec],
                       "stats_file": str(out / "plant_sim.stats.json")},
         "disturbance_actuator": {**common, **rt, **sim_time, "preset": o.preset, "seed": o.seed,
                                  "scenario": o.scenario, "duration": o.duration,

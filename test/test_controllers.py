@@ -91,5 +91,5 @@ def test_closed_loop_never_applies_nan(ideal_rig, gains, experiment):
             return math.nan
 
     loop = ClosedLoop(ideal_rig, experiment, "random", 0, Broken())
-    s, d = loop.sense()
+    _, d = loop.sense()
     assert loop.actuate(math.nan, d) == 0.0

@@ -23,7 +23,7 @@ from .errors import SimulationError
 from .metrics import Metrics, compute_metrics
 from .params import RigParams
 from .reference import Reference
-from .rig import LoadRig, dac_output
+from .rig import DisturbanceMotion, LoadRig, dac_output
 
 TRACE_FIELDS = (
     "t", "reference", "force", "force_true", "command", "valve_voltage", "position",
@@ -69,12 +69,15 @@ class ClosedLoop:
     """
 
     def __init__(self, rig: RigParams, experiment: ExperimentParams, scenario: str, seed: int,
-                 controller: Controller):
+                 controller: Controller, disturbance: Any = None,
+                 reference: tuple[np.ndarray, ...] | None = None):
+        """``disturbance`` (an object with sample() and advance()) and ``reference`` (r and
+        its three derivatives per sample) replace the simulated ones, e.g. from a bag."""
         self.rig = rig
         self.dt = rig.integration.sample_time
         self.reference = Reference(experiment.reference, seed)
-        self.dist = DisturbanceActuator(rig, PositionProfile(experiment.disturbance(scenario), seed),
-                                        seed)
+        self.dist = disturbance if disturbance is not None else DisturbanceActuator(
+            rig, PositionProfile(experiment.disturbance(scenario), seed), seed)
         self.plant = LoadRig(rig, seed)
         self.controller = controller
         self.controller.activate(None, 0.0)
@@ -83,8 +86,12 @@ class ClosedLoop:
         self.true_force = 0.0
         self._ref_block_start = -1
         self._ref: tuple[list[float], ...] = ()
+        self._fixed_ref = tuple(a.tolist() for a in reference) if reference is not None else None
 
     def reference_at(self, k: int) -> tuple[float, float, float, float]:
+        if self._fixed_ref is not None:
+            r = self._fixed_ref
+            return r[0][k], r[1][k], r[2][k], r[3][k]
         block = 1000
         start = (k // block) * block
         if start != self._ref_block_start:
@@ -156,3 +163,58 @@ def simulate(
     metrics = compute_metrics(out["t"], out["reference"], out["force"], out["command"],
                               rig.valve.max_voltage, experiment.settle_time)
     return SimResult(algorithm, scenario, rig.preset, seed, trace, metrics)
+
+
+class _ReplayedDisturbance:
+    """Stands in for DisturbanceActuator: the recorded true and sensed motion, sample by sample."""
+
+    def __init__(self, true: tuple[np.ndarray, np.ndarray, np.ndarray],
+                 sensed: tuple[np.ndarray, np.ndarray, np.ndarray]):
+        self._true = [a.tolist() for a in true]
+        self._sensed = [a.tolist() for a in sensed]
+        self._k = 0
+
+    def sample(self) -> DisturbanceSample:
+        k = self._k
+        tp, tv, ta = (a[k] for a in self._true)
+        sp, sv, sa = (a[k] for a in self._sensed)
+        return DisturbanceSample(DisturbanceMotion(tp, tv, ta), sp, sv, sa)
+
+    def advance(self) -> None:
+        self._k += 1
+
+
+def simulate_replay(
+    algorithm: str,
+    rig: RigParams,
+    gains: ControllerConfig,
+    settle_time: float,
+    seed: int,
+    reference: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+    dist_true: tuple[np.ndarray, np.ndarray, np.ndarray],
+    dist_sensed: tuple[np.ndarray, np.ndarray, np.ndarray],
+) -> SimResult:
+    """Close the loop with ``algorithm`` on recorded conditions: the reference and the
+    disturbance cylinder's motion come from a recording, the load side is the rig model
+    (seeded as recorded, so its sensor noise is the recorded run's too)."""
+    n = len(reference[0])
+    controller = make_from_config(algorithm, rig, gains)
+    duration = n * rig.integration.sample_time
+    experiment = ExperimentParams(duration=duration, settle_time=min(settle_time, duration / 2))
+    loop = ClosedLoop(rig, experiment, "none", seed, controller,
+                      disturbance=_ReplayedDisturbance(dist_true, dist_sensed), reference=reference)
+    out = {name: np.empty(n) for name in TRACE_FIELDS}
+    cols = [out[name] for name in TRACE_FIELDS]
+    for k in range(n):
+        s, d = loop.sense()
+        u = controller.update(s)
+        if not math.isfinite(u):
+            u = 0.0
+        applied = loop.actuate(u, d)
+        for col, val in zip(cols, (s.t, s.ref, s.force, loop.true_force, u, applied, s.position,
+                                   s.velocity, s.pressure, s.dist_position, s.dist_velocity,
+                                   s.dist_acceleration, d.true.position)):
+            col[k] = val
+    metrics = compute_metrics(out["t"], out["reference"], out["force"], out["command"],
+                              rig.valve.max_voltage, settle_time)
+    return SimResult(algorithm, "replay", rig.preset, seed, Trace(out), metrics)

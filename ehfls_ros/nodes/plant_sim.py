@@ -51,6 +51,8 @@ class PlantSim(Node):
         # subscribers each sensor topic must have before the experiment starts: force,
         # displacement, pressure (the controller on all three, the monitor on force, a recorder)
         p("expected_subscribers", [1, 1, 1])
+        # and on the sources' topics (graph counts): reference, disturbance/displacement
+        p("expected_source_subscribers", [1, 2])
         p("peer_timeout", 20.0)  # s to wait for peers
         p("command_timeout", 2.0)  # lockstep: s of wall time before a missing command is reported
         p("stats_file", "")
@@ -124,7 +126,11 @@ class PlantSim(Node):
                 self.pub_pres.get_subscription_count()]
         have_ctrl = self.count_publishers(self.resolve_topic_name("valve_command")) > 0
         have_dist = self.count_publishers(self.resolve_topic_name("disturbance/displacement")) > 0
-        ok = all(h >= n for h, n in zip(have, need)) and have_ctrl and have_dist
+        src_need = list(self.get_parameter("expected_source_subscribers").value)
+        src_have = [self.count_subscribers(self.resolve_topic_name("reference")),
+                    self.count_subscribers(self.resolve_topic_name("disturbance/displacement"))]
+        ok = (all(h >= n for h, n in zip(have, need)) and have_ctrl and have_dist
+              and all(h >= n for h, n in zip(src_have, src_need)))
         if self.lockstep and self.pub_clock is not None:
             ok = ok and self.pub_clock.get_subscription_count() >= 1
         return ok

@@ -12,6 +12,7 @@ NODES: dict[str, tuple[str, str]] = {
     "reference_generator": ("ehfls_ros.nodes.reference_generator", "ReferenceNode"),
     "controller": ("ehfls_ros.nodes.controller", "ControllerNode"),
     "metrics": ("ehfls_ros.nodes.metrics", "MetricsNode"),
+    "bag_recorder": ("ehfls_ros.nodes.bag_recorder", "BagRecorderNode"),
 }
 
 

@@ -1,0 +1,186 @@
+"""Experiments on bags: evaluate from the bag alone, counterfactual re-simulation, and the
+paper reproduction (four controllers x two disturbance scenarios through the ROS graph)."""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .bag import BagError, BagSignals, aligned, read_signals
+from .core.config import load_controllers, load_experiment, load_rig
+from .core.metrics import Metrics, compute_metrics
+from .core.simulator import SimResult, simulate_replay
+
+ALGORITHMS = ("pid_vf", "backstepping", "abc", "nafbc")
+SCENARIOS = ("random", "step")
+PAPER = {  # Tables 3 and 4: (peak error, RMSE), N
+    "random": {"pid_vf": (2435.7, 858.675), "backstepping": (2215.9, 654.325),
+               "abc": (1995.6, 603.215), "nafbc": (1405.2, 445.389)},
+    "step": {"pid_vf": (3952.3, 1160.837), "backstepping": (3743.8, 1070.723),
+             "abc": (2914.6, 957.904), "nafbc": (2610.5, 909.292)},
+}
+LABELS = {"pid_vf": "PID + VF", "backstepping": "Backstepping", "abc": "ABC", "nafbc": "NAFBC"}
+
+
+@dataclass
+class BagEvaluation:
+    path: Path
+    config: dict[str, Any]
+    metrics: Metrics
+    t: np.ndarray
+    reference: np.ndarray
+    force: np.ndarray
+    command: np.ndarray
+
+
+def _settle_time(config: dict[str, Any]) -> float:
+    settle = config.get("settle_time")
+    return float(settle) if settle is not None else load_experiment().settle_time
+
+
+def evaluate_bag(path: Path) -> BagEvaluation:
+    """The metrics from the bag alone: reference, force and command paired by sample stamp."""
+    sig = read_signals(Path(path))
+    for need in ("reference", "force", "valve_command"):
+        if sig.counts.get(need, 0) == 0:
+            raise BagError(f"{path}: no {need} messages, cannot evaluate")
+    stamps, idx = aligned(sig, "reference", "force", "valve_command")
+    if stamps.size < 3:
+        raise BagError(f"{path}: fewer than 3 samples with reference, force and command")
+    t = (stamps - stamps[0]) / 1e9
+    r = sig.values["reference"]["value"][idx["reference"]]
+    f = sig.values["force"]["value"][idx["force"]]
+    u = sig.values["valve_command"]["value"][idx["valve_command"]]
+    umax = load_rig("ideal").valve.max_voltage
+    settle = _settle_time(sig.config)
+    if t[-1] < settle:
+        raise BagError(f"{path}: the recording ({t[-1]:.3f} s) ends before the settle time "
+                       f"{settle:g} s")
+    m = compute_metrics(t, r, f, u, umax, settle)
+    return BagEvaluation(Path(path), sig.config, m, t, r, f, u)
+
+
+def resim_bag(path: Path, algorithm: str, preset: str | None = None) -> tuple[SimResult, BagSignals]:
+    """Counterfactual: the bag's reference and disturbance motion, another controller, the rig
+    model seeded as the recording was."""
+    sig = read_signals(Path(path))
+    for need in ("reference", "disturbance/displacement"):
+        if sig.counts.get(need, 0) == 0:
+            raise BagError(f"{path}: no {need} messages, cannot re-simulate")
+    stamps, idx = aligned(sig, "reference", "disturbance/displacement")
+    rv, dv = sig.values["reference"], sig.values["disturbance/displacement"]
+    ir, idd = idx["reference"], idx["disturbance/displacement"]
+    if "force" in sig.stamps and sig.stamps["force"].size:
+        stamps = stamps[stamps <= sig.stamps["force"][-1]]  # the samples the run actually had
+    n = stamps.size
+    ref = tuple(rv[k][ir][:n] for k in ("value", "d1", "d2", "d3"))
+    true = tuple(dv[k][idd][:n] for k in ("true_position", "true_velocity", "true_acceleration"))
+    sensed = tuple(dv[k][idd][:n] for k in ("position", "velocity", "acceleration"))
+    rig = load_rig(preset or str(sig.config.get("preset", "rig")))
+    seed = int(sig.config.get("seed", 0))
+    res = simulate_replay(algorithm, rig, load_controllers(), _settle_time(sig.config), seed,
+                          ref, true, sensed)  # type: ignore[arg-type]
+    return res, sig
+
+
+def bag_info(path: Path) -> dict[str, Any]:
+    sig = read_signals(Path(path))
+    return {"path": str(path), "config": sig.config, "duration_s": sig.duration_ns / 1e9,
+            "topics": {t: {"type": sig.types.get(t, ""), "count": sig.counts.get(t, 0)}
+                       for t in sig.counts}}
+
+
+# -- the paper reproduction ---------------------------------------------------------------
+def reproduce(out: Path, clock: str = "lockstep", duration: float = 5.0, seed: int = 0,
+              processes: str = "grouped", progress: Any = print) -> dict[str, Any]:
+    from .launch import LaunchOptions, launch
+    from .plots import tracking_figure
+
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "bags").mkdir(exist_ok=True)
+    (out / "figures").mkdir(exist_ok=True)
+    runs = []
+    t0 = time.monotonic()
+    total = len(ALGORITHMS) * len(SCENARIOS)
+    for i, (scenario, algorithm) in enumerate(
+            (s, a) for s in SCENARIOS for a in ALGORITHMS):
+        bag = out / "bags" / f"{algorithm}_{scenario}"
+        if bag.exists():
+            import shutil
+
+            shutil.rmtree(bag)
+        progress(f"[{i + 1}/{total}] {LABELS[algorithm]}, {scenario} disturbance: running "
+                 f"{duration:g} s ({clock}) ... ({time.monotonic() - t0:.0f} s so far)")
+        res = launch(LaunchOptions(scenario=scenario, algorithm=algorithm, duration=duration,
+                                   clock=clock, seed=seed, bag=str(bag), processes=processes,
+                                   out_dir=str(out / "logs" / f"{algorithm}_{scenario}")))
+        ev = evaluate_bag(bag)
+        fig = out / "figures" / f"{algorithm}_{scenario}.png"
+        tracking_figure(ev.t, ev.reference, ev.force,
+                        f"{LABELS[algorithm]}, {scenario} position disturbance", fig)
+        online = res.summary.get("metrics", {})
+        runs.append({"algorithm": algorithm, "scenario": scenario, "rmse": ev.metrics.rmse,
+                     "peak_error": ev.metrics.peak_error, "units": "N",
+                     "bag": str(bag.relative_to(out)), "figure": str(fig.relative_to(out)),
+                     "online_rmse": online.get("rmse"), "lost_samples": res.summary.get("lost_samples"),
+                     "wall_time_s": res.wall_time, **{k: v for k, v in ev.metrics.as_dict().items()
+                                                      if k not in ("rmse", "peak_error")}})
+        progress(f"      RMSE {ev.metrics.rmse:.1f} N, peak error {ev.metrics.peak_error:.1f} N")
+    result = {"clock": clock, "duration": duration, "seed": seed, "preset": "rig",
+              "settle_time": load_experiment().settle_time, "runs": runs,
+              "total_time_s": time.monotonic() - t0}
+    (out / "results.json").write_text(json.dumps(result, indent=1) + "\n")
+    (out / "report.md").write_text(report_markdown(result))
+    progress(f"done in {result['total_time_s']:.0f} s: {out / 'report.md'}")
+    return result
+
+
+def report_tables(runs: list[dict[str, Any]]) -> str:
+    lines = []
+    for scenario, table in (("random", "Table 3"), ("step", "Table 4")):
+        sel = {r["algorithm"]: r for r in runs if r["scenario"] == scenario}
+        if not sel:
+            continue
+        base = sel.get("pid_vf")
+        lines += [f"**{table}: {scenario} position disturbance** (errors in N)", "",
+                  "| controller | peak error | RMSE | paper peak | paper RMSE | RMSE vs PID+VF "
+                  "| paper vs PID+VF |", "|---|---|---|---|---|---|---|"]
+        for a in ALGORITHMS:
+            if a not in sel:
+                continue
+            r, (ppk, prm) = sel[a], PAPER[scenario][a]
+            ours = f"{100 * (1 - r['rmse'] / base['rmse']):+.1f} %" if base and a != "pid_vf" else "-"
+            theirs = (f"{100 * (1 - prm / PAPER[scenario]['pid_vf'][1]):+.1f} %"
+                      if a != "pid_vf" else "-")
+            lines.append(f"| {LABELS[a]} | {r['peak_error']:.1f} | {r['rmse']:.1f} | {ppk:.1f} | "
+                         f"{prm:.1f} | {ours} | {theirs} |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def report_markdown(result: dict[str, Any]) -> str:
+    runs = result["runs"]
+    figs = "\n".join(f"- {LABELS[r['algorithm']]}, {r['scenario']}: ![]({r['figure']})"
+                     for r in runs)
+    return f"""# Paper reproduction: force loading tracking, four controllers, two disturbances
+
+Run through the ROS 2 graph ({result['clock']} clock), {result['duration']:g} s per run, seed
+{result['seed']}, preset `{result['preset']}`; metrics computed from the recorded bags only,
+over t >= {result['settle_time']:g} s. "vs PID+VF" is the RMSE reduction relative to PID+VF.
+Total time {result['total_time_s']:.0f} s.
+
+{report_tables(runs)}
+Chattering (total variation of the command, V/s): {', '.join(
+        f"{LABELS[r['algorithm']]}/{r['scenario']} {r['chattering']:.0f}" for r in runs)}.
+
+What this does and does not show: docs/results.md.
+
+## Figures (like the paper's Figs. 6-13)
+
+{figs}
+"""

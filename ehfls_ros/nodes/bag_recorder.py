@@ -1,0 +1,97 @@
+"""bag_recorder: writes the experiment's topics to a rosbag2 bag (format 9; MCAP or sqlite3).
+
+Raw subscriptions: the serialized CDR is stored exactly as received, stamped with the
+recorder's receive time (the node clock: sim time in lockstep), with each topic's type and the
+QoS its publishers offer, and the run's configuration (``run_config``, JSON) as the bag's
+custom metadata. Every ``flush_period`` seconds the data written so far is made durable, so
+a SIGKILL loses at most that much (``ehfls bag recover`` completes such a bag). SIGINT
+closes the bag properly.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+from rclpy.node import Node
+
+from ..bag import STORAGES, TOPIC_TYPES, BagError, BagWriter, QosInfo
+from ..core.errors import ConfigError
+from ..tools import message_class
+from .common import SIGNAL_QOS, STATUS_QOS
+from .timing import write_json
+
+
+class BagRecorderNode(Node):
+    def __init__(self, args: list[str] | None = None):
+        super().__init__("bag_recorder")
+        self.declare_parameter("output", "")
+        self.declare_parameter("storage", "mcap")
+        self.declare_parameter("topics", list(TOPIC_TYPES))
+        self.declare_parameter("run_config", "{}")
+        self.declare_parameter("flush_period", 1.0)
+        self.declare_parameter("clock_mode", "realtime")
+        self.declare_parameter("stats_file", "")
+        out = self.get_parameter("output").value
+        storage = self.get_parameter("storage").value
+        if not out:
+            raise ConfigError("bag_recorder: parameter output (the bag directory) is required")
+        if storage not in STORAGES:
+            raise ConfigError(f"bag_recorder: storage must be one of {', '.join(STORAGES)}")
+        try:
+            run = json.loads(self.get_parameter("run_config").value)
+        except json.JSONDecodeError as exc:
+            raise ConfigError(f"bag_recorder: run_config is not JSON ({exc})") from None
+        self.writer = BagWriter(Path(out), storage, run)
+        self.finished = False
+        self.topics: dict[str, str] = {}
+        for rel in self.get_parameter("topics").value:
+            if rel not in TOPIC_TYPES:
+                raise ConfigError(f"bag_recorder: unknown topic {rel!r} (known: {', '.join(TOPIC_TYPES)})")
+            full = self.resolve_topic_name(rel)
+            self.topics[full] = TOPIC_TYPES[rel]
+        for topic, msgtype in self.topics.items():
+            qos = STATUS_QOS if topic.endswith("/metrics") else SIGNAL_QOS
+            self.create_subscription(message_class(msgtype), topic,
+                                     lambda data, t=topic: self._on_message(t, data), qos, raw=True)
+        self.create_timer(float(self.get_parameter("flush_period").value), self._flush)
+        self.received = 0
+        self.write_errors = 0
+
+    def _offered(self, topic: str) -> list[QosInfo]:
+        out = []
+        for info in self.get_publishers_info_by_topic(topic):
+            q = info.qos_profile
+            out.append(QosInfo(reliability=q.reliability.name.lower(),
+                               durability=q.durability.name.lower(),
+                               history=q.history.name.lower(), depth=int(q.depth)))
+        return out
+
+    def _on_message(self, topic: str, data: bytes) -> None:
+        # the connection, with the QoS its publishers offer, is added at the first message
+        if topic not in self.writer.counts:
+            self.writer.add_topic(topic, self.topics[topic], self._offered(topic) or [QosInfo()])
+        try:
+            self.writer.write(topic, self.get_clock().now().nanoseconds, data)
+            self.received += 1
+        except (BagError, OSError, ValueError) as exc:
+            self.write_errors += 1
+            self.get_logger().error(f"bag_recorder: write failed ({exc})", throttle_duration_sec=5.0)
+
+    def _flush(self) -> None:
+        t0 = time.perf_counter()
+        self.writer.flush()
+        self.flush_time = time.perf_counter() - t0
+
+    def close(self) -> None:
+        self.writer.close()
+        write_json(self.get_parameter("stats_file").value, {
+            "node": self.get_fully_qualified_name(), "received": self.received,
+            "write_errors": self.write_errors, "counts": self.writer.counts})
+
+
+def main(args: list[str] | None = None) -> int:
+    from .common import run_nodes
+
+    return run_nodes([BagRecorderNode], args)

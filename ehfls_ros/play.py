@@ -1,0 +1,60 @@
+"""``ehfls play``: republish a bag's messages (serialized, as recorded) with their timing."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import rclpy
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+
+from .bag import BagError, _open_reader
+from .nodes.common import CLOCK_QOS, SIGNAL_QOS, STATUS_QOS, ns_to_stamp
+from .tools import DISCOVERY_WAIT, message_class
+
+
+def play(path: Path, rate: float = 1.0, topics: list[str] | None = None, clock: bool = False,
+         loop: bool = False) -> int:
+    reader = _open_reader(path)
+    try:
+        conns = [c for c in reader.connections if not topics or c.topic in topics]
+        if topics:
+            missing = sorted(set(topics) - {c.topic for c in conns})
+            if missing:
+                raise BagError(f"{path}: no topic {', '.join(missing)} in the bag")
+        rclpy.init(args=["ehfls-play"])
+        node = Node("ehfls_play")
+        pubs = {c.id: node.create_publisher(message_class(c.msgtype), c.topic,
+                                            STATUS_QOS if c.topic.endswith("/metrics") else SIGNAL_QOS)
+                for c in conns}
+        clock_pub = node.create_publisher(Clock, "/clock", CLOCK_QOS) if clock else None
+        clock_msg = Clock()
+        end = time.monotonic() + DISCOVERY_WAIT  # let subscribers match before the first message
+        while time.monotonic() < end:
+            rclpy.spin_once(node, timeout_sec=0.05)
+        sent = 0
+        while True:
+            start_wall, start_bag = time.monotonic(), None
+            for conn, ts, raw in reader.messages(connections=conns):
+                if start_bag is None:
+                    start_bag = ts
+                due = start_wall + (ts - start_bag) / 1e9 / rate
+                delay = due - time.monotonic()
+                if delay > 0:
+                    time.sleep(delay)
+                if clock_pub is not None:
+                    ns_to_stamp(ts, clock_msg.clock)
+                    clock_pub.publish(clock_msg)
+                pubs[conn.id].publish(bytes(raw))
+                sent += 1
+            if not loop:
+                break
+        print(f"played {sent} messages from {path}")
+        node.destroy_node()
+        return 0
+    except KeyboardInterrupt:
+        return 0
+    finally:
+        reader.close()
+        rclpy.try_shutdown()
