@@ -1,0 +1,185 @@
+"""Bags: recording without loss, both storages, both readers, evaluate = online metrics,
+resim, recovery after SIGKILL, play feeding a metrics node, bad bags."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ehfls_ros.bag import SIGNAL_TOPICS, BagError, read_signals, recover
+from ehfls_ros.experiments import evaluate_bag, resim_bag
+
+from .rosutil import Background, opts, ros_domain
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _cli(*args, check=True, env=None, timeout=240):
+    e = dict(os.environ if env is None else env)
+    e["PYTHONPATH"] = str(ROOT)
+    p = subprocess.run([sys.executable, "-m", "ehfls_ros", *args], capture_output=True,
+                       text=True, env=e, timeout=timeout)
+    if check and p.returncode != 0:
+        raise AssertionError(f"ehfls {' '.join(args)} -> {p.returncode}: {p.stderr}")
+    return p
+
+
+@pytest.fixture(scope="module")
+def lockstep_bag(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("bag")
+    with ros_domain(121):
+        res = Background(opts(tmp, algorithm="backstepping", scenario="step", seed=5,
+                              duration=2.0, bag=str(tmp / "b"))).join()
+    return tmp / "b", res
+
+
+def test_lockstep_bag_holds_every_sample_and_equals_the_online_metrics(lockstep_bag):
+    bag, res = lockstep_bag
+    sig = read_signals(bag)
+    for topic in SIGNAL_TOPICS:
+        stamps = sig.stamps[topic]
+        assert np.unique(stamps).size == stamps.size  # each sample once
+        assert np.all(np.diff(stamps) == 1_000_000), topic  # no gap: every sample is there
+        assert stamps.size >= 2000, topic
+    assert sig.config["algorithm"] == "backstepping" and sig.config["seed"] == 5
+    ev = evaluate_bag(bag)
+    assert ev.metrics.as_dict() == res.summary["metrics"]  # exactly what the monitor published
+
+
+def test_bag_opens_in_the_mcap_ecosystems_own_reader(lockstep_bag):
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    bag, _ = lockstep_bag
+    (mcap_file,) = bag.glob("*.mcap")
+    counts: dict[str, int] = {}
+    with open(mcap_file, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        first_force = None
+        for _schema, channel, _message, decoded in reader.iter_decoded_messages():
+            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+            if channel.topic == "/ehfls/force" and first_force is None:
+                first_force = decoded.wrench.force.x
+    assert counts["/ehfls/force"] == 2000
+    assert first_force == read_signals(bag).values["force"]["value"][0]
+
+
+def test_resim_with_the_recorded_controller_reproduces_the_recording(lockstep_bag):
+    bag, _ = lockstep_bag
+    res, sig = resim_bag(bag, "backstepping")
+    np.testing.assert_array_equal(res.trace["force"], sig.values["force"]["value"])
+    other, _ = resim_bag(bag, "pid_vf")
+    assert other.metrics.rmse > res.metrics.rmse  # and another controller does differ
+
+
+def test_cli_bag_info_evaluate_resim(lockstep_bag, tmp_path):
+    bag, res = lockstep_bag
+    info = _cli("bag", "info", str(bag)).stdout
+    assert "geometry_msgs/msg/WrenchStamped" in info and "2000 messages" in info
+    out = _cli("evaluate", str(bag), "--json", str(tmp_path / "e.json")).stdout
+    assert "backstepping" in out
+    rows = json.loads((tmp_path / "e.json").read_text())["runs"]
+    assert rows[0]["rmse"] == res.summary["metrics"]["rmse"]
+    assert "resim    nafbc" in _cli("resim", str(bag), "--algorithm", "nafbc").stdout
+
+
+def test_bad_bags_give_one_line_errors(tmp_path, lockstep_bag):
+    bag, _ = lockstep_bag
+    cases = {}
+    cases["missing"] = tmp_path / "nope"
+    corrupt = tmp_path / "corrupt"
+    corrupt.mkdir()
+    (corrupt / "metadata.yaml").write_text((bag / "metadata.yaml").read_text())
+    (corrupt / f"{bag.name}.mcap").write_bytes(b"not an mcap file at all")
+    cases["corrupt"] = corrupt
+    truncated = tmp_path / "truncated"
+    truncated.mkdir()
+    (truncated / "metadata.yaml").write_text((bag / "metadata.yaml").read_text())
+    data = next(bag.glob("*.mcap")).read_bytes()
+    (truncated / f"{bag.name}.mcap").write_bytes(data[: len(data) // 2])
+    cases["truncated"] = truncated
+    cases["no metadata"] = tmp_path / "bare"
+    cases["no metadata"].mkdir()
+    for name, path in cases.items():
+        for cmd in (["evaluate", str(path)], ["bag", "info", str(path)],
+                    ["resim", str(path), "--algorithm", "abc"]):
+            p = _cli(*cmd, check=False)
+            assert p.returncode == 2, (name, cmd, p.stderr)
+            assert "Traceback" not in p.stderr, (name, cmd, p.stderr)
+            assert len(p.stderr.strip().splitlines()) == 1, (name, cmd, p.stderr)
+            assert str(path) in p.stderr, (name, cmd, p.stderr)
+
+
+def test_wrong_type_bag_is_rejected(tmp_path):
+    from ehfls_ros.bag import BagWriter
+
+    path = tmp_path / "wrong"
+    with BagWriter(path, "mcap", {"namespace": "/ehfls"}) as w:
+        w.add_topic("/ehfls/force", "std_msgs/msg/Float64")
+        w.write("/ehfls/force", 1, b"\x00\x01\x00\x00" + b"\x00" * 8)
+    with pytest.raises(BagError, match="has type std_msgs/msg/Float64, expected"):
+        read_signals(path)
+
+
+@pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
+def test_sigkilled_recorder_leaves_a_bag_readable_to_the_last_second(tmp_path, storage):
+    """A realtime run; the recorder is killed with SIGKILL mid-run."""
+    with ros_domain(122 if storage == "mcap" else 123):
+        bag = tmp_path / "killed"
+        run = Background(opts(tmp_path, clock="realtime", duration=10.0, algorithm="pid_vf",
+                              bag=str(bag), storage=storage, processes="per-node"))
+        deadline = time.monotonic() + 40
+        pid = None
+        while time.monotonic() < deadline and pid is None:
+            out = subprocess.run(["pgrep", "-f", f"run bag_recorder.*{tmp_path}"],
+                                 capture_output=True, text=True).stdout.split()
+            pid = int(out[0]) if out else None
+            time.sleep(0.2)
+        assert pid is not None
+        time.sleep(7.0)  # 4 s start-up margin, then about 3 s of recording
+        os.kill(pid, signal.SIGKILL)
+        killed_at = time.time()
+        try:
+            run.join()
+        except Exception:  # noqa: BLE001 - the launcher reports the killed process; expected
+            pass
+    try:
+        sig = read_signals(bag)
+    except BagError:
+        recover(bag)
+        sig = read_signals(bag)
+    last = sig.stamps["force"][-1] / 1e9
+    assert killed_at - last <= 1.0 + 0.3, f"lost {killed_at - last:.2f} s before the kill"
+    assert sig.stamps["force"].size > 1500
+    assert np.all(np.diff(sig.stamps["force"]) > 0)
+
+
+def test_play_feeds_a_metrics_node(lockstep_bag, tmp_path):
+    """Replay the recorded reference, force and command into a fresh metrics node."""
+    bag, res = lockstep_bag
+    with ros_domain(124):
+        summary = tmp_path / "m.json"
+        env = dict(os.environ)
+        env["PYTHONPATH"] = str(ROOT)
+        node = subprocess.Popen([sys.executable, "-m", "ehfls_ros", "run", "metrics", "--ros-args",
+                                 "-p", f"summary_file:={summary}", "-p", "settle_time:=0.5"],
+                                env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        try:
+            time.sleep(2.0)
+            _cli("play", str(bag), "--rate", "2.0", "--topics", "/ehfls/reference",
+                 "/ehfls/force", "/ehfls/valve_command", env=env)
+            time.sleep(0.5)
+        finally:
+            node.send_signal(signal.SIGINT)
+            node.wait(timeout=10)
+    got = json.loads(summary.read_text())
+    assert got["samples"] == 2000
+    assert got["metrics"] == res.summary["metrics"]
