@@ -16,6 +16,7 @@ import pytest
 
 from ehfls_ros.bag import SIGNAL_TOPICS, BagError, read_signals, recover
 from ehfls_ros.experiments import evaluate_bag, resim_bag
+from ehfls_ros.launch import LaunchError
 
 from .rosutil import Background, opts, ros_domain
 
@@ -147,10 +148,8 @@ def test_sigkilled_recorder_leaves_a_bag_readable_to_the_last_second(tmp_path, s
         time.sleep(7.0)  # 4 s start-up margin, then about 3 s of recording
         os.kill(pid, signal.SIGKILL)
         killed_at = time.time()
-        try:
-            run.join()
-        except Exception:  # noqa: BLE001 - the launcher reports the killed process; expected
-            pass
+        with pytest.raises(LaunchError, match="bag_recorder: exit -9"):
+            run.join()  # the launcher reports the killed recorder; the rest stops cleanly
     try:
         sig = read_signals(bag)
     except BagError:
