@@ -108,18 +108,6 @@ def _node_params(o: LaunchOptions, out: Path, start_time: float) -> dict[str, di
     return params
 
 
-def _die_with_parent() -> None:
-    """In the child: get SIGTERM when the launching thread dies, so no node is orphaned."""
-    try:
-        import ctypes
-
-        libc = ctypes.CDLL("libc.so.6", use_errno=True)
-        pr_set_pdeathsig = 1
-        libc.prctl(pr_set_pdeathsig, signal.SIGTERM)
-    except OSError:
-        pass
-
-
 def _command(nodes: list[str], params_path: Path, namespace: str, clock_remap: bool) -> list[str]:
     cmd = [sys.executable, "-m", "ehfls_ros", "run", "+".join(nodes), "--ros-args",
            "--params-file", str(params_path), "-r", f"__ns:={namespace}"]
@@ -153,6 +141,7 @@ def launch(o: LaunchOptions) -> LaunchResult:
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     root = str(Path(__file__).resolve().parents[1])
     env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+    env["EHFLS_PARENT_PID"] = str(os.getpid())  # the nodes end when the launcher does
     clock_remap = o.clock == "lockstep" and o.namespace != "/ehfls"
     procs: dict[str, subprocess.Popen[bytes]] = {}
     logs: dict[str, Any] = {}
@@ -162,8 +151,7 @@ def launch(o: LaunchOptions) -> LaunchResult:
             name = "+".join(g)
             logs[name] = open(out / f"{name}.log", "wb")  # noqa: SIM115 - closed in finally
             procs[name] = subprocess.Popen(_command(g, params_path, o.namespace, clock_remap),
-                                           stdout=logs[name], stderr=subprocess.STDOUT, env=env,
-                                           preexec_fn=_die_with_parent)
+                                           stdout=logs[name], stderr=subprocess.STDOUT, env=env)
         plant = next(n for n in procs if n.split("+")[0] == "plant_sim")
         if o.clock == "lockstep":
             limit = 60.0 + 20.0 * o.duration  # generous: the graph runs faster than real time

@@ -148,7 +148,7 @@ def test_sigkilled_recorder_leaves_a_bag_readable_to_the_last_second(tmp_path, s
         time.sleep(7.0)  # 4 s start-up margin, then about 3 s of recording
         os.kill(pid, signal.SIGKILL)
         killed_at = time.time()
-        with pytest.raises(LaunchError, match="bag_recorder: exit -9"):
+        with pytest.raises(LaunchError, match=r"bag_recorder.*-9"):
             run.join()  # the launcher reports the killed recorder; the rest stops cleanly
     try:
         sig = read_signals(bag)

@@ -157,6 +157,23 @@ def wait_until(node: Node, executor: Any, condition: Callable[[], bool], timeout
     return condition()
 
 
+def die_with_launcher() -> None:
+    """Started by ``ehfls launch``: end (SIGTERM) when the launcher ends, so no node outlives
+    it. Done here, after exec: a preexec_fn is unsafe when the launcher has threads."""
+    parent = os.environ.get("EHFLS_PARENT_PID")
+    if not parent:
+        return
+    try:
+        import ctypes
+
+        pr_set_pdeathsig = 1
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(pr_set_pdeathsig, signal.SIGTERM)
+    except OSError:
+        return
+    if os.getppid() != int(parent):  # the launcher is already gone
+        os.kill(os.getpid(), signal.SIGTERM)
+
+
 def run_nodes(factories: list[Callable[[list[str] | None], Node]], args: list[str] | None = None
               ) -> int:
     """Create the nodes, spin them on one executor until shutdown (SIGINT), clean up.
@@ -173,6 +190,7 @@ def run_nodes(factories: list[Callable[[list[str] | None], Node]], args: list[st
         raise KeyboardInterrupt  # SIGTERM stops as cleanly as SIGINT (stats, bag closed)
 
     signal.signal(signal.SIGTERM, _terminate)
+    die_with_launcher()
     nodes: list[Node] = []
     executor = None
     try:
