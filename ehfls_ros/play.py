@@ -30,7 +30,13 @@ def play(path: Path, rate: float = 1.0, topics: list[str] | None = None, clock: 
                 for c in conns}
         clock_pub = node.create_publisher(Clock, "/clock", CLOCK_QOS) if clock else None
         clock_msg = Clock()
-        end = time.monotonic() + DISCOVERY_WAIT  # let subscribers match before the first message
+        # volatile topics deliver nothing published before a subscription matches: wait until
+        # every publisher has one (or the discovery time has passed), then a moment more for
+        # the subscriber's side of the match
+        end = time.monotonic() + 2 * DISCOVERY_WAIT
+        while time.monotonic() < end and not all(p.get_subscription_count() for p in pubs.values()):
+            rclpy.spin_once(node, timeout_sec=0.05)
+        end = time.monotonic() + 0.5
         while time.monotonic() < end:
             rclpy.spin_once(node, timeout_sec=0.05)
         sent = 0
