@@ -24,12 +24,12 @@ from .core.errors import EhflsError
 
 PER_NODE = [["plant_sim"], ["disturbance_actuator"], ["reference_generator"], ["controller"],
             ["metrics"]]
-# The controller and the plant in separate processes (the rig's I/O boundary, and a crashed
-# controller must not take the hardware down). The plant's process carries only the plant:
-# its tick -> three publications -> command path is the latency-critical one, and one
-# publication costs ~100 us here. The open-loop sources run two samples ahead, so they can
-# share a process with the host-PC side (monitor, recorder). Measurements: docs/timing.md.
-GROUPED = [["plant_sim"], ["controller"], ["disturbance_actuator", "reference_generator", "metrics"]]
+# Grouped as the real rig's boxes: the hardware (load side and disturbance cylinder), the
+# real-time target's software (controller and its reference generator), the host PC (monitor,
+# recorder). The plant and the controller are in separate processes (the rig's I/O boundary:
+# a crashed controller must not take the hardware down). Measurements: docs/timing.md.
+GROUPED = [["plant_sim", "disturbance_actuator"], ["controller", "reference_generator"],
+           ["metrics"]]
 STARTUP_MARGIN = 4.0  # s between launching and sample 0 in realtime (imports + discovery)
 
 
@@ -62,6 +62,7 @@ class LaunchResult:
     returncodes: dict[str, int]
     wall_time: float
     stats: dict[str, Any]
+    cpu: dict[str, float] = field(default_factory=dict)  # cores used per process, whole run
 
 
 def _node_params(o: LaunchOptions, out: Path, start_time: float) -> dict[str, dict[str, Any]]:
@@ -157,7 +158,7 @@ def launch(o: LaunchOptions) -> LaunchResult:
             limit = 60.0 + 20.0 * o.duration  # generous: the graph runs faster than real time
         else:
             limit = STARTUP_MARGIN + o.duration + 30.0
-        _wait_plant(procs, plant, limit, o)
+        cpu = _wait_plant(procs, plant, limit, o)
         time.sleep(0.3)  # let the last messages reach the monitor and the recorder
     finally:
         codes = _stop_all(procs)
@@ -174,7 +175,7 @@ def launch(o: LaunchOptions) -> LaunchResult:
     stats = {}
     for p in out.glob("*.stats.json"):
         stats[p.name.split(".")[0]] = json.loads(p.read_text())
-    return LaunchResult(json.loads(summary_path.read_text()), out, codes, wall, stats)
+    return LaunchResult(json.loads(summary_path.read_text()), out, codes, wall, stats, cpu)
 
 
 def _run_config(o: LaunchOptions) -> dict[str, Any]:
@@ -183,11 +184,22 @@ def _run_config(o: LaunchOptions) -> dict[str, Any]:
 
 
 def _wait_plant(procs: dict[str, subprocess.Popen[bytes]], plant: str, limit: float,
-                o: LaunchOptions) -> None:
+                o: LaunchOptions) -> dict[str, float]:
+    """Wait for the plant to finish; return each process's CPU use (cores) while it ran."""
     end = time.monotonic() + limit
+    t0 = time.monotonic()
+    start = {n: _cpu_seconds(p.pid) for n, p in procs.items()}
+    last = dict(start)
+    t_last = t0
     while time.monotonic() < end:
         if procs[plant].poll() is not None:
-            return
+            span = max(t_last - t0, 1e-9)
+            return {n: (last[n] - start[n]) / span for n in procs}
+        now = {n: _cpu_seconds(p.pid) for n, p in procs.items()}
+        for n, v in now.items():
+            if v > 0:
+                last[n] = v
+        t_last = time.monotonic()
         for name, p in procs.items():
             # a source that has published its last sample exits 0; anything else is a failure
             if p.poll() is not None and p.returncode != 0 and name != plant:
@@ -210,6 +222,15 @@ def _stop_all(procs: dict[str, subprocess.Popen[bytes]]) -> dict[str, int]:
             p.kill()
             codes[name] = p.wait()
     return codes
+
+
+def _cpu_seconds(pid: int) -> float:
+    """utime + stime of a process (0 once it is gone)."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return 0.0
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def _tail(path: Path) -> str:

@@ -106,6 +106,8 @@ class PlantSim(Node):
         self.wait_disturbance = Stats()  # lockstep: /clock sent -> disturbance sample k in
         self.wait_command = Stats()  # lockstep: sample k sent -> its command in
         self._clock_sent = self._sample_sent = 0.0
+        self._lockstep_t0 = 0.0
+        self.lockstep_wall = 0.0
         self.ticks = TickTimer(self.dt)
         self._wait_since = time.monotonic()
         self._peer_deadline = time.monotonic() + float(self.get_parameter("peer_timeout").value)
@@ -149,6 +151,7 @@ class PlantSim(Node):
             # discovery is asymmetric: give the reverse direction a moment to match as well
             time.sleep(0.5)
             self.get_logger().info("lockstep: starting")
+            self._lockstep_t0 = time.perf_counter()
             self._publish_clock()
             self._lockstep_progress()
             self._timeout_timer = self.create_timer(0.5, self._check_timeout)
@@ -244,7 +247,9 @@ class PlantSim(Node):
             self.k += 1
             self.sampled = False
             if self.n_samples >= 0 and self.k >= self.n_samples:
-                self.get_logger().info(f"lockstep: {self.k} samples done")
+                self.lockstep_wall = time.perf_counter() - self._lockstep_t0
+                self.get_logger().info(f"lockstep: {self.k} samples done in {self.lockstep_wall:.2f} s "
+                                       f"({self.k * self.dt / self.lockstep_wall:.2f}x real time)")
                 self.finished = True
                 return
             self._publish_clock()
@@ -297,6 +302,7 @@ class PlantSim(Node):
             "timer": self.ticks.summary(), "command_latency_s": self.latency.summary(),
             "lockstep_wait_disturbance_s": self.wait_disturbance.summary(),
             "lockstep_wait_command_s": self.wait_command.summary(),
+            "lockstep_wall_s": self.lockstep_wall,
         })
 
 

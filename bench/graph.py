@@ -1,0 +1,92 @@
+"""The whole graph on this machine: a 60 s realtime run with the recorder, and lockstep speed.
+
+Reports per node: mean rate, period deviation p50/p99/max, overruns (period > 1.5 ms),
+sensor-to-command latency p50/p99, CPU per process, samples lost at the controller and in
+the bag; and the lockstep speed (x real time). Writes bench/results/graph.json.
+
+    python bench/graph.py [--duration 60] [--lockstep-duration 10] [--processes grouped]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from ehfls_ros.bag import SIGNAL_TOPICS, read_signals
+from ehfls_ros.launch import LaunchOptions, launch
+
+OUT = Path(__file__).parent / "results" / "graph.json"
+TARGETS = {"mean_rate_hz": "1000 +- 0.5", "period_deviation_p99_s": "<= 200e-6",
+           "latency_p99_s": "<= 1e-3", "graph_cpu_cores": "<= 1.0", "samples_lost": "0",
+           "lockstep_speed": ">= 2x real time"}
+
+
+def realtime(duration: float, processes: str, tmp: Path) -> dict[str, object]:
+    bag = tmp / "rt_bag"
+    res = launch(LaunchOptions(clock="realtime", duration=duration, algorithm="nafbc",
+                               scenario="random", bag=str(bag), processes=processes,
+                               out_dir=str(tmp / "rt")))
+    plant = res.stats["plant_sim"]
+    ctrl = res.stats["controller"]
+    nodes = {}
+    for name in ("plant_sim", "disturbance_actuator", "reference_generator"):
+        t = res.stats[name]["timer"]
+        dev = t["period_deviation_s"]
+        nodes[name] = {"mean_tick_rate_hz": t["mean_rate_hz"], "period_deviation_p50_s": dev.get("p50"),
+                       "period_deviation_p99_s": dev.get("p99"), "period_deviation_max_s": dev.get("max"),
+                       "overruns": t["overruns"]}
+    sig = read_signals(bag)
+    n = round(duration * 1000)
+    in_bag = {t: int(np.unique(sig.stamps[t]).size) for t in SIGNAL_TOPICS}
+    sample_rate = (plant["samples"] - 1) / duration if plant["samples"] > 1 else 0.0
+    return {
+        "duration_s": duration, "processes": processes, "nodes": nodes,
+        "plant_samples": plant["samples"], "plant_sample_rate_hz": sample_rate,
+        "plant_catch_up_samples": plant["catch_up_samples"],
+        "late_commands": plant["late_commands"],
+        "sensor_to_command_latency_s": plant["command_latency_s"],
+        "controller_samples": ctrl["samples"], "samples_lost_at_controller": n - ctrl["samples"],
+        "controller_stale_inputs": ctrl["stale_inputs"],
+        "controller_compute_and_publish_s": ctrl["compute_time_s"],
+        "cpu_cores_per_process": res.cpu, "graph_cpu_cores": sum(res.cpu.values()),
+        "bag_unique_samples": in_bag, "bag_samples_lost": {t: n - c for t, c in in_bag.items()},
+        "monitor_lost_samples": res.summary["lost_samples"],
+        "rmse_N": res.summary.get("metrics", {}).get("rmse"),
+    }
+
+
+def lockstep(duration: float, processes: str, tmp: Path) -> dict[str, object]:
+    res = launch(LaunchOptions(clock="lockstep", duration=duration, algorithm="nafbc",
+                               scenario="random", bag=str(tmp / "ls_bag"), processes=processes,
+                               out_dir=str(tmp / "ls")))
+    wall = res.stats["plant_sim"]["lockstep_wall_s"]
+    return {"duration_s": duration, "processes": processes, "wall_s": wall,
+            "speed_x_real_time": duration / wall, "cpu_cores_per_process": res.cpu,
+            "command_wait_s": res.stats["plant_sim"]["lockstep_wait_command_s"]}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--duration", type=float, default=60.0)
+    ap.add_argument("--lockstep-duration", type=float, default=10.0)
+    ap.add_argument("--processes", default="grouped")
+    args = ap.parse_args()
+    os.environ.setdefault("ROS_DOMAIN_ID", "97")
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    with tempfile.TemporaryDirectory(prefix="ehfls-bench-") as d:
+        tmp = Path(d)
+        out = {"targets": TARGETS,
+               "realtime": realtime(args.duration, args.processes, tmp),
+               "lockstep": lockstep(args.lockstep_duration, args.processes, tmp)}
+    OUT.parent.mkdir(parents=True, exist_ok=True)
+    OUT.write_text(json.dumps(out, indent=1) + "\n")
+    print(json.dumps(out, indent=1))
+
+
+if __name__ == "__main__":
+    main()
