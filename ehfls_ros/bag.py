@@ -29,6 +29,7 @@ TOPIC_TYPES: dict[str, str] = {
     "reference": "geometry_msgs/msg/WrenchStamped",
     "valve_command": "geometry_msgs/msg/Vector3Stamped",
     "metrics": "diagnostic_msgs/msg/DiagnosticArray",
+    "status": "diagnostic_msgs/msg/DiagnosticArray",
 }
 SIGNAL_TOPICS = ("force", "displacement", "pressure", "disturbance/displacement", "reference",
                  "valve_command")
@@ -151,6 +152,7 @@ class BagSignals:
     types: dict[str, str] = field(default_factory=dict)
     duration_ns: int = 0
     metrics_last: dict[str, str] = field(default_factory=dict)
+    status: list[tuple[str, dict[str, str], str]] = field(default_factory=list)
 
 
 def _open_reader(path: Path) -> Any:
@@ -223,6 +225,11 @@ def read_signals(path: Path, namespace: str | None = None) -> BagSignals:
             except Exception as exc:
                 raise BagError(f"{path}: a {conn.topic} message does not deserialize "
                                f"({type(exc).__name__})") from None
+            if rel == "status":
+                for st in msg.status:
+                    out.status.append((conn.topic, {kv.key: kv.value for kv in st.values},
+                                       st.message))
+                continue
             if rel == "metrics":
                 metrics_count += 1
                 for st in msg.status:
@@ -241,6 +248,9 @@ def read_signals(path: Path, namespace: str | None = None) -> BagSignals:
         out.counts[rel] = len(items)
         if rel == "metrics":
             out.counts[rel] = metrics_count
+            continue
+        if rel == "status":
+            out.counts[rel] = len(out.status)
             continue
         items.sort(key=lambda r: r[0])
         out.stamps[rel] = np.array([r[0] for r in items], dtype=np.int64)

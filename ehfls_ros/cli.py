@@ -142,6 +142,8 @@ def cmd_launch(args: argparse.Namespace) -> int:
                       params_file=args.params_file, bag=args.bag, storage=args.storage,
                       out_dir=args.out)
     res = launch(o)
+    if res.failed:
+        print(f"ehfls launch: processes failed: {res.failure_log}", file=sys.stderr)
     s = res.summary
     m = s.get("metrics")
     if m is None:
@@ -150,7 +152,7 @@ def cmd_launch(args: argparse.Namespace) -> int:
           f"{args.seed}: RMSE {m['rmse']:.1f} N, peak error {m['peak_error']:.1f} N, "
           f"{m['samples']} samples in the window, {s['lost_samples']} lost, "
           f"wall {res.wall_time:.1f} s (logs: {res.out_dir})")
-    return 0
+    return 1 if res.failed else 0
 
 
 def cmd_param(args: argparse.Namespace) -> int:
@@ -273,6 +275,18 @@ def cmd_play(args: argparse.Namespace) -> int:
                 loop=args.loop)
 
 
+def cmd_rig(args: argparse.Namespace) -> int:
+    from std_srvs.srv import Trigger
+
+    from .tools import GraphClient, qualify
+
+    with GraphClient() as g:
+        res = g.call(Trigger, f"{qualify('plant_sim', args.namespace)}/reset_faults",
+                     Trigger.Request())
+    print(res.message)
+    return 0 if res.success else 1
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="ehfls", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -336,6 +350,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--window", type=_positive, default=3.0, help="seconds to listen")
     p.add_argument("--count", type=int, default=1, help="echo: messages to print")
     p.set_defaults(func=cmd_topic)
+
+    p = sub.add_parser("rig", help="the rig's interlocks: reset a latched fault")
+    p.add_argument("action", choices=("reset",))
+    p.add_argument("--namespace", default="/ehfls")
+    p.set_defaults(func=cmd_rig)
 
     p = sub.add_parser("bag", help="inspect or recover a bag")
     p.add_argument("action", choices=("info", "recover"))

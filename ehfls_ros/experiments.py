@@ -119,6 +119,10 @@ def reproduce(out: Path, clock: str = "lockstep", duration: float = 5.0, seed: i
         res = launch(LaunchOptions(scenario=scenario, algorithm=algorithm, duration=duration,
                                    clock=clock, seed=seed, bag=str(bag), processes=processes,
                                    out_dir=str(out / "logs" / f"{algorithm}_{scenario}")))
+        if res.failed:
+            from .launch import LaunchError
+
+            raise LaunchError(f"run {algorithm}/{scenario}: {res.failure_log}")
         ev = evaluate_bag(bag)
         fig = out / "figures" / f"{algorithm}_{scenario}.png"
         tracking_figure(ev.t, ev.reference, ev.force,

@@ -63,6 +63,8 @@ class LaunchResult:
     wall_time: float
     stats: dict[str, Any]
     cpu: dict[str, float] = field(default_factory=dict)  # cores used per process, whole run
+    failed: dict[str, int] = field(default_factory=dict)  # processes that did not exit cleanly
+    failure_log: str = ""
 
 
 def _node_params(o: LaunchOptions, out: Path, start_time: float) -> dict[str, dict[str, Any]]:
@@ -166,16 +168,16 @@ def launch(o: LaunchOptions) -> LaunchResult:
             f.close()
     wall = time.monotonic() - t0
     failed = {n: c for n, c in codes.items() if c not in (0, -signal.SIGINT, 130)}
-    if failed:
-        tails = "; ".join(f"{n}: exit {c}: {_tail(out / (n + '.log'))}" for n, c in failed.items())
-        raise LaunchError(f"a process failed ({tails}); logs in {out}")
+    tails = "; ".join(f"{n}: exit {c}: {_tail(out / (n + '.log'))}" for n, c in failed.items())
     summary_path = out / "metrics.summary.json"
     if not summary_path.exists():
-        raise LaunchError(f"the metrics node wrote no summary; logs in {out}")
+        raise LaunchError(f"the metrics node wrote no summary ({tails or 'no process failed'}); "
+                          f"logs in {out}")
     stats = {}
     for p in out.glob("*.stats.json"):
         stats[p.name.split(".")[0]] = json.loads(p.read_text())
-    return LaunchResult(json.loads(summary_path.read_text()), out, codes, wall, stats, cpu)
+    return LaunchResult(json.loads(summary_path.read_text()), out, codes, wall, stats, cpu, failed,
+                        tails)
 
 
 def _run_config(o: LaunchOptions) -> dict[str, Any]:
@@ -188,6 +190,7 @@ def _wait_plant(procs: dict[str, subprocess.Popen[bytes]], plant: str, limit: fl
     """Wait for the plant to finish; return each process's CPU use (cores) while it ran."""
     end = time.monotonic() + limit
     t0 = time.monotonic()
+    dead: set[str] = set()
     start = {n: _cpu_seconds(p.pid) for n, p in procs.items()}
     last = dict(start)
     t_last = t0
@@ -201,11 +204,13 @@ def _wait_plant(procs: dict[str, subprocess.Popen[bytes]], plant: str, limit: fl
                 last[n] = v
         t_last = time.monotonic()
         for name, p in procs.items():
-            # a source that has published its last sample exits 0; anything else is a failure
-            if p.poll() is not None and p.returncode != 0 and name != plant:
-                raise LaunchError(f"process {name} exited early with {p.returncode}: "
-                                  f"{_tail(Path(p.args[0]).parent)}" if False else
-                                  f"process {name} exited early with {p.returncode}")
+            # a process that dies (a killed controller) is reported at the end; the rig goes
+            # on, as a real one does (its watchdog takes care of the valve)
+            if p.poll() is not None and p.returncode != 0 and name != plant and name not in dead:
+                dead.add(name)
+                if not o.quiet:
+                    print(f"ehfls launch: process {name} exited with {p.returncode}; the rig goes on",
+                          file=sys.stderr)
         time.sleep(0.05)
     raise LaunchError(f"the experiment did not finish within {limit:.0f} s")
 

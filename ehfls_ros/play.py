@@ -36,7 +36,7 @@ def play(path: Path, rate: float = 1.0, topics: list[str] | None = None, clock: 
         end = time.monotonic() + 2 * DISCOVERY_WAIT
         while time.monotonic() < end and not all(p.get_subscription_count() for p in pubs.values()):
             rclpy.spin_once(node, timeout_sec=0.05)
-        end = time.monotonic() + 0.5
+        end = time.monotonic() + 1.5  # the reader's side of the match can lag the writer's
         while time.monotonic() < end:
             rclpy.spin_once(node, timeout_sec=0.05)
         sent = 0

@@ -16,7 +16,6 @@ import pytest
 
 from ehfls_ros.bag import SIGNAL_TOPICS, BagError, read_signals, recover
 from ehfls_ros.experiments import evaluate_bag, resim_bag
-from ehfls_ros.launch import LaunchError
 
 from .rosutil import Background, opts, ros_domain
 
@@ -148,8 +147,8 @@ def test_sigkilled_recorder_leaves_a_bag_readable_to_the_last_second(tmp_path, s
         time.sleep(7.0)  # 4 s start-up margin, then about 3 s of recording
         os.kill(pid, signal.SIGKILL)
         killed_at = time.time()
-        with pytest.raises(LaunchError, match=r"bag_recorder.*-9"):
-            run.join()  # the launcher reports the killed recorder; the rest stops cleanly
+        res = run.join()
+        assert res.failed == {"bag_recorder": -9}  # reported; the rest ran and stopped cleanly
     try:
         sig = read_signals(bag)
     except BagError:

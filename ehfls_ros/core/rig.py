@@ -170,20 +170,20 @@ class LoadRig:
 
     # -- parameters the controllers do not know -------------------------------------------
     def true_damping(self, t: float) -> float:
-        cyl, fx = self.params.load_cylinder, self.params.effects
-        if not fx.time_varying_parameters:
-            return cyl.viscous_damping
-        return cyl.viscous_damping * (
-            1.0 + fx.damping_variation * math.sin(2 * math.pi * t / fx.damping_period + self._phase_b)
-        )
+        fx = self.params.effects
+        return self._drift(self.params.load_cylinder.viscous_damping, fx.damping_variation,
+                           fx.damping_period, self._phase_b, t)
 
     def true_leakage(self, t: float) -> float:
-        cyl, fx = self.params.load_cylinder, self.params.effects
-        if not fx.time_varying_parameters:
-            return cyl.leakage_coefficient
-        return cyl.leakage_coefficient * (
-            1.0 + fx.leakage_variation * math.sin(2 * math.pi * t / fx.leakage_period + self._phase_c)
-        )
+        fx = self.params.effects
+        return self._drift(self.params.load_cylinder.leakage_coefficient, fx.leakage_variation,
+                           fx.leakage_period, self._phase_c, t)
+
+    def _drift(self, nominal: float, amplitude: float, period: float, phase: float,
+               t: float) -> float:
+        if not self.params.effects.time_varying_parameters:
+            return nominal
+        return nominal * (1.0 + amplitude * math.sin(2.0 * math.pi * t / period + phase))
 
     # -- state ---------------------------------------------------------------------------
     def reset(self, dist: DisturbanceMotion, force: float = 0.0, t: float = 0.0) -> None:

@@ -24,6 +24,7 @@ from .metrics import Metrics, compute_metrics
 from .params import RigParams
 from .reference import Reference
 from .rig import DisturbanceMotion, LoadRig, dac_output
+from .safety import SafetyParams, SafetySupervisor, load_safety
 
 TRACE_FIELDS = (
     "t", "reference", "force", "force_true", "command", "valve_voltage", "position",
@@ -70,7 +71,8 @@ class ClosedLoop:
 
     def __init__(self, rig: RigParams, experiment: ExperimentParams, scenario: str, seed: int,
                  controller: Controller, disturbance: Any = None,
-                 reference: tuple[np.ndarray, ...] | None = None):
+                 reference: tuple[np.ndarray, ...] | None = None,
+                 safety: SafetyParams | None = None):
         """``disturbance`` (an object with sample() and advance()) and ``reference`` (r and
         its three derivatives per sample) replace the simulated ones, e.g. from a bag."""
         self.rig = rig
@@ -81,6 +83,8 @@ class ClosedLoop:
         self.plant = LoadRig(rig, seed)
         self.controller = controller
         self.controller.activate(None, 0.0)
+        self.safety = SafetySupervisor(safety if safety is not None else load_safety())
+        self._last: tuple[ControlSample, DisturbanceSample] | None = None
         self.k = 0
         self.applied = 0.0
         self.true_force = 0.0
@@ -112,15 +116,42 @@ class ClosedLoop:
         r, r1, r2, r3 = self.reference_at(self.k)
         sample = ControlSample(self.k * self.dt, m.force, m.position, m.velocity, m.pressure,
                                d.position, d.velocity, d.acceleration, r, r1, r2, r3)
+        self._last = (sample, d)
         return sample, d
 
     def actuate(self, command: float, d: DisturbanceSample) -> float:
-        """Hold ``command`` through the D/A over [t_k, t_(k+1)) and integrate the sample."""
-        self.applied = dac_output(command, self.rig)
+        """Hold ``command`` through the D/A and the interlocks (the plant's, identically) over
+        [t_k, t_(k+1)) and integrate the sample."""
+        values = {}
+        if self._last is not None:
+            s = self._last[0]
+            values = {"force": s.force, "stroke": s.position, "pressure": s.pressure,
+                      "disturbance_stroke": d.true.position}
+        self.applied, _ = self.safety.step(self.k, dac_output(command, self.rig), self.applied,
+                                           values)
         self.plant.advance(self.applied, d.true)
         self.dist.advance()
         self.k += 1
         return self.applied
+
+
+def run_loop(loop: ClosedLoop, n: int) -> dict[str, np.ndarray]:
+    """``n`` samples of the closed loop; the per-sample signals of TRACE_FIELDS."""
+    out = {name: np.empty(n) for name in TRACE_FIELDS}
+    cols = [out[name] for name in TRACE_FIELDS]
+    controller = loop.controller
+    for k in range(n):
+        s, d = loop.sense()
+        u = controller.update(s)
+        if not math.isfinite(u):
+            u = 0.0
+        applied = loop.actuate(u, d)
+        values = (s.t, s.ref, s.force, loop.true_force, u, applied, s.position, s.velocity,
+                  s.pressure, s.dist_position, s.dist_velocity, s.dist_acceleration,
+                  d.true.position)
+        for col, val in zip(cols, values):
+            col[k] = val
+    return out
 
 
 def make_from_config(algorithm: str, rig: RigParams, gains: ControllerConfig) -> Controller:
@@ -146,19 +177,7 @@ def simulate(
     n = round(experiment.duration / rig.integration.sample_time)
     if n < 2:
         raise SimulationError("duration must cover at least two samples")
-    out = {name: np.empty(n) for name in TRACE_FIELDS}
-    cols = [out[name] for name in TRACE_FIELDS]
-    for k in range(n):
-        s, d = loop.sense()
-        u = controller.update(s)
-        if not math.isfinite(u):
-            u = 0.0
-        applied = loop.actuate(u, d)
-        values = (s.t, s.ref, s.force, loop.true_force, u,
-                  applied, s.position, s.velocity, s.pressure, s.dist_position,
-                  s.dist_velocity, s.dist_acceleration, d.true.position)
-        for col, val in zip(cols, values):
-            col[k] = val
+    out = run_loop(loop, n)
     trace = Trace(out)
     metrics = compute_metrics(out["t"], out["reference"], out["force"], out["command"],
                               rig.valve.max_voltage, experiment.settle_time)
@@ -203,18 +222,7 @@ def simulate_replay(
     experiment = ExperimentParams(duration=duration, settle_time=min(settle_time, duration / 2))
     loop = ClosedLoop(rig, experiment, "none", seed, controller,
                       disturbance=_ReplayedDisturbance(dist_true, dist_sensed), reference=reference)
-    out = {name: np.empty(n) for name in TRACE_FIELDS}
-    cols = [out[name] for name in TRACE_FIELDS]
-    for k in range(n):
-        s, d = loop.sense()
-        u = controller.update(s)
-        if not math.isfinite(u):
-            u = 0.0
-        applied = loop.actuate(u, d)
-        for col, val in zip(cols, (s.t, s.ref, s.force, loop.true_force, u, applied, s.position,
-                                   s.velocity, s.pressure, s.dist_position, s.dist_velocity,
-                                   s.dist_acceleration, d.true.position)):
-            col[k] = val
+    out = run_loop(loop, n)
     metrics = compute_metrics(out["t"], out["reference"], out["force"], out["command"],
                               rig.valve.max_voltage, settle_time)
     return SimResult(algorithm, "replay", rig.preset, seed, Trace(out), metrics)

@@ -19,26 +19,24 @@ from rclpy.node import Node
 from ..bag import STORAGES, TOPIC_TYPES, BagError, BagWriter, QosInfo
 from ..core.errors import ConfigError
 from ..tools import message_class
-from .common import SIGNAL_QOS, STATUS_QOS
+from .common import SIGNAL_QOS, STATUS_QOS, declare
 from .timing import write_json
 
 
 class BagRecorderNode(Node):
     def __init__(self, args: list[str] | None = None):
         super().__init__("bag_recorder")
-        self.declare_parameter("output", "")
-        self.declare_parameter("storage", "mcap")
-        self.declare_parameter("topics", list(TOPIC_TYPES))
-        self.declare_parameter("run_config", "{}")
-        self.declare_parameter("flush_period", 1.0)
-        self.declare_parameter("clock_mode", "realtime")
-        self.declare_parameter("stats_file", "")
-        out = self.get_parameter("output").value
-        storage = self.get_parameter("storage").value
+        out = declare(self, "output", "", "the bag directory to create (required)")
+        storage = declare(self, "storage", "mcap", "rosbag2 storage", choices=STORAGES)
+        declare(self, "topics", list(TOPIC_TYPES), "topics to record, relative to the namespace")
+        declare(self, "run_config", "{}", "the run's configuration, JSON, kept as custom metadata")
+        declare(self, "flush_period", 1.0, "how often the written data is made durable", "s",
+                0.05, 60.0)
+        declare(self, "clock_mode", "realtime", "lockstep stamps are sim time", choices=(
+            "realtime", "lockstep"))
+        declare(self, "stats_file", "", "JSON file for statistics at shutdown")
         if not out:
             raise ConfigError("bag_recorder: parameter output (the bag directory) is required")
-        if storage not in STORAGES:
-            raise ConfigError(f"bag_recorder: storage must be one of {', '.join(STORAGES)}")
         try:
             run = json.loads(self.get_parameter("run_config").value)
         except json.JSONDecodeError as exc:
@@ -52,7 +50,7 @@ class BagRecorderNode(Node):
             full = self.resolve_topic_name(rel)
             self.topics[full] = TOPIC_TYPES[rel]
         for topic, msgtype in self.topics.items():
-            qos = STATUS_QOS if topic.endswith("/metrics") else SIGNAL_QOS
+            qos = STATUS_QOS if topic.endswith(("/metrics", "/status")) else SIGNAL_QOS
             self.create_subscription(message_class(msgtype), topic,
                                      lambda data, t=topic: self._on_message(t, data), qos, raw=True)
         self.create_timer(float(self.get_parameter("flush_period").value), self._flush)

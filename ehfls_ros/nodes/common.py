@@ -78,6 +78,43 @@ def descriptor(spec: ParamSpec, name: str) -> ParameterDescriptor:
     return d
 
 
+def declare(node: Node, name: str, default: Any, description: str, unit: str = "",
+            low: float | None = None, high: float | None = None,
+            choices: tuple[str, ...] | None = None, read_only: bool = True) -> Any:
+    """Declare a parameter with its descriptor (description, unit, range or choices).
+
+    ``read_only`` parameters are fixed once the node runs (rclpy refuses to set them and
+    says so); choices are checked by :func:`check_choices` in the node's on-set callback.
+    """
+    spec = ParamSpec(unit, description, low, high, choices)
+    d = descriptor(spec, name)
+    d.read_only = read_only
+    node.__dict__.setdefault("_ehfls_specs", {})[name] = spec
+    value = node.declare_parameter(name, default, d).value
+    if choices is not None and value not in choices:
+        from ..core.errors import ConfigError
+
+        raise ConfigError(f"{node.get_name()}: parameter {name} must be one of "
+                          f"{', '.join(choices)}, got {value!r}")
+    if isinstance(value, float) and not math.isfinite(value):
+        from ..core.errors import ConfigError
+
+        raise ConfigError(f"{node.get_name()}: parameter {name} must be finite")
+    return value
+
+
+def check_choices(node: Node, params: list[Any]) -> str | None:
+    """Why a new value of one of the node's declared parameters is not acceptable, or None."""
+    specs: dict[str, ParamSpec] = node.__dict__.get("_ehfls_specs", {})
+    for prm in params:
+        spec = specs.get(prm.name)
+        if spec is not None:
+            reason = check_value(spec, prm.value)
+            if reason is not None:
+                return f"{prm.name} {reason}"
+    return None
+
+
 def declare_dataclass(node: Node, prefix: str, value: Any) -> None:
     """Declare one ROS parameter per schema field of ``value`` (its values are the defaults)."""
     for f in dataclasses.fields(value):
@@ -125,6 +162,20 @@ def check_parameter(spec: ParamSpec | None, param: Parameter, expected: Any) -> 
         reason = check_value(spec, value)
         if reason is not None:
             return f"{param.name} {reason}"
+    return None
+
+
+def reject_schema_param(params: list[Any], prefix: str, schema: type, current: Any,
+                        what: str) -> str | None:
+    """For parameters ``prefix.<field>`` of a schema that is fixed while running: the reason a
+    new value is wrong, or that it cannot change now."""
+    from ..core.schema import spec_of
+
+    for prm in params:
+        if prm.name.startswith(prefix):
+            field = prm.name[len(prefix):]
+            reason = check_parameter(spec_of(schema, field), prm, getattr(current, field))
+            return reason or f"{what} is fixed while the experiment runs (restart the node)"
     return None
 
 

@@ -18,6 +18,7 @@ backstepping laws decay the command offset over ``blend_time``).
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 from pathlib import Path
 from typing import Any
@@ -33,7 +34,10 @@ from ..core.schema import ParamSpec
 from .common import (
     CLOCK_MODES,
     SIGNAL_QOS,
+    STATUS_QOS,
+    check_choices,
     check_parameter,
+    declare,
     declare_dataclass,
     descriptor,
     read_dataclass,
@@ -51,14 +55,15 @@ class ControllerNode(Node):
     def __init__(self, args: list[str] | None = None):
         super().__init__("controller")
         self.declare_parameter("algorithm", "nafbc", descriptor(ALGORITHM_SPEC, "algorithm"))
-        self.declare_parameter("clock_mode", "realtime")
-        self.declare_parameter("controllers_config", "")
-        self.declare_parameter("rig_config", "")
-        self.declare_parameter("stats_file", "")
-        mode = self.get_parameter("clock_mode").value
-        if mode not in CLOCK_MODES:
-            raise ConfigError(f"controller: clock_mode must be one of {CLOCK_MODES}, got {mode!r}")
-        self.lockstep = mode == "lockstep"
+        declare(self, "clock_mode", "realtime", "realtime or lockstep input pairing",
+                choices=CLOCK_MODES)
+        declare(self, "controllers_config", "", "gains YAML (empty: config/controllers.yaml)")
+        declare(self, "rig_config", "", "rig YAML for the nominal model (empty: config/rig.yaml)")
+        declare(self, "stats_file", "", "JSON file for statistics at shutdown")
+        self.declare_parameter("stale_timeout", 0.02, descriptor(ParamSpec(
+            "s", "no complete sensor sample for this long (realtime): publish the safe command",
+            1e-3, 10.0), "stale_timeout"))
+        self.lockstep = self.get_parameter("clock_mode").value == "lockstep"
         algorithm = self.get_parameter("algorithm").value
         if algorithm not in ALGORITHMS:
             raise ConfigError(f"controller: algorithm must be one of {', '.join(ALGORITHMS)}, "
@@ -98,6 +103,21 @@ class ControllerNode(Node):
         self.last_sample: ControlSample | None = None
         self.samples = 0
         self.stale_inputs = 0
+        self.bad_samples = 0
+        self.safe_outputs = 0
+        self.stale = False
+        self._last_sample_wall = time.monotonic()
+        rig = self.rig
+        # plausible ranges of each input: beyond them a reading is a sensor fault, not data
+        self._ranges = (
+            1.05 * rig.sensors.force.full_scale, 1.5 * rig.load_cylinder.half_stroke, 10.0,
+            2.0 * rig.load_cylinder.supply_pressure, 1.5 * rig.disturbance_cylinder.half_stroke,
+            10.0, 1.05 * rig.sensors.disturbance_acceleration.full_scale)
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        self.pub_status = self.create_publisher(DiagnosticArray, "status", STATUS_QOS)
+        if not self.lockstep:
+            self.create_timer(0.005, self._check_stale)
         self.compute_time = Stats()
         self.finished = False
 
@@ -128,9 +148,7 @@ class ControllerNode(Node):
                         reason = str(exc)
                 if reason:
                     return result(f"{reason} (gain unchanged)")
-            elif prm.name in ("clock_mode", "controllers_config", "rig_config"):
-                return result(f"{prm.name} is fixed while the node runs (restart it)")
-        return result(None)
+        return result(check_choices(self, params))
 
     def _after_set(self, params: list[Any]) -> None:
         changed = False
@@ -210,20 +228,83 @@ class ControllerNode(Node):
         force, (pos, vel), pres = self.force.pop(ns), self.disp.pop(ns), self.pres.pop(ns)
         t0 = time.perf_counter()
         sample = ControlSample(ns * 1e-9, force, pos, vel, pres, d[0], d[1], d[2], *r)
+        reason = self._invalid(sample)
+        self._last_sample_wall = time.monotonic()
+        if self.stale:
+            self.stale = False
+            self._status(0, "inputs fresh again")
+        if reason is not None:
+            # a bad sample never reaches the law (its state stays clean) nor the valve
+            self.bad_samples += 1
+            self.get_logger().error(f"controller: bad sample at t = {ns / 1e9:.3f} s ({reason}); "
+                                    "safe command 0 V", throttle_duration_sec=1.0)
+            self._status(2, f"bad sample: {reason}")
+            self._publish(ns, 0.0, safe=True)
+            return
         if self._pending is not None:
             self._swap(self._pending, sample)
         u = self.law.update(sample)
-        if u != u:  # NaN never leaves this node
+        if not math.isfinite(u):  # NaN or inf never leaves this node
+            self.get_logger().error("controller: the law returned a non-finite command; 0 V",
+                                    throttle_duration_sec=1.0)
             u = 0.0
         self.last_command, self.last_sample = u, sample
-        self.msg.header.stamp.sec, self.msg.header.stamp.nanosec = divmod(ns, 1_000_000_000)
-        self.msg.header.frame_id = self.algorithm
-        self.msg.vector.x = u
-        self.pub.publish(self.msg)
+        self._publish(ns, u)
         self.samples += 1
         self.compute_time.add(time.perf_counter() - t0)
         if self.samples % 100 == 0:
             self._trim()
+
+    def _publish(self, ns: int, u: float, safe: bool = False) -> None:
+        self.msg.header.stamp.sec, self.msg.header.stamp.nanosec = divmod(ns, 1_000_000_000)
+        self.msg.header.frame_id = self.algorithm
+        self.msg.vector.x = u
+        self.msg.vector.y = 1.0 if safe else 0.0  # 1: a safe output, not the law's
+        self.pub.publish(self.msg)
+        if safe:
+            self.safe_outputs += 1
+
+    def _invalid(self, s: ControlSample) -> str | None:
+        names = ("force", "position", "velocity", "pressure", "disturbance position",
+                 "disturbance velocity", "disturbance acceleration")
+        values = (s.force, s.position, s.velocity, s.pressure, s.dist_position, s.dist_velocity,
+                  s.dist_acceleration)
+        for name, v, limit in zip(names, values, self._ranges):
+            if not math.isfinite(v):
+                return f"{name} is {v}"
+            if abs(v) > limit:
+                return f"{name} {v:.6g} outside +-{limit:.6g}"
+        for name, v in zip(("reference", "its derivatives"), (s.ref, s.ref_d1 + s.ref_d2 + s.ref_d3)):
+            if not math.isfinite(v):
+                return f"{name} not finite"
+        return None
+
+    def _check_stale(self) -> None:
+        """Realtime: no sensor sample for stale_timeout -> report and hold the safe output."""
+        limit = float(self.get_parameter("stale_timeout").value)
+        if time.monotonic() - self._last_sample_wall <= limit or self.samples == 0:
+            return
+        if not self.stale:
+            self.stale = True
+            self.stale_inputs += 1
+            self.get_logger().error(f"controller: no sensor sample for {limit * 1e3:.0f} ms "
+                                    "(plant down?); holding the safe command 0 V")
+            self._status(2, "stale inputs: holding the safe command")
+        self.last_command = 0.0
+        self._publish(time.time_ns(), 0.0, safe=True)
+
+    def _status(self, level: int, message: str) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+
+        arr = DiagnosticArray()
+        arr.header.stamp = self.get_clock().now().to_msg()
+        st = DiagnosticStatus(level=bytes([level]), name=f"{self.get_fully_qualified_name()}",
+                              message=message, hardware_id="ehfls")
+        st.values = [KeyValue(key="algorithm", value=self.algorithm),
+                     KeyValue(key="bad_samples", value=str(self.bad_samples)),
+                     KeyValue(key="safe_outputs", value=str(self.safe_outputs))]
+        arr.status = [st]
+        self.pub_status.publish(arr)
 
     def _swap(self, algorithm: str, sample: ControlSample) -> None:
         self._pending = None
@@ -243,6 +324,7 @@ class ControllerNode(Node):
         write_json(self.get_parameter("stats_file").value, {
             "node": self.get_fully_qualified_name(), "samples": self.samples,
             "switches": self.switches, "stale_inputs": self.stale_inputs,
+            "bad_samples": self.bad_samples, "safe_outputs": self.safe_outputs,
             "compute_time_s": self.compute_time.summary()})
 
 

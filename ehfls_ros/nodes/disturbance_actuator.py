@@ -20,24 +20,29 @@ from sensor_msgs.msg import JointState
 
 from ..core.config import load_experiment, load_rig
 from ..core.disturbance import SCENARIOS, DisturbanceActuator, DisturbanceProfileParams, PositionProfile
-from ..core.errors import ConfigError
-from ..core.schema import spec_of
-from .common import SIGNAL_QOS, check_parameter, declare_dataclass, ns_to_stamp, read_dataclass, result
+from .common import (
+    SIGNAL_QOS,
+    check_choices,
+    declare,
+    declare_dataclass,
+    ns_to_stamp,
+    read_dataclass,
+    reject_schema_param,
+    result,
+)
 from .source import ClockedSource
 
 
 class DisturbanceNode(ClockedSource):
     def __init__(self, args: list[str] | None = None):
         super().__init__("disturbance_actuator")
-        self.declare_parameter("preset", "rig")
-        self.declare_parameter("seed", 0)
-        self.declare_parameter("rig_config", "")
-        self.declare_parameter("experiment_config", "")
-        self.declare_parameter("scenario", "random")
-        scenario = self.get_parameter("scenario").value
-        if scenario not in SCENARIOS:
-            raise ConfigError(f"disturbance_actuator: scenario must be one of {SCENARIOS}, "
-                              f"got {scenario!r}")
+        declare(self, "preset", "rig", "ideal or rig (sensor effects of the disturbance side)",
+                choices=("ideal", "rig"))
+        declare(self, "seed", 0, "seed of the profile and the sensor noise", "", 0, 2**31 - 1)
+        declare(self, "rig_config", "", "rig YAML file (empty: config/rig.yaml)")
+        declare(self, "experiment_config", "", "experiment YAML (empty: config/experiment.yaml)")
+        scenario = declare(self, "scenario", "random", "disturbance position profile",
+                           choices=SCENARIOS)
         exp_path = self.get_parameter("experiment_config").value
         experiment = load_experiment(Path(exp_path) if exp_path else None)
         defaults = dataclasses.replace(experiment.disturbance(scenario), scenario=scenario)
@@ -59,17 +64,9 @@ class DisturbanceNode(ClockedSource):
         self.start()
 
     def _on_set(self, params: list[Any]) -> Any:
-        for prm in params:
-            if prm.name.startswith("profile."):
-                field = prm.name.split(".", 1)[1]
-                reason = check_parameter(spec_of(DisturbanceProfileParams, field), prm,
-                                         getattr(self.actuator.profile.params, field))
-                if reason is None:
-                    reason = "the profile is fixed while the experiment runs (restart the node)"
-                return result(reason)
-            if prm.name in ("scenario", "seed", "preset"):
-                return result(f"{prm.name} is fixed while the experiment runs (restart the node)")
-        return result(None)
+        return result(reject_schema_param(params, "profile.", DisturbanceProfileParams,
+                                          self.actuator.profile.params, "the profile")
+                      or check_choices(self, params))
 
     def has_subscribers(self) -> bool:
         return self.pub.get_subscription_count() > 0

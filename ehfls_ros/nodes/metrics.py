@@ -20,24 +20,22 @@ from rclpy.node import Node
 
 from ..core.config import load_experiment, load_rig
 from ..core.metrics import RunningMetrics, compute_metrics
-from .common import CLOCK_MODES, SIGNAL_QOS, STATUS_QOS, stamp_to_ns
+from .common import CLOCK_MODES, SIGNAL_QOS, STATUS_QOS, declare, stamp_to_ns
 from .timing import Stats, write_json
 
 
 class MetricsNode(Node):
     def __init__(self, args: list[str] | None = None):
         super().__init__("metrics")
-        self.declare_parameter("clock_mode", "realtime")
-        self.declare_parameter("experiment_config", "")
-        self.declare_parameter("publish_rate", 5.0)
-        self.declare_parameter("summary_file", "")
-        self.declare_parameter("record_file", "")  # .npz of the paired signals, at shutdown
-        self.declare_parameter("settle_time", -1.0)  # s; < 0 takes experiment.yaml's
-        self.lockstep = self.get_parameter("clock_mode").value == "lockstep"
-        if self.get_parameter("clock_mode").value not in CLOCK_MODES:
-            from ..core.errors import ConfigError
-
-            raise ConfigError(f"metrics: clock_mode must be one of {CLOCK_MODES}")
+        mode = declare(self, "clock_mode", "realtime", "latency is measured in realtime only",
+                       choices=CLOCK_MODES)
+        declare(self, "experiment_config", "", "experiment YAML (empty: config/experiment.yaml)")
+        declare(self, "publish_rate", 5.0, "rate of the metrics topic", "Hz", 0.1, 100.0)
+        declare(self, "summary_file", "", "JSON file for the end-of-run metrics")
+        declare(self, "record_file", "", ".npz file for the paired signals at shutdown")
+        declare(self, "settle_time", -1.0, "start of the evaluation window; < 0 takes "
+                "experiment.yaml's", "s", -1.0, 1e6)
+        self.lockstep = mode == "lockstep"
         path = self.get_parameter("experiment_config").value
         settle = float(self.get_parameter("settle_time").value)
         if settle < 0:

@@ -13,21 +13,27 @@ k only when the command answering sample k has arrived (docs/timing.md).
 from __future__ import annotations
 
 import time
+from collections import deque
 from pathlib import Path
 from typing import Any
 
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Vector3Stamped, WrenchStamped
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import FluidPressure, JointState
+from std_srvs.srv import Trigger
 
 from ..core.config import load_rig
-from ..core.errors import ConfigError
 from ..core.rig import DisturbanceMotion, LoadRig, dac_output
+from ..core.safety import Event, SafetySupervisor, load_safety
 from .common import (
     CLOCK_MODES,
     CLOCK_QOS,
     SIGNAL_QOS,
+    STATUS_QOS,
+    check_choices,
+    declare,
     ns_to_stamp,
     result,
     sample_ns,
@@ -41,24 +47,24 @@ TRUE_JOINT = "disturbance_cylinder_true"
 class PlantSim(Node):
     def __init__(self, args: list[str] | None = None, name: str = "plant_sim"):
         super().__init__(name)
-        p = self.declare_parameter
-        p("preset", "rig")
-        p("seed", 0)
-        p("clock_mode", "realtime")
-        p("duration", 0.0)  # s of emulated time; 0 runs until stopped
-        p("rig_config", "")
-        p("start_time", 0.0)  # realtime: wall time (s since epoch) of sample 0; 0 = when ready
-        # subscribers each sensor topic must have before the experiment starts: force,
-        # displacement, pressure (the controller on all three, the monitor on force, a recorder)
-        p("expected_subscribers", [1, 1, 1])
-        # and on the sources' topics (graph counts): reference, disturbance/displacement
-        p("expected_source_subscribers", [1, 2])
-        p("peer_timeout", 20.0)  # s to wait for peers
-        p("command_timeout", 2.0)  # lockstep: s of wall time before a missing command is reported
-        p("stats_file", "")
-        mode = self.get_parameter("clock_mode").value
-        if mode not in CLOCK_MODES:
-            raise ConfigError(f"plant_sim: clock_mode must be one of {CLOCK_MODES}, got {mode!r}")
+        mode = declare(self, "clock_mode", "realtime", "realtime: wall-clock 1 kHz; lockstep: "
+                       "this node is the clock master", choices=CLOCK_MODES)
+        declare(self, "preset", "rig", "ideal: the paper's model; rig: with the real rig's effects",
+                choices=("ideal", "rig"))
+        declare(self, "seed", 0, "seed of the sensor noise and parameter drift", "", 0, 2**31 - 1)
+        declare(self, "duration", 0.0, "emulated time to run; 0 runs until stopped", "s", 0.0, 1e7)
+        declare(self, "rig_config", "", "rig YAML file (empty: config/rig.yaml)")
+        declare(self, "safety_config", "", "interlock YAML file (empty: config/safety.yaml)")
+        declare(self, "start_time", 0.0, "realtime: wall time of sample 0, 0 = when peers are up",
+                "s since epoch", 0.0, 1e11)
+        declare(self, "expected_subscribers", [1, 1, 1], "subscribers of force, displacement, "
+                "pressure to wait for before sample 0")
+        declare(self, "expected_source_subscribers", [1, 2], "subscribers of reference and "
+                "disturbance/displacement to wait for before sample 0")
+        declare(self, "peer_timeout", 20.0, "how long to wait for peers", "s", 0.1, 3600.0)
+        declare(self, "command_timeout", 2.0, "lockstep: wall time before a missing command is "
+                "reported and the controller taken as lost", "s", 0.01, 3600.0, read_only=False)
+        declare(self, "stats_file", "", "JSON file for timing statistics at shutdown")
         self.lockstep = mode == "lockstep"
         path = self.get_parameter("rig_config").value
         self.rig_params = load_rig(self.get_parameter("preset").value, Path(path) if path else None)
@@ -66,7 +72,13 @@ class PlantSim(Node):
         self.rig = LoadRig(self.rig_params, int(self.get_parameter("seed").value))
         duration = float(self.get_parameter("duration").value)
         self.n_samples = round(duration / self.dt) if duration > 0 else -1
+        spath = self.get_parameter("safety_config").value
+        self.safety = SafetySupervisor(load_safety(Path(spath) if spath else None))
         self.add_on_set_parameters_callback(self._on_set)
+        self.pub_status = self.create_publisher(DiagnosticArray, "status", STATUS_QOS)
+        self.create_service(Trigger, "~/reset_faults", self._on_reset)
+        self.create_timer(0.5, self._publish_status)
+        self.controller_lost = False
 
         self.pub_force = self.create_publisher(WrenchStamped, "force", SIGNAL_QOS)
         self.pub_disp = self.create_publisher(JointState, "displacement", SIGNAL_QOS)
@@ -94,6 +106,9 @@ class PlantSim(Node):
         self.dist: dict[int, DisturbanceMotion] = {}
         self.commands: dict[int, float] = {}
         self.latest_dist: DisturbanceMotion | None = None
+        self.last_measurement: Any = None
+        self.last_command_seen_ns = -1
+        self.unanswered: deque[tuple[int, float]] = deque()  # (stamp, wall time published)
         self.last_dist = DisturbanceMotion(0.0, 0.0, 0.0)
         self.held = 0.0
         self.latest_command = 0.0
@@ -116,10 +131,7 @@ class PlantSim(Node):
 
     # -- parameters: none of these can change once running --------------------------------
     def _on_set(self, params: list[Any]) -> Any:
-        for prm in params:
-            if prm.name in ("preset", "seed", "clock_mode", "duration", "rig_config") and self.started:
-                return result(f"{prm.name} cannot change while the rig runs")
-        return result(None)
+        return result(check_choices(self, params))
 
     # -- start-up ------------------------------------------------------------------------
     def _peers_ready(self) -> bool:
@@ -208,6 +220,7 @@ class PlantSim(Node):
             self.rig.reset(dist)  # at rest, the sensor unloaded, wherever x_ex starts
         self.rig.set_disturbance_position(dist.position)
         m = self.rig.measure()
+        self.last_measurement = m
         for hdr in (self.m_force.header, self.m_disp.header, self.m_pres.header):
             ns_to_stamp(stamp_ns, hdr.stamp)
         self.m_force.wrench.force.x = m.force
@@ -239,10 +252,13 @@ class PlantSim(Node):
                 self.wait_disturbance.add(now - self._clock_sent)
                 self._sample_sent = now
             u = self.commands.pop(t_ns, None)
-            if u is None:
+            if u is None and not self.controller_lost:
                 return
-            self.wait_command.add(time.perf_counter() - self._sample_sent)
-            self.rig.advance(dac_output(u, self.rig_params), self.last_dist)
+            if u is not None:
+                self.controller_lost = False
+                self.wait_command.add(time.perf_counter() - self._sample_sent)
+            self._apply(u)
+            self.rig.advance(self.held, self.last_dist)
             self.dist.pop(t_ns, None)
             self.k += 1
             self.sampled = False
@@ -261,11 +277,77 @@ class PlantSim(Node):
             what = "command" if self.sampled else "disturbance sample"
             self.get_logger().error(f"lockstep: no {what} for sample {self.k} after {limit:.1f} s")
             self._wait_since = time.monotonic()
+            if self.sampled:
+                # the controller is gone: go on without it (the watchdog trips, the valve
+                # goes to null) rather than freeze the rig; a command for the current sample
+                # brings it back
+                self.controller_lost = True
+                self._lockstep_progress()
+
+    # -- safety ------------------------------------------------------------------------------
+    def _apply(self, command: float | None, overdue: float | None = None) -> None:
+        """Decide the valve voltage for the current sample through the interlocks."""
+        m = self.last_measurement
+        values = {"force": m.force, "stroke": m.position, "pressure": m.pressure,
+                  "disturbance_stroke": self.last_dist.position} if m is not None else {}
+        u, events = self.safety.step(self.k, None if command is None else
+                                     dac_output(command, self.rig_params), self.held, values,
+                                     overdue)
+        self.held = u
+        for ev in events:
+            self._report(ev)
+
+    def _report(self, ev: Event) -> None:
+        t = sample_ns(ev.sample, self.dt, self.origin_ns) / 1e9
+        text = (f"{ev.source} trip at sample {ev.sample} (t = {t:.3f} s): value {ev.value:.6g}, "
+                f"limit {ev.limit:.6g}, action {ev.action}")
+        if ev.action == "indicate":  # one severity per call site (rclpy requires it)
+            self.get_logger().warn(text)
+        else:
+            self.get_logger().error(text)
+        self._publish_status(ev)
+
+    def _publish_status(self, ev: Event | None = None) -> None:
+        arr = DiagnosticArray()
+        arr.header.stamp = ns_to_stamp(sample_ns(self.k, self.dt, self.origin_ns))
+        st = DiagnosticStatus(name=f"{self.get_fully_qualified_name()}/interlocks",
+                              hardware_id="ehfls")
+        latched = self.safety.latched
+        if latched is not None:
+            st.level = DiagnosticStatus.ERROR
+            st.message = f"{latched.source} fault latched: valve {latched.action}"
+        elif ev is not None:
+            st.level = DiagnosticStatus.WARN
+            st.message = f"{ev.source} limit indicated"
+        else:
+            st.level = DiagnosticStatus.OK
+            st.message = "ok"
+        values = {"latched": latched.source if latched else "", "trips": len(self.safety.events),
+                  "missed_commands": self.safety.missed, "sample": self.k}
+        if ev is not None:
+            values.update({"event": ev.source, "event_sample": ev.sample,
+                           "event_value": f"{ev.value:.9g}", "event_limit": f"{ev.limit:.9g}",
+                           "event_action": ev.action})
+        st.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
+        arr.status = [st]
+        self.pub_status.publish(arr)
+
+    def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        ok, message = self.safety.reset()
+        response.success, response.message = ok, message
+        if ok:
+            self.get_logger().info(f"reset_faults: {message}")
+        else:
+            self.get_logger().warn(f"reset_faults: {message}")
+        self._publish_status()
+        return response
 
     def _tick(self) -> None:
         # the sample due follows the wall clock (rcl timers skip late periods); samples missed
         # by a late tick are integrated and published in a burst, and counted as catch-ups
         self.ticks.tick(time.monotonic())
+        if self.k == 0 and sample_ns(0, self.dt, self.origin_ns) not in self.dist:
+            return  # the rig starts at rest where the disturbance cylinder is: wait for it
         due = (time.time_ns() - self.origin_ns) // round(self.dt * 1e9)
         if due > self.k:
             self.catch_up += due - self.k
@@ -277,7 +359,18 @@ class PlantSim(Node):
             prev_ns = sample_ns(self.k - 1, self.dt, self.origin_ns)
             if self.latest_command_ns < prev_ns:
                 self.late_commands += 1  # the command answering sample k-1 has not arrived
-            self.held = dac_output(self.latest_command, self.rig_params)
+            # a command is fresh when a newer one than at the last sample has arrived; the
+            # watchdog measures how long the oldest published, unanswered sample has waited
+            # (wall time), so that a stall of the plant itself is not blamed on the controller
+            fresh = self.latest_command_ns > self.last_command_seen_ns
+            self.last_command_seen_ns = self.latest_command_ns
+            while self.unanswered and self.unanswered[0][0] <= self.latest_command_ns:
+                self.unanswered.popleft()
+            overdue = ((time.monotonic() - self.unanswered[0][1]) / self.dt
+                       if self.unanswered else 0.0)
+            self.k -= 1  # the decision belongs to the sample being integrated
+            self._apply(self.latest_command if fresh else None, overdue)
+            self.k += 1
             self.rig.advance(self.held, self.last_dist)
         stamp = sample_ns(self.k, self.dt, self.origin_ns)
         exact = self.dist.pop(stamp, None)
@@ -287,6 +380,9 @@ class PlantSim(Node):
             self.last_dist = self.latest_dist
             self.stale_disturbance += 1
         self._measure_and_publish(stamp, self.last_dist)
+        self.unanswered.append((stamp, time.monotonic()))
+        if len(self.unanswered) > 10000:
+            self.unanswered.popleft()
         self.k += 1
         if self.n_samples >= 0 and self.k >= self.n_samples:
             self.finished = True
@@ -303,6 +399,7 @@ class PlantSim(Node):
             "lockstep_wait_disturbance_s": self.wait_disturbance.summary(),
             "lockstep_wait_command_s": self.wait_command.summary(),
             "lockstep_wall_s": self.lockstep_wall,
+            "safety_events": [ev._asdict() for ev in self.safety.events],
         })
 
 

@@ -16,8 +16,16 @@ from geometry_msgs.msg import WrenchStamped
 
 from ..core.config import load_experiment
 from ..core.reference import Reference, ReferenceParams
-from ..core.schema import spec_of
-from .common import SIGNAL_QOS, check_parameter, declare_dataclass, ns_to_stamp, read_dataclass, result
+from .common import (
+    SIGNAL_QOS,
+    check_choices,
+    declare,
+    declare_dataclass,
+    ns_to_stamp,
+    read_dataclass,
+    reject_schema_param,
+    result,
+)
 from .source import ClockedSource
 
 BLOCK = 1000
@@ -26,8 +34,8 @@ BLOCK = 1000
 class ReferenceNode(ClockedSource):
     def __init__(self, args: list[str] | None = None):
         super().__init__("reference_generator")
-        self.declare_parameter("seed", 0)
-        self.declare_parameter("experiment_config", "")
+        declare(self, "seed", 0, "seed of the random reference", "", 0, 2**31 - 1)
+        declare(self, "experiment_config", "", "experiment YAML (empty: config/experiment.yaml)")
         exp_path = self.get_parameter("experiment_config").value
         defaults = load_experiment(Path(exp_path) if exp_path else None).reference
         declare_dataclass(self, "reference.", defaults)
@@ -42,15 +50,8 @@ class ReferenceNode(ClockedSource):
         self.start()
 
     def _on_set(self, params: list[Any]) -> Any:
-        for prm in params:
-            if prm.name.startswith("reference."):
-                field = prm.name.split(".", 1)[1]
-                reason = check_parameter(spec_of(ReferenceParams, field), prm,
-                                         getattr(self.params, field))
-                if reason is None:
-                    reason = "the reference is fixed while the experiment runs (restart the node)"
-                return result(reason)
-        return result(None)
+        return result(reject_schema_param(params, "reference.", ReferenceParams, self.params,
+                                          "the reference") or check_choices(self, params))
 
     def has_subscribers(self) -> bool:
         return self.pub.get_subscription_count() > 0

@@ -15,8 +15,7 @@ from typing import Any
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 
-from ..core.errors import ConfigError
-from .common import CLOCK_MODES, CLOCK_QOS, sample_ns, stamp_to_ns
+from .common import CLOCK_MODES, CLOCK_QOS, declare, sample_ns, stamp_to_ns
 from .timing import TickTimer, write_json
 
 LOOKAHEAD = 2
@@ -27,13 +26,12 @@ class ClockedSource(Node):
 
     def __init__(self, name: str, sample_time: float = 1e-3):
         super().__init__(name)
-        self.declare_parameter("clock_mode", "realtime")
-        self.declare_parameter("start_time", 0.0)
-        self.declare_parameter("duration", 0.0)
-        self.declare_parameter("stats_file", "")
-        mode = self.get_parameter("clock_mode").value
-        if mode not in CLOCK_MODES:
-            raise ConfigError(f"{name}: clock_mode must be one of {CLOCK_MODES}, got {mode!r}")
+        mode = declare(self, "clock_mode", "realtime", "realtime: own 1 kHz timer; lockstep: "
+                       "follow /clock", choices=CLOCK_MODES)
+        declare(self, "start_time", 0.0, "realtime: wall time of sample 0, 0 = when subscribed",
+                "s since epoch", 0.0, 1e11)
+        declare(self, "duration", 0.0, "emulated time to run; 0 runs until stopped", "s", 0.0, 1e7)
+        declare(self, "stats_file", "", "JSON file for timing statistics at shutdown")
         self.lockstep = mode == "lockstep"
         self.dt = sample_time
         duration = float(self.get_parameter("duration").value)
@@ -75,8 +73,9 @@ class ClockedSource(Node):
             return
         self._wait_timer.cancel()
         self.origin_ns = round(start * 1e9) if start > 0 else time.time_ns() + 500_000_000
-        # fire a little early and then on the 1 ms grid: the stamps are the nominal instants
-        delay = max(0.0, self.origin_ns / 1e9 - time.time())
+        # start 50 ms before sample 0 (publishing nothing until 2 samples before it), so the
+        # plant finds disturbance sample 0 waiting when it starts
+        delay = max(0.0, self.origin_ns / 1e9 - time.time() - 0.05)
         self._start_timer = self.create_timer(delay, self._begin)
 
     def _begin(self) -> None:
@@ -88,6 +87,12 @@ class ClockedSource(Node):
         # the sample index follows the wall clock, not the tick count: rcl timers skip late
         # periods, and every node must agree on which sample is due (catch up, never drift)
         j = (time.time_ns() - self.origin_ns) // round(self.dt * 1e9)
+        if j < -LOOKAHEAD:
+            return
+        if self.ticks.ticks == 0 and j > self.next_k:
+            # a restarted source joins at the current sample instead of replaying the past
+            self.get_logger().warn(f"joining a running experiment at sample {j}")
+            self.next_k = j
         self.ticks.tick(time.monotonic())
         while self.next_k <= j + LOOKAHEAD and not self.finished:
             self._emit_next(sample_ns(self.next_k, self.dt, self.origin_ns))

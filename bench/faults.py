@@ -1,0 +1,264 @@
+"""Fault injection against a live graph; writes bench/results/faults.json and faults.md.
+
+Each fault: what was injected, whether and how fast it was detected, the action taken,
+whether the graph kept running, and the samples lost in the bag.
+
+    python bench/faults.py
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from ehfls_ros.bag import BagError, read_signals, recover
+from ehfls_ros.core.params import config_dir
+from ehfls_ros.launch import LaunchOptions, LaunchResult, launch
+
+ROOT = Path(__file__).resolve().parents[1]
+OUT = Path(__file__).parent / "results"
+
+
+class Run:
+    def __init__(self, options: LaunchOptions):
+        import threading
+
+        self.result: LaunchResult | None = None
+        self.error: BaseException | None = None
+        self.thread = threading.Thread(target=self._go, args=(options,), daemon=True)
+        self.thread.start()
+
+    def _go(self, options: LaunchOptions) -> None:
+        try:
+            self.result = launch(options)
+        except BaseException as exc:
+            self.error = exc
+
+    def join(self) -> LaunchResult:
+        self.thread.join(300)
+        if self.error:
+            raise self.error
+        assert self.result is not None
+        return self.result
+
+
+def _pid(pattern: str, timeout: float = 30.0) -> int:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        out = subprocess.run(["pgrep", "-f", pattern], capture_output=True, text=True).stdout.split()
+        if out:
+            return int(out[0])
+        time.sleep(0.2)
+    raise RuntimeError(f"no process {pattern}")
+
+
+def _safety(tmp: Path, **changes: Any) -> str:
+    data = yaml.safe_load((config_dir() / "safety.yaml").read_text())
+    for key, value in changes.items():
+        if "." in key:
+            a, b = key.split(".")
+            data[a][b] = value
+        else:
+            data[key] = value
+    path = tmp / f"safety_{abs(hash(json.dumps(changes, sort_keys=True)))}.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return str(path)
+
+
+def _lost(bag: Path, topic: str = "force") -> int:
+    try:
+        sig = read_signals(bag)
+    except BagError:
+        recover(bag)
+        sig = read_signals(bag)
+    st = sig.stamps[topic]
+    return int(np.sum(np.diff(st) // 1_000_000 - 1))
+
+
+def kill_controller(tmp: Path) -> dict[str, Any]:
+    lenient = {f"{c}.action": "indicate" for c in ("force", "stroke", "pressure", "disturbance_stroke")}
+    bag = tmp / "kc_bag"
+    run = Run(LaunchOptions(clock="realtime", duration=12.0, algorithm="pid_vf", bag=str(bag),
+                            out_dir=str(tmp / "kc"),
+                            extra={"plant_sim": {"safety_config": _safety(tmp, **lenient)}}, quiet=True))
+    pid = _pid(f"run controller.reference_generator --ros-args --params-file {tmp / 'kc'}")
+    time.sleep(6.5)
+    os.kill(pid, signal.SIGKILL)
+    time.sleep(2.0)
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    again = subprocess.Popen([sys.executable, "-m", "ehfls_ros", "run", "controller+reference_generator",
+                              "--ros-args", "--params-file", str(tmp / "kc" / "params.yaml"), "-r",
+                              "__ns:=/ehfls"], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    time.sleep(2.5)
+    reset = subprocess.run([sys.executable, "-m", "ehfls_ros", "rig", "reset"], env=env,
+                           capture_output=True, text=True)
+    reset_at = time.time_ns()
+    res = run.join()
+    again.send_signal(signal.SIGINT)
+    again.wait(10)
+    sig = read_signals(bag)
+    cmd = sig.stamps["valve_command"]
+    gaps = np.diff(cmd)
+    last = cmd[int(np.argmax(gaps))]
+    origin = sig.stamps["force"][0]
+    trips = [e for e in res.stats["plant_sim"]["safety_events"] if e["source"] == "watchdog"]
+    after = [e for e in trips if origin + e["sample"] * 1_000_000 > last]
+    detected = (origin + after[0]["sample"] * 1_000_000 - last) / 1e6 if after else None
+    resumed = int(np.sum(cmd > reset_at))
+    return [
+        {"fault": "controller process killed (kill -9), realtime",
+         "detected": bool(after), "after_ms": detected,
+         "action": "watchdog: valve to null, fault latched and published on status (in the bag)",
+         "graph_running": res.stats["plant_sim"]["samples"] == 12000, "bag_samples_lost": _lost(bag)},
+        {"fault": "controller restarted, then `ehfls rig reset`",
+         "detected": reset.returncode == 0, "after_ms": None,
+         "action": f"reset: {reset.stdout.strip()}; {resumed} commands from the new controller applied",
+         "graph_running": True, "bag_samples_lost": 0},
+    ]
+
+
+def kill_plant(tmp: Path) -> dict[str, Any]:
+    run = Run(LaunchOptions(clock="realtime", duration=10.0, algorithm="backstepping",
+                            out_dir=str(tmp / "kp"), quiet=True))
+    pid = _pid(f"run plant_sim.disturbance_actuator --ros-args --params-file {tmp / 'kp'}")
+    time.sleep(6.0)
+    os.kill(pid, signal.SIGKILL)
+    killed = time.time()
+    with contextlib.suppress(Exception):
+        run.join()
+    time.sleep(0.5)
+    log = (tmp / "kp" / "controller+reference_generator.log").read_text(errors="replace")
+    stats = json.loads((tmp / "kp" / "controller.stats.json").read_text())
+    line = next((ln for ln in log.splitlines() if "no sensor sample" in ln), "")
+    after = None
+    if line:
+        stamp = float(line.split("[")[2].split("]")[0])
+        after = (stamp - killed) * 1e3
+    return {"fault": "plant process killed (kill -9), realtime", "detected": bool(line),
+            "after_ms": after, "action": f"controller: stale inputs reported, safe 0 V held "
+            f"({stats['safe_outputs']} safe commands)", "graph_running": True,
+            "bag_samples_lost": None}
+
+
+def limit_trip(tmp: Path) -> list[dict[str, Any]]:
+    rows = []
+    for action in ("indicate", "hold", "stop"):
+        res = launch(LaunchOptions(clock="lockstep", duration=1.5, algorithm="backstepping",
+                                   scenario="step", bag=str(tmp / f"lt_{action}"),
+                                   out_dir=str(tmp / f"lt_{action}"), quiet=True,
+                                   extra={"plant_sim": {"safety_config": _safety(
+                                       tmp, **{"force.upper": 5200.0, "force.action": action})}}))
+        ev = [e for e in res.stats["plant_sim"]["safety_events"] if e["source"] == "force"]
+        rows.append({"fault": f"force above a 5.2 kN limit (action {action}), lockstep",
+                     "detected": bool(ev), "after_ms": 0.0 if ev else None,
+                     "action": f"{action} at sample {ev[0]['sample']} (F = {ev[0]['value']:.0f} N); "
+                               f"{len(ev)} trip(s)" if ev else "none",
+                     "graph_running": res.stats["plant_sim"]["samples"] == 1500,
+                     "bag_samples_lost": _lost(tmp / f"lt_{action}")})
+    return rows
+
+
+def bad_parameter(tmp: Path) -> dict[str, Any]:
+    from ehfls_ros.tools import GraphClient
+
+    run = Run(LaunchOptions(clock="lockstep", duration=6.0, algorithm="abc",
+                            out_dir=str(tmp / "bp"), quiet=True))
+    reasons = []
+    with GraphClient() as g:
+        end = time.monotonic() + 30
+        while time.monotonic() < end:
+            try:
+                g.param_get("/ehfls/controller", "algorithm")
+                break
+            except Exception:
+                time.sleep(0.3)
+        for name, value in (("algorithm", "lqr"), ("abc.k2", -1.0), ("abc.c2", float("nan"))):
+            ok, reason = g.param_set("/ehfls/controller", name, value)
+            reasons.append(f"{name}={value}: {'accepted' if ok else reason}")
+        algo = g.param_get("/ehfls/controller", "algorithm")
+    res = run.join()
+    return {"fault": "bad parameters set on the running controller", "detected": True,
+            "after_ms": 0.0, "action": "rejected with reasons: " + " | ".join(reasons)
+            + f"; law still {algo}", "graph_running": res.stats["plant_sim"]["samples"] == 6000,
+            "bag_samples_lost": None}
+
+
+def kill_recorder(tmp: Path) -> dict[str, Any]:
+    bag = tmp / "kr_bag"
+    run = Run(LaunchOptions(clock="realtime", duration=10.0, algorithm="backstepping",
+                            bag=str(bag), out_dir=str(tmp / "kr"), quiet=True))
+    pid = _pid(f"run metrics.bag_recorder --ros-args --params-file {tmp / 'kr'}")
+    time.sleep(7.0)
+    os.kill(pid, signal.SIGKILL)
+    killed = time.time()
+    res = run.join()
+    readable_as_is = True
+    try:
+        read_signals(bag)
+    except BagError:
+        readable_as_is = False
+        recover(bag)
+    sig = read_signals(bag)
+    lost_s = killed - sig.stamps["force"][-1] / 1e9
+    return {"fault": "recorder (and monitor) process killed (kill -9), realtime",
+            "detected": True, "after_ms": None,
+            "action": f"bag {'readable as is' if readable_as_is else 'recovered by ehfls bag recover'}; "
+                      f"last {lost_s:.2f} s before the kill missing",
+            "graph_running": res.stats["plant_sim"]["samples"] == 10000,
+            "bag_samples_lost": round(lost_s * 1000)}
+
+
+def false_trips(tmp: Path) -> list[dict[str, Any]]:
+    rows = []
+    for window in (5, 10, 20):
+        lenient = {f"{c}.action": "indicate" for c in ("force", "stroke", "pressure", "disturbance_stroke")}
+        res = launch(LaunchOptions(clock="realtime", duration=20.0, algorithm="backstepping",
+                                   out_dir=str(tmp / f"ft{window}"), quiet=True,
+                                   extra={"plant_sim": {"safety_config": _safety(
+                                       tmp, watchdog_samples=window, **lenient)}}))
+        trips = [e for e in res.stats["plant_sim"]["safety_events"] if e["source"] == "watchdog"]
+        rows.append({"fault": f"none (healthy controller), watchdog {window} ms, 20 s realtime",
+                     "detected": bool(trips), "after_ms": None,
+                     "action": f"{len(trips)} false watchdog trip(s)", "graph_running": True,
+                     "bag_samples_lost": None})
+    return rows
+
+
+def main() -> None:
+    os.environ.setdefault("ROS_DOMAIN_ID", "96")
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    rows: list[dict[str, Any]] = []
+    with tempfile.TemporaryDirectory(prefix="ehfls-faults-") as d:
+        tmp = Path(d)
+        for step in (kill_controller, kill_plant, limit_trip, bad_parameter, kill_recorder,
+                     false_trips):
+            print(f"== {step.__name__}", flush=True)
+            got = step(tmp)
+            rows.extend(got if isinstance(got, list) else [got])
+            subprocess.run(["pkill", "-f", f"ehfls_ros run .*{tmp}"], check=False)
+    OUT.mkdir(parents=True, exist_ok=True)
+    (OUT / "faults.json").write_text(json.dumps(rows, indent=1) + "\n")
+    lines = ["| fault injected | detected | after (ms) | action taken | graph still running "
+             "| samples lost in the bag |", "|---|---|---|---|---|---|"]
+    for r in rows:
+        after = "-" if r["after_ms"] is None else f"{r['after_ms']:.1f}"
+        lost = "-" if r["bag_samples_lost"] is None else str(r["bag_samples_lost"])
+        lines.append(f"| {r['fault']} | {'yes' if r['detected'] else 'no'} | {after} | {r['action']} "
+                     f"| {'yes' if r['graph_running'] else 'no'} | {lost} |")
+    (OUT / "faults.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,138 @@
+"""The rig's interlocks, evaluated every sample on the plant (hardware) side.
+
+- Command watchdog: once armed (the controller online: ARM_AFTER valid commands), no valid
+  valve command for
+  ``watchdog_samples`` samples sends the valve to null (0 V, the G761's safe spool position
+  on lost command) and latches a fault.
+- Limit detectors on force, load-cylinder stroke, load pressure and disturbance-cylinder
+  stroke, each with lower/upper limits and an action, as on MTS controllers:
+  ``indicate`` (report only), ``hold`` (freeze the valve command, latch), ``stop`` (valve to
+  null, latch). A latched fault stays until ``reset()``, which is refused while a limit is
+  still violated.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import NamedTuple
+
+from .errors import ConfigError
+from .params import config_dir
+from .schema import from_mapping, param, read_yaml, validate_fields
+
+ACTIONS = ("indicate", "hold", "stop")
+# The watchdog arms when the controller has delivered this many valid commands: its first
+# answers are slow (imports, first use of the middleware), and a rig arms its watchdog once
+# the controller is online, not while it boots.
+ARM_AFTER = 100
+CHANNELS = ("force", "stroke", "pressure", "disturbance_stroke")
+
+
+@dataclass(frozen=True)
+class LimitParams:
+    lower: float = param(-1.0, "SI", "lower limit (N, m or Pa by channel)", -1e12, 1e12)
+    upper: float = param(1.0, "SI", "upper limit (N, m or Pa by channel)", -1e12, 1e12)
+    action: str = param("stop", "", "what a trip does", choices=ACTIONS)
+
+    def __post_init__(self) -> None:
+        validate_fields(self)
+        if self.lower >= self.upper:
+            raise ConfigError(f"LimitParams: lower ({self.lower}) must be below upper ({self.upper})")
+
+
+@dataclass(frozen=True)
+class SafetyParams:
+    watchdog_samples: int = param(5, "samples", "missed commands before the watchdog trips", 1, 10000)
+    force: LimitParams = LimitParams(-18000.0, 18000.0, "stop")
+    stroke: LimitParams = LimitParams(-0.045, 0.045, "stop")
+    pressure: LimitParams = LimitParams(-8.5e6, 8.5e6, "indicate")
+    disturbance_stroke: LimitParams = LimitParams(-0.045, 0.045, "stop")
+
+    def __post_init__(self) -> None:
+        validate_fields(self)
+
+
+def load_safety(path: Path | None = None) -> SafetyParams:
+    path = path or config_dir() / "safety.yaml"
+    return from_mapping(SafetyParams, read_yaml(path), f"{path}:")
+
+
+class Event(NamedTuple):
+    """A trip (or a watchdog fault) at a sample: what, the value, the limit and the action."""
+
+    sample: int
+    source: str  # "watchdog" or a channel name
+    value: float
+    limit: float
+    action: str
+
+
+@dataclass
+class SafetySupervisor:
+    params: SafetyParams
+    latched: Event | None = None
+    hold_value: float = 0.0
+    missed: int = 0
+    armed: bool = False  # armed once the controller has been online for ARM_AFTER commands
+    commands_seen: int = 0
+    events: list[Event] = field(default_factory=list)
+    _violating: set[str] = field(default_factory=set)
+    _last_values: dict[str, float] = field(default_factory=dict)
+
+    def step(self, k: int, command: float | None, applied_before: float,
+             values: dict[str, float], overdue: float | None = None) -> tuple[float, list[Event]]:
+        """The valve voltage to apply for sample k, and the new events.
+
+        ``command`` is the valid command answering sample k (None when none arrived in time),
+        ``applied_before`` what the valve had until now, ``values`` the channel readings.
+        ``overdue`` (realtime): how many sample periods of wall time the oldest unanswered
+        sample has waited; when given it replaces the count of missed samples.
+        """
+        new: list[Event] = []
+        if command is None:
+            if self.armed:
+                self.missed += 1
+        else:
+            self.missed = 0
+            self.commands_seen += 1
+            self.armed = self.armed or self.commands_seen >= ARM_AFTER
+        if overdue is not None and self.armed:
+            self.missed = int(overdue)
+        if self.missed >= self.params.watchdog_samples and self.latched is None:
+            new.append(Event(k, "watchdog", float(self.missed), float(self.params.watchdog_samples),
+                             "stop"))
+        self._last_values = dict(values)
+        for name in CHANNELS:
+            if name not in values:
+                continue
+            lim: LimitParams = getattr(self.params, name)
+            v = values[name]
+            out = v < lim.lower or v > lim.upper or v != v
+            if out and name not in self._violating:
+                bound = lim.lower if v < lim.lower else lim.upper
+                new.append(Event(k, name, v, bound, lim.action))
+            if out:
+                self._violating.add(name)
+            else:
+                self._violating.discard(name)
+        for ev in new:
+            if ev.action in ("hold", "stop") and self.latched is None:
+                self.latched = ev
+                self.hold_value = applied_before
+        self.events.extend(new)
+        if self.latched is not None:
+            return (self.hold_value if self.latched.action == "hold" else 0.0), new
+        return (command if command is not None else applied_before), new
+
+    def reset(self) -> tuple[bool, str]:
+        if self.latched is None:
+            return True, "no fault latched"
+        still = sorted(n for n in self._violating
+                       if getattr(self.params, n).action in ("hold", "stop"))
+        if still:
+            return False, f"cannot reset: {', '.join(still)} still outside its limits"
+        was = self.latched
+        self.latched = None
+        self.missed = 0
+        return True, f"reset {was.source} fault (tripped at sample {was.sample})"

@@ -1,0 +1,245 @@
+"""Interlocks (exact, in the core) and faults on a live graph."""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from ehfls_ros.core.errors import ConfigError
+from ehfls_ros.core.params import config_dir
+from ehfls_ros.core.safety import ARM_AFTER, LimitParams, SafetyParams, SafetySupervisor, load_safety
+
+ROOT = Path(__file__).resolve().parents[1]
+OK = {"force": 0.0, "stroke": 0.0, "pressure": 0.0, "disturbance_stroke": 0.0}
+
+
+def test_watchdog_trips_after_exactly_n_missed_commands_and_latches():
+    sup = SafetySupervisor(SafetyParams(watchdog_samples=5))
+    for k in range(20):  # not armed before the controller is online
+        assert sup.step(k, None, 0.0, OK) == (0.0, [])
+    for k in range(ARM_AFTER):
+        assert sup.step(k, 2.0, 0.0, OK)[0] == 2.0
+    for k in range(1, 5):  # four missed: the valve keeps the last command
+        u, events = sup.step(k, None, 2.0, OK)
+        assert u == 2.0 and not events
+    u, events = sup.step(5, None, 2.0, OK)  # the fifth: null and latched
+    assert u == 0.0 and events[0].source == "watchdog" and events[0].sample == 5
+    assert sup.step(6, 3.0, 0.0, OK)[0] == 0.0  # a command comes back: still safe
+    ok, msg = sup.reset()
+    assert ok and "watchdog" in msg
+    assert sup.step(7, 3.0, 0.0, OK)[0] == 3.0
+
+
+@pytest.mark.parametrize("action,expected", [("indicate", 1.5), ("hold", 0.7), ("stop", 0.0)])
+def test_each_limit_action(action, expected):
+    params = SafetyParams(force=LimitParams(-1000.0, 1000.0, action))
+    sup = SafetySupervisor(params)
+    sup.step(0, 0.7, 0.0, OK)
+    u, events = sup.step(1, 1.5, 0.7, {**OK, "force": 1200.0})
+    assert u == expected
+    assert events and events[0].source == "force" and events[0].value == 1200.0
+    assert events[0].limit == 1000.0 and events[0].action == action
+    u, events = sup.step(2, 1.6, u, {**OK, "force": 1300.0})  # still out: no second event
+    assert not events
+    assert u == (1.6 if action == "indicate" else expected)
+    if action != "indicate":
+        ok, reason = sup.reset()
+        assert not ok and "force still outside" in reason
+        sup.step(3, 1.6, u, OK)
+        assert sup.reset()[0]
+
+
+def test_limits_cover_stroke_pressure_and_disturbance_stroke():
+    sup = SafetySupervisor(load_safety())
+    for name, value in (("stroke", 0.046), ("pressure", -9e6), ("disturbance_stroke", -0.05)):
+        _, events = sup.step(0, 0.0, 0.0, {**OK, name: value})
+        assert [e.source for e in events] == [name]
+
+
+def test_nan_reading_trips_its_limit():
+    sup = SafetySupervisor(load_safety())
+    u, events = sup.step(0, 1.0, 0.0, {**OK, "force": math.nan})
+    assert u == 0.0 and events[0].source == "force"
+
+
+def test_bad_safety_config(tmp_path):
+    data = yaml.safe_load((config_dir() / "safety.yaml").read_text())
+    data["force"]["action"] = "explode"
+    path = tmp_path / "safety.yaml"
+    path.write_text(yaml.safe_dump(data))
+    with pytest.raises(ConfigError, match="must be one of indicate, hold, stop"):
+        load_safety(path)
+    data["force"] = {"lower": 5.0, "upper": 1.0, "action": "stop"}
+    path.write_text(yaml.safe_dump(data))
+    with pytest.raises(ConfigError, match="lower"):
+        load_safety(path)
+
+
+def _run(*args, env=None, timeout=60):
+    e = dict(os.environ if env is None else env)
+    e["PYTHONPATH"] = str(ROOT)
+    return subprocess.run([sys.executable, "-m", "ehfls_ros", *args], capture_output=True,
+                          text=True, env=e, timeout=timeout)
+
+
+@pytest.mark.parametrize("mutate,needle", [
+    (lambda d: d["valve"].pop("rated_flow"), "valve.rated_flow: missing key"),
+    (lambda d: d.__setitem__("sensor_stifness", d.pop("sensor_stiffness")), "sensor_stifness: unknown key"),
+    (lambda d: d["load_cylinder"].__setitem__("moving_mass", "heavy"), "moving_mass: expected a number"),
+])
+def test_a_bad_config_file_stops_a_node_with_one_line(tmp_path, mutate, needle):
+    data = yaml.safe_load((config_dir() / "rig.yaml").read_text())
+    mutate(data)
+    path = tmp_path / "rig.yaml"
+    path.write_text(yaml.safe_dump(data))
+    env = dict(os.environ, ROS_DOMAIN_ID="131", ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    p = _run("run", "plant_sim", "--ros-args", "-p", f"rig_config:={path}", env=env)
+    assert p.returncode == 2
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and needle in lines[0] and str(path) in lines[0], p.stderr
+    assert "Traceback" not in p.stderr
+
+
+def test_bad_sensor_samples_and_stale_inputs_give_a_safe_command():
+    """A controller fed NaN, inf, out-of-range and then no samples at all (plant killed)."""
+    import rclpy
+    from geometry_msgs.msg import Vector3Stamped, WrenchStamped
+    from rclpy.node import Node
+    from sensor_msgs.msg import FluidPressure, JointState
+
+    from ehfls_ros.nodes.common import SIGNAL_QOS
+
+    from .rosutil import ros_domain
+
+    with ros_domain(132):
+        env = dict(os.environ, PYTHONPATH=str(ROOT))
+        ctrl = subprocess.Popen([sys.executable, "-m", "ehfls_ros", "run", "controller", "--ros-args",
+                                 "-p", "stale_timeout:=1.0"], env=env,
+                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        rclpy.init()
+        node = Node("fault_feeder")
+        try:
+            pubs = {n: node.create_publisher(t, f"/ehfls/{n}", SIGNAL_QOS) for n, t in (
+                ("force", WrenchStamped), ("displacement", JointState), ("pressure", FluidPressure),
+                ("disturbance/displacement", JointState), ("reference", WrenchStamped))}
+            got: list[Vector3Stamped] = []
+            node.create_subscription(Vector3Stamped, "/ehfls/valve_command", got.append, SIGNAL_QOS)
+            deadline = time.monotonic() + 20
+            while time.monotonic() < deadline and not all(p.get_subscription_count() for p in pubs.values()):
+                rclpy.spin_once(node, timeout_sec=0.05)
+            time.sleep(0.5)
+
+            def sample(k, force):
+                ns = time.time_ns()
+                msgs = {"force": WrenchStamped(), "displacement": JointState(name=["load_cylinder"], position=[0.0], velocity=[0.0]),
+                        "pressure": FluidPressure(), "reference": WrenchStamped(),
+                        "disturbance/displacement": JointState(name=["disturbance_cylinder", "disturbance_cylinder_true"],
+                                                               position=[0.0, 0.0], velocity=[0.0, 0.0], effort=[0.0, 0.0])}
+                msgs["force"].wrench.force.x = force
+                msgs["reference"].wrench.force.x = 1000.0
+                for name in ("disturbance/displacement", "reference", "force", "displacement", "pressure"):
+                    m = msgs[name]
+                    m.header.stamp.sec, m.header.stamp.nanosec = divmod(ns, 1_000_000_000)
+                    pubs[name].publish(m)
+
+            for k, f in enumerate([100.0, math.nan, math.inf, 1e9, 200.0]):
+                sample(k, f)
+                end = time.monotonic() + 0.05
+                while time.monotonic() < end:
+                    rclpy.spin_once(node, timeout_sec=0.01)
+            end = time.monotonic() + 0.3
+            while time.monotonic() < end and len(got) < 5:
+                rclpy.spin_once(node, timeout_sec=0.01)
+            n_before_stale = len(got)
+            end = time.monotonic() + 1.6  # no samples for 1 s: the controller must go safe
+            while time.monotonic() < end:
+                rclpy.spin_once(node, timeout_sec=0.01)
+        finally:
+            node.destroy_node()
+            rclpy.try_shutdown()
+            ctrl.send_signal(signal.SIGINT)
+            out, _ = ctrl.communicate(timeout=10)
+    values = [m.vector.x for m in got]
+    assert all(math.isfinite(v) for v in values)
+    flags = [m.vector.y for m in got[:n_before_stale]]
+    assert flags == [0.0, 1.0, 1.0, 1.0, 0.0], (flags, out)
+    assert values[1:4] == [0.0, 0.0, 0.0]
+    stale = got[n_before_stale:]
+    assert len(stale) >= 10 and all(m.vector.x == 0.0 and m.vector.y == 1.0 for m in stale)
+    assert "bad sample" in out and "no sensor sample" in out
+
+
+def test_killed_controller_trips_the_watchdog_and_a_restarted_one_resumes_after_reset(tmp_path):
+    """kill -9 of the target's process (controller and reference) during a realtime run."""
+    from ehfls_ros.bag import read_signals
+
+    from .rosutil import Background, opts, ros_domain
+
+    bag = tmp_path / "bag"
+    # only the watchdog may latch here: realtime start-up transients on this machine can
+    # cross the force limit (docs/timing.md), which would mask what this test is about
+    lenient = yaml.safe_load((config_dir() / "safety.yaml").read_text())
+    for channel in ("force", "stroke", "pressure", "disturbance_stroke"):
+        lenient[channel]["action"] = "indicate"
+    (tmp_path / "safety.yaml").write_text(yaml.safe_dump(lenient))
+    with ros_domain(133):
+        run = Background(opts(tmp_path, clock="realtime", duration=14.0, algorithm="pid_vf",
+                              bag=str(bag),
+                              extra={"plant_sim": {"safety_config": str(tmp_path / "safety.yaml")}}))
+        pid = None
+        deadline = time.monotonic() + 30
+        while pid is None and time.monotonic() < deadline:
+            out = subprocess.run(["pgrep", "-f", f"run controller.reference_generator --ros-args --params-file {tmp_path}"],
+                                 capture_output=True, text=True).stdout.split()
+            pid = int(out[0]) if out else None
+            time.sleep(0.2)
+        assert pid is not None
+        time.sleep(6.0)  # 4 s start-up margin, then 2 s of control
+        os.kill(pid, signal.SIGKILL)
+        time.sleep(2.0)
+        env = dict(os.environ, PYTHONPATH=str(ROOT))
+        params = tmp_path / "run" / "params.yaml"
+        restarted = subprocess.Popen([sys.executable, "-m", "ehfls_ros", "run", "controller+reference_generator",
+                                      "--ros-args", "--params-file", str(params), "-r", "__ns:=/ehfls"],
+                                     env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        time.sleep(3.0)
+        reset = _run("rig", "reset", env=env)
+        reset_at = time.time()
+        res = run.join()
+        restarted.send_signal(signal.SIGINT)
+        restarted.wait(timeout=10)
+    assert reset.returncode == 0 and "reset watchdog fault" in reset.stdout, reset.stdout + reset.stderr
+    assert res.failed == {"controller+reference_generator": -9}
+    plant = res.stats["plant_sim"]
+    assert plant["samples"] == 14000  # the plant kept publishing throughout
+    sig = read_signals(bag)
+    assert np.all(np.diff(sig.stamps["force"]) == 1_000_000)  # no sample lost in the bag
+    cmd_stamps = sig.stamps["valve_command"]
+    origin = sig.stamps["force"][0]
+    # the kill: the longest silence of the command stream before the restart
+    gaps = np.diff(cmd_stamps)
+    i = int(np.argmax(gaps))
+    last_before = cmd_stamps[i]
+    assert gaps[i] > 1e9  # about 2 s without a controller
+    trips = [e for e in plant["safety_events"] if e["source"] == "watchdog"]
+    after_kill = [e for e in trips if origin + e["sample"] * 1_000_000 > last_before]
+    assert after_kill, trips
+    detected_ms = (origin + after_kill[0]["sample"] * 1_000_000 - last_before) / 1e6
+    window = load_safety().watchdog_samples
+    assert detected_ms <= window + 5, f"watchdog tripped {detected_ms:.1f} ms after the last command"
+    # false trips (the 5 ms window missed while the controller was alive) are measured in
+    # bench/faults.py; here they are only reported
+    print(f"watchdog trips: {len(trips)}, detection after the kill: {detected_ms:.1f} ms")
+    after = cmd_stamps[cmd_stamps > reset_at * 1e9]
+    assert after.size > 1000  # the restarted controller drives the rig after the reset
+    assert any(v.get("event") == "watchdog" or v.get("latched") == "watchdog"
+               for _, v, _ in sig.status), "the bag records the fault"
