@@ -155,7 +155,7 @@ def limit_trip(tmp: Path) -> list[dict[str, Any]]:
     rows = []
     for action in ("indicate", "hold", "stop"):
         res = launch(LaunchOptions(clock="lockstep", duration=1.5, algorithm="backstepping",
-                                   scenario="step", bag=str(tmp / f"lt_{action}"),
+                                   scenario="step", bag=str(tmp / f"lt_{action}_bag"),
                                    out_dir=str(tmp / f"lt_{action}"), quiet=True,
                                    extra={"plant_sim": {"safety_config": _safety(
                                        tmp, **{"force.upper": 5200.0, "force.action": action})}}))
@@ -165,7 +165,7 @@ def limit_trip(tmp: Path) -> list[dict[str, Any]]:
                      "action": f"{action} at sample {ev[0]['sample']} (F = {ev[0]['value']:.0f} N); "
                                f"{len(ev)} trip(s)" if ev else "none",
                      "graph_running": res.stats["plant_sim"]["samples"] == 1500,
-                     "bag_samples_lost": _lost(tmp / f"lt_{action}")})
+                     "bag_samples_lost": _lost(tmp / f"lt_{action}_bag")})
     return rows
 
 
@@ -189,7 +189,7 @@ def bad_parameter(tmp: Path) -> dict[str, Any]:
         algo = g.param_get("/ehfls/controller", "algorithm")
     res = run.join()
     return {"fault": "bad parameters set on the running controller", "detected": True,
-            "after_ms": 0.0, "action": "rejected with reasons: " + " | ".join(reasons)
+            "after_ms": 0.0, "action": "rejected with reasons: " + "; ".join(reasons)
             + f"; law still {algo}", "graph_running": res.stats["plant_sim"]["samples"] == 6000,
             "bag_samples_lost": None}
 
@@ -197,8 +197,9 @@ def bad_parameter(tmp: Path) -> dict[str, Any]:
 def kill_recorder(tmp: Path) -> dict[str, Any]:
     bag = tmp / "kr_bag"
     run = Run(LaunchOptions(clock="realtime", duration=10.0, algorithm="backstepping",
-                            bag=str(bag), out_dir=str(tmp / "kr"), quiet=True))
-    pid = _pid(f"run metrics.bag_recorder --ros-args --params-file {tmp / 'kr'}")
+                            bag=str(bag), out_dir=str(tmp / "kr"), quiet=True,
+                            processes="per-node"))  # the recorder alone in its process
+    pid = _pid(f"run bag_recorder --ros-args --params-file {tmp / 'kr'}")
     time.sleep(7.0)
     os.kill(pid, signal.SIGKILL)
     killed = time.time()
@@ -211,7 +212,7 @@ def kill_recorder(tmp: Path) -> dict[str, Any]:
         recover(bag)
     sig = read_signals(bag)
     lost_s = killed - sig.stamps["force"][-1] / 1e9
-    return {"fault": "recorder (and monitor) process killed (kill -9), realtime",
+    return {"fault": "recorder process killed (kill -9), realtime",
             "detected": True, "after_ms": None,
             "action": f"bag {'readable as is' if readable_as_is else 'recovered by ehfls bag recover'}; "
                       f"last {lost_s:.2f} s before the kill missing",
@@ -235,6 +236,20 @@ def false_trips(tmp: Path) -> list[dict[str, Any]]:
     return rows
 
 
+def _write(rows: list[dict[str, Any]]) -> None:
+    OUT.mkdir(parents=True, exist_ok=True)
+    (OUT / "faults.json").write_text(json.dumps(rows, indent=1) + "\n")
+    lines = ["| fault injected | detected | after (ms) | action taken | graph still running "
+             "| samples lost in the bag |", "|---|---|---|---|---|---|"]
+    for r in rows:
+        after = "-" if r["after_ms"] is None else f"{r['after_ms']:.1f}"
+        lost = "-" if r["bag_samples_lost"] is None else str(r["bag_samples_lost"])
+        lines.append(f"| {r['fault']} | {'yes' if r['detected'] else 'no'} | {after} | {r['action']} "
+                     f"| {'yes' if r['graph_running'] else 'no'} | {lost} |")
+    (OUT / "faults.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines), flush=True)
+
+
 def main() -> None:
     os.environ.setdefault("ROS_DOMAIN_ID", "96")
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
@@ -247,17 +262,7 @@ def main() -> None:
             got = step(tmp)
             rows.extend(got if isinstance(got, list) else [got])
             subprocess.run(["pkill", "-f", f"ehfls_ros run .*{tmp}"], check=False)
-    OUT.mkdir(parents=True, exist_ok=True)
-    (OUT / "faults.json").write_text(json.dumps(rows, indent=1) + "\n")
-    lines = ["| fault injected | detected | after (ms) | action taken | graph still running "
-             "| samples lost in the bag |", "|---|---|---|---|---|---|"]
-    for r in rows:
-        after = "-" if r["after_ms"] is None else f"{r['after_ms']:.1f}"
-        lost = "-" if r["bag_samples_lost"] is None else str(r["bag_samples_lost"])
-        lines.append(f"| {r['fault']} | {'yes' if r['detected'] else 'no'} | {after} | {r['action']} "
-                     f"| {'yes' if r['graph_running'] else 'no'} | {lost} |")
-    (OUT / "faults.md").write_text("\n".join(lines) + "\n")
-    print("\n".join(lines))
+            _write(rows)
 
 
 if __name__ == "__main__":

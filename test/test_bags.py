@@ -181,3 +181,22 @@ def test_play_feeds_a_metrics_node(lockstep_bag, tmp_path):
     got = json.loads(summary.read_text())
     assert got["samples"] == 2000
     assert got["metrics"] == res.summary["metrics"]
+
+
+def test_short_reproduce_writes_results_report_and_figures(tmp_path):
+    from ehfls_ros.experiments import reproduce
+
+    with ros_domain(125):
+        result = reproduce(tmp_path / "rep", duration=1.0, progress=lambda _m: None)
+    runs = result["runs"]
+    assert {(r["algorithm"], r["scenario"]) for r in runs} == {
+        (a, s) for a in ("pid_vf", "backstepping", "abc", "nafbc") for s in ("random", "step")}
+    saved = json.loads((tmp_path / "rep" / "results.json").read_text())
+    assert saved["runs"] == runs
+    for r in runs:
+        assert r["units"] == "N" and r["rmse"] > 0 and r["peak_error"] >= r["rmse"]
+        assert (tmp_path / "rep" / r["bag"] / "metadata.yaml").exists()
+        assert (tmp_path / "rep" / r["figure"]).stat().st_size > 10_000
+        assert r["rmse"] == r["online_rmse"]  # from the bag == what the monitor computed
+    report = (tmp_path / "rep" / "report.md").read_text()
+    assert "Table 3" in report and "Table 4" in report and "858.7" in report
