@@ -6,6 +6,7 @@ import time
 from pathlib import Path
 
 import rclpy
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 
@@ -56,6 +57,9 @@ def play(path: Path, rate: float = 1.0, topics: list[str] | None = None, clock: 
                 sent += 1
             if not loop:
                 break
+        # a reliable writer destroyed before its data is acknowledged loses the tail
+        for pub in pubs.values():
+            pub.wait_for_all_acked(Duration(seconds=5))
         print(f"played {sent} messages from {path}")
         node.destroy_node()
         return 0

@@ -108,9 +108,12 @@ def test_controller_swaps_between_all_four_without_a_bump_and_rejects_bad_values
     for when, algo in res.summary["switches"][1:]:
         i = int(np.searchsorted(t, when))
         assert 100 < i < t.size - 5, (algo, when)
-        typical = np.percentile(du[i - 100:i - 1], 95)
+        # no bump: the step at the switch is no larger than the command's usual variation
+        # under either law (100 samples before and after, the switch itself left out)
+        around = np.concatenate([du[i - 100:i - 1], du[i + 1:i + 100]])
+        typical = np.percentile(around, 95)
         jump = du[i - 1:i + 1].max()
-        assert jump <= 3 * typical + 0.02, f"{algo}: jump {jump:.3f} V vs typical {typical:.3f} V"
+        assert jump <= 2 * typical + 0.02, f"{algo}: jump {jump:.3f} V vs typical {typical:.3f} V"
 
 
 def test_two_namespaced_rigs_run_side_by_side_without_crosstalk(tmp_path):
