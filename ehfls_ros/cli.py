@@ -144,6 +144,8 @@ def cmd_launch(args: argparse.Namespace) -> int:
     res = launch(o)
     if res.failed:
         print(f"ehfls launch: processes failed: {res.failure_log}", file=sys.stderr)
+    if res.forced:
+        print(f"ehfls launch: had to force {', '.join(res.forced)} to stop", file=sys.stderr)
     s = res.summary
     m = s.get("metrics")
     if m is None:

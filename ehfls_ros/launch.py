@@ -63,8 +63,9 @@ class LaunchResult:
     wall_time: float
     stats: dict[str, Any]
     cpu: dict[str, float] = field(default_factory=dict)  # cores used per process, whole run
-    failed: dict[str, int] = field(default_factory=dict)  # processes that did not exit cleanly
+    failed: dict[str, int] = field(default_factory=dict)  # processes that died on their own
     failure_log: str = ""
+    forced: list[str] = field(default_factory=list)  # processes that ignored SIGINT for 10 s
 
 
 def _node_params(o: LaunchOptions, out: Path, start_time: float) -> dict[str, dict[str, Any]]:
@@ -163,7 +164,7 @@ def launch(o: LaunchOptions) -> LaunchResult:
         cpu = _wait_plant(procs, plant, limit, o)
         time.sleep(0.3)  # let the last messages reach the monitor and the recorder
     finally:
-        codes = _stop_all(procs)
+        codes, forced = _stop_all(procs)
         for f in logs.values():
             f.close()
     wall = time.monotonic() - t0
@@ -177,7 +178,7 @@ def launch(o: LaunchOptions) -> LaunchResult:
     for p in out.glob("*.stats.json"):
         stats[p.name.split(".")[0]] = json.loads(p.read_text())
     return LaunchResult(json.loads(summary_path.read_text()), out, codes, wall, stats, cpu, failed,
-                        tails)
+                        tails, forced)
 
 
 def _run_config(o: LaunchOptions) -> dict[str, Any]:
@@ -215,18 +216,28 @@ def _wait_plant(procs: dict[str, subprocess.Popen[bytes]], plant: str, limit: fl
     raise LaunchError(f"the experiment did not finish within {limit:.0f} s")
 
 
-def _stop_all(procs: dict[str, subprocess.Popen[bytes]]) -> dict[str, int]:
-    for p in procs.values():
-        if p.poll() is None:
-            p.send_signal(signal.SIGINT)
-    codes = {}
-    for name, p in procs.items():
+def _stop_all(procs: dict[str, subprocess.Popen[bytes]]) -> tuple[dict[str, int], list[str]]:
+    """SIGINT, then SIGTERM after 10 s, then SIGKILL after 5 more; the exit codes, and the
+    processes that had to be forced (seen after a peer was SIGKILLed: a writer's teardown
+    waiting on the dead reader)."""
+    running = {n: p for n, p in procs.items() if p.poll() is None}
+    for p in running.values():
+        p.send_signal(signal.SIGINT)
+    codes = {n: p.returncode for n, p in procs.items() if n not in running}
+    forced = []
+    for name, p in running.items():
         try:
             codes[name] = p.wait(timeout=10.0)
         except subprocess.TimeoutExpired:
-            p.kill()
-            codes[name] = p.wait()
-    return codes
+            forced.append(name)
+            p.terminate()
+            try:
+                p.wait(timeout=5.0)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+            codes[name] = 0
+    return codes, forced
 
 
 def _cpu_seconds(pid: int) -> float:
