@@ -47,6 +47,20 @@ class Reference:
         elif params.kind == "csv":
             self._spline = _load_csv(params.csv_file)
 
+    BLOCK = 1000
+
+    def at_sample(self, k: int, sample_time: float) -> tuple[float, float, float, float]:
+        """r and its derivatives at t = k sample_time, evaluated in blocks of BLOCK samples
+        (the offline simulator and the reference node both use this, so they agree exactly)."""
+        start = (k // self.BLOCK) * self.BLOCK
+        if start != getattr(self, "_block_start", None):
+            t = (start + np.arange(self.BLOCK)) * sample_time
+            self._block = tuple(a.tolist() for a in self.evaluate(t))
+            self._block_start = start
+        i = k - start
+        b = self._block
+        return b[0][i], b[1][i], b[2][i], b[3][i]
+
     def evaluate(self, t: np.ndarray) -> Derivs:
         t = np.asarray(t, dtype=float)
         p = self.params

@@ -88,22 +88,13 @@ class ClosedLoop:
         self.k = 0
         self.applied = 0.0
         self.true_force = 0.0
-        self._ref_block_start = -1
-        self._ref: tuple[list[float], ...] = ()
         self._fixed_ref = tuple(a.tolist() for a in reference) if reference is not None else None
 
     def reference_at(self, k: int) -> tuple[float, float, float, float]:
         if self._fixed_ref is not None:
             r = self._fixed_ref
             return r[0][k], r[1][k], r[2][k], r[3][k]
-        block = 1000
-        start = (k // block) * block
-        if start != self._ref_block_start:
-            t = (start + np.arange(block)) * self.dt
-            self._ref = tuple(a.tolist() for a in self.reference.evaluate(t))
-            self._ref_block_start = start
-        i = k - start
-        return self._ref[0][i], self._ref[1][i], self._ref[2][i], self._ref[3][i]
+        return self.reference.at_sample(k, self.dt)
 
     def sense(self) -> tuple[ControlSample, DisturbanceSample]:
         """Sample the disturbance cylinder and the load side at t_k (what the A/D delivers)."""

@@ -11,7 +11,6 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 from geometry_msgs.msg import WrenchStamped
 
 from ..core.config import load_experiment
@@ -28,8 +27,6 @@ from .common import (
 )
 from .source import ClockedSource
 
-BLOCK = 1000
-
 
 class ReferenceNode(ClockedSource):
     def __init__(self, args: list[str] | None = None):
@@ -44,8 +41,6 @@ class ReferenceNode(ClockedSource):
         self.pub = self.create_publisher(WrenchStamped, "reference", SIGNAL_QOS)
         self.msg = WrenchStamped()
         self.msg.header.frame_id = "load_cell"
-        self._block_start = -1
-        self._block: tuple[list[float], ...] = ()
         self.add_on_set_parameters_callback(self._on_set)
         self.start()
 
@@ -57,15 +52,10 @@ class ReferenceNode(ClockedSource):
         return self.pub.get_subscription_count() > 0
 
     def emit(self, k: int, stamp_ns: int) -> None:
-        start = (k // BLOCK) * BLOCK
-        if start != self._block_start:
-            t = (start + np.arange(BLOCK)) * self.dt
-            self._block = tuple(a.tolist() for a in self.reference.evaluate(t))
-            self._block_start = start
-        i = k - start
+        r, r1, r2, r3 = self.reference.at_sample(k, self.dt)
         w = self.msg.wrench
-        w.force.x = self._block[0][i]
-        w.torque.x, w.torque.y, w.torque.z = self._block[1][i], self._block[2][i], self._block[3][i]
+        w.force.x = r
+        w.torque.x, w.torque.y, w.torque.z = r1, r2, r3
         ns_to_stamp(stamp_ns, self.msg.header.stamp)
         self.pub.publish(self.msg)
 
