@@ -20,10 +20,16 @@ setup(
     maintainer_email="dev@ehfls.local",
     description="Emulated electro-hydraulic force loading test rig on ROS 2",
     license="Apache-2.0",
-    tests_require=["pytest"],
     entry_points={
         "console_scripts": [
             "ehfls = ehfls_ros.cli:main",
+            # the nodes, for `ros2 run ehfls_ros NODE` (installed into lib/ehfls_ros)
+            "plant_sim = ehfls_ros.nodes.plant_sim:main",
+            "disturbance_actuator = ehfls_ros.nodes.disturbance_actuator:main",
+            "reference_generator = ehfls_ros.nodes.reference_generator:main",
+            "controller = ehfls_ros.nodes.controller:main",
+            "metrics = ehfls_ros.nodes.metrics:main",
+            "bag_recorder = ehfls_ros.nodes.bag_recorder:main",
         ],
     },
 )

@@ -23,6 +23,11 @@ def config_dir() -> Path:
     """The package's config directory (source tree, or the ament share directory)."""
     if CONFIG_DIR.is_dir():
         return CONFIG_DIR
+    import sys
+
+    installed = Path(sys.prefix) / "share" / "ehfls_ros" / "config"  # pip install into a venv
+    if installed.is_dir():
+        return installed
     try:  # installed in a ROS workspace
         from ament_index_python.packages import get_package_share_directory
 

@@ -237,8 +237,10 @@ def run_nodes(factories: list[Callable[[list[str] | None], Node]], args: list[st
         args += ["--ros-args", "-r", f"__ns:={DEFAULT_NAMESPACE}"]
     rclpy.init(args=args)
 
+    stop = {"requested": False}
+
     def _terminate(_sig: int, _frame: object) -> None:
-        raise KeyboardInterrupt  # SIGTERM stops as cleanly as SIGINT (stats, bag closed)
+        stop["requested"] = True  # SIGTERM stops as cleanly as SIGINT (stats, bag closed)
 
     signal.signal(signal.SIGTERM, _terminate)
     die_with_launcher()
@@ -250,7 +252,8 @@ def run_nodes(factories: list[Callable[[list[str] | None], Node]], args: list[st
         executor = make_executor()
         for n in nodes:
             executor.add_node(n)
-        while rclpy.ok() and not all(getattr(n, "finished", False) for n in nodes):
+        while (rclpy.ok() and not stop["requested"]
+               and not all(getattr(n, "finished", False) for n in nodes)):
             executor.spin_once(timeout_sec=0.1)
         return 0
     except EhflsError as exc:
