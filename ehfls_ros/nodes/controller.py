@@ -102,7 +102,8 @@ class ControllerNode(Node):
         self.last_command = 0.0
         self.last_sample: ControlSample | None = None
         self.samples = 0
-        self.stale_inputs = 0
+        self.stale_inputs = 0  # times the sensor samples stopped for stale_timeout
+        self.inexact_inputs = 0  # realtime: samples answered with the newest, not the same-stamp, inputs
         self.bad_samples = 0
         self.safe_outputs = 0
         self.stale = False
@@ -222,7 +223,7 @@ class ControllerNode(Node):
             if d_exact is None or r_exact is None:
                 if self.latest_dist is None or self.latest_ref is None:
                     return
-                self.stale_inputs += 1
+                self.inexact_inputs += 1
             d = d_exact if d_exact is not None else self.latest_dist
             r = r_exact if r_exact is not None else self.latest_ref
         force, (pos, vel), pres = self.force.pop(ns), self.disp.pop(ns), self.pres.pop(ns)
@@ -324,6 +325,7 @@ class ControllerNode(Node):
         write_json(self.get_parameter("stats_file").value, {
             "node": self.get_fully_qualified_name(), "samples": self.samples,
             "switches": self.switches, "stale_inputs": self.stale_inputs,
+            "inexact_inputs": self.inexact_inputs,
             "bad_samples": self.bad_samples, "safe_outputs": self.safe_outputs,
             "compute_time_s": self.compute_time.summary()})
 
