@@ -14,18 +14,11 @@ import numpy as np
 from .bag import BagError, BagSignals, aligned, read_signals
 from .core.config import load_controllers, load_experiment, load_rig
 from .core.metrics import Metrics, compute_metrics
+from .core.paper import LABELS, PAPER_TABLES
 from .core.simulator import SimResult, simulate_replay
 
 ALGORITHMS = ("pid_vf", "backstepping", "abc", "nafbc")
 SCENARIOS = ("random", "step")
-PAPER = {  # Tables 3 and 4: (peak error, RMSE), N
-    "random": {"pid_vf": (2435.7, 858.675), "backstepping": (2215.9, 654.325),
-               "abc": (1995.6, 603.215), "nafbc": (1405.2, 445.389)},
-    "step": {"pid_vf": (3952.3, 1160.837), "backstepping": (3743.8, 1070.723),
-             "abc": (2914.6, 957.904), "nafbc": (2610.5, 909.292)},
-}
-LABELS = {"pid_vf": "PID + VF", "backstepping": "Backstepping", "abc": "ABC", "nafbc": "NAFBC"}
-
 
 @dataclass
 class BagEvaluation:
@@ -157,9 +150,9 @@ def report_tables(runs: list[dict[str, Any]]) -> str:
         for a in ALGORITHMS:
             if a not in sel:
                 continue
-            r, (ppk, prm) = sel[a], PAPER[scenario][a]
+            r, (ppk, prm) = sel[a], PAPER_TABLES[scenario][a]
             ours = f"{100 * (1 - r['rmse'] / base['rmse']):+.1f} %" if base and a != "pid_vf" else "-"
-            theirs = (f"{100 * (1 - prm / PAPER[scenario]['pid_vf'][1]):+.1f} %"
+            theirs = (f"{100 * (1 - prm / PAPER_TABLES[scenario]['pid_vf'][1]):+.1f} %"
                       if a != "pid_vf" else "-")
             lines.append(f"| {LABELS[a]} | {r['peak_error']:.1f} | {r['rmse']:.1f} | {ppk:.1f} | "
                          f"{prm:.1f} | {ours} | {theirs} |")

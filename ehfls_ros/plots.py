@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-LABELS = {"pid_vf": "PID + VF", "backstepping": "Backstepping", "abc": "ABC", "nafbc": "NAFBC"}
+from .core.paper import LABELS
 
 
 def tracking_figure(t: np.ndarray, reference: np.ndarray, force: np.ndarray, title: str,

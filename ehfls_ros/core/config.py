@@ -7,7 +7,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from .controllers import ALGORITHMS, BacksteppingGains, PidVfGains
+from .controllers import ALGORITHMS, BacksteppingGains, Controller, PidVfGains, make_controller
 from .disturbance import DisturbanceProfileParams
 from .errors import ConfigError
 from .params import RigParams, config_dir, load_rig
@@ -65,6 +65,13 @@ class ControllerConfig:
             raise ConfigError(f"unknown algorithm {algorithm!r} (known: {', '.join(ALGORITHMS)})")
         value: PidVfGains | BacksteppingGains = getattr(self, algorithm)
         return value
+
+    def build(self, algorithm: str, rig: RigParams) -> Controller:
+        """A fresh controller of ``algorithm`` with this configuration's gains."""
+        g = self.gains(algorithm)
+        if isinstance(g, PidVfGains):
+            return make_controller(algorithm, rig, g, self.backstepping)
+        return make_controller(algorithm, rig, self.pid_vf, g)
 
     def with_gains(self, algorithm: str, **values: Any) -> ControllerConfig:
         """A copy with some of ``algorithm``'s gains replaced (validated by the schema)."""

@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from .config import ControllerConfig, ExperimentParams
-from .controllers import Controller, ControlSample, PidVfGains, make_controller
+from .controllers import Controller, ControlSample
 from .disturbance import DisturbanceActuator, DisturbanceSample, PositionProfile
 from .errors import SimulationError
 from .metrics import Metrics, compute_metrics
@@ -146,10 +146,7 @@ def run_loop(loop: ClosedLoop, n: int) -> dict[str, np.ndarray]:
 
 
 def make_from_config(algorithm: str, rig: RigParams, gains: ControllerConfig) -> Controller:
-    g = gains.gains(algorithm)
-    if isinstance(g, PidVfGains):
-        return make_controller(algorithm, rig, g, gains.backstepping)
-    return make_controller(algorithm, rig, gains.pid_vf, g)
+    return gains.build(algorithm, rig)
 
 
 def simulate(

@@ -28,7 +28,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import FluidPressure, JointState
 
 from ..core.config import ControllerConfig, load_controllers, load_rig
-from ..core.controllers import ALGORITHMS, Controller, ControlSample, make_controller
+from ..core.controllers import ALGORITHMS, Controller, ControlSample
 from ..core.errors import ConfigError
 from ..core.schema import ParamSpec
 from .common import (
@@ -124,9 +124,7 @@ class ControllerNode(Node):
 
     # -- parameters ----------------------------------------------------------------------------
     def _build(self, algorithm: str) -> Controller:
-        return make_controller(algorithm, self.rig, self.config.pid_vf,
-                               self.config.gains(algorithm) if algorithm != "pid_vf"  # type: ignore[arg-type]
-                               else self.config.backstepping)
+        return self.config.build(algorithm, self.rig)
 
     def _on_set(self, params: list[Any]) -> Any:
         for prm in params:
