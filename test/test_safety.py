@@ -16,16 +16,23 @@ import yaml
 
 from ehfls_ros.core.errors import ConfigError
 from ehfls_ros.core.params import config_dir
-from ehfls_ros.core.safety import ARM_AFTER, LimitParams, SafetyParams, SafetySupervisor, load_safety
+from ehfls_ros.core.safety import (
+    ARM_AFTER,
+    LimitParams,
+    Readings,
+    SafetyParams,
+    SafetySupervisor,
+    load_safety,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
-OK = {"force": 0.0, "stroke": 0.0, "pressure": 0.0, "disturbance_stroke": 0.0}
+OK = Readings(0.0, 0.0, 0.0, 0.0)
 
 
 def test_watchdog_trips_after_exactly_n_missed_commands_and_latches():
     sup = SafetySupervisor(SafetyParams(watchdog_samples=5))
     for k in range(20):  # not armed before the controller is online
-        assert sup.step(k, None, 0.0, OK) == (0.0, [])
+        assert sup.step(k, None, 0.0, OK) == (0.0, ())
     for k in range(ARM_AFTER):
         assert sup.step(k, 2.0, 0.0, OK)[0] == 2.0
     for k in range(1, 5):  # four missed: the valve keeps the last command
@@ -44,11 +51,11 @@ def test_each_limit_action(action, expected):
     params = SafetyParams(force=LimitParams(-1000.0, 1000.0, action))
     sup = SafetySupervisor(params)
     sup.step(0, 0.7, 0.0, OK)
-    u, events = sup.step(1, 1.5, 0.7, {**OK, "force": 1200.0})
+    u, events = sup.step(1, 1.5, 0.7, OK._replace(force=1200.0))
     assert u == expected
     assert events and events[0].source == "force" and events[0].value == 1200.0
     assert events[0].limit == 1000.0 and events[0].action == action
-    u, events = sup.step(2, 1.6, u, {**OK, "force": 1300.0})  # still out: no second event
+    u, events = sup.step(2, 1.6, u, OK._replace(force=1300.0))  # still out: no second event
     assert not events
     assert u == (1.6 if action == "indicate" else expected)
     if action != "indicate":
@@ -61,13 +68,13 @@ def test_each_limit_action(action, expected):
 def test_limits_cover_stroke_pressure_and_disturbance_stroke():
     sup = SafetySupervisor(load_safety())
     for name, value in (("stroke", 0.046), ("pressure", -9e6), ("disturbance_stroke", -0.05)):
-        _, events = sup.step(0, 0.0, 0.0, {**OK, name: value})
+        _, events = sup.step(0, 0.0, 0.0, OK._replace(**{name: value}))
         assert [e.source for e in events] == [name]
 
 
 def test_nan_reading_trips_its_limit():
     sup = SafetySupervisor(load_safety())
-    u, events = sup.step(0, 1.0, 0.0, {**OK, "force": math.nan})
+    u, events = sup.step(0, 1.0, 0.0, OK._replace(force=math.nan))
     assert u == 0.0 and events[0].source == "force"
 
 

@@ -12,7 +12,7 @@ The three model-based laws compute a load flow Q and turn it into a voltage by e
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import NamedTuple, Protocol
 
 from .errors import ControllerError
@@ -142,6 +142,7 @@ class PidVf:
         self.integral = 0.0
         self._de = 0.0
         self._e_prev: float | None = None
+        self._filter_pole = math.exp(-2.0 * math.pi * gains.derivative_cutoff * self.dt)
 
     def _terms(self, s: ControlSample) -> tuple[float, float, float]:
         g = self.gains
@@ -149,7 +150,7 @@ class PidVf:
         if self._e_prev is None:
             de = 0.0
         else:
-            a = math.exp(-2.0 * math.pi * g.derivative_cutoff * self.dt)
+            a = self._filter_pole
             de = a * self._de + (1.0 - a) * (e - self._e_prev) / self.dt
         ff = -g.kvf * s.dist_velocity + g.krf * s.ref_d1
         return e, de, g.kp * e + g.kd * de + ff
@@ -218,18 +219,24 @@ class _FuzzyTerm:
     def reset(self) -> None:
         self.xi = list(self.xi0)
 
-    def basis(self, z: float) -> tuple[Vec, Vec, Vec]:
-        """psi(z) and its first two derivatives in z."""
+    def basis(self, z: float, order: int) -> tuple[Vec, Vec, Vec]:
+        """psi(z) and its derivatives in z up to ``order`` (the others empty)."""
         sig = self.sigma
         d = [(z - c) / sig for c in self.centres]
         d2 = [x * x for x in d]
         m = min(d2)  # a common factor cancels in psi: keep exp() in range
         g = [math.exp(-0.5 * (x - m)) for x in d2]
-        gp = [-x / sig * y for x, y in zip(d, g)]
-        gpp = [(x - 1.0) / (sig * sig) * y for x, y in zip(d2, g)]
-        s, sp, spp = sum(g), sum(gp), sum(gpp)
+        s = sum(g)
         psi = [y / s for y in g]
+        if order == 0:
+            return psi, [], []
+        gp = [-x / sig * y for x, y in zip(d, g)]
+        sp = sum(gp)
         dpsi = [(yp - y * sp / s) / s for y, yp in zip(g, gp)]
+        if order == 1:
+            return psi, dpsi, []
+        gpp = [(x - 1.0) / (sig * sig) * y for x, y in zip(d2, g)]
+        spp = sum(gpp)
         ddpsi = [
             (ypp - 2.0 * yp * sp / s - y * spp / s + 2.0 * y * sp * sp / (s * s)) / s
             for y, yp, ypp in zip(g, gp, gpp)
@@ -252,8 +259,7 @@ class _FuzzyTerm:
         self.xi = [min(max(x + dt * r, -lim), lim) for x, r in zip(self.xi, rate)]
 
 
-@dataclass
-class LawOutput:
+class LawOutput(NamedTuple):
     """Everything one evaluation of the backstepping law computes (for update and for tests)."""
 
     flow: float
@@ -266,7 +272,7 @@ class LawOutput:
     theta2_rate: float
     theta4_rate: float
     theta5_rate: float
-    xi_rates: list[Vec] = field(default_factory=list)
+    xi_rates: list[Vec]
 
 
 class Backstepping:
@@ -303,6 +309,7 @@ class Backstepping:
         self.theta = [n.theta2, n.theta4, n.theta5]
         self._offset = 0.0
         self._blend_left = 0
+        self._blend_total = 1
 
     # -- life cycle -----------------------------------------------------------------------
     def activate(self, sample: ControlSample | None, previous_command: float) -> None:
@@ -320,12 +327,14 @@ class Backstepping:
 
     # -- the law --------------------------------------------------------------------------
     def _robust(self, j: int, z: float) -> tuple[float, float, float, Vec, Vec]:
+        """R_j(z) and, as far as step j needs them (2 - j orders), its z-derivatives."""
         if not self.fuzzy:
             r, rp, rpp = self._tanh[j].eval(z)
             return r, rp, rpp, [], []
         f = self._fuzzy[j]
-        psi, dpsi, ddpsi = f.basis(z)
-        return (_dot(f.xi, psi), _dot(f.xi, dpsi), _dot(f.xi, ddpsi), psi, dpsi)
+        psi, dpsi, ddpsi = f.basis(z, 2 - j)
+        return (_dot(f.xi, psi), _dot(f.xi, dpsi) if dpsi else 0.0,
+                _dot(f.xi, ddpsi) if ddpsi else 0.0, psi, dpsi)
 
     def law(self, s: ControlSample, theta: list[float] | None = None,
             xis: list[Vec] | None = None) -> LawOutput:

@@ -68,6 +68,18 @@ class Event(NamedTuple):
     action: str
 
 
+class Readings(NamedTuple):
+    """The channels the limit detectors watch, at one sample (N, m, Pa, m)."""
+
+    force: float
+    stroke: float
+    pressure: float
+    disturbance_stroke: float
+
+
+NO_EVENTS: tuple[Event, ...] = ()
+
+
 @dataclass
 class SafetySupervisor:
     params: SafetyParams
@@ -78,18 +90,22 @@ class SafetySupervisor:
     commands_seen: int = 0
     events: list[Event] = field(default_factory=list)
     _violating: set[str] = field(default_factory=set)
-    _last_values: dict[str, float] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self._limits = [(name, getattr(self.params, name)) for name in CHANNELS]
 
     def step(self, k: int, command: float | None, applied_before: float,
-             values: dict[str, float], overdue: float | None = None) -> tuple[float, list[Event]]:
+             readings: Readings | None, overdue: float | None = None
+             ) -> tuple[float, tuple[Event, ...]]:
         """The valve voltage to apply for sample k, and the new events.
 
         ``command`` is the valid command answering sample k (None when none arrived in time),
-        ``applied_before`` what the valve had until now, ``values`` the channel readings.
-        ``overdue`` (realtime): how many sample periods of wall time the oldest unanswered
-        sample has waited; when given it replaces the count of missed samples.
+        ``applied_before`` what the valve had until now, ``readings`` the channels (None
+        before the first sample). ``overdue`` (realtime): how many sample periods of wall time
+        the oldest unanswered sample has waited; when given it replaces the count of missed
+        samples.
         """
-        new: list[Event] = []
+        new: list[Event] | None = None
         if command is None:
             if self.armed:
                 self.missed += 1
@@ -100,31 +116,29 @@ class SafetySupervisor:
         if overdue is not None and self.armed:
             self.missed = int(overdue)
         if self.missed >= self.params.watchdog_samples and self.latched is None:
-            new.append(Event(k, "watchdog", float(self.missed), float(self.params.watchdog_samples),
-                             "stop"))
-        self._last_values = dict(values)
-        for name in CHANNELS:
-            if name not in values:
-                continue
-            lim: LimitParams = getattr(self.params, name)
-            v = values[name]
-            out = v < lim.lower or v > lim.upper or v != v
-            if out and name not in self._violating:
-                bound = lim.lower if v < lim.lower else lim.upper
-                new.append(Event(k, name, v, bound, lim.action))
-            if out:
-                self._violating.add(name)
-            else:
-                self._violating.discard(name)
+            new = [Event(k, "watchdog", float(self.missed), float(self.params.watchdog_samples),
+                         "stop")]
+        if readings is not None:
+            for (name, lim), v in zip(self._limits, readings):
+                if v < lim.lower or v > lim.upper or v != v:
+                    if name not in self._violating:
+                        self._violating.add(name)
+                        bound = lim.lower if v < lim.lower else lim.upper
+                        new = (new or []) + [Event(k, name, v, bound, lim.action)]
+                elif self._violating:
+                    self._violating.discard(name)
+        if new is None:
+            if self.latched is not None:
+                return (self.hold_value if self.latched.action == "hold" else 0.0), NO_EVENTS
+            return (command if command is not None else applied_before), NO_EVENTS
         for ev in new:
             if ev.action in ("hold", "stop") and self.latched is None:
                 self.latched = ev
                 self.hold_value = applied_before
         self.events.extend(new)
         if self.latched is not None:
-            return (self.hold_value if self.latched.action == "hold" else 0.0), new
-        return (command if command is not None else applied_before), new
-
+            return (self.hold_value if self.latched.action == "hold" else 0.0), tuple(new)
+        return (command if command is not None else applied_before), tuple(new)
     def reset(self) -> tuple[bool, str]:
         if self.latched is None:
             return True, "no fault latched"

@@ -24,7 +24,7 @@ from .metrics import Metrics, compute_metrics
 from .params import RigParams
 from .reference import Reference
 from .rig import DisturbanceMotion, LoadRig, dac_output
-from .safety import SafetyParams, SafetySupervisor, load_safety
+from .safety import Readings, SafetyParams, SafetySupervisor, load_safety
 
 TRACE_FIELDS = (
     "t", "reference", "force", "force_true", "command", "valve_voltage", "position",
@@ -113,13 +113,12 @@ class ClosedLoop:
     def actuate(self, command: float, d: DisturbanceSample) -> float:
         """Hold ``command`` through the D/A and the interlocks (the plant's, identically) over
         [t_k, t_(k+1)) and integrate the sample."""
-        values = {}
+        readings = None
         if self._last is not None:
             s = self._last[0]
-            values = {"force": s.force, "stroke": s.position, "pressure": s.pressure,
-                      "disturbance_stroke": d.true.position}
+            readings = Readings(s.force, s.position, s.pressure, d.true.position)
         self.applied, _ = self.safety.step(self.k, dac_output(command, self.rig), self.applied,
-                                           values)
+                                           readings)
         self.plant.advance(self.applied, d.true)
         self.dist.advance()
         self.k += 1

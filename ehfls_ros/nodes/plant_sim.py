@@ -26,7 +26,7 @@ from std_srvs.srv import Trigger
 
 from ..core.config import load_rig
 from ..core.rig import DisturbanceMotion, LoadRig, dac_output
-from ..core.safety import Event, SafetySupervisor, load_safety
+from ..core.safety import Event, Readings, SafetySupervisor, load_safety
 from .common import (
     CLOCK_MODES,
     CLOCK_QOS,
@@ -257,7 +257,7 @@ class PlantSim(Node):
             if u is not None:
                 self.controller_lost = False
                 self.wait_command.add(time.perf_counter() - self._sample_sent)
-            self._apply(u)
+            self._apply(self.k, u)
             self.rig.advance(self.held, self.last_dist)
             self.dist.pop(t_ns, None)
             self.k += 1
@@ -285,13 +285,13 @@ class PlantSim(Node):
                 self._lockstep_progress()
 
     # -- safety ------------------------------------------------------------------------------
-    def _apply(self, command: float | None, overdue: float | None = None) -> None:
-        """Decide the valve voltage for the current sample through the interlocks."""
+    def _apply(self, k: int, command: float | None, overdue: float | None = None) -> None:
+        """Decide the valve voltage for sample k through the interlocks."""
         m = self.last_measurement
-        values = {"force": m.force, "stroke": m.position, "pressure": m.pressure,
-                  "disturbance_stroke": self.last_dist.position} if m is not None else {}
-        u, events = self.safety.step(self.k, None if command is None else
-                                     dac_output(command, self.rig_params), self.held, values,
+        readings = (Readings(m.force, m.position, m.pressure, self.last_dist.position)
+                    if m is not None else None)
+        u, events = self.safety.step(k, None if command is None else
+                                     dac_output(command, self.rig_params), self.held, readings,
                                      overdue)
         self.held = u
         for ev in events:
@@ -368,9 +368,7 @@ class PlantSim(Node):
                 self.unanswered.popleft()
             overdue = ((time.monotonic() - self.unanswered[0][1]) / self.dt
                        if self.unanswered else 0.0)
-            self.k -= 1  # the decision belongs to the sample being integrated
-            self._apply(self.latest_command if fresh else None, overdue)
-            self.k += 1
+            self._apply(self.k - 1, self.latest_command if fresh else None, overdue)
             self.rig.advance(self.held, self.last_dist)
         stamp = sample_ns(self.k, self.dt, self.origin_ns)
         exact = self.dist.pop(stamp, None)
