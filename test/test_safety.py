@@ -44,6 +44,8 @@ def test_watchdog_trips_after_exactly_n_missed_commands_and_latches():
     ok, msg = sup.reset()
     assert ok and "watchdog" in msg
     assert sup.step(7, 3.0, 0.0, OK)[0] == 3.0
+    for k in range(8, 30):  # re-armed only when the controller is online again
+        assert sup.step(k, None, 3.0, OK) == (3.0, ())
 
 
 @pytest.mark.parametrize("action,expected", [("indicate", 1.5), ("hold", 0.7), ("stop", 0.0)])
@@ -213,17 +215,20 @@ def test_killed_controller_trips_the_watchdog_and_a_restarted_one_resumes_after_
         time.sleep(6.0)  # 4 s start-up margin, then 2 s of control
         os.kill(pid, signal.SIGKILL)
         time.sleep(2.0)
-        env = dict(os.environ, PYTHONPATH=str(ROOT))
+        # the restarted controller is this test's child: it must not outlive the test
+        env = dict(os.environ, PYTHONPATH=str(ROOT), EHFLS_PARENT_PID=str(os.getpid()))
         params = tmp_path / "run" / "params.yaml"
         restarted = subprocess.Popen([sys.executable, "-m", "ehfls_ros", "run", "controller+reference_generator",
                                       "--ros-args", "--params-file", str(params), "-r", "__ns:=/ehfls"],
                                      env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        time.sleep(3.0)
-        reset = _run("rig", "reset", env=env)
-        reset_at = time.time()
-        res = run.join()
-        restarted.send_signal(signal.SIGINT)
-        restarted.wait(timeout=10)
+        try:
+            time.sleep(3.0)
+            reset = _run("rig", "reset", env=env)
+            reset_at = time.time()
+            res = run.join()
+        finally:
+            restarted.send_signal(signal.SIGINT)
+            restarted.wait(timeout=10)
     assert reset.returncode == 0 and "reset watchdog fault" in reset.stdout, reset.stdout + reset.stderr
     assert res.failed == {"controller+reference_generator": -9}
     plant = res.stats["plant_sim"]
@@ -247,6 +252,23 @@ def test_killed_controller_trips_the_watchdog_and_a_restarted_one_resumes_after_
     # bench/faults.py; here they are only reported
     print(f"watchdog trips: {len(trips)}, detection after the kill: {detected_ms:.1f} ms")
     after = cmd_stamps[cmd_stamps > reset_at * 1e9]
-    assert after.size > 1000  # the restarted controller drives the rig after the reset
+    assert after.size > 1000  # the restarted controller drives the rig after the reset ...
+    # ... without the watchdog re-tripping on its slow first answers (it re-arms once the
+    # controller is online again); later false trips are measured in bench/faults.py
+    reset_sample = (reset_at * 1e9 - origin) / 1e6
+    assert not [e for e in trips if reset_sample < e["sample"] < reset_sample + 500], trips
     assert any(v.get("event") == "watchdog" or v.get("latched") == "watchdog"
                for _, v, _ in sig.status), "the bag records the fault"
+
+
+@pytest.mark.parametrize("node,arg,needle", [
+    ("reference_generator", "reference.amplitude:=-5.0", "reference.amplitude out of range"),
+    ("plant_sim", "seed:=1.5", "expecting type 'INTEGER'"),
+    ("controller", "nafbc.k1:=-1.0", "nafbc.k1 out of range"),
+    ("plant_sim", "clock_mode:=sometimes", "clock_mode must be one of"),
+])
+def test_a_bad_start_up_parameter_stops_a_node_with_one_line(node, arg, needle):
+    env = dict(os.environ, ROS_DOMAIN_ID="134", ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    p = _run("run", node, "--ros-args", "-p", arg, env=env)
+    lines = p.stderr.strip().splitlines()
+    assert p.returncode == 2 and len(lines) == 1 and needle in lines[0], p.stderr

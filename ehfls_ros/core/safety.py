@@ -149,4 +149,7 @@ class SafetySupervisor:
         was = self.latched
         self.latched = None
         self.missed = 0
+        # re-arm only once the controller is online again (a restarted one answers slowly)
+        self.armed = False
+        self.commands_seen = 0
         return True, f"reset {was.source} fault (tripped at sample {was.sample})"

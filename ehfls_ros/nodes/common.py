@@ -19,19 +19,21 @@ from rcl_interfaces.msg import (
     ParameterDescriptor,
     SetParametersResult,
 )
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from ..core.errors import EhflsError
+from ..core.errors import ConfigError, EhflsError
 from ..core.schema import ParamSpec, check_value
 
 # Per-sample signals: RELIABLE so that a recorder and the lockstep handshake lose nothing;
-# KEEP_LAST 200 absorbs a 200 ms stall of a subscriber without dropping (1 kHz topics).
+# KEEP_LAST 1000 absorbs a 1 s stall of a subscriber at 1 kHz (200 was seen to overflow when
+# peers die and restart), the same second the recorder's durability covers.
 SIGNAL_QOS = QoSProfile(
     reliability=ReliabilityPolicy.RELIABLE,
     history=HistoryPolicy.KEEP_LAST,
-    depth=200,
+    depth=1000,
     durability=DurabilityPolicy.VOLATILE,
 )
 # The lockstep clock: RELIABLE, a late joiner needs no history.
@@ -83,63 +85,38 @@ def declare(node: Node, name: str, default: Any, description: str, unit: str = "
             choices: tuple[str, ...] | None = None, read_only: bool = True) -> Any:
     """Declare a parameter with its descriptor (description, unit, range or choices).
 
-    ``read_only`` parameters are fixed once the node runs (rclpy refuses to set them and
-    says so); choices are checked by :func:`check_choices` in the node's on-set callback.
+    ``read_only`` parameters are fixed once the node runs: rclpy refuses to set them and says
+    so. Ranges are checked by rclpy from the descriptor; choices here, at start-up.
     """
-    spec = ParamSpec(unit, description, low, high, choices)
-    d = descriptor(spec, name)
+    d = descriptor(ParamSpec(unit, description, low, high, choices), name)
     d.read_only = read_only
-    node.__dict__.setdefault("_ehfls_specs", {})[name] = spec
     value = node.declare_parameter(name, default, d).value
     if choices is not None and value not in choices:
-        from ..core.errors import ConfigError
-
         raise ConfigError(f"{node.get_name()}: parameter {name} must be one of "
                           f"{', '.join(choices)}, got {value!r}")
     if isinstance(value, float) and not math.isfinite(value):
-        from ..core.errors import ConfigError
-
         raise ConfigError(f"{node.get_name()}: parameter {name} must be finite")
     return value
 
 
-def check_choices(node: Node, params: list[Any]) -> str | None:
-    """Why a new value of one of the node's declared parameters is not acceptable, or None."""
-    specs: dict[str, ParamSpec] = node.__dict__.get("_ehfls_specs", {})
-    for prm in params:
-        spec = specs.get(prm.name)
-        if spec is not None:
-            reason = check_value(spec, prm.value)
-            if reason is not None:
-                return f"{prm.name} {reason}"
-    return None
-
-
-def declare_dataclass(node: Node, prefix: str, value: Any) -> None:
-    """Declare one ROS parameter per schema field of ``value`` (its values are the defaults)."""
-    for f in dataclasses.fields(value):
-        spec = f.metadata.get("spec")
-        name = f"{prefix}{f.name}"
-        current = getattr(value, f.name)
-        if dataclasses.is_dataclass(current):
-            declare_dataclass(node, f"{name}.", current)
-            continue
-        if isinstance(spec, ParamSpec):
-            node.declare_parameter(name, current, descriptor(spec, name))
-        else:
-            node.declare_parameter(name, current, ParameterDescriptor(name=name))
-
-
-def read_dataclass(node: Node, prefix: str, value: Any) -> Any:
-    """Rebuild ``value`` from the node's current parameters (the schema validates it)."""
+def declare_dataclass(node: Node, prefix: str, value: Any, read_only: bool = False,
+                      skip: tuple[str, ...] = ()) -> Any:
+    """Declare one parameter per schema field of ``value`` (its values are the defaults) and
+    return ``value`` rebuilt from them (the schema validates it). ``skip``: fields another
+    parameter already sets."""
     changes: dict[str, Any] = {}
     for f in dataclasses.fields(value):
+        if f.name in skip:
+            continue
         name = f"{prefix}{f.name}"
         current = getattr(value, f.name)
         if dataclasses.is_dataclass(current):
-            changes[f.name] = read_dataclass(node, f"{name}.", current)
-        else:
-            changes[f.name] = node.get_parameter(name).value
+            changes[f.name] = declare_dataclass(node, f"{name}.", current, read_only)
+            continue
+        spec = f.metadata.get("spec")
+        d = descriptor(spec, name) if isinstance(spec, ParamSpec) else ParameterDescriptor(name=name)
+        d.read_only = read_only
+        changes[f.name] = node.declare_parameter(name, current, d).value
     return dataclasses.replace(value, **changes)
 
 
@@ -162,20 +139,6 @@ def check_parameter(spec: ParamSpec | None, param: Parameter, expected: Any) -> 
         reason = check_value(spec, value)
         if reason is not None:
             return f"{param.name} {reason}"
-    return None
-
-
-def reject_schema_param(params: list[Any], prefix: str, schema: type, current: Any,
-                        what: str) -> str | None:
-    """For parameters ``prefix.<field>`` of a schema that is fixed while running: the reason a
-    new value is wrong, or that it cannot change now."""
-    from ..core.schema import spec_of
-
-    for prm in params:
-        if prm.name.startswith(prefix):
-            field = prm.name[len(prefix):]
-            reason = check_parameter(spec_of(schema, field), prm, getattr(current, field))
-            return reason or f"{what} is fixed while the experiment runs (restart the node)"
     return None
 
 
@@ -258,6 +221,10 @@ def run_nodes(factories: list[Callable[[list[str] | None], Node]], args: list[st
         return 0
     except EhflsError as exc:
         print(f"ehfls: {exc}", file=sys.stderr)
+        return 2
+    except (InvalidParameterValueException, InvalidParameterTypeException) as exc:
+        # a bad `-p` or params-file value, refused by the parameter's descriptor
+        print(f"ehfls: {' '.join(str(exc).split())}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         return 0

@@ -35,12 +35,10 @@ from .common import (
     CLOCK_MODES,
     SIGNAL_QOS,
     STATUS_QOS,
-    check_choices,
     check_parameter,
     declare,
     declare_dataclass,
     descriptor,
-    read_dataclass,
     result,
     stamp_to_ns,
 )
@@ -60,9 +58,8 @@ class ControllerNode(Node):
         declare(self, "controllers_config", "", "gains YAML (empty: config/controllers.yaml)")
         declare(self, "rig_config", "", "rig YAML for the nominal model (empty: config/rig.yaml)")
         declare(self, "stats_file", "", "JSON file for statistics at shutdown")
-        self.declare_parameter("stale_timeout", 0.02, descriptor(ParamSpec(
-            "s", "no complete sensor sample for this long (realtime): publish the safe command",
-            1e-3, 10.0), "stale_timeout"))
+        declare(self, "stale_timeout", 0.02, "no complete sensor sample for this long "
+                "(realtime): publish the safe command", "s", 1e-3, 10.0, read_only=False)
         self.lockstep = self.get_parameter("clock_mode").value == "lockstep"
         algorithm = self.get_parameter("algorithm").value
         if algorithm not in ALGORITHMS:
@@ -70,10 +67,8 @@ class ControllerNode(Node):
                               f"got {algorithm!r}")
         cpath = self.get_parameter("controllers_config").value
         self.config: ControllerConfig = load_controllers(Path(cpath) if cpath else None)
-        for name in ALGORITHMS:
-            declare_dataclass(self, f"{name}.", self.config.gains(name))
         self.config = ControllerConfig(**{
-            name: read_dataclass(self, f"{name}.", self.config.gains(name)) for name in ALGORITHMS})
+            name: declare_dataclass(self, f"{name}.", self.config.gains(name)) for name in ALGORITHMS})
         rpath = self.get_parameter("rig_config").value
         # the controller's model is the nominal one: rig.yaml's values, not the preset's truth
         self.rig = load_rig("ideal", Path(rpath) if rpath else None)
@@ -147,7 +142,7 @@ class ControllerNode(Node):
                         reason = str(exc)
                 if reason:
                     return result(f"{reason} (gain unchanged)")
-        return result(check_choices(self, params))
+        return result(None)
 
     def _after_set(self, params: list[Any]) -> None:
         changed = False

@@ -12,30 +12,19 @@ Publishes ``disturbance/displacement`` (sensor_msgs/JointState) every sample wit
 
 from __future__ import annotations
 
-import dataclasses
 from pathlib import Path
-from typing import Any
 
 from sensor_msgs.msg import JointState
 
 from ..core.config import load_experiment, load_rig
-from ..core.disturbance import SCENARIOS, DisturbanceActuator, DisturbanceProfileParams, PositionProfile
-from .common import (
-    SIGNAL_QOS,
-    check_choices,
-    declare,
-    declare_dataclass,
-    ns_to_stamp,
-    read_dataclass,
-    reject_schema_param,
-    result,
-)
+from ..core.disturbance import SCENARIOS, DisturbanceActuator, PositionProfile
+from .common import SIGNAL_QOS, declare, declare_dataclass, ns_to_stamp
 from .source import ClockedSource
 
 
 class DisturbanceNode(ClockedSource):
     def __init__(self, args: list[str] | None = None):
-        super().__init__("disturbance_actuator")
+        super().__init__("disturbance_actuator", load_rig("ideal").integration.sample_time)
         declare(self, "preset", "rig", "ideal or rig (sensor effects of the disturbance side)",
                 choices=("ideal", "rig"))
         declare(self, "seed", 0, "seed of the profile and the sensor noise", "", 0, 2**31 - 1)
@@ -45,9 +34,9 @@ class DisturbanceNode(ClockedSource):
                            choices=SCENARIOS)
         exp_path = self.get_parameter("experiment_config").value
         experiment = load_experiment(Path(exp_path) if exp_path else None)
-        defaults = dataclasses.replace(experiment.disturbance(scenario), scenario=scenario)
-        declare_dataclass(self, "profile.", dataclasses.replace(defaults, scenario=scenario))
-        profile = read_dataclass(self, "profile.", defaults)
+        # the profile's fields are parameters, fixed while running; its scenario is `scenario`
+        profile = declare_dataclass(self, "profile.", experiment.disturbance(scenario),
+                                    read_only=True, skip=("scenario",))
         rig_path = self.get_parameter("rig_config").value
         rig = load_rig(self.get_parameter("preset").value, Path(rig_path) if rig_path else None)
         self.dt = rig.integration.sample_time
@@ -60,13 +49,7 @@ class DisturbanceNode(ClockedSource):
         self.msg.position = [0.0, 0.0]
         self.msg.velocity = [0.0, 0.0]
         self.msg.effort = [0.0, 0.0]
-        self.add_on_set_parameters_callback(self._on_set)
         self.start()
-
-    def _on_set(self, params: list[Any]) -> Any:
-        return result(reject_schema_param(params, "profile.", DisturbanceProfileParams,
-                                          self.actuator.profile.params, "the profile")
-                      or check_choices(self, params))
 
     def has_subscribers(self) -> bool:
         return self.pub.get_subscription_count() > 0

@@ -41,8 +41,9 @@ class MetricsNode(Node):
         if settle < 0:
             settle = load_experiment(Path(path) if path else None).settle_time
         self.settle_time = settle
-        self.umax = load_rig("ideal").valve.max_voltage
-        self.dt = load_rig("ideal").integration.sample_time
+        rig = load_rig("ideal")
+        self.umax = rig.valve.max_voltage
+        self.dt = rig.integration.sample_time
         self.running = RunningMetrics(settle)
         self.pub = self.create_publisher(DiagnosticArray, "metrics", STATUS_QOS)
         self.create_subscription(WrenchStamped, "reference", self._on_ref, SIGNAL_QOS)

@@ -32,10 +32,8 @@ from .common import (
     CLOCK_QOS,
     SIGNAL_QOS,
     STATUS_QOS,
-    check_choices,
     declare,
     ns_to_stamp,
-    result,
     sample_ns,
     stamp_to_ns,
 )
@@ -74,7 +72,6 @@ class PlantSim(Node):
         self.n_samples = round(duration / self.dt) if duration > 0 else -1
         spath = self.get_parameter("safety_config").value
         self.safety = SafetySupervisor(load_safety(Path(spath) if spath else None))
-        self.add_on_set_parameters_callback(self._on_set)
         self.pub_status = self.create_publisher(DiagnosticArray, "status", STATUS_QOS)
         self.create_service(Trigger, "~/reset_faults", self._on_reset)
         self.create_timer(0.5, self._publish_status)
@@ -109,6 +106,8 @@ class PlantSim(Node):
         self.last_measurement: Any = None
         self.last_command_seen_ns = -1
         self.unanswered: deque[tuple[int, float]] = deque()  # (stamp, wall time published)
+        self._last_tick = 0.0
+        self._blind = 0.0
         self.last_dist = DisturbanceMotion(0.0, 0.0, 0.0)
         self.held = 0.0
         self.latest_command = 0.0
@@ -128,10 +127,6 @@ class PlantSim(Node):
         self._peer_deadline = time.monotonic() + float(self.get_parameter("peer_timeout").value)
         self._ready_timer = self.create_timer(0.05, self._check_peers)
         self._tick_timer: Any = None
-
-    # -- parameters: none of these can change once running --------------------------------
-    def _on_set(self, params: list[Any]) -> Any:
-        return result(check_choices(self, params))
 
     # -- start-up ------------------------------------------------------------------------
     def _peers_ready(self) -> bool:
@@ -345,7 +340,12 @@ class PlantSim(Node):
     def _tick(self) -> None:
         # the sample due follows the wall clock (rcl timers skip late periods); samples missed
         # by a late tick are integrated and published in a burst, and counted as catch-ups
-        self.ticks.tick(time.monotonic())
+        now = time.monotonic()
+        # how late this tick is: time the plant itself was not running, so could not take the
+        # commands that arrived; the watchdog does not blame the controller for it
+        self._blind = max(0.0, now - self._last_tick - self.dt) if self._last_tick else 0.0
+        self._last_tick = now
+        self.ticks.tick(now)
         if self.k == 0 and sample_ns(0, self.dt, self.origin_ns) not in self.dist:
             return  # the rig starts at rest where the disturbance cylinder is: wait for it
         due = (time.time_ns() - self.origin_ns) // round(self.dt * 1e9)
@@ -366,7 +366,7 @@ class PlantSim(Node):
             self.last_command_seen_ns = self.latest_command_ns
             while self.unanswered and self.unanswered[0][0] <= self.latest_command_ns:
                 self.unanswered.popleft()
-            overdue = ((time.monotonic() - self.unanswered[0][1]) / self.dt
+            overdue = (max(0.0, time.monotonic() - self.unanswered[0][1] - self._blind) / self.dt
                        if self.unanswered else 0.0)
             self._apply(self.k - 1, self.latest_command if fresh else None, overdue)
             self.rig.advance(self.held, self.last_dist)

@@ -9,44 +9,28 @@ sampled signal). Signal parameters: ``reference.*`` (docs, schema in core/refere
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
 
 from geometry_msgs.msg import WrenchStamped
 
-from ..core.config import load_experiment
-from ..core.reference import Reference, ReferenceParams
-from .common import (
-    SIGNAL_QOS,
-    check_choices,
-    declare,
-    declare_dataclass,
-    ns_to_stamp,
-    read_dataclass,
-    reject_schema_param,
-    result,
-)
+from ..core.config import load_experiment, load_rig
+from ..core.reference import Reference
+from .common import SIGNAL_QOS, declare, declare_dataclass, ns_to_stamp
 from .source import ClockedSource
 
 
 class ReferenceNode(ClockedSource):
     def __init__(self, args: list[str] | None = None):
-        super().__init__("reference_generator")
+        super().__init__("reference_generator", load_rig("ideal").integration.sample_time)
         declare(self, "seed", 0, "seed of the random reference", "", 0, 2**31 - 1)
         declare(self, "experiment_config", "", "experiment YAML (empty: config/experiment.yaml)")
         exp_path = self.get_parameter("experiment_config").value
         defaults = load_experiment(Path(exp_path) if exp_path else None).reference
-        declare_dataclass(self, "reference.", defaults)
-        self.params = read_dataclass(self, "reference.", defaults)
+        self.params = declare_dataclass(self, "reference.", defaults, read_only=True)
         self.reference = Reference(self.params, int(self.get_parameter("seed").value))
         self.pub = self.create_publisher(WrenchStamped, "reference", SIGNAL_QOS)
         self.msg = WrenchStamped()
         self.msg.header.frame_id = "load_cell"
-        self.add_on_set_parameters_callback(self._on_set)
         self.start()
-
-    def _on_set(self, params: list[Any]) -> Any:
-        return result(reject_schema_param(params, "reference.", ReferenceParams, self.params,
-                                          "the reference") or check_choices(self, params))
 
     def has_subscribers(self) -> bool:
         return self.pub.get_subscription_count() > 0

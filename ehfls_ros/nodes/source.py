@@ -24,7 +24,7 @@ LOOKAHEAD = 2
 class ClockedSource(Node):
     """Calls ``emit(k, stamp_ns)`` once per sample, in order, lockstep or realtime."""
 
-    def __init__(self, name: str, sample_time: float = 1e-3):
+    def __init__(self, name: str, sample_time: float):
         super().__init__(name)
         mode = declare(self, "clock_mode", "realtime", "realtime: own 1 kHz timer; lockstep: "
                        "follow /clock", choices=CLOCK_MODES)
@@ -33,9 +33,8 @@ class ClockedSource(Node):
         declare(self, "duration", 0.0, "emulated time to run; 0 runs until stopped", "s", 0.0, 1e7)
         declare(self, "stats_file", "", "JSON file for timing statistics at shutdown")
         self.lockstep = mode == "lockstep"
-        self.dt = sample_time
-        duration = float(self.get_parameter("duration").value)
-        self.n_samples = round(duration / self.dt) if duration > 0 else -1
+        self.dt = sample_time  # a subclass may set its rig's sample time before start()
+        self.n_samples = -1
         self.next_k = 0
         self.origin_ns = 0
         self.finished = False
@@ -45,6 +44,8 @@ class ClockedSource(Node):
 
     def start(self) -> None:
         """Call at the end of the subclass constructor, when emit() can run."""
+        duration = float(self.get_parameter("duration").value)
+        self.n_samples = round(duration / self.dt) if duration > 0 else -1
         if self.lockstep:
             self.create_subscription(Clock, "/clock", self._on_clock, CLOCK_QOS)
         else:

@@ -10,32 +10,38 @@ import numpy as np
 
 
 class Stats:
-    """A ring of recent values (for live percentiles) plus totals over the whole run."""
+    """Count, mean and maximum over the whole run; percentiles over the last ``size`` values.
 
-    def __init__(self, size: int = 4000):
+    The ring is preallocated: adding a value allocates nothing, however long the node runs
+    (2**17 values are 131 s at 1 kHz, more than a 60 s benchmark).
+    """
+
+    def __init__(self, size: int = 1 << 17):
         self._buf = np.zeros(size)
-        self._n = 0
         self.total = 0
+        self._sum = 0.0
         self.maximum = 0.0
-        self.all: list[float] = []  # kept for the end-of-run summary
 
     def add(self, value: float) -> None:
-        self._buf[self._n % self._buf.size] = value
-        self._n += 1
+        self._buf[self.total % self._buf.size] = value
         self.total += 1
-        self.maximum = max(self.maximum, value)
-        self.all.append(value)
+        self._sum += value
+        if value > self.maximum:
+            self.maximum = value
+
+    def _window(self) -> np.ndarray:
+        return self._buf[:min(self.total, self._buf.size)]
 
     def percentile(self, q: float) -> float:
-        n = min(self._n, self._buf.size)
-        return float(np.percentile(self._buf[:n], q)) if n else 0.0
+        return float(np.percentile(self._window(), q)) if self.total else 0.0
 
     def summary(self) -> dict[str, float]:
-        if not self.all:
+        if not self.total:
             return {"count": 0}
-        a = np.asarray(self.all)
-        return {"count": int(a.size), "mean": float(a.mean()), "p50": float(np.percentile(a, 50)),
-                "p99": float(np.percentile(a, 99)), "max": float(a.max())}
+        w = self._window()
+        return {"count": self.total, "mean": self._sum / self.total,
+                "p50": float(np.percentile(w, 50)), "p99": float(np.percentile(w, 99)),
+                "max": self.maximum, "percentiles_over_last": int(w.size)}
 
 
 class TickTimer:
