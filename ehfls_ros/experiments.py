@@ -175,7 +175,7 @@ Total time {result['total_time_s']:.0f} s.
 Chattering (total variation of the command, V/s): {', '.join(
         f"{LABELS[r['algorithm']]}/{r['scenario']} {r['chattering']:.0f}" for r in runs)}.
 
-What this does and does not show: docs/results.md.
+What this does and does not show: `docs/results.md` in the ehfls_ros repository.
 
 ## Figures (like the paper's Figs. 6-13)
 

@@ -24,6 +24,9 @@ if [[ ! -x "$VENV/bin/python" ]]; then
 fi
 if [[ "$(cat "$STAMP" 2>/dev/null || true)" != "$WANT" ]]; then
   echo "bootstrap: installing requirements into $VENV" >&2
-  "$VENV/bin/python" -m pip install --quiet --disable-pip-version-check -r "$ROOT/requirements-dev.txt"
+  # this machine's global pip config lists local index directories that lack most packages,
+  # and pip says so once per package: drop exactly that message, keep everything else
+  "$VENV/bin/python" -m pip install --quiet --disable-pip-version-check -r "$ROOT/requirements-dev.txt" \
+    2> >(grep -v "is ignored: it is neither a file nor a directory" >&2)
   echo "$WANT" > "$STAMP"
 fi
