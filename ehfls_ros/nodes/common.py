@@ -28,12 +28,12 @@ from ..core.errors import ConfigError, EhflsError
 from ..core.schema import ParamSpec, check_value
 
 # Per-sample signals: RELIABLE so that a recorder and the lockstep handshake lose nothing;
-# KEEP_LAST 1000 absorbs a 1 s stall of a subscriber at 1 kHz (200 was seen to overflow when
-# peers die and restart), the same second the recorder's durability covers.
+# KEEP_LAST 200 absorbs a 200 ms stall of a subscriber at 1 kHz. (1000 was tried: once a
+# reader was SIGKILLed, the plant's writers then blocked and the plant stopped publishing.)
 SIGNAL_QOS = QoSProfile(
     reliability=ReliabilityPolicy.RELIABLE,
     history=HistoryPolicy.KEEP_LAST,
-    depth=1000,
+    depth=200,
     durability=DurabilityPolicy.VOLATILE,
 )
 # The lockstep clock: RELIABLE, a late joiner needs no history.
