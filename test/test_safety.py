@@ -48,6 +48,26 @@ def test_watchdog_trips_after_exactly_n_missed_commands_and_latches():
         assert sup.step(k, None, 3.0, OK) == (3.0, ())
 
 
+def test_a_controller_answering_a_backlog_does_not_arm_the_watchdog_until_it_keeps_up():
+    sup = SafetySupervisor(SafetyParams(watchdog_samples=20))
+    k = 0
+    for lag in range(189, 19, -1):  # a restarted controller catching up from 189 samples behind
+        u, events = sup.step(k, 1.0, 0.0, OK, overdue=float(lag))
+        assert u == 1.0 and not events and not sup.armed
+        k += 1
+    for _ in range(ARM_AFTER - 1):  # now on time
+        sup.step(k, 1.0, 1.0, OK, overdue=0.5)
+        k += 1
+    assert not sup.armed
+    sup.step(k, 1.0, 1.0, OK, overdue=30.0)  # one late answer: the count starts again
+    for _ in range(ARM_AFTER):
+        assert not sup.armed
+        sup.step(k, 1.0, 1.0, OK, overdue=0.5)
+    assert sup.armed
+    u, events = sup.step(k, None, 1.0, OK, overdue=20.0)  # armed: 20 samples overdue trips
+    assert u == 0.0 and events[0].source == "watchdog"
+
+
 @pytest.mark.parametrize("action,expected", [("indicate", 1.5), ("hold", 0.7), ("stop", 0.0)])
 def test_each_limit_action(action, expected):
     params = SafetyParams(force=LimitParams(-1000.0, 1000.0, action))
@@ -234,7 +254,9 @@ def test_killed_controller_trips_the_watchdog_and_a_restarted_one_resumes_after_
     plant = res.stats["plant_sim"]
     assert plant["samples"] == 14000  # the plant kept publishing throughout
     sig = read_signals(bag)
-    assert np.all(np.diff(sig.stamps["force"]) == 1_000_000)  # no sample lost in the bag
+    steps = np.diff(sig.stamps["force"]) // 1_000_000
+    lost = [(int(i), int(steps[i]) - 1) for i in np.flatnonzero(steps != 1)]
+    assert not lost, f"force samples lost in the bag, (index, count): {lost[:10]}"
     cmd_stamps = sig.stamps["valve_command"]
     origin = sig.stamps["force"][0]
     # the kill: the longest silence of the command stream before the restart

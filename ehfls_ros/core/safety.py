@@ -1,9 +1,8 @@
 """The rig's interlocks, evaluated every sample on the plant (hardware) side.
 
-- Command watchdog: once armed (the controller online: ARM_AFTER valid commands), no valid
-  valve command for
-  ``watchdog_samples`` samples sends the valve to null (0 V, the G761's safe spool position
-  on lost command) and latches a fault.
+- Command watchdog: once armed (the controller online: ARM_AFTER consecutive valid commands
+  that kept up, see ``step``), no valid valve command for ``watchdog_samples`` samples sends
+  the valve to null (0 V, the G761's safe spool position on lost command) and latches a fault.
 - Limit detectors on force, load-cylinder stroke, load pressure and disturbance-cylinder
   stroke, each with lower/upper limits and an action, as on MTS controllers:
   ``indicate`` (report only), ``hold`` (freeze the valve command, latch), ``stop`` (valve to
@@ -22,9 +21,10 @@ from .params import config_dir
 from .schema import from_mapping, param, read_yaml, validate_fields
 
 ACTIONS = ("indicate", "hold", "stop")
-# The watchdog arms when the controller has delivered this many valid commands: its first
-# answers are slow (imports, first use of the middleware), and a rig arms its watchdog once
-# the controller is online, not while it boots.
+# The watchdog arms when the controller has delivered this many valid commands in a row while
+# keeping up: its first answers are slow and come in bursts behind the clock (imports, first
+# use of the middleware, a machine busy starting it), and a rig arms its watchdog once the
+# controller is online, not while it boots.
 ARM_AFTER = 100
 CHANNELS = ("force", "stroke", "pressure", "disturbance_stroke")
 
@@ -86,8 +86,8 @@ class SafetySupervisor:
     latched: Event | None = None
     hold_value: float = 0.0
     missed: int = 0
-    armed: bool = False  # armed once the controller has been online for ARM_AFTER commands
-    commands_seen: int = 0
+    armed: bool = False  # armed once the controller has kept up for ARM_AFTER commands
+    commands_kept_up: int = 0
     events: list[Event] = field(default_factory=list)
     _violating: set[str] = field(default_factory=set)
 
@@ -103,7 +103,9 @@ class SafetySupervisor:
         ``applied_before`` what the valve had until now, ``readings`` the channels (None
         before the first sample). ``overdue`` (realtime): how many sample periods of wall time
         the oldest unanswered sample has waited; when given it replaces the count of missed
-        samples.
+        samples. Before the watchdog is armed, a command counts towards arming only while the
+        controller keeps up (nothing older than the watchdog window is unanswered); one that
+        lags behind starts the count again.
         """
         new: list[Event] | None = None
         if command is None:
@@ -111,8 +113,10 @@ class SafetySupervisor:
                 self.missed += 1
         else:
             self.missed = 0
-            self.commands_seen += 1
-            self.armed = self.armed or self.commands_seen >= ARM_AFTER
+            if not self.armed:
+                keeping_up = overdue is None or overdue < self.params.watchdog_samples
+                self.commands_kept_up = self.commands_kept_up + 1 if keeping_up else 0
+                self.armed = self.commands_kept_up >= ARM_AFTER
         if overdue is not None and self.armed:
             self.missed = int(overdue)
         if self.missed >= self.params.watchdog_samples and self.latched is None:
@@ -151,5 +155,5 @@ class SafetySupervisor:
         self.missed = 0
         # re-arm only once the controller is online again (a restarted one answers slowly)
         self.armed = False
-        self.commands_seen = 0
+        self.commands_kept_up = 0
         return True, f"reset {was.source} fault (tripped at sample {was.sample})"

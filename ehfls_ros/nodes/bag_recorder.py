@@ -19,7 +19,7 @@ from rclpy.node import Node
 from ..bag import STORAGES, TOPIC_TYPES, BagError, BagWriter, QosInfo
 from ..core.errors import ConfigError
 from ..tools import message_class
-from .common import SIGNAL_QOS, STATUS_QOS, declare
+from .common import RECORDER_QOS, STATUS_QOS, declare
 from .timing import write_json
 
 
@@ -50,7 +50,7 @@ class BagRecorderNode(Node):
             full = self.resolve_topic_name(rel)
             self.topics[full] = TOPIC_TYPES[rel]
         for topic, msgtype in self.topics.items():
-            qos = STATUS_QOS if topic.endswith(("/metrics", "/status")) else SIGNAL_QOS
+            qos = STATUS_QOS if topic.endswith(("/metrics", "/status")) else RECORDER_QOS
             self.create_subscription(message_class(msgtype), topic,
                                      lambda data, t=topic: self._on_message(t, data), qos, raw=True)
         self.create_timer(float(self.get_parameter("flush_period").value), self._flush)

@@ -36,6 +36,16 @@ SIGNAL_QOS = QoSProfile(
     depth=200,
     durability=DurabilityPolicy.VOLATILE,
 )
+# A recorder's readers: the same contract with a 2 s queue. The queue lives on the reader's
+# side (filled by the middleware's threads while Python is busy), so a recorder starved for
+# a while, as when a process starts beside it on this 2-core machine, still loses nothing;
+# the writers' depth, and what they keep for a dead reader, is unchanged.
+RECORDER_QOS = QoSProfile(
+    reliability=ReliabilityPolicy.RELIABLE,
+    history=HistoryPolicy.KEEP_LAST,
+    depth=2000,
+    durability=DurabilityPolicy.VOLATILE,
+)
 # The lockstep clock: RELIABLE, a late joiner needs no history.
 CLOCK_QOS = QoSProfile(
     reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=50,
