@@ -4,7 +4,7 @@ Reports per node: mean rate, period deviation p50/p99/max, overruns (period > 1.
 sensor-to-command latency p50/p99, CPU per process, samples lost at the controller and in
 the bag; and the lockstep speed (x real time). Writes bench/results/graph.json.
 
-    python bench/graph.py [--duration 60] [--lockstep-duration 10] [--processes grouped]
+    python bench/graph.py [--duration 60] [--lockstep-duration 10] [--processes grouped] [--out F]
 """
 
 from __future__ import annotations
@@ -76,6 +76,7 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=60.0)
     ap.add_argument("--lockstep-duration", type=float, default=10.0)
     ap.add_argument("--processes", default="grouped")
+    ap.add_argument("--out", type=Path, default=OUT, help="results file (default: %(default)s)")
     args = ap.parse_args()
     os.environ.setdefault("ROS_DOMAIN_ID", "97")
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
@@ -84,8 +85,8 @@ def main() -> None:
         out = {"targets": TARGETS,
                "realtime": realtime(args.duration, args.processes, tmp),
                "lockstep": lockstep(args.lockstep_duration, args.processes, tmp)}
-    OUT.parent.mkdir(parents=True, exist_ok=True)
-    OUT.write_text(json.dumps(out, indent=1) + "\n")
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(out, indent=1) + "\n")
     print(json.dumps(out, indent=1))
 
 

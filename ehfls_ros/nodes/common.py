@@ -76,6 +76,25 @@ def sample_ns(k: int, sample_time: float, origin_ns: int = 0) -> int:
     return origin_ns + k * round(sample_time * 1e9)
 
 
+def subscribe_raw(node: Node, msg_type: Any, topic: str, decode: Callable[[bytes], Any],
+                  callback: Callable[[Any], None], qos: QoSProfile) -> Any:
+    """A subscription that takes the serialized message and decodes only what it needs
+    (nodes/wire.py): about 20 us less per message than rclpy's conversion. A message that does
+    not decode is reported (throttled) and dropped; the node goes on."""
+    from .wire import WireError
+
+    def on_data(data: bytes) -> None:
+        try:
+            msg = decode(data)
+        except WireError as exc:
+            node.get_logger().warn(f"{topic}: undecodable message ignored ({exc})",
+                                   throttle_duration_sec=5.0)
+            return
+        callback(msg)
+
+    return node.create_subscription(msg_type, topic, on_data, qos, raw=True)
+
+
 def descriptor(spec: ParamSpec, name: str) -> ParameterDescriptor:
     unit = f" [{spec.unit}]" if spec.unit else ""
     extra = f" (one of: {', '.join(spec.choices)})" if spec.choices else ""

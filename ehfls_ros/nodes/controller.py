@@ -40,9 +40,18 @@ from .common import (
     declare_dataclass,
     descriptor,
     result,
-    stamp_to_ns,
+    subscribe_raw,
 )
 from .timing import Stats, write_json
+from .wire import (
+    Joints,
+    Pressure,
+    Vector3Encoder,
+    Wrench,
+    decode_joints,
+    decode_pressure,
+    decode_wrench,
+)
 
 ALGORITHM_SPEC = ParamSpec("", "force control law", choices=ALGORITHMS)
 SENSED_JOINT = "disturbance_cylinder"
@@ -81,12 +90,14 @@ class ControllerNode(Node):
         self.add_post_set_parameters_callback(self._after_set)
 
         self.pub = self.create_publisher(Vector3Stamped, "valve_command", SIGNAL_QOS)
-        self.msg = Vector3Stamped()
-        self.create_subscription(WrenchStamped, "force", self._on_force, SIGNAL_QOS)
-        self.create_subscription(JointState, "displacement", self._on_disp, SIGNAL_QOS)
-        self.create_subscription(FluidPressure, "pressure", self._on_pressure, SIGNAL_QOS)
-        self.create_subscription(JointState, "disturbance/displacement", self._on_dist, SIGNAL_QOS)
-        self.create_subscription(WrenchStamped, "reference", self._on_ref, SIGNAL_QOS)
+        self._encoders: dict[str, Vector3Encoder] = {}  # one per algorithm (the frame_id)
+        subscribe_raw(self, WrenchStamped, "force", decode_wrench, self._on_force, SIGNAL_QOS)
+        subscribe_raw(self, JointState, "displacement", decode_joints, self._on_disp, SIGNAL_QOS)
+        subscribe_raw(self, FluidPressure, "pressure", decode_pressure, self._on_pressure,
+                      SIGNAL_QOS)
+        subscribe_raw(self, JointState, "disturbance/displacement", decode_joints, self._on_dist,
+                      SIGNAL_QOS)
+        subscribe_raw(self, WrenchStamped, "reference", decode_wrench, self._on_ref, SIGNAL_QOS)
         self.force: dict[int, float] = {}
         self.disp: dict[int, tuple[float, float]] = {}
         self.pres: dict[int, float] = {}
@@ -157,13 +168,13 @@ class ControllerNode(Node):
             self._pending = self.algorithm
 
     # -- inputs ----------------------------------------------------------------------------------
-    def _on_force(self, msg: WrenchStamped) -> None:
-        ns = stamp_to_ns(msg.header.stamp)
-        self.force[ns] = msg.wrench.force.x
+    def _on_force(self, msg: Wrench) -> None:
+        ns = msg.stamp_ns
+        self.force[ns] = msg.force_x
         self._try(ns)
 
-    def _on_disp(self, msg: JointState) -> None:
-        ns = stamp_to_ns(msg.header.stamp)
+    def _on_disp(self, msg: Joints) -> None:
+        ns = msg.stamp_ns
         try:
             self.disp[ns] = (float(msg.position[0]), float(msg.velocity[0]))
         except IndexError:
@@ -172,12 +183,12 @@ class ControllerNode(Node):
             return
         self._try(ns)
 
-    def _on_pressure(self, msg: FluidPressure) -> None:
-        ns = stamp_to_ns(msg.header.stamp)
+    def _on_pressure(self, msg: Pressure) -> None:
+        ns = msg.stamp_ns
         self.pres[ns] = msg.fluid_pressure
         self._try(ns)
 
-    def _on_dist(self, msg: JointState) -> None:
+    def _on_dist(self, msg: Joints) -> None:
         try:
             i = msg.name.index(SENSED_JOINT)
             value = (float(msg.position[i]), float(msg.velocity[i]), float(msg.effort[i]))
@@ -185,16 +196,15 @@ class ControllerNode(Node):
             self.get_logger().warn("disturbance/displacement without disturbance_cylinder ignored",
                                    throttle_duration_sec=5.0)
             return
-        ns = stamp_to_ns(msg.header.stamp)
+        ns = msg.stamp_ns
         self.dist[ns] = value
         self.latest_dist = value
         if self.lockstep:
             self._try(ns)
 
-    def _on_ref(self, msg: WrenchStamped) -> None:
-        w = msg.wrench
-        value = (w.force.x, w.torque.x, w.torque.y, w.torque.z)
-        ns = stamp_to_ns(msg.header.stamp)
+    def _on_ref(self, msg: Wrench) -> None:
+        value = (msg.force_x, msg.torque_x, msg.torque_y, msg.torque_z)
+        ns = msg.stamp_ns
         self.ref[ns] = value
         self.latest_ref = value
         if self.lockstep:
@@ -250,11 +260,11 @@ class ControllerNode(Node):
             self._trim()
 
     def _publish(self, ns: int, u: float, safe: bool = False) -> None:
-        self.msg.header.stamp.sec, self.msg.header.stamp.nanosec = divmod(ns, 1_000_000_000)
-        self.msg.header.frame_id = self.algorithm
-        self.msg.vector.x = u
-        self.msg.vector.y = 1.0 if safe else 0.0  # 1: a safe output, not the law's
-        self.pub.publish(self.msg)
+        enc = self._encoders.get(self.algorithm)
+        if enc is None:
+            enc = self._encoders[self.algorithm] = Vector3Encoder(self.algorithm)
+        # vector.y = 1: a safe output, not the law's
+        self.pub.publish(enc.encode(ns, u, 1.0 if safe else 0.0))
         if safe:
             self.safe_outputs += 1
 

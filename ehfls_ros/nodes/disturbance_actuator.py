@@ -18,8 +18,9 @@ from sensor_msgs.msg import JointState
 
 from ..core.config import load_experiment, load_rig
 from ..core.disturbance import SCENARIOS, DisturbanceActuator, PositionProfile
-from .common import SIGNAL_QOS, declare, declare_dataclass, ns_to_stamp
+from .common import SIGNAL_QOS, declare, declare_dataclass
 from .source import ClockedSource
+from .wire import JointsEncoder
 
 
 class DisturbanceNode(ClockedSource):
@@ -43,12 +44,8 @@ class DisturbanceNode(ClockedSource):
         seed = int(self.get_parameter("seed").value)
         self.actuator = DisturbanceActuator(rig, PositionProfile(profile, seed), seed)
         self.pub = self.create_publisher(JointState, "disturbance/displacement", SIGNAL_QOS)
-        self.msg = JointState()
-        self.msg.header.frame_id = "disturbance_cylinder"
-        self.msg.name = ["disturbance_cylinder", "disturbance_cylinder_true"]
-        self.msg.position = [0.0, 0.0]
-        self.msg.velocity = [0.0, 0.0]
-        self.msg.effort = [0.0, 0.0]
+        self.encoder = JointsEncoder(("disturbance_cylinder", "disturbance_cylinder_true"),
+                                     "disturbance_cylinder")
         self.start()
 
     def has_subscribers(self) -> bool:
@@ -56,11 +53,9 @@ class DisturbanceNode(ClockedSource):
 
     def emit(self, k: int, stamp_ns: int) -> None:
         s = self.actuator.sample()
-        ns_to_stamp(stamp_ns, self.msg.header.stamp)
-        self.msg.position[0], self.msg.position[1] = s.position, s.true.position
-        self.msg.velocity[0], self.msg.velocity[1] = s.velocity, s.true.velocity
-        self.msg.effort[0], self.msg.effort[1] = s.acceleration, s.true.acceleration
-        self.pub.publish(self.msg)
+        self.pub.publish(self.encoder.encode(
+            stamp_ns, (s.position, s.true.position), (s.velocity, s.true.velocity),
+            (s.acceleration, s.true.acceleration)))
         self.actuator.advance()
 
 

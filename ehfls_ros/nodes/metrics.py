@@ -20,8 +20,9 @@ from rclpy.node import Node
 
 from ..core.config import load_experiment, load_rig
 from ..core.metrics import RunningMetrics, compute_metrics
-from .common import CLOCK_MODES, SIGNAL_QOS, STATUS_QOS, declare, stamp_to_ns
+from .common import CLOCK_MODES, SIGNAL_QOS, STATUS_QOS, declare, subscribe_raw
 from .timing import Stats, write_json
+from .wire import Vector3, Wrench, decode_vector3, decode_wrench
 
 
 class MetricsNode(Node):
@@ -46,9 +47,10 @@ class MetricsNode(Node):
         self.dt = rig.integration.sample_time
         self.running = RunningMetrics(settle)
         self.pub = self.create_publisher(DiagnosticArray, "metrics", STATUS_QOS)
-        self.create_subscription(WrenchStamped, "reference", self._on_ref, SIGNAL_QOS)
-        self.create_subscription(WrenchStamped, "force", self._on_force, SIGNAL_QOS)
-        self.create_subscription(Vector3Stamped, "valve_command", self._on_command, SIGNAL_QOS)
+        subscribe_raw(self, WrenchStamped, "reference", decode_wrench, self._on_ref, SIGNAL_QOS)
+        subscribe_raw(self, WrenchStamped, "force", decode_wrench, self._on_force, SIGNAL_QOS)
+        subscribe_raw(self, Vector3Stamped, "valve_command", decode_vector3, self._on_command,
+                      SIGNAL_QOS)
         self.refs: dict[int, float] = {}
         self.forces: dict[int, float] = {}
         self.cmds: dict[int, float] = {}
@@ -69,32 +71,32 @@ class MetricsNode(Node):
         rate = float(self.get_parameter("publish_rate").value)
         self.create_timer(1.0 / max(rate, 0.1), self._publish)
 
-    def _on_ref(self, msg: WrenchStamped) -> None:
-        ns = stamp_to_ns(msg.header.stamp)
-        self.refs[ns] = msg.wrench.force.x
+    def _on_ref(self, msg: Wrench) -> None:
+        ns = msg.stamp_ns
+        self.refs[ns] = msg.force_x
         self._pair(ns)
 
-    def _on_force(self, msg: WrenchStamped) -> None:
-        ns = stamp_to_ns(msg.header.stamp)
+    def _on_force(self, msg: Wrench) -> None:
+        ns = msg.stamp_ns
         self.force_count += 1
         if self.last_force_ns is not None and ns - self.last_force_ns > 1.5 * self.dt * 1e9:
             self.gaps += round((ns - self.last_force_ns) / (self.dt * 1e9)) - 1
         self.last_force_ns = ns
-        self.forces[ns] = msg.wrench.force.x
+        self.forces[ns] = msg.force_x
         self._pair(ns)
 
-    def _on_command(self, msg: Vector3Stamped) -> None:
-        ns = stamp_to_ns(msg.header.stamp)
+    def _on_command(self, msg: Vector3) -> None:
+        ns = msg.stamp_ns
         if not self.lockstep:
             self.latency.add(time.time_ns() / 1e9 - ns / 1e9)
-        algo = msg.header.frame_id
+        algo = msg.frame_id
         if algo != self.algorithm:
             t = (ns - (ns if self.origin_ns is None else self.origin_ns)) / 1e9
             if self.algorithm:
                 self.get_logger().info(f"metrics: algorithm {self.algorithm} -> {algo} at {t:.3f} s")
             self.switches.append((t, algo))
             self.algorithm = algo
-        self.cmds[ns] = msg.vector.x
+        self.cmds[ns] = msg.x
         self._pair(ns)
 
     def _pair(self, ns: int) -> None:

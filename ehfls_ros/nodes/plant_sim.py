@@ -35,9 +35,19 @@ from .common import (
     declare,
     ns_to_stamp,
     sample_ns,
-    stamp_to_ns,
+    subscribe_raw,
 )
 from .timing import Stats, TickTimer, write_json
+from .wire import (
+    Joints,
+    JointsEncoder,
+    PressureEncoder,
+    TimeEncoder,
+    Vector3,
+    WrenchEncoder,
+    decode_joints,
+    decode_vector3,
+)
 
 TRUE_JOINT = "disturbance_cylinder_true"
 
@@ -81,19 +91,15 @@ class PlantSim(Node):
         self.pub_disp = self.create_publisher(JointState, "displacement", SIGNAL_QOS)
         self.pub_pres = self.create_publisher(FluidPressure, "pressure", SIGNAL_QOS)
         self.pub_clock = self.create_publisher(Clock, "/clock", CLOCK_QOS) if self.lockstep else None
-        self.create_subscription(Vector3Stamped, "valve_command", self._on_command, SIGNAL_QOS)
-        self.create_subscription(JointState, "disturbance/displacement", self._on_disturbance,
-                                 SIGNAL_QOS)
-        # preallocated messages, reused every sample
-        self.m_force = WrenchStamped()
-        self.m_force.header.frame_id = "load_cell"
-        self.m_disp = JointState()
-        self.m_disp.name = ["load_cylinder"]
-        self.m_disp.position = [0.0]
-        self.m_disp.velocity = [0.0]
-        self.m_pres = FluidPressure()
-        self.m_pres.header.frame_id = "load_cylinder"
-        self.m_clock = Clock()
+        subscribe_raw(self, Vector3Stamped, "valve_command", decode_vector3, self._on_command,
+                      SIGNAL_QOS)
+        subscribe_raw(self, JointState, "disturbance/displacement", decode_joints,
+                      self._on_disturbance, SIGNAL_QOS)
+        # message templates built once; each sample packs only the stamp and the numbers
+        self.enc_force = WrenchEncoder("load_cell")
+        self.enc_disp = JointsEncoder(("load_cylinder",), has_effort=False)
+        self.enc_pres = PressureEncoder("load_cylinder")
+        self.enc_clock = TimeEncoder()
 
         self.k = 0
         self.origin_ns = 0
@@ -175,7 +181,7 @@ class PlantSim(Node):
         self._tick()
 
     # -- subscriptions -----------------------------------------------------------------------
-    def _on_disturbance(self, msg: JointState) -> None:
+    def _on_disturbance(self, msg: Joints) -> None:
         try:
             i = msg.name.index(TRUE_JOINT)
             motion = DisturbanceMotion(float(msg.position[i]), float(msg.velocity[i]),
@@ -187,7 +193,7 @@ class PlantSim(Node):
         if not all(map(_finite, motion)):
             self.get_logger().warn("non-finite disturbance motion ignored", throttle_duration_sec=5.0)
             return
-        self.dist[stamp_to_ns(msg.header.stamp)] = motion
+        self.dist[msg.stamp_ns] = motion
         if self.lockstep:
             self._lockstep_progress()
         else:
@@ -195,12 +201,12 @@ class PlantSim(Node):
             while len(self.dist) > 50:
                 self.dist.pop(next(iter(self.dist)))
 
-    def _on_command(self, msg: Vector3Stamped) -> None:
-        u = float(msg.vector.x)
+    def _on_command(self, msg: Vector3) -> None:
+        u = msg.x
         if not _finite(u):
             self.get_logger().warn("non-finite valve command ignored", throttle_duration_sec=5.0)
             return
-        ns = stamp_to_ns(msg.header.stamp)
+        ns = msg.stamp_ns
         if self.lockstep:
             self.commands[ns] = u
             self._lockstep_progress()
@@ -216,20 +222,13 @@ class PlantSim(Node):
         self.rig.set_disturbance_position(dist.position)
         m = self.rig.measure()
         self.last_measurement = m
-        for hdr in (self.m_force.header, self.m_disp.header, self.m_pres.header):
-            ns_to_stamp(stamp_ns, hdr.stamp)
-        self.m_force.wrench.force.x = m.force
-        self.m_disp.position[0] = m.position
-        self.m_disp.velocity[0] = m.velocity
-        self.m_pres.fluid_pressure = m.pressure
-        self.pub_force.publish(self.m_force)
-        self.pub_disp.publish(self.m_disp)
-        self.pub_pres.publish(self.m_pres)
+        self.pub_force.publish(self.enc_force.encode(stamp_ns, m.force))
+        self.pub_disp.publish(self.enc_disp.encode(stamp_ns, (m.position,), (m.velocity,), ()))
+        self.pub_pres.publish(self.enc_pres.encode(stamp_ns, m.pressure))
 
     def _publish_clock(self) -> None:
         assert self.pub_clock is not None
-        ns_to_stamp(sample_ns(self.k, self.dt), self.m_clock.clock)
-        self.pub_clock.publish(self.m_clock)
+        self.pub_clock.publish(self.enc_clock.encode(sample_ns(self.k, self.dt)))
         self._wait_since = time.monotonic()
         self._clock_sent = time.perf_counter()
 

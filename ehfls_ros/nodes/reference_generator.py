@@ -14,8 +14,9 @@ from geometry_msgs.msg import WrenchStamped
 
 from ..core.config import load_experiment, load_rig
 from ..core.reference import Reference
-from .common import SIGNAL_QOS, declare, declare_dataclass, ns_to_stamp
+from .common import SIGNAL_QOS, declare, declare_dataclass
 from .source import ClockedSource
+from .wire import WrenchEncoder
 
 
 class ReferenceNode(ClockedSource):
@@ -28,8 +29,7 @@ class ReferenceNode(ClockedSource):
         self.params = declare_dataclass(self, "reference.", defaults, read_only=True)
         self.reference = Reference(self.params, int(self.get_parameter("seed").value))
         self.pub = self.create_publisher(WrenchStamped, "reference", SIGNAL_QOS)
-        self.msg = WrenchStamped()
-        self.msg.header.frame_id = "load_cell"
+        self.encoder = WrenchEncoder("load_cell")
         self.start()
 
     def has_subscribers(self) -> bool:
@@ -37,11 +37,7 @@ class ReferenceNode(ClockedSource):
 
     def emit(self, k: int, stamp_ns: int) -> None:
         r, r1, r2, r3 = self.reference.at_sample(k, self.dt)
-        w = self.msg.wrench
-        w.force.x = r
-        w.torque.x, w.torque.y, w.torque.z = r1, r2, r3
-        ns_to_stamp(stamp_ns, self.msg.header.stamp)
-        self.pub.publish(self.msg)
+        self.pub.publish(self.encoder.encode(stamp_ns, r, 0.0, 0.0, r1, r2, r3))
 
 
 def main(args: list[str] | None = None) -> int:

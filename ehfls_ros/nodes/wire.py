@@ -1,0 +1,282 @@
+"""The per-sample messages on the wire: CDR encoders and decoders for the five types.
+
+rclpy converts every message between Python objects and C structures; at 1 kHz on this
+machine that costs about 20 us per received message and 10-20 us per publication, a fifth of
+the graph's CPU (docs/timing.md). The hot paths therefore publish serialized bytes
+(``Publisher.publish(bytes)``) and take serialized bytes (``raw=True`` subscriptions), and this
+module writes and reads them: plain CDR (XCDR1) as rmw_fastrtps_cpp uses for these types,
+checked field by field against rclpy's own serializer in test/test_wire.py.
+
+Decoders accept any valid message of the type (any frame_id, any joint names, either byte
+order) and raise WireError on a truncated or malformed one; encoders are built once per
+constant part (frame_id, joint names, array lengths) and then only pack the numbers.
+"""
+
+from __future__ import annotations
+
+import struct
+from typing import Any, NamedTuple
+
+from ..core.errors import EhflsError
+
+LITTLE_ENDIAN = b"\x00\x01\x00\x00"  # CDR_LE encapsulation, options 0
+
+
+class WireError(EhflsError):
+    """A serialized message that is not a valid message of the expected type."""
+
+
+class Stamped(NamedTuple):
+    stamp_ns: int
+    frame_id: str
+
+
+class Wrench(NamedTuple):
+    stamp_ns: int
+    force_x: float
+    force_y: float
+    force_z: float
+    torque_x: float
+    torque_y: float
+    torque_z: float
+
+
+class Vector3(NamedTuple):
+    stamp_ns: int
+    frame_id: str
+    x: float
+    y: float
+    z: float
+
+
+class Pressure(NamedTuple):
+    stamp_ns: int
+    fluid_pressure: float
+    variance: float
+
+
+class Joints(NamedTuple):
+    stamp_ns: int
+    name: tuple[str, ...]
+    position: tuple[float, ...]
+    velocity: tuple[float, ...]
+    effort: tuple[float, ...]
+
+
+class _Reader:
+    """Sequential CDR reads; alignment is relative to the end of the 4-byte encapsulation."""
+
+    __slots__ = ("data", "order", "pos")
+
+    def __init__(self, data: bytes):
+        if len(data) < 4 or data[0] != 0 or data[1] not in (0, 1):
+            raise WireError("not a plain CDR message (bad encapsulation header)")
+        self.data = data
+        self.pos = 4
+        self.order = "<" if data[1] == 1 else ">"
+
+    def _align(self, n: int) -> None:
+        self.pos += -(self.pos - 4) % n
+
+    def take(self, fmt: str, size: int, align: int) -> tuple[Any, ...]:
+        self._align(align)
+        try:
+            out = struct.unpack_from(self.order + fmt, self.data, self.pos)
+        except struct.error:
+            raise WireError("message truncated") from None
+        self.pos += size
+        return out
+
+    def u32(self) -> int:
+        return int(self.take("I", 4, 4)[0])
+
+    def string(self) -> str:
+        n = self.u32()
+        end = self.pos + n
+        if n == 0 or end > len(self.data) or self.data[end - 1] != 0:
+            raise WireError("malformed string")
+        text = self.data[self.pos:end - 1].decode("utf-8", errors="replace")
+        self.pos = end
+        return text
+
+    def header(self) -> Stamped:
+        sec, nanosec = self.take("iI", 8, 4)
+        return Stamped(int(sec) * 1_000_000_000 + int(nanosec), self.string())
+
+    def doubles(self, n: int) -> tuple[float, ...]:
+        if n == 0:
+            return ()
+        return self.take(f"{n}d", 8 * n, 8)
+
+    def double_sequence(self) -> tuple[float, ...]:
+        n = self.u32()
+        if 8 * n > len(self.data):
+            raise WireError("malformed sequence length")
+        return self.doubles(n)
+
+
+def decode_wrench(data: bytes) -> Wrench:
+    """geometry_msgs/msg/WrenchStamped."""
+    r = _Reader(data)
+    stamp = r.header().stamp_ns
+    return Wrench(stamp, *r.doubles(6))
+
+
+def decode_vector3(data: bytes) -> Vector3:
+    """geometry_msgs/msg/Vector3Stamped."""
+    r = _Reader(data)
+    h = r.header()
+    return Vector3(h.stamp_ns, h.frame_id, *r.doubles(3))
+
+
+def decode_pressure(data: bytes) -> Pressure:
+    """sensor_msgs/msg/FluidPressure."""
+    r = _Reader(data)
+    stamp = r.header().stamp_ns
+    return Pressure(stamp, *r.doubles(2))
+
+
+def decode_joints(data: bytes) -> Joints:
+    """sensor_msgs/msg/JointState."""
+    r = _Reader(data)
+    stamp = r.header().stamp_ns
+    count = r.u32()
+    if 4 * count > len(data):
+        raise WireError("malformed name sequence length")
+    names = tuple(r.string() for _ in range(count))
+    return Joints(stamp, names, r.double_sequence(), r.double_sequence(), r.double_sequence())
+
+
+class _Layout:
+    """Builds a message's constant bytes (little-endian) and records where the numbers go."""
+
+    def __init__(self) -> None:
+        self.buf = bytearray(LITTLE_ENDIAN)
+
+    def _align(self, n: int) -> None:
+        self.buf += bytes(-(len(self.buf) - 4) % n)
+
+    def stamp(self) -> int:
+        self._align(4)
+        at = len(self.buf)
+        self.buf += bytes(8)
+        return at
+
+    def u32(self, value: int) -> None:
+        self._align(4)
+        self.buf += struct.pack("<I", value)
+
+    def string(self, text: str) -> None:
+        raw = text.encode("utf-8")
+        self.u32(len(raw) + 1)
+        self.buf += raw + b"\x00"
+
+    def doubles(self, n: int) -> int:
+        if n == 0:
+            return len(self.buf)
+        self._align(8)
+        at = len(self.buf)
+        self.buf += bytes(8 * n)
+        return at
+
+    def double_sequence(self, n: int) -> int:
+        self.u32(n)
+        return self.doubles(n)
+
+    def done(self) -> bytearray:
+        self._align(4)  # whole 4-byte words; readers (rosbags) allow at most 3 bytes of padding
+        return self.buf
+
+
+class _Encoder:
+    """A message template: ``encode(stamp_ns, *numbers)`` packs stamp and numbers into it."""
+
+    def __init__(self, layout: _Layout, stamp_at: int, blocks: list[tuple[int, int]]):
+        self._buf = layout.done()
+        self._stamp_at = stamp_at
+        self._blocks = [(at, struct.Struct(f"<{n}d")) for at, n in blocks]
+
+    def _stamp(self, stamp_ns: int) -> None:
+        struct.pack_into("<iI", self._buf, self._stamp_at, *divmod(stamp_ns, 1_000_000_000))
+
+
+class WrenchEncoder(_Encoder):
+    def __init__(self, frame_id: str = ""):
+        lay = _Layout()
+        stamp_at = lay.stamp()
+        lay.string(frame_id)
+        super().__init__(lay, stamp_at, [(lay.doubles(6), 6)])
+
+    def encode(self, stamp_ns: int, force_x: float, force_y: float = 0.0, force_z: float = 0.0,
+               torque_x: float = 0.0, torque_y: float = 0.0, torque_z: float = 0.0) -> bytes:
+        self._stamp(stamp_ns)
+        at, s = self._blocks[0]
+        s.pack_into(self._buf, at, force_x, force_y, force_z, torque_x, torque_y, torque_z)
+        return bytes(self._buf)
+
+
+class Vector3Encoder(_Encoder):
+    def __init__(self, frame_id: str = ""):
+        lay = _Layout()
+        stamp_at = lay.stamp()
+        lay.string(frame_id)
+        super().__init__(lay, stamp_at, [(lay.doubles(3), 3)])
+
+    def encode(self, stamp_ns: int, x: float, y: float = 0.0, z: float = 0.0) -> bytes:
+        self._stamp(stamp_ns)
+        at, s = self._blocks[0]
+        s.pack_into(self._buf, at, x, y, z)
+        return bytes(self._buf)
+
+
+class PressureEncoder(_Encoder):
+    def __init__(self, frame_id: str = ""):
+        lay = _Layout()
+        stamp_at = lay.stamp()
+        lay.string(frame_id)
+        super().__init__(lay, stamp_at, [(lay.doubles(2), 2)])
+
+    def encode(self, stamp_ns: int, fluid_pressure: float, variance: float = 0.0) -> bytes:
+        self._stamp(stamp_ns)
+        at, s = self._blocks[0]
+        s.pack_into(self._buf, at, fluid_pressure, variance)
+        return bytes(self._buf)
+
+
+class JointsEncoder(_Encoder):
+    """JointState with fixed names; position, velocity and effort have ``len(names)`` entries
+    each, or none where ``has_effort`` / ``has_velocity`` is False."""
+
+    def __init__(self, names: tuple[str, ...], frame_id: str = "", has_velocity: bool = True,
+                 has_effort: bool = True):
+        n = len(names)
+        self.width = n
+        lay = _Layout()
+        stamp_at = lay.stamp()
+        lay.string(frame_id)
+        lay.u32(n)
+        for name in names:
+            lay.string(name)
+        blocks = [(lay.double_sequence(n), n)]
+        blocks.append((lay.double_sequence(n if has_velocity else 0), n if has_velocity else 0))
+        blocks.append((lay.double_sequence(n if has_effort else 0), n if has_effort else 0))
+        super().__init__(lay, stamp_at, blocks)
+
+    def encode(self, stamp_ns: int, *arrays: tuple[float, ...]) -> bytes:
+        """``encode(stamp, position, velocity, effort)``, each a tuple of ``len(names)``."""
+        self._stamp(stamp_ns)
+        if len(arrays) != len(self._blocks):
+            raise WireError(f"JointsEncoder: expected {len(self._blocks)} arrays, got {len(arrays)}")
+        for (at, s), values in zip(self._blocks, arrays):
+            s.pack_into(self._buf, at, *values)
+        return bytes(self._buf)
+
+
+class TimeEncoder:
+    """rosgraph_msgs/msg/Clock (one builtin_interfaces/Time)."""
+
+    _S = struct.Struct("<4siI")
+
+    def encode(self, stamp_ns: int) -> bytes:
+        sec, nanosec = divmod(stamp_ns, 1_000_000_000)
+        return self._S.pack(LITTLE_ENDIAN, sec, nanosec)
