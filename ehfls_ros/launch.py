@@ -30,6 +30,16 @@ PER_NODE = [["plant_sim"], ["disturbance_actuator"], ["reference_generator"], ["
 # a crashed controller must not take the hardware down). Measurements: docs/timing.md.
 GROUPED = [["plant_sim", "disturbance_actuator"], ["controller", "reference_generator"],
            ["metrics"]]
+# Who publishes and who subscribes each per-sample topic (the interface of docs/timing.md).
+PUBLISHER = {"force": "plant_sim", "displacement": "plant_sim", "pressure": "plant_sim",
+             "disturbance/displacement": "disturbance_actuator",
+             "reference": "reference_generator", "valve_command": "controller"}
+SUBSCRIBERS = {"force": ("controller", "metrics", "bag_recorder"),
+               "displacement": ("controller", "bag_recorder"),
+               "pressure": ("controller", "bag_recorder"),
+               "disturbance/displacement": ("plant_sim", "controller", "bag_recorder"),
+               "reference": ("controller", "metrics", "bag_recorder"),
+               "valve_command": ("plant_sim", "metrics", "bag_recorder")}
 STARTUP_MARGIN = 4.0  # s between launching and sample 0 in realtime (imports + discovery)
 
 
@@ -68,15 +78,30 @@ class LaunchResult:
     forced: list[str] = field(default_factory=list)  # processes that ignored SIGINT for 10 s
 
 
-def _node_params(o: LaunchOptions, out: Path, start_time: float) -> dict[str, dict[str, Any]]:
+def expected_readers(topic: str, groups: list[list[str]]) -> tuple[int, int]:
+    """(middleware readers, subscribers in the publisher's own process) of ``topic`` when
+    the nodes run in these process groups: one reader per other process with subscribers
+    (they share it, ProcessBus), none for the publisher's own process (delivered there
+    without the middleware)."""
+    home = next((g for g in groups if PUBLISHER[topic] in g), [])
+    subscribers = SUBSCRIBERS[topic]
+    remote = sum(1 for g in groups if g is not home and any(n in g for n in subscribers))
+    return remote, sum(1 for n in subscribers if n in home)
+
+
+def _node_params(o: LaunchOptions, out: Path, start_time: float, groups: list[list[str]]
+                 ) -> dict[str, dict[str, Any]]:
     common = {"clock_mode": o.clock}
     rt = {"start_time": start_time} if o.clock == "realtime" else {}
     sim_time = {"use_sim_time": o.clock == "lockstep"}
-    rec = 1 if o.bag else 0  # controller on all three, the monitor on force, the recorder
+    # the plant starts sample 0 once every subscriber is matched: its own topics' publisher
+    # counts readers and in-process subscribers, the sources' topics it sees in the graph
+    sensors = [sum(expected_readers(t, groups)) for t in ("force", "displacement", "pressure")]
+    sources = [expected_readers(t, groups)[0] for t in ("reference", "disturbance/displacement")]
     params: dict[str, dict[str, Any]] = {
         "plant_sim": {**common, **rt, "preset": o.preset, "seed": o.seed, "duration": o.duration,
-                      "expected_subscribers": [2 + rec, 1 + rec, 1 + rec],
-                      "expected_source_subscribers": [2 + rec, 2 + rec],
+                      "expected_subscribers": sensors,
+                      "expected_source_subscribers": sources,
                       "stats_file": str(out / "plant_sim.stats.json")},
         "disturbance_actuator": {**common, **rt, **sim_time, "preset": o.preset, "seed": o.seed,
                                  "scenario": o.scenario, "duration": o.duration,
@@ -128,15 +153,16 @@ def launch(o: LaunchOptions) -> LaunchResult:
     out = Path(o.out_dir) if o.out_dir else Path(tempfile.mkdtemp(prefix="ehfls-run-"))
     out.mkdir(parents=True, exist_ok=True)
     start_time = time.time() + STARTUP_MARGIN if o.clock == "realtime" else 0.0
-    params = _node_params(o, out, start_time)
     groups = [list(g) for g in (PER_NODE if o.processes == "per-node" else GROUPED)]
+    if o.bag:
+        groups[-1].append("bag_recorder") if o.processes != "per-node" else groups.append(
+            ["bag_recorder"])
+    params = _node_params(o, out, start_time, groups)
     if o.bag:
         params["bag_recorder"] = {**params.get("bag_recorder", {}), "output": o.bag,
                                   "storage": o.storage, "clock_mode": o.clock,
                                   "run_config": json.dumps(_run_config(o)),
                                   "stats_file": str(out / "bag_recorder.stats.json")}
-        groups[-1].append("bag_recorder") if o.processes != "per-node" else groups.append(
-            ["bag_recorder"])
     ns = o.namespace.rstrip("/")
     doc = {f"{ns}/{name}": {"ros__parameters": values} for name, values in params.items()}
     params_path = out / "params.yaml"

@@ -1,11 +1,14 @@
 """bag_recorder: writes the experiment's topics to a rosbag2 bag (format 9; MCAP or sqlite3).
 
-Raw subscriptions: the serialized CDR is stored exactly as received, stamped with the
-recorder's receive time (the node clock: sim time in lockstep), with each topic's type and the
-QoS its publishers offer, and the run's configuration (``run_config``, JSON) as the bag's
-custom metadata. Every ``flush_period`` seconds the data written so far is made durable, so
-a SIGKILL loses at most that much (``ehfls bag recover`` completes such a bag). SIGINT
-closes the bag properly.
+Raw subscriptions: the serialized CDR is stored exactly as received, with each topic's type
+and the QoS its publishers offer. Log time: in realtime the middleware's receive time (wall
+clock); in lockstep a per-sample message's own stamp (its sample instant in sim time, so a
+lockstep bag is the same run after run) and the node clock (sim time) for status topics. The
+per-sample topics are taken in batches (ProcessBus), which is why the receive time comes
+from the middleware and not from the moment the callback runs. The run's configuration
+(``run_config``, JSON) is the bag's custom metadata. Every ``flush_period`` seconds the data
+written so far is made durable, so a SIGKILL loses at most that much (``ehfls bag recover``
+completes such a bag). SIGINT closes the bag properly.
 """
 
 from __future__ import annotations
@@ -19,8 +22,9 @@ from rclpy.node import Node
 from ..bag import STORAGES, TOPIC_TYPES, BagError, BagWriter, QosInfo
 from ..core.errors import ConfigError
 from ..tools import message_class
-from .common import RECORDER_QOS, STATUS_QOS, declare
+from .common import RECORDER_QOS, STATUS_QOS, declare, process_bus
 from .timing import write_json
+from .wire import WireError, stamp_of
 
 
 class BagRecorderNode(Node):
@@ -49,10 +53,26 @@ class BagRecorderNode(Node):
                 raise ConfigError(f"bag_recorder: unknown topic {rel!r} (known: {', '.join(TOPIC_TYPES)})")
             full = self.resolve_topic_name(rel)
             self.topics[full] = TOPIC_TYPES[rel]
+        lockstep = self.get_parameter("clock_mode").value == "lockstep"
         for topic, msgtype in self.topics.items():
-            qos = STATUS_QOS if topic.endswith(("/metrics", "/status")) else RECORDER_QOS
-            self.create_subscription(message_class(msgtype), topic,
-                                     lambda data, t=topic: self._on_message(t, data), qos, raw=True)
+            if topic.endswith(("/metrics", "/status")):
+                def on_status(data: bytes, t: str = topic) -> None:
+                    self._on_message(t, self.get_clock().now().nanoseconds, data)
+
+                self.create_subscription(message_class(msgtype), topic, on_status, STATUS_QOS,
+                                         raw=True)
+                continue
+
+            def on_sample(data: bytes, received_ns: int, t: str = topic) -> None:
+                try:
+                    log_ns = stamp_of(data) if lockstep else received_ns
+                except WireError:
+                    log_ns = received_ns
+                self._on_message(t, log_ns, data)
+
+            # shared with this process's other subscribers, in batches (ProcessBus)
+            process_bus().subscribe(self, message_class(msgtype), topic, on_sample, RECORDER_QOS,
+                                    batch=True)
         self.create_timer(float(self.get_parameter("flush_period").value), self._flush)
         self.received = 0
         self.write_errors = 0
@@ -66,12 +86,12 @@ class BagRecorderNode(Node):
                                history=q.history.name.lower(), depth=int(q.depth)))
         return out
 
-    def _on_message(self, topic: str, data: bytes) -> None:
+    def _on_message(self, topic: str, log_ns: int, data: bytes) -> None:
         # the connection, with the QoS its publishers offer, is added at the first message
         if topic not in self.writer.counts:
             self.writer.add_topic(topic, self.topics[topic], self._offered(topic) or [QosInfo()])
         try:
-            self.writer.write(topic, self.get_clock().now().nanoseconds, data)
+            self.writer.write(topic, log_ns, data)
             self.received += 1
         except (BagError, OSError, ValueError) as exc:
             self.write_errors += 1

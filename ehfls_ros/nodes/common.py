@@ -8,6 +8,7 @@ import os
 import signal
 import sys
 import time
+from collections import deque
 from collections.abc import Callable
 from typing import Any
 
@@ -76,23 +77,200 @@ def sample_ns(k: int, sample_time: float, origin_ns: int = 0) -> int:
     return origin_ns + k * round(sample_time * 1e9)
 
 
+Deliver = Callable[[bytes, int], None]  # (serialized message, receive time in ns since epoch)
+
+
+class Outlet:
+    """A per-sample publisher: to the middleware (other processes, tools, bags) and, without
+    the middleware, to subscribers of the same topic in this process (see ProcessBus)."""
+
+    def __init__(self, bus: ProcessBus, publisher: Any):
+        self._bus = bus
+        self.publisher = publisher
+        self.local: list[Deliver] = []
+
+    def publish(self, data: bytes) -> None:
+        self.publisher.publish(data)
+        if self.local:
+            self._bus.deliver(self.local, data)
+
+    def get_subscription_count(self) -> int:
+        return int(self.publisher.get_subscription_count()) + len(self.local)
+
+
+class _SharedReader:
+    """One middleware reader of a topic for every subscriber of it in this process: called
+    per message by the executor, or, when every subscriber takes batches, drained by the
+    bus's timer (from a reader node the executor does not watch)."""
+
+    def __init__(self, bus: ProcessBus, node: Node, msg_type: Any, topic: str,
+                 qos: QoSProfile, batch: bool):
+        self.node, self.msg_type, self.topic, self.qos, self.batch = (
+            node, msg_type, topic, qos, batch)
+        self.callbacks: list[Deliver] = []
+        owner = bus.batch_node(node) if batch else node
+        self.subscription = owner.create_subscription(msg_type, topic, self._on_data, qos,
+                                                      raw=True)
+        self._owner = owner
+
+    def _on_data(self, data: bytes) -> None:
+        now = time.time_ns()
+        for cb in self.callbacks:
+            cb(data, now)
+
+    def take_all(self, into: list[tuple[int, list[Deliver], bytes]]) -> None:
+        handle = self.subscription.handle
+        while True:
+            with handle:
+                got = handle.take_message(self.msg_type, True)
+            if got is None:
+                return
+            data, info = got
+            into.append((int(info.get("received_timestamp") or time.time_ns()), self.callbacks,
+                         data))
+
+    def close(self) -> None:
+        self._owner.destroy_subscription(self.subscription)
+
+
+class ProcessBus:
+    """The per-sample topics between the nodes of one process.
+
+    rclpy has no intra-process communication: two nodes in one process still pay the full
+    middleware cost per message (about 45 us to receive, 20 us to send to each reader here),
+    and two nodes subscribing one topic pay it twice. The bus removes both: a message
+    published in this process reaches this process's subscribers of that topic by a function
+    call (the middleware still carries it to other processes), and the subscribers of a topic
+    published elsewhere share one middleware reader (with the deepest queue any of them asked
+    for). Subscribers that need no per-message wake-up (recorder, monitor) ask for batches:
+    their readers are drained every ``BATCH_PERIOD``, in receive-time order, which costs
+    about half as much per message as the executor's per-message dispatch.
+
+    Delivery is in publication order; a callback that publishes locally itself has its
+    message queued until the current delivery returns, so no callback runs inside another's
+    delivery of the same bus. docs/timing.md has the measurements.
+    """
+
+    BATCH_PERIOD = 0.02
+
+    def __init__(self) -> None:
+        self.outlets: dict[str, Outlet] = {}
+        self.readers: dict[str, _SharedReader] = {}
+        self._queue: deque[tuple[list[Deliver], bytes]] = deque()
+        self._delivering = False
+        self._batch_node: Node | None = None
+        self._drain_timer: Any = None
+
+    def batch_node(self, node: Node) -> Node:
+        """The node that owns the batch readers: not added to any executor, so their
+        messages wait in the middleware's queue until drained."""
+        if self._batch_node is None:
+            self._batch_node = Node(f"{node.get_name()}_batch_reader",
+                                    start_parameter_services=False, enable_rosout=False)
+            self._drain_timer = node.create_timer(self.BATCH_PERIOD, self.drain)
+        return self._batch_node
+
+    def publisher(self, node: Node, msg_type: Any, topic: str, qos: QoSProfile) -> Outlet:
+        name = node.resolve_topic_name(topic)
+        if name in self.outlets:
+            raise ConfigError(f"{node.get_name()}: a second publisher of {name} in one process")
+        outlet = self.outlets[name] = Outlet(self, node.create_publisher(msg_type, topic, qos))
+        reader = self.readers.pop(name, None)
+        if reader is not None:  # subscribers created earlier now take it from here
+            outlet.local.extend(reader.callbacks)
+            reader.close()
+        return outlet
+
+    def subscribe(self, node: Node, msg_type: Any, topic: str, callback: Deliver,
+                  qos: QoSProfile, batch: bool = False) -> None:
+        name = node.resolve_topic_name(topic)
+        if name in self.outlets:
+            self.outlets[name].local.append(callback)
+            return
+        reader = self.readers.get(name)
+        if reader is not None and (reader.qos.depth < qos.depth or (reader.batch and not batch)):
+            # rebuild deeper or per-message (at construction, before any sample flows)
+            reader.close()
+            old = reader
+            reader = _SharedReader(self, node, msg_type, name,
+                                   qos if qos.depth > old.qos.depth else old.qos,
+                                   old.batch and batch)
+            reader.callbacks.extend(old.callbacks)
+            self.readers[name] = reader
+        elif reader is None:
+            reader = self.readers[name] = _SharedReader(self, node, msg_type, name, qos, batch)
+        reader.callbacks.append(callback)
+
+    def deliver(self, callbacks: list[Deliver], data: bytes) -> None:
+        self._queue.append((callbacks, data))
+        if self._delivering:
+            return
+        self._delivering = True
+        try:
+            while self._queue:
+                cbs, payload = self._queue.popleft()
+                now = time.time_ns()
+                for cb in cbs:
+                    cb(payload, now)
+        finally:
+            self._delivering = False
+
+    def drain(self) -> None:
+        taken: list[tuple[int, list[Deliver], bytes]] = []
+        for reader in self.readers.values():
+            if reader.batch:
+                reader.take_all(taken)
+        taken.sort(key=lambda item: item[0])
+        for received, cbs, data in taken:
+            for cb in cbs:
+                cb(data, received)
+
+    def close(self) -> None:
+        if self._batch_node is not None:
+            self.drain()  # what arrived since the last drain
+            self._batch_node.destroy_node()
+            self._batch_node = None
+
+
+_BUS = ProcessBus()
+
+
+def process_bus() -> ProcessBus:
+    return _BUS
+
+
+def reset_process_bus() -> None:
+    """A fresh bus for the nodes run_nodes creates next."""
+    global _BUS
+    _BUS.close()
+    _BUS = ProcessBus()
+
+
 def subscribe_raw(node: Node, msg_type: Any, topic: str, decode: Callable[[bytes], Any],
-                  callback: Callable[[Any], None], qos: QoSProfile) -> Any:
-    """A subscription that takes the serialized message and decodes only what it needs
-    (nodes/wire.py): about 20 us less per message than rclpy's conversion. A message that does
-    not decode is reported (throttled) and dropped; the node goes on."""
+                  callback: Callable[[Any, int], None], qos: QoSProfile,
+                  batch: bool = False) -> None:
+    """Subscribe a per-sample topic through the process bus: ``callback(message, receive
+    time in ns)``, the message decoded from its serialized form by ``decode`` (nodes/wire.py;
+    about 20 us less per message than rclpy's conversion). ``batch``: no per-message wake-up
+    is needed (ProcessBus). A message that does not decode is reported (throttled) and
+    dropped; the node goes on."""
     from .wire import WireError
 
-    def on_data(data: bytes) -> None:
+    def on_data(data: bytes, received_ns: int) -> None:
         try:
             msg = decode(data)
         except WireError as exc:
             node.get_logger().warn(f"{topic}: undecodable message ignored ({exc})",
                                    throttle_duration_sec=5.0)
             return
-        callback(msg)
+        callback(msg, received_ns)
 
-    return node.create_subscription(msg_type, topic, on_data, qos, raw=True)
+    _BUS.subscribe(node, msg_type, topic, on_data, qos, batch)
+
+
+def publish_raw(node: Node, msg_type: Any, topic: str, qos: QoSProfile) -> Outlet:
+    """A per-sample publisher through the process bus; ``publish(bytes)`` (nodes/wire.py)."""
+    return _BUS.publisher(node, msg_type, topic, qos)
 
 
 def descriptor(spec: ParamSpec, name: str) -> ParameterDescriptor:
@@ -238,6 +416,7 @@ def run_nodes(factories: list[Callable[[list[str] | None], Node]], args: list[st
     die_with_launcher()
     nodes: list[Node] = []
     executor = None
+    reset_process_bus()
     try:
         for factory in factories:
             nodes.append(factory(args))
@@ -263,6 +442,7 @@ def run_nodes(factories: list[Callable[[list[str] | None], Node]], args: list[st
         del exc
         return 0
     finally:
+        _BUS.close()  # drains the batch readers first: the recorder gets the last messages
         for n in nodes:
             close = getattr(n, "close", None)
             if close is not None:

@@ -39,6 +39,7 @@ from .common import (
     declare,
     declare_dataclass,
     descriptor,
+    publish_raw,
     result,
     subscribe_raw,
 )
@@ -89,7 +90,7 @@ class ControllerNode(Node):
         self.add_on_set_parameters_callback(self._on_set)
         self.add_post_set_parameters_callback(self._after_set)
 
-        self.pub = self.create_publisher(Vector3Stamped, "valve_command", SIGNAL_QOS)
+        self.pub = publish_raw(self, Vector3Stamped, "valve_command", SIGNAL_QOS)
         self._encoders: dict[str, Vector3Encoder] = {}  # one per algorithm (the frame_id)
         subscribe_raw(self, WrenchStamped, "force", decode_wrench, self._on_force, SIGNAL_QOS)
         subscribe_raw(self, JointState, "displacement", decode_joints, self._on_disp, SIGNAL_QOS)
@@ -168,12 +169,12 @@ class ControllerNode(Node):
             self._pending = self.algorithm
 
     # -- inputs ----------------------------------------------------------------------------------
-    def _on_force(self, msg: Wrench) -> None:
+    def _on_force(self, msg: Wrench, _received_ns: int) -> None:
         ns = msg.stamp_ns
         self.force[ns] = msg.force_x
         self._try(ns)
 
-    def _on_disp(self, msg: Joints) -> None:
+    def _on_disp(self, msg: Joints, _received_ns: int) -> None:
         ns = msg.stamp_ns
         try:
             self.disp[ns] = (float(msg.position[0]), float(msg.velocity[0]))
@@ -183,12 +184,12 @@ class ControllerNode(Node):
             return
         self._try(ns)
 
-    def _on_pressure(self, msg: Pressure) -> None:
+    def _on_pressure(self, msg: Pressure, _received_ns: int) -> None:
         ns = msg.stamp_ns
         self.pres[ns] = msg.fluid_pressure
         self._try(ns)
 
-    def _on_dist(self, msg: Joints) -> None:
+    def _on_dist(self, msg: Joints, _received_ns: int) -> None:
         try:
             i = msg.name.index(SENSED_JOINT)
             value = (float(msg.position[i]), float(msg.velocity[i]), float(msg.effort[i]))
@@ -202,7 +203,7 @@ class ControllerNode(Node):
         if self.lockstep:
             self._try(ns)
 
-    def _on_ref(self, msg: Wrench) -> None:
+    def _on_ref(self, msg: Wrench, _received_ns: int) -> None:
         value = (msg.force_x, msg.torque_x, msg.torque_y, msg.torque_z)
         ns = msg.stamp_ns
         self.ref[ns] = value

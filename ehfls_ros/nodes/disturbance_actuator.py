@@ -18,7 +18,7 @@ from sensor_msgs.msg import JointState
 
 from ..core.config import load_experiment, load_rig
 from ..core.disturbance import SCENARIOS, DisturbanceActuator, PositionProfile
-from .common import SIGNAL_QOS, declare, declare_dataclass
+from .common import SIGNAL_QOS, declare, declare_dataclass, publish_raw
 from .source import ClockedSource
 from .wire import JointsEncoder
 
@@ -43,7 +43,7 @@ class DisturbanceNode(ClockedSource):
         self.dt = rig.integration.sample_time
         seed = int(self.get_parameter("seed").value)
         self.actuator = DisturbanceActuator(rig, PositionProfile(profile, seed), seed)
-        self.pub = self.create_publisher(JointState, "disturbance/displacement", SIGNAL_QOS)
+        self.pub = publish_raw(self, JointState, "disturbance/displacement", SIGNAL_QOS)
         self.encoder = JointsEncoder(("disturbance_cylinder", "disturbance_cylinder_true"),
                                      "disturbance_cylinder")
         self.start()

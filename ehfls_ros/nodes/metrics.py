@@ -47,10 +47,14 @@ class MetricsNode(Node):
         self.dt = rig.integration.sample_time
         self.running = RunningMetrics(settle)
         self.pub = self.create_publisher(DiagnosticArray, "metrics", STATUS_QOS)
-        subscribe_raw(self, WrenchStamped, "reference", decode_wrench, self._on_ref, SIGNAL_QOS)
-        subscribe_raw(self, WrenchStamped, "force", decode_wrench, self._on_force, SIGNAL_QOS)
+        # a monitor needs no wake-up per message: batches (ProcessBus), latency from the
+        # middleware's receive times
+        subscribe_raw(self, WrenchStamped, "reference", decode_wrench, self._on_ref, SIGNAL_QOS,
+                      batch=True)
+        subscribe_raw(self, WrenchStamped, "force", decode_wrench, self._on_force, SIGNAL_QOS,
+                      batch=True)
         subscribe_raw(self, Vector3Stamped, "valve_command", decode_vector3, self._on_command,
-                      SIGNAL_QOS)
+                      SIGNAL_QOS, batch=True)
         self.refs: dict[int, float] = {}
         self.forces: dict[int, float] = {}
         self.cmds: dict[int, float] = {}
@@ -71,12 +75,12 @@ class MetricsNode(Node):
         rate = float(self.get_parameter("publish_rate").value)
         self.create_timer(1.0 / max(rate, 0.1), self._publish)
 
-    def _on_ref(self, msg: Wrench) -> None:
+    def _on_ref(self, msg: Wrench, _received_ns: int) -> None:
         ns = msg.stamp_ns
         self.refs[ns] = msg.force_x
         self._pair(ns)
 
-    def _on_force(self, msg: Wrench) -> None:
+    def _on_force(self, msg: Wrench, _received_ns: int) -> None:
         ns = msg.stamp_ns
         self.force_count += 1
         if self.last_force_ns is not None and ns - self.last_force_ns > 1.5 * self.dt * 1e9:
@@ -85,10 +89,10 @@ class MetricsNode(Node):
         self.forces[ns] = msg.force_x
         self._pair(ns)
 
-    def _on_command(self, msg: Vector3) -> None:
+    def _on_command(self, msg: Vector3, received_ns: int) -> None:
         ns = msg.stamp_ns
         if not self.lockstep:
-            self.latency.add(time.time_ns() / 1e9 - ns / 1e9)
+            self.latency.add((received_ns - ns) / 1e9)
         algo = msg.frame_id
         if algo != self.algorithm:
             t = (ns - (ns if self.origin_ns is None else self.origin_ns)) / 1e9

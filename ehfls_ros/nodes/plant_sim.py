@@ -34,6 +34,7 @@ from .common import (
     STATUS_QOS,
     declare,
     ns_to_stamp,
+    publish_raw,
     sample_ns,
     subscribe_raw,
 )
@@ -66,9 +67,11 @@ class PlantSim(Node):
         declare(self, "start_time", 0.0, "realtime: wall time of sample 0, 0 = when peers are up",
                 "s since epoch", 0.0, 1e11)
         declare(self, "expected_subscribers", [1, 1, 1], "subscribers of force, displacement, "
-                "pressure to wait for before sample 0")
-        declare(self, "expected_source_subscribers", [1, 2], "subscribers of reference and "
-                "disturbance/displacement to wait for before sample 0")
+                "pressure to wait for before sample 0 (middleware readers, one per subscribing "
+                "process, plus subscribers in this process)")
+        declare(self, "expected_source_subscribers", [1, 1], "middleware readers of reference "
+                "and disturbance/displacement (one per subscribing process other than the "
+                "publisher's) to wait for before sample 0")
         declare(self, "peer_timeout", 20.0, "how long to wait for peers", "s", 0.1, 3600.0)
         declare(self, "command_timeout", 2.0, "lockstep: wall time before a missing command is "
                 "reported and the controller taken as lost", "s", 0.01, 3600.0, read_only=False)
@@ -87,9 +90,9 @@ class PlantSim(Node):
         self.create_timer(0.5, self._publish_status)
         self.controller_lost = False
 
-        self.pub_force = self.create_publisher(WrenchStamped, "force", SIGNAL_QOS)
-        self.pub_disp = self.create_publisher(JointState, "displacement", SIGNAL_QOS)
-        self.pub_pres = self.create_publisher(FluidPressure, "pressure", SIGNAL_QOS)
+        self.pub_force = publish_raw(self, WrenchStamped, "force", SIGNAL_QOS)
+        self.pub_disp = publish_raw(self, JointState, "displacement", SIGNAL_QOS)
+        self.pub_pres = publish_raw(self, FluidPressure, "pressure", SIGNAL_QOS)
         self.pub_clock = self.create_publisher(Clock, "/clock", CLOCK_QOS) if self.lockstep else None
         subscribe_raw(self, Vector3Stamped, "valve_command", decode_vector3, self._on_command,
                       SIGNAL_QOS)
@@ -181,7 +184,7 @@ class PlantSim(Node):
         self._tick()
 
     # -- subscriptions -----------------------------------------------------------------------
-    def _on_disturbance(self, msg: Joints) -> None:
+    def _on_disturbance(self, msg: Joints, _received_ns: int) -> None:
         try:
             i = msg.name.index(TRUE_JOINT)
             motion = DisturbanceMotion(float(msg.position[i]), float(msg.velocity[i]),
@@ -201,7 +204,7 @@ class PlantSim(Node):
             while len(self.dist) > 50:
                 self.dist.pop(next(iter(self.dist)))
 
-    def _on_command(self, msg: Vector3) -> None:
+    def _on_command(self, msg: Vector3, received_ns: int) -> None:
         u = msg.x
         if not _finite(u):
             self.get_logger().warn("non-finite valve command ignored", throttle_duration_sec=5.0)
@@ -213,7 +216,7 @@ class PlantSim(Node):
             return
         if ns > self.latest_command_ns:
             self.latest_command, self.latest_command_ns = u, ns
-            self.latency.add(time.time_ns() / 1e9 - ns / 1e9)
+            self.latency.add((received_ns - ns) / 1e9)
 
     # -- the sample ----------------------------------------------------------------------------
     def _measure_and_publish(self, stamp_ns: int, dist: DisturbanceMotion) -> None:

@@ -14,7 +14,7 @@ from geometry_msgs.msg import WrenchStamped
 
 from ..core.config import load_experiment, load_rig
 from ..core.reference import Reference
-from .common import SIGNAL_QOS, declare, declare_dataclass
+from .common import SIGNAL_QOS, declare, declare_dataclass, publish_raw
 from .source import ClockedSource
 from .wire import WrenchEncoder
 
@@ -28,7 +28,7 @@ class ReferenceNode(ClockedSource):
         defaults = load_experiment(Path(exp_path) if exp_path else None).reference
         self.params = declare_dataclass(self, "reference.", defaults, read_only=True)
         self.reference = Reference(self.params, int(self.get_parameter("seed").value))
-        self.pub = self.create_publisher(WrenchStamped, "reference", SIGNAL_QOS)
+        self.pub = publish_raw(self, WrenchStamped, "reference", SIGNAL_QOS)
         self.encoder = WrenchEncoder("load_cell")
         self.start()
 

@@ -115,6 +115,12 @@ class _Reader:
         return self.doubles(n)
 
 
+def stamp_of(data: bytes) -> int:
+    """The header stamp (ns) of any message that starts with a std_msgs/Header."""
+    sec, nanosec = _Reader(data).take("iI", 8, 4)
+    return int(sec) * 1_000_000_000 + int(nanosec)
+
+
 def decode_wrench(data: bytes) -> Wrench:
     """geometry_msgs/msg/WrenchStamped."""
     r = _Reader(data)
