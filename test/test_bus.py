@@ -1,0 +1,126 @@
+"""ProcessBus: in-process delivery, shared readers, batches (real rclpy nodes, own domain)."""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+import rclpy
+from geometry_msgs.msg import WrenchStamped
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+
+from ehfls_ros.nodes.common import RECORDER_QOS, SIGNAL_QOS, ProcessBus
+from ehfls_ros.nodes.wire import WrenchEncoder, decode_wrench
+
+from .rosutil import ros_domain
+
+ENC = WrenchEncoder("load_cell")
+
+
+@pytest.fixture
+def nodes():
+    with ros_domain(151):
+        rclpy.init()
+        made = [Node(f"bus_test_{i}", namespace="/bus") for i in range(3)]
+        try:
+            yield made
+        finally:
+            for n in made:
+                n.destroy_node()
+            rclpy.try_shutdown()
+
+
+def _spin(nodes, until, timeout=5.0):
+    ex = SingleThreadedExecutor()
+    for n in nodes:
+        ex.add_node(n)
+    end = time.monotonic() + timeout
+    while time.monotonic() < end and not until():
+        ex.spin_once(timeout_sec=0.02)
+    for n in nodes:
+        ex.remove_node(n)
+    return until()
+
+
+def test_a_local_subscriber_gets_the_message_by_call_and_has_no_reader(nodes):
+    pub_node, sub_node, _ = nodes
+    bus = ProcessBus()
+    early: list[float] = []
+    late: list[float] = []
+    # subscribed before the publisher exists: a reader first, moved to local delivery after
+    bus.subscribe(sub_node, WrenchStamped, "force", lambda d, t: early.append(decode_wrench(d).force_x),
+                  SIGNAL_QOS)
+    assert len(list(sub_node.subscriptions)) == 1
+    outlet = bus.publisher(pub_node, WrenchStamped, "force", SIGNAL_QOS)
+    bus.subscribe(sub_node, WrenchStamped, "force", lambda d, t: late.append(decode_wrench(d).force_x),
+                  SIGNAL_QOS)
+    assert len(list(sub_node.subscriptions)) == 0
+    assert outlet.get_subscription_count() == 2
+    outlet.publish(ENC.encode(1, 7.5))
+    assert early == [7.5] and late == [7.5]  # delivered during publish(), no spinning
+
+
+def test_a_callback_that_publishes_locally_does_not_nest(nodes):
+    a, b, c = nodes
+    bus = ProcessBus()
+    order: list[str] = []
+    first = bus.publisher(a, WrenchStamped, "reference", SIGNAL_QOS)
+    second = bus.publisher(b, WrenchStamped, "force", SIGNAL_QOS)
+
+    def on_reference(data: bytes, t: int) -> None:
+        order.append("reference in")
+        second.publish(ENC.encode(2, 2.0))
+        order.append("reference out")
+
+    bus.subscribe(c, WrenchStamped, "reference", on_reference, SIGNAL_QOS)
+    bus.subscribe(c, WrenchStamped, "force", lambda d, t: order.append("force"), SIGNAL_QOS)
+    first.publish(ENC.encode(1, 1.0))
+    assert order == ["reference in", "reference out", "force"]
+
+
+def test_subscribers_of_a_remote_topic_share_one_reader_with_the_deepest_queue(nodes):
+    external, metrics, recorder = nodes
+    bus = ProcessBus()
+    got_m: list[int] = []
+    got_r: list[int] = []
+    bus.subscribe(metrics, WrenchStamped, "force", lambda d, t: got_m.append(decode_wrench(d).stamp_ns),
+                  SIGNAL_QOS)
+    bus.subscribe(recorder, WrenchStamped, "force", lambda d, t: got_r.append(decode_wrench(d).stamp_ns),
+                  RECORDER_QOS)
+    readers = external.get_subscriptions_info_by_topic("/bus/force")
+    assert len(readers) == 1 and bus.readers["/bus/force"].qos.depth == RECORDER_QOS.depth
+    pub = external.create_publisher(WrenchStamped, "force", SIGNAL_QOS)  # another process's
+    assert _spin([external, metrics, recorder], lambda: pub.get_subscription_count() == 1)
+    for k in range(5):
+        pub.publish(ENC.encode(k, 0.0))
+    assert _spin([external, metrics, recorder], lambda: len(got_r) == 5)
+    assert got_m == got_r == [0, 1, 2, 3, 4]
+
+
+def test_batch_readers_wait_for_the_drain_and_deliver_in_receive_order(nodes):
+    external, metrics, recorder = nodes
+    bus = ProcessBus()
+    got: list[tuple[str, int, int]] = []
+    for topic in ("force", "reference"):
+        bus.subscribe(recorder, WrenchStamped, topic,
+                      lambda d, t, topic=topic: got.append((topic, decode_wrench(d).stamp_ns, t)),
+                      RECORDER_QOS, batch=True)
+    assert len(list(recorder.subscriptions)) == 0  # on the bus's reader node, not watched
+    pubs = {t: external.create_publisher(WrenchStamped, t, SIGNAL_QOS) for t in ("force", "reference")}
+    assert _spin([external], lambda: all(p.get_subscription_count() == 1 for p in pubs.values()))
+    for k in range(4):
+        for t in ("force", "reference"):
+            pubs[t].publish(ENC.encode(k, 0.0))
+    _spin([external, recorder], lambda: False, timeout=0.1)  # the drain timer is not running
+    time.sleep(0.3)
+    bus.drain()
+    assert sorted((t, k) for t, k, _ in got) == sorted((t, k) for k in range(4) for t in ("force", "reference"))
+    times = [r for _, _, r in got]
+    assert times == sorted(times) and all(r > 1e18 for r in times)  # wall-clock receive times
+    # a per-message subscriber joining turns the shared reader into a per-message one
+    live: list[int] = []
+    bus.subscribe(metrics, WrenchStamped, "force", lambda d, t: live.append(decode_wrench(d).stamp_ns),
+                  SIGNAL_QOS)
+    assert not bus.readers["/bus/force"].batch and bus.readers["/bus/reference"].batch
+    bus.close()
