@@ -15,7 +15,7 @@ from rclpy.node import Node
 
 from .core.errors import EhflsError
 from .core.schema import load_yaml_text
-from .nodes.common import DEFAULT_NAMESPACE, SIGNAL_QOS
+from .nodes.common import DEFAULT_NAMESPACE, RECORDER_QOS, SIGNAL_QOS, make_executor
 
 DISCOVERY_WAIT = 2.5  # s: the graph needs this long to be discovered here
 
@@ -133,28 +133,34 @@ class GraphClient:
         raise ToolError(f"no publisher on {topic}")
 
     def hz(self, topic: str, seconds: float) -> tuple[int, float]:
-        cls = self.topic_type(topic)
-        stamps: list[float] = []
-        self.node.create_subscription(cls, topic, lambda _m: stamps.append(time.monotonic()),
-                                      SIGNAL_QOS, raw=True)
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
-            rclpy.spin_once(self.node, timeout_sec=0.05)
-        if len(stamps) < 2:
-            return len(stamps), 0.0
-        return len(stamps), (len(stamps) - 1) / (stamps[-1] - stamps[0])
+        count, rate = self._rates([topic], seconds)[topic]
+        return count, rate
 
     def hz_many(self, topics: list[str], seconds: float) -> dict[str, float]:
-        """Mean message rate of several topics over the same window (raw subscriptions)."""
-        counts: dict[str, list[float]] = {t: [] for t in topics}
-        for t in topics:
-            cls = self.topic_type(t)
-            self.node.create_subscription(
-                cls, t, lambda _m, key=t: counts[key].append(time.monotonic()), SIGNAL_QOS, raw=True)
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
-            rclpy.spin_once(self.node, timeout_sec=0.05)
-        return {t: (len(c) - 1) / (c[-1] - c[0]) if len(c) > 1 else 0.0 for t, c in counts.items()}
+        """Mean message rate of several topics over the same window."""
+        return {t: rate for t, (_, rate) in self._rates(topics, seconds).items()}
+
+    def _rates(self, topics: list[str], seconds: float) -> dict[str, tuple[int, float]]:
+        # raw subscriptions with a 2 s queue on the events executor: a tool that cannot keep
+        # up at 1 kHz (this machine, the graph running beside it) must not report its own lag
+        # as the topic's rate
+        arrivals: dict[str, list[float]] = {t: [] for t in topics}
+        subs = [self.node.create_subscription(
+            self.topic_type(t), t, lambda _m, key=t: arrivals[key].append(time.monotonic()),
+            RECORDER_QOS, raw=True) for t in topics]
+        executor = make_executor()
+        executor.add_node(self.node)
+        try:
+            end = time.monotonic() + seconds
+            while time.monotonic() < end:
+                executor.spin_once(timeout_sec=0.05)
+        finally:
+            executor.remove_node(self.node)
+            executor.shutdown()
+            for sub in subs:
+                self.node.destroy_subscription(sub)
+        return {t: (len(a), (len(a) - 1) / (a[-1] - a[0]) if len(a) > 1 else 0.0)
+                for t, a in arrivals.items()}
 
     def echo(self, topic: str, count: int, timeout: float) -> list[Any]:
         cls = self.topic_type(topic)
