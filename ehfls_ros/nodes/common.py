@@ -105,13 +105,11 @@ class _SharedReader:
 
     def __init__(self, bus: ProcessBus, node: Node, msg_type: Any, topic: str,
                  qos: QoSProfile, batch: bool):
-        self.node, self.msg_type, self.topic, self.qos, self.batch = (
-            node, msg_type, topic, qos, batch)
+        self.msg_type, self.qos, self.batch = msg_type, qos, batch
         self.callbacks: list[Deliver] = []
-        owner = bus.batch_node(node) if batch else node
-        self.subscription = owner.create_subscription(msg_type, topic, self._on_data, qos,
-                                                      raw=True)
-        self._owner = owner
+        self._owner = bus.batch_node(node) if batch else node
+        self.subscription = self._owner.create_subscription(msg_type, topic, self._on_data,
+                                                            qos, raw=True)
 
     def _on_data(self, data: bytes) -> None:
         now = time.time_ns()

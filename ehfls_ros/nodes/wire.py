@@ -206,47 +206,43 @@ class _Encoder:
         struct.pack_into("<iI", self._buf, self._stamp_at, *divmod(stamp_ns, 1_000_000_000))
 
 
-class WrenchEncoder(_Encoder):
-    def __init__(self, frame_id: str = ""):
+class HeaderDoublesEncoder(_Encoder):
+    """A std_msgs/Header, then ``count`` float64: ``encode(stamp_ns, *numbers)``; numbers not
+    given are 0."""
+
+    def __init__(self, count: int, frame_id: str = ""):
         lay = _Layout()
         stamp_at = lay.stamp()
         lay.string(frame_id)
-        super().__init__(lay, stamp_at, [(lay.doubles(6), 6)])
+        super().__init__(lay, stamp_at, [(lay.doubles(count), count)])
+        self._zeros = (0.0,) * count
 
-    def encode(self, stamp_ns: int, force_x: float, force_y: float = 0.0, force_z: float = 0.0,
-               torque_x: float = 0.0, torque_y: float = 0.0, torque_z: float = 0.0) -> bytes:
+    def encode(self, stamp_ns: int, *numbers: float) -> bytes:
         self._stamp(stamp_ns)
         at, s = self._blocks[0]
-        s.pack_into(self._buf, at, force_x, force_y, force_z, torque_x, torque_y, torque_z)
+        s.pack_into(self._buf, at, *numbers, *self._zeros[len(numbers):])
         return bytes(self._buf)
 
 
-class Vector3Encoder(_Encoder):
+class WrenchEncoder(HeaderDoublesEncoder):
+    """geometry_msgs/msg/WrenchStamped: force x, y, z, torque x, y, z."""
+
     def __init__(self, frame_id: str = ""):
-        lay = _Layout()
-        stamp_at = lay.stamp()
-        lay.string(frame_id)
-        super().__init__(lay, stamp_at, [(lay.doubles(3), 3)])
-
-    def encode(self, stamp_ns: int, x: float, y: float = 0.0, z: float = 0.0) -> bytes:
-        self._stamp(stamp_ns)
-        at, s = self._blocks[0]
-        s.pack_into(self._buf, at, x, y, z)
-        return bytes(self._buf)
+        super().__init__(6, frame_id)
 
 
-class PressureEncoder(_Encoder):
+class Vector3Encoder(HeaderDoublesEncoder):
+    """geometry_msgs/msg/Vector3Stamped: x, y, z."""
+
     def __init__(self, frame_id: str = ""):
-        lay = _Layout()
-        stamp_at = lay.stamp()
-        lay.string(frame_id)
-        super().__init__(lay, stamp_at, [(lay.doubles(2), 2)])
+        super().__init__(3, frame_id)
 
-    def encode(self, stamp_ns: int, fluid_pressure: float, variance: float = 0.0) -> bytes:
-        self._stamp(stamp_ns)
-        at, s = self._blocks[0]
-        s.pack_into(self._buf, at, fluid_pressure, variance)
-        return bytes(self._buf)
+
+class PressureEncoder(HeaderDoublesEncoder):
+    """sensor_msgs/msg/FluidPressure: fluid_pressure, variance."""
+
+    def __init__(self, frame_id: str = ""):
+        super().__init__(2, frame_id)
 
 
 class JointsEncoder(_Encoder):
