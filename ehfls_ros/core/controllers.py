@@ -193,7 +193,10 @@ Vec = list[float]
 
 
 def _dot(a: Vec, b: Vec) -> float:
-    return sum(x * y for x, y in zip(a, b))
+    total = 0.0
+    for i in range(len(a)):
+        total += a[i] * b[i]
+    return total
 
 
 class _FuzzyTerm:
@@ -220,43 +223,75 @@ class _FuzzyTerm:
         self.xi = list(self.xi0)
 
     def basis(self, z: float, order: int) -> tuple[Vec, Vec, Vec]:
-        """psi(z) and its derivatives in z up to ``order`` (the others empty)."""
+        """psi(z) and its derivatives in z up to ``order`` (the others empty).
+
+        With g_l = exp(-d_l^2 / 2), d_l = (z - c_l) / sigma and S = sum g_l: psi = g / S and
+        the quotient rule for psi' and psi''. Plain indexed loops: this runs three times per
+        sample, and compiled (mypyc) they stay unboxed floats.
+        """
         sig = self.sigma
-        d = [(z - c) / sig for c in self.centres]
-        d2 = [x * x for x in d]
-        m = min(d2)  # a common factor cancels in psi: keep exp() in range
-        g = [math.exp(-0.5 * (x - m)) for x in d2]
-        s = sum(g)
-        psi = [y / s for y in g]
+        centres = self.centres
+        n = len(centres)
+        d = [0.0] * n
+        d2 = [0.0] * n
+        m = math.inf
+        for i in range(n):
+            x = (z - centres[i]) / sig
+            d[i] = x
+            d2[i] = x * x
+            if x * x < m:
+                m = x * x
+        g = [0.0] * n
+        s = 0.0
+        for i in range(n):
+            y = math.exp(-0.5 * (d2[i] - m))  # the common factor exp(-m/2) cancels in psi
+            g[i] = y
+            s += y
+        psi = [g[i] / s for i in range(n)]
         if order == 0:
             return psi, [], []
-        gp = [-x / sig * y for x, y in zip(d, g)]
-        sp = sum(gp)
-        dpsi = [(yp - y * sp / s) / s for y, yp in zip(g, gp)]
+        gp = [0.0] * n
+        sp = 0.0
+        for i in range(n):
+            y = -d[i] / sig * g[i]
+            gp[i] = y
+            sp += y
+        dpsi = [(gp[i] - g[i] * sp / s) / s for i in range(n)]
         if order == 1:
             return psi, dpsi, []
-        gpp = [(x - 1.0) / (sig * sig) * y for x, y in zip(d2, g)]
-        spp = sum(gpp)
+        gpp = [0.0] * n
+        spp = 0.0
+        for i in range(n):
+            y = (d2[i] - 1.0) / (sig * sig) * g[i]
+            gpp[i] = y
+            spp += y
         ddpsi = [
-            (ypp - 2.0 * yp * sp / s - y * spp / s + 2.0 * y * sp * sp / (s * s)) / s
-            for y, yp, ypp in zip(g, gp, gpp)
+            (gpp[i] - 2.0 * gp[i] * sp / s - g[i] * spp / s + 2.0 * g[i] * sp * sp / (s * s)) / s
+            for i in range(n)
         ]
         return psi, dpsi, ddpsi
 
     def xi_rate(self, z: float, psi: Vec) -> Vec:
         k = self.rate * z / self.weight
         lim, leak = self.limit, self.leakage
-        out = []
-        for xi, x0, p in zip(self.xi, self.xi0, psi):
-            r = k * p - leak * (xi - x0)
-            if (xi >= lim and r > 0.0) or (xi <= -lim and r < 0.0):
+        xi, xi0 = self.xi, self.xi0
+        out = [0.0] * len(xi)
+        for i in range(len(xi)):
+            w = xi[i]
+            r = k * psi[i] - leak * (w - xi0[i])
+            if (w >= lim and r > 0.0) or (w <= -lim and r < 0.0):
                 r = 0.0
-            out.append(r)
+            out[i] = r
         return out
 
     def step(self, rate: Vec, dt: float) -> None:
         lim = self.limit
-        self.xi = [min(max(x + dt * r, -lim), lim) for x, r in zip(self.xi, rate)]
+        xi = self.xi
+        new = [0.0] * len(xi)
+        for i in range(len(xi)):
+            x = xi[i] + dt * rate[i]
+            new[i] = lim if x > lim else (-lim if x < -lim else x)
+        self.xi = new
 
 
 class LawOutput(NamedTuple):
@@ -364,10 +399,11 @@ class Backstepping:
             rho1_w = _dot(xr1, dpsi1)
             # d/dt of the weight rate (projection frozen over the instant)
             kz = f1.rate / f1.weight * s1
-            dT1 = sum(
-                (kz * (p + z1 * dp) - f1.leakage * r) * p if r != 0.0 else 0.0
-                for r, p, dp in zip(xr1, psi1, dpsi1)
-            ) + rho1_w * s1
+            dT1 = 0.0
+            for i in range(len(xr1)):
+                if xr1[i] != 0.0:
+                    dT1 += (kz * (psi1[i] + z1 * dpsi1[i]) - f1.leakage * xr1[i]) * psi1[i]
+            dT1 += rho1_w * s1
             xi_rates.append(xr1)
         R2, R2p, _, psi2, _ = self._robust(1, z2)
         rho2 = k2 + R2p
