@@ -74,6 +74,23 @@ def test_disturbance_profiles_match_the_paper():
     np.testing.assert_allclose(xs, [5e-4, -5e-4, 5e-4, -5e-4])
 
 
+def test_sampled_multisine_from_one_fft_agrees_with_the_sum_of_sines():
+    """The sampled path (one inverse FFT per period) against the direct sum, over more than
+    a period, for the disturbance profile and the random reference, and the fallback when
+    the period is not a whole number of samples."""
+    rnd = PositionProfile(DisturbanceProfileParams(), seed=3)
+    t = np.arange(9000, 12500) * 1e-3
+    for fast, direct in zip(rnd.evaluate_samples(9000, 3500, 1e-3), rnd.evaluate(t)):
+        np.testing.assert_allclose(fast, direct, rtol=0, atol=1e-12 * np.max(np.abs(direct)))
+    ref = Reference(ReferenceParams(kind="random", offset=100.0, random_period=2.0), seed=3)
+    t = np.arange(1500, 4500) * 1e-3
+    for fast, direct in zip(ref.evaluate_samples(1500, 3000, 1e-3), ref.evaluate(t)):
+        np.testing.assert_allclose(fast, direct, rtol=0, atol=1e-12 * np.max(np.abs(direct)))
+    odd = PositionProfile(DisturbanceProfileParams(random_period=2.0005), seed=3)
+    for fast, direct in zip(odd.evaluate_samples(10, 20, 1e-3), odd.evaluate(np.arange(10, 30) * 1e-3)):
+        np.testing.assert_array_equal(fast, direct)
+
+
 def test_metrics_against_hand_computed_values():
     t = np.arange(10) * 1e-3
     ref = np.zeros(10)

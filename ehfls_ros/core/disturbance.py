@@ -67,6 +67,14 @@ class PositionProfile:
         z = np.zeros_like(t)
         return z, z.copy(), z.copy()
 
+    def evaluate_samples(self, start: int, count: int,
+                         sample_time: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`evaluate` at t = (start + i) sample_time, i < count (faster for ``random``)."""
+        if self._multisine is not None:
+            x, v, a, _ = self._multisine.evaluate_samples(start, count, sample_time)
+            return x, v, a
+        return self.evaluate((start + np.arange(count)) * sample_time)
+
 
 class DisturbanceSample(NamedTuple):
     """The disturbance cylinder at a sample instant: true motion and what its sensors give."""
@@ -115,8 +123,7 @@ class DisturbanceActuator:
     def _reference(self, k: int) -> tuple[float, float, float]:
         start = (k // self.BLOCK) * self.BLOCK
         if start != self._block_start:
-            t = (start + np.arange(self.BLOCK)) * self._dt
-            x, v, a = self.profile.evaluate(t)
+            x, v, a = self.profile.evaluate_samples(start, self.BLOCK, self._dt)
             self._block = (x.tolist(), v.tolist(), a.tolist())
             self._block_start = start
         i = k - start

@@ -54,12 +54,18 @@ class Reference:
         (the offline simulator and the reference node both use this, so they agree exactly)."""
         start = (k // self.BLOCK) * self.BLOCK
         if start != getattr(self, "_block_start", None):
-            t = (start + np.arange(self.BLOCK)) * sample_time
-            self._block = tuple(a.tolist() for a in self.evaluate(t))
+            self._block = tuple(a.tolist() for a in self.evaluate_samples(start, self.BLOCK, sample_time))
             self._block_start = start
         i = k - start
         b = self._block
         return b[0][i], b[1][i], b[2][i], b[3][i]
+
+    def evaluate_samples(self, start: int, count: int, sample_time: float) -> Derivs:
+        """:meth:`evaluate` at t = (start + i) sample_time, i < count (faster for ``random``)."""
+        if self._multisine is not None:
+            r, r1, r2, r3 = self._multisine.evaluate_samples(start, count, sample_time)
+            return (self.params.offset + r, r1, r2, r3)
+        return self.evaluate((start + np.arange(count)) * sample_time)
 
     def evaluate(self, t: np.ndarray) -> Derivs:
         t = np.asarray(t, dtype=float)
