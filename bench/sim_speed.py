@@ -1,5 +1,6 @@
 """Offline simulator speed: real-time factor of one 5 s run per controller and scenario
-(rig preset), best of three, one process. Writes bench/results/sim_speed.json."""
+(rig preset), best of three, one process. Writes bench/results/sim_speed.json, which says
+whether the core ran compiled (docs/performance.md)."""
 
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ import platform
 import time
 from pathlib import Path
 
+from ehfls_ros.core import native_active
 from ehfls_ros.core.config import load_controllers, load_experiment, load_rig
 from ehfls_ros.core.simulator import simulate
 
@@ -18,6 +20,7 @@ def main() -> None:
     rig, gains = load_rig("rig"), load_controllers()
     exp = load_experiment().with_duration(5.0)
     rows = []
+    print("core:", "compiled (mypyc)" if native_active() else "plain Python")
     for algorithm in ("pid_vf", "backstepping", "abc", "nafbc"):
         for scenario in ("random", "step"):
             best = min(_time(algorithm, scenario, rig, gains, exp) for _ in range(3))
@@ -27,6 +30,7 @@ def main() -> None:
     OUT.parent.mkdir(parents=True, exist_ok=True)
     OUT.write_text(json.dumps({"machine": platform.processor() or platform.machine(),
                                "python": platform.python_version(), "target": 50.0,
+                               "compiled_core": native_active(),
                                "runs": rows}, indent=1) + "\n")
 
 

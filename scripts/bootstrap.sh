@@ -30,3 +30,6 @@ if [[ "$(cat "$STAMP" 2>/dev/null || true)" != "$WANT" ]]; then
     2> >(grep -v "is ignored: it is neither a file nor a directory" >&2)
   echo "$WANT" > "$STAMP"
 fi
+# the numeric core's per-sample modules, compiled by mypyc for this venv (idempotent; the
+# plain Python runs if this fails: ehfls_ros/core/__init__.py, docs/performance.md)
+"$VENV/bin/python" "$ROOT/scripts/build_native.py"

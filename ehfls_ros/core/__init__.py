@@ -1,2 +1,58 @@
 """The numeric core: rig model, disturbance actuator, references, controllers, metrics,
-offline simulator. No ROS imports."""
+offline simulator. No ROS imports.
+
+The per-sample modules (``NATIVE_MODULES``) also exist compiled by mypyc from this very
+source (``scripts/build_native.py``, run by the bootstrap): the same code, 2.7-4.3x faster. The
+compiled build is keyed by a digest of this directory's sources and lives in the running
+environment (``sys.prefix/ehfls-native/<digest>-<tag>/``), so an edited source is never
+shadowed by a stale build: without a build for exactly these sources, or with
+``EHFLS_PURE_PYTHON=1``, the plain Python runs (docs/performance.md).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import sys
+from pathlib import Path
+
+NATIVE_MODULES = ("valve", "rig", "disturbance", "reference", "controllers", "safety", "simulator")
+NATIVE_GROUP = "native"  # the shared library mypyc builds: ehfls_ros.core.native__mypyc
+
+
+def source_digest() -> str:
+    """Digest of every source file of the core (a compiled module depends on the types of
+    the modules it imports, so all of them count)."""
+    digest = hashlib.sha256()
+    for path in sorted(Path(__file__).parent.glob("*.py")):
+        digest.update(path.name.encode())
+        digest.update(path.read_bytes())
+    return digest.hexdigest()[:20]
+
+
+def native_build_dir() -> Path:
+    """Where the compiled build of these exact sources lives for this interpreter."""
+    return Path(sys.prefix) / "ehfls-native" / f"{source_digest()}-{sys.implementation.cache_tag}"
+
+
+def pure_python_requested() -> bool:
+    return os.environ.get("EHFLS_PURE_PYTHON", "") not in ("", "0")
+
+
+def native_active() -> bool:
+    """True when the per-sample modules run compiled."""
+    from . import rig
+
+    return not (rig.__file__ or "").endswith(".py")
+
+
+def _use_native_build() -> None:
+    if pure_python_requested():
+        return
+    package_dir = native_build_dir() / "ehfls_ros" / "core"
+    if (package_dir / ".complete").exists():
+        # searched before the source directory: its extension modules win over the .py files
+        __path__.insert(0, str(package_dir))
+
+
+_use_native_build()

@@ -160,7 +160,7 @@ class LoadRig:
         self._vs = fx.coulomb_velocity_scale
         self._b_extra = fx.extra_viscous_damping if fx.friction else 0.0
         phase_rng = np.random.default_rng([seed, 71])
-        self._phase_b, self._phase_c = (float(p) for p in phase_rng.uniform(0, 2 * np.pi, 2))
+        self._phase_b, self._phase_c = [float(p) for p in phase_rng.uniform(0, 2 * np.pi, 2)]
         self._noise = [NoiseSource([seed, 100 + i]) for i in range(3)]
         sens = params.sensors
         self._vel_filter = SecondOrderDifferentiator(sens.velocity_filter_cutoff, self._dt)

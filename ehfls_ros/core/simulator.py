@@ -182,9 +182,9 @@ class _ReplayedDisturbance:
 
     def sample(self) -> DisturbanceSample:
         k = self._k
-        tp, tv, ta = (a[k] for a in self._true)
-        sp, sv, sa = (a[k] for a in self._sensed)
-        return DisturbanceSample(DisturbanceMotion(tp, tv, ta), sp, sv, sa)
+        true, sensed = self._true, self._sensed
+        return DisturbanceSample(DisturbanceMotion(true[0][k], true[1][k], true[2][k]),
+                                 sensed[0][k], sensed[1][k], sensed[2][k])
 
     def advance(self) -> None:
         self._k += 1

@@ -1,0 +1,84 @@
+"""Compile the numeric core's per-sample modules with mypyc (run by scripts/bootstrap.sh).
+
+Idempotent: does nothing when a build of the current sources exists for this interpreter.
+The build goes to a temporary directory and is renamed into place when complete, so a
+concurrent or interrupted run never leaves a half build that would be imported. Exit status
+0 also when the compiler is missing: the core then runs as plain Python (said on stderr).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+KEEP_OLD_BUILDS = 3
+
+
+def main() -> int:
+    os.environ["EHFLS_PURE_PYTHON"] = "1"  # importing the core must not load an old build
+    sys.path.insert(0, str(ROOT))
+    from ehfls_ros.core import NATIVE_GROUP, NATIVE_MODULES, native_build_dir
+
+    target = native_build_dir()
+    if (target / "ehfls_ros" / "core" / ".complete").exists():
+        return 0
+    target.parent.mkdir(parents=True, exist_ok=True)
+    started = time.monotonic()
+    print(f"build_native: compiling {len(NATIVE_MODULES)} core modules with mypyc", file=sys.stderr)
+    work = Path(tempfile.mkdtemp(prefix=".build-", dir=target.parent))
+    try:
+        _compile(NATIVE_MODULES, f"ehfls_ros.core.{NATIVE_GROUP}", work)
+    except (Exception, SystemExit) as exc:  # any build failure: run the pure Python
+        shutil.rmtree(work, ignore_errors=True)
+        print(f"build_native: compilation failed ({exc}); the core runs as plain Python",
+              file=sys.stderr)
+        return 0
+    (work / "lib" / "ehfls_ros" / "core" / ".complete").write_text("")
+    with contextlib.suppress(OSError):  # a concurrent build finished first: the same result
+        os.rename(work / "lib", target)
+    shutil.rmtree(work, ignore_errors=True)
+    _prune(target)
+    print(f"build_native: done in {time.monotonic() - started:.0f} s ({target})", file=sys.stderr)
+    return 0
+
+
+def _compile(modules: tuple[str, ...], group: str, work: Path) -> None:
+    from mypyc.build import mypycify
+    from setuptools import Distribution
+
+    cwd = os.getcwd()
+    os.chdir(ROOT)  # mypyc reads the mypy configuration in pyproject.toml from here
+    try:
+        extensions = mypycify(
+            [f"ehfls_ros/core/{name}.py" for name in modules],
+            opt_level="3",
+            group_name=group,
+            target_dir=str(work / "c"),
+        )
+        dist = Distribution({"name": "ehfls_ros_native", "ext_modules": extensions})
+        build = dist.get_command_obj("build_ext")
+        build.build_lib = str(work / "lib")
+        build.build_temp = str(work / "obj")
+        build.parallel = os.cpu_count() or 1
+        dist.verbose = 0
+        dist.run_command("build_ext")
+    finally:
+        os.chdir(cwd)
+
+
+def _prune(keep: Path) -> None:
+    builds = sorted((p for p in keep.parent.iterdir() if p.is_dir() and not p.name.startswith(".")),
+                    key=lambda p: p.stat().st_mtime, reverse=True)
+    for old in builds[KEEP_OLD_BUILDS:]:
+        if old != keep:
+            shutil.rmtree(old, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,71 @@
+"""The compiled (mypyc) core: in use, keyed to its sources, and the same numbers as Python."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import ehfls_ros.core as core
+from ehfls_ros.core.config import load_controllers, load_experiment, load_rig
+from ehfls_ros.core.simulator import TRACE_FIELDS, simulate
+
+ROOT = Path(__file__).resolve().parents[1]
+RUNS = [(a, s) for a in ("pid_vf", "backstepping", "abc", "nafbc") for s in ("random", "step")]
+PURE_RUN = """
+import sys, numpy as np
+import ehfls_ros.core as core
+from ehfls_ros.core.config import load_controllers, load_experiment, load_rig
+from ehfls_ros.core.simulator import simulate
+assert not core.native_active()
+out = {}
+for a, s in %r:
+    r = simulate(a, s, load_rig("rig"), load_controllers(), load_experiment().with_duration(1.0), seed=5)
+    out.update({f"{a}/{s}/{k}": v for k, v in r.trace.arrays.items()})
+np.savez(sys.argv[1], **out)
+"""
+
+
+def _python(code: str, *args: str, path: Path = ROOT, **env: str) -> str:
+    run_env = {**os.environ, "PYTHONPATH": str(path), **env}
+    # run from `path`: -c puts the working directory first on sys.path
+    done = subprocess.run([sys.executable, "-c", code, *args], env=run_env, cwd=path, capture_output=True,
+                          text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    return done.stdout.strip()
+
+
+@pytest.mark.skipif(core.pure_python_requested(), reason="EHFLS_PURE_PYTHON is set")
+def test_the_core_runs_compiled():
+    assert core.native_active(), (
+        f"no compiled build of these sources in {core.native_build_dir()}: "
+        "run scripts/bootstrap.sh (or scripts/build_native.py)")
+
+
+def test_compiled_and_pure_python_runs_are_bit_identical(tmp_path):
+    pure = tmp_path / "pure.npz"
+    _python(PURE_RUN % (RUNS,), str(pure), EHFLS_PURE_PYTHON="1")
+    expected = np.load(pure)
+    for algorithm, scenario in RUNS:
+        got = simulate(algorithm, scenario, load_rig("rig"), load_controllers(),
+                       load_experiment().with_duration(1.0), seed=5).trace
+        for field in TRACE_FIELDS:
+            np.testing.assert_array_equal(got[field], expected[f"{algorithm}/{scenario}/{field}"],
+                                          err_msg=f"{algorithm} {scenario} {field}")
+
+
+@pytest.mark.skipif(not core.native_active(), reason="the core is not compiled here")
+def test_an_edited_source_is_never_shadowed_by_an_old_build(tmp_path):
+    copy = tmp_path / "src"
+    shutil.copytree(ROOT / "ehfls_ros", copy / "ehfls_ros",
+                    ignore=shutil.ignore_patterns("__pycache__"))
+    probe = "import ehfls_ros.core as c; print(c.native_active())"
+    assert _python(probe, path=copy) == "True"  # the same sources: the same build
+    rig = copy / "ehfls_ros" / "core" / "rig.py"
+    rig.write_text(rig.read_text() + "\n# edited\n")
+    assert _python(probe, path=copy) == "False"
