@@ -98,6 +98,8 @@ def _node_params(o: LaunchOptions, out: Path, start_time: float, groups: list[li
     # counts readers and in-process subscribers, the sources' topics it sees in the graph
     sensors = [sum(expected_readers(t, groups)) for t in ("force", "displacement", "pressure")]
     sources = [expected_readers(t, groups)[0] for t in ("reference", "disturbance/displacement")]
+    # the other publishers hold their first samples until their own readers are matched
+    readers = {t: sum(expected_readers(t, groups)) for t in PUBLISHER}
     params: dict[str, dict[str, Any]] = {
         "plant_sim": {**common, **rt, "preset": o.preset, "seed": o.seed, "duration": o.duration,
                       "expected_subscribers": sensors,
@@ -105,10 +107,13 @@ def _node_params(o: LaunchOptions, out: Path, start_time: float, groups: list[li
                       "stats_file": str(out / "plant_sim.stats.json")},
         "disturbance_actuator": {**common, **rt, **sim_time, "preset": o.preset, "seed": o.seed,
                                  "scenario": o.scenario, "duration": o.duration,
+                                 "expected_subscribers": readers["disturbance/displacement"],
                                  "stats_file": str(out / "disturbance_actuator.stats.json")},
         "reference_generator": {**common, **rt, **sim_time, "seed": o.seed, "duration": o.duration,
+                                "expected_subscribers": readers["reference"],
                                 "stats_file": str(out / "reference_generator.stats.json")},
         "controller": {**common, **sim_time, "algorithm": o.algorithm,
+                       "expected_subscribers": readers["valve_command"],
                        "stats_file": str(out / "controller.stats.json")},
         "metrics": {**common, **sim_time, "summary_file": str(out / "metrics.summary.json"),
                     "record_file": str(out / "metrics.record.npz")},

@@ -9,6 +9,7 @@ import rclpy
 from geometry_msgs.msg import WrenchStamped
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 
 from ehfls_ros.nodes.common import RECORDER_QOS, SIGNAL_QOS, ProcessBus
 from ehfls_ros.nodes.wire import WrenchEncoder, decode_wrench
@@ -124,3 +125,37 @@ def test_batch_readers_wait_for_the_drain_and_deliver_in_receive_order(nodes):
                   SIGNAL_QOS)
     assert not bus.readers["/bus/force"].batch and bus.readers["/bus/reference"].batch
     bus.close()
+
+
+def test_an_outlet_holds_what_it_publishes_until_its_readers_are_matched(nodes):
+    _, sub_node, _ = nodes
+    # a lockstep node: its ROS-time timers stand still without /clock, the hold must not
+    pub_node = Node("bus_test_sim_time", namespace="/bus",
+                    parameter_overrides=[Parameter("use_sim_time", value=True)])
+    nodes.append(pub_node)
+    bus = ProcessBus()
+    outlet = bus.publisher(pub_node, WrenchStamped, "held", SIGNAL_QOS)
+    outlet.hold_until_matched(pub_node, 1)
+    for k in range(3):  # no reader exists yet: VOLATILE samples would be gone for good
+        outlet.publish(ENC.encode(k, float(k)))
+    assert outlet.holding
+    got: list[float] = []
+    sub_node.create_subscription(WrenchStamped, "held", lambda m: got.append(m.wrench.force.x),
+                                 SIGNAL_QOS)
+    assert _spin([pub_node, sub_node], lambda: len(got) >= 3)
+    outlet.publish(ENC.encode(3, 3.0))  # released: straight through
+    assert _spin([pub_node, sub_node], lambda: len(got) >= 4)
+    assert got == [0.0, 1.0, 2.0, 3.0]
+    assert not outlet.holding
+
+
+def test_an_outlet_with_its_readers_already_matched_does_not_hold(nodes):
+    pub_node, _, _ = nodes
+    bus = ProcessBus()
+    outlet = bus.publisher(pub_node, WrenchStamped, "free", SIGNAL_QOS)
+    got: list[float] = []
+    bus.subscribe(pub_node, WrenchStamped, "free", lambda d, t: got.append(decode_wrench(d).force_x),
+                  SIGNAL_QOS)
+    outlet.hold_until_matched(pub_node, 1)  # the in-process subscriber counts
+    outlet.publish(ENC.encode(0, 4.0))
+    assert not outlet.holding and got == [4.0]

@@ -35,6 +35,12 @@ def _offline(algorithm, scenario, seed, duration, preset="rig"):
 
 
 def _record(result):
+    """The monitor's record of a lockstep run, after checking that the run waited for every
+    command (a lockstep timeout lets the plant go on without one: no longer deterministic)."""
+    plant = result.stats["plant_sim"]
+    assert plant["lockstep_timeouts"] == 0, (
+        f"lockstep timed out {plant['lockstep_timeouts']} times "
+        f"(clock resent {plant['lockstep_clock_resends']} times): see {result.out_dir}")
     return np.load(result.out_dir / "metrics.record.npz")
 
 

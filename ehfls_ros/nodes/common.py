@@ -20,6 +20,8 @@ from rcl_interfaces.msg import (
     ParameterDescriptor,
     SetParametersResult,
 )
+from rclpy.clock import Clock as RosClock
+from rclpy.clock import ClockType
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -84,18 +86,51 @@ class Outlet:
     """A per-sample publisher: to the middleware (other processes, tools, bags) and, without
     the middleware, to subscribers of the same topic in this process (see ProcessBus)."""
 
+    HOLD_CHECK_PERIOD = 0.01  # s
+
     def __init__(self, bus: ProcessBus, publisher: Any):
         self._bus = bus
         self.publisher = publisher
         self.local: list[Deliver] = []
+        self._held: list[bytes] | None = None
+        self._readers_needed = 0
+        self._hold_timer: Any = None
 
     def publish(self, data: bytes) -> None:
+        if self._held is not None:
+            self._held.append(data)
+            return
         self.publisher.publish(data)
         if self.local:
             self._bus.deliver(self.local, data)
 
     def get_subscription_count(self) -> int:
         return int(self.publisher.get_subscription_count()) + len(self.local)
+
+    def hold_until_matched(self, node: Node, readers: int) -> None:
+        """Keep what is published until ``readers`` subscribers are there (middleware readers
+        this publisher has matched, plus subscribers in this process), then send it in
+        order. A VOLATILE sample written before a reader is matched never reaches that
+        reader; seeing the reader in the graph is not enough, the match is per publisher."""
+        if readers <= 0 or self.get_subscription_count() >= readers:
+            return
+        self._held, self._readers_needed = [], readers
+        # on the steady clock: in lockstep a use_sim_time node's timers wait for /clock,
+        # which waits for this node's first sample
+        self._hold_timer = node.create_timer(self.HOLD_CHECK_PERIOD, self._release_if_matched,
+                                             clock=RosClock(clock_type=ClockType.STEADY_TIME))
+
+    @property
+    def holding(self) -> bool:
+        return self._held is not None
+
+    def _release_if_matched(self) -> None:
+        if self._held is None or self.get_subscription_count() < self._readers_needed:
+            return
+        held, self._held = self._held, None
+        self._hold_timer.cancel()
+        for data in held:
+            self.publish(data)
 
 
 class _SharedReader:

@@ -68,6 +68,9 @@ class ControllerNode(Node):
         declare(self, "controllers_config", "", "gains YAML (empty: config/controllers.yaml)")
         declare(self, "rig_config", "", "rig YAML for the nominal model (empty: config/rig.yaml)")
         declare(self, "stats_file", "", "JSON file for statistics at shutdown")
+        declare(self, "expected_subscribers", 1, "subscribers of valve_command to wait for "
+                "before the first command is sent (middleware readers, one per subscribing "
+                "process, plus subscribers in this process)", "", 0, 1000)
         declare(self, "stale_timeout", 0.02, "no complete sensor sample for this long "
                 "(realtime): publish the safe command", "s", 1e-3, 10.0, read_only=False)
         self.lockstep = self.get_parameter("clock_mode").value == "lockstep"
@@ -91,6 +94,7 @@ class ControllerNode(Node):
         self.add_post_set_parameters_callback(self._after_set)
 
         self.pub = publish_raw(self, Vector3Stamped, "valve_command", SIGNAL_QOS)
+        self.pub.hold_until_matched(self, int(self.get_parameter("expected_subscribers").value))
         self._encoders: dict[str, Vector3Encoder] = {}  # one per algorithm (the frame_id)
         subscribe_raw(self, WrenchStamped, "force", decode_wrench, self._on_force, SIGNAL_QOS)
         subscribe_raw(self, JointState, "displacement", decode_joints, self._on_disp, SIGNAL_QOS)

@@ -46,10 +46,7 @@ class DisturbanceNode(ClockedSource):
         self.pub = publish_raw(self, JointState, "disturbance/displacement", SIGNAL_QOS)
         self.encoder = JointsEncoder(("disturbance_cylinder", "disturbance_cylinder_true"),
                                      "disturbance_cylinder")
-        self.start()
-
-    def has_subscribers(self) -> bool:
-        return self.pub.get_subscription_count() > 0
+        self.start(self.pub)
 
     def emit(self, k: int, stamp_ns: int) -> None:
         s = self.actuator.sample()

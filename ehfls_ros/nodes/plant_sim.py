@@ -51,6 +51,7 @@ from .wire import (
 )
 
 TRUE_JOINT = "disturbance_cylinder_true"
+CLOCK_RESEND_PERIOD = 0.1  # s: lockstep, repeat /clock while waiting this long
 
 
 class PlantSim(Node):
@@ -125,6 +126,7 @@ class PlantSim(Node):
         self.stale_disturbance = 0
         self.catch_up = 0
         self.timeouts = 0
+        self.clock_resends = 0
         self.latency = Stats()
         self.wait_disturbance = Stats()  # lockstep: /clock sent -> disturbance sample k in
         self.wait_command = Stats()  # lockstep: sample k sent -> its command in
@@ -170,7 +172,7 @@ class PlantSim(Node):
             self._lockstep_t0 = time.perf_counter()
             self._publish_clock()
             self._lockstep_progress()
-            self._timeout_timer = self.create_timer(0.5, self._check_timeout)
+            self._timeout_timer = self.create_timer(CLOCK_RESEND_PERIOD, self._check_timeout)
         else:
             start = float(self.get_parameter("start_time").value)
             self.origin_ns = round(start * 1e9) if start > 0 else time.time_ns() + 500_000_000
@@ -268,8 +270,17 @@ class PlantSim(Node):
             self._publish_clock()
 
     def _check_timeout(self) -> None:
+        if self.finished:
+            return
+        waited = time.monotonic() - self._wait_since
+        if waited > CLOCK_RESEND_PERIOD and self.pub_clock is not None:
+            # a /clock reader matched after the clock was sent never saw it (VOLATILE; the
+            # time sources' readers are not counted before the start): say it again. Sources
+            # and time sources take a repeated clock as no change.
+            self.pub_clock.publish(self.enc_clock.encode(sample_ns(self.k, self.dt)))
+            self.clock_resends += 1
         limit = float(self.get_parameter("command_timeout").value)
-        if not self.finished and time.monotonic() - self._wait_since > limit:
+        if waited > limit:
             self.timeouts += 1
             what = "command" if self.sampled else "disturbance sample"
             self.get_logger().error(f"lockstep: no {what} for sample {self.k} after {limit:.1f} s")
@@ -393,6 +404,7 @@ class PlantSim(Node):
         write_json(self.get_parameter("stats_file").value, {
             "node": self.get_fully_qualified_name(), "samples": self.k,
             "late_commands": self.late_commands, "lockstep_timeouts": self.timeouts,
+            "lockstep_clock_resends": self.clock_resends,
             "stale_disturbance_samples": self.stale_disturbance,
             "catch_up_samples": self.catch_up,
             "timer": self.ticks.summary(), "command_latency_s": self.latency.summary(),

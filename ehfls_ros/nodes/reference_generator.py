@@ -30,10 +30,7 @@ class ReferenceNode(ClockedSource):
         self.reference = Reference(self.params, int(self.get_parameter("seed").value))
         self.pub = publish_raw(self, WrenchStamped, "reference", SIGNAL_QOS)
         self.encoder = WrenchEncoder("load_cell")
-        self.start()
-
-    def has_subscribers(self) -> bool:
-        return self.pub.get_subscription_count() > 0
+        self.start(self.pub)
 
     def emit(self, k: int, stamp_ns: int) -> None:
         r, r1, r2, r3 = self.reference.at_sample(k, self.dt)

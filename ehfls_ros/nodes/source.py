@@ -15,7 +15,7 @@ from typing import Any
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 
-from .common import CLOCK_MODES, CLOCK_QOS, declare, sample_ns, stamp_to_ns
+from .common import CLOCK_MODES, CLOCK_QOS, Outlet, declare, sample_ns, stamp_to_ns
 from .timing import TickTimer, write_json
 
 LOOKAHEAD = 2
@@ -32,6 +32,9 @@ class ClockedSource(Node):
                 "s since epoch", 0.0, 1e11)
         declare(self, "duration", 0.0, "emulated time to run; 0 runs until stopped", "s", 0.0, 1e7)
         declare(self, "stats_file", "", "JSON file for timing statistics at shutdown")
+        declare(self, "expected_subscribers", 1, "subscribers of the output to wait for before "
+                "the first sample is sent (middleware readers, one per subscribing process, "
+                "plus subscribers in this process)", "", 0, 1000)
         self.lockstep = mode == "lockstep"
         self.dt = sample_time  # a subclass may set its rig's sample time before start()
         self.n_samples = -1
@@ -42,8 +45,13 @@ class ClockedSource(Node):
         self._timer: Any = None
         self._start_timer: Any = None
 
-    def start(self) -> None:
-        """Call at the end of the subclass constructor, when emit() can run."""
+    def start(self, outlet: Outlet) -> None:
+        """Call at the end of the subclass constructor, when emit() can run; ``outlet`` is
+        where emit() publishes. Nothing leaves it before the expected subscribers are
+        matched (samples sent earlier are held, then sent in order)."""
+        self.outlet = outlet
+        self.expected_subscribers = int(self.get_parameter("expected_subscribers").value)
+        outlet.hold_until_matched(self, self.expected_subscribers)
         duration = float(self.get_parameter("duration").value)
         self.n_samples = round(duration / self.dt) if duration > 0 else -1
         if self.lockstep:
@@ -55,7 +63,7 @@ class ClockedSource(Node):
         raise NotImplementedError
 
     def has_subscribers(self) -> bool:
-        raise NotImplementedError
+        return self.outlet.get_subscription_count() >= max(1, self.expected_subscribers)
 
     def _on_clock(self, msg: Clock) -> None:
         k = round(stamp_to_ns(msg.clock) / (self.dt * 1e9))
