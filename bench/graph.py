@@ -1,8 +1,9 @@
 """The whole graph on this machine: a 60 s realtime run with the recorder, and lockstep speed.
 
 Reports per node: mean rate, period deviation p50/p99/max, overruns (period > 1.5 ms),
-sensor-to-command latency p50/p99, CPU per process, samples lost at the controller and in
-the bag; and the lockstep speed (x real time). Writes bench/results/graph.json.
+sensor-to-command latency p50/p99, tick lateness, CPU per process, samples lost at the
+controller and in the bag; and the lockstep speed (x real time), at the launcher's default
+priority and with the rig at SCHED_FIFO 50. Writes bench/results/graph.json.
 
     python bench/graph.py [--duration 60] [--lockstep-duration 10] [--processes grouped] [--out F]
 """
@@ -18,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from ehfls_ros.bag import SIGNAL_TOPICS, read_signals
-from ehfls_ros.launch import LaunchOptions, launch
+from ehfls_ros.launch import LaunchOptions, LaunchResult, launch
 
 OUT = Path(__file__).parent / "results" / "graph.json"
 TARGETS = {"mean_rate_hz": "1000 +- 0.5", "period_deviation_p99_s": "<= 200e-6",
@@ -26,11 +27,17 @@ TARGETS = {"mean_rate_hz": "1000 +- 0.5", "period_deviation_p99_s": "<= 200e-6",
            "lockstep_speed": ">= 2x real time"}
 
 
-def realtime(duration: float, processes: str, tmp: Path) -> dict[str, object]:
+def _priorities(res: LaunchResult) -> dict[str, int]:
+    """The SCHED_FIFO priority each node ran at, as it reported it (0: normal)."""
+    return {name: st.get("rt_priority", 0) for name, st in sorted(res.stats.items())}
+
+
+def realtime(duration: float, processes: str, rt_priority: int | None,
+             tmp: Path) -> dict[str, object]:
     bag = tmp / "rt_bag"
     res = launch(LaunchOptions(clock="realtime", duration=duration, algorithm="nafbc",
                                scenario="random", bag=str(bag), processes=processes,
-                               out_dir=str(tmp / "rt")))
+                               out_dir=str(tmp / "rt"), rt_priority=rt_priority))
     plant = res.stats["plant_sim"]
     ctrl = res.stats["controller"]
     nodes = {}
@@ -39,13 +46,16 @@ def realtime(duration: float, processes: str, tmp: Path) -> dict[str, object]:
         dev = t["period_deviation_s"]
         nodes[name] = {"mean_tick_rate_hz": t["mean_rate_hz"], "period_deviation_p50_s": dev.get("p50"),
                        "period_deviation_p99_s": dev.get("p99"), "period_deviation_max_s": dev.get("max"),
-                       "overruns": t["overruns"]}
+                       "overruns": t["overruns"],
+                       "tick_lateness_p50_s": t["lateness_s"].get("p50"),
+                       "tick_lateness_p99_s": t["lateness_s"].get("p99")}
     sig = read_signals(bag)
     n = round(duration * 1000)
     in_bag = {t: int(np.unique(sig.stamps[t]).size) for t in SIGNAL_TOPICS}
     sample_rate = (plant["samples"] - 1) / duration if plant["samples"] > 1 else 0.0
     return {
-        "duration_s": duration, "processes": processes, "nodes": nodes,
+        "duration_s": duration, "processes": processes, "rt_priority": _priorities(res),
+        "nodes": nodes,
         "plant_samples": plant["samples"], "plant_sample_rate_hz": sample_rate,
         "plant_catch_up_samples": plant["catch_up_samples"],
         "late_commands": plant["late_commands"],
@@ -61,14 +71,19 @@ def realtime(duration: float, processes: str, tmp: Path) -> dict[str, object]:
     }
 
 
-def lockstep(duration: float, processes: str, tmp: Path) -> dict[str, object]:
+def lockstep(duration: float, processes: str, rt_priority: int | None,
+             tmp: Path) -> dict[str, object]:
     res = launch(LaunchOptions(clock="lockstep", duration=duration, algorithm="nafbc",
-                               scenario="random", bag=str(tmp / "ls_bag"), processes=processes,
-                               out_dir=str(tmp / "ls")))
+                               scenario="random", bag=str(tmp / f"ls_bag{rt_priority}"),
+                               processes=processes,
+                               out_dir=str(tmp / f"ls{rt_priority}"), rt_priority=rt_priority))
     wall = res.stats["plant_sim"]["lockstep_wall_s"]
-    return {"duration_s": duration, "processes": processes, "wall_s": wall,
+    return {"duration_s": duration, "processes": processes, "rt_priority": _priorities(res),
+            "wall_s": wall,
             "speed_x_real_time": duration / wall, "cpu_cores_per_process": res.cpu,
-            "command_wait_s": res.stats["plant_sim"]["lockstep_wait_command_s"]}
+            "command_wait_s": res.stats["plant_sim"]["lockstep_wait_command_s"],
+            "monitor_lost_samples": res.summary["lost_samples"],
+            "lockstep_timeouts": res.stats["plant_sim"]["lockstep_timeouts"]}
 
 
 def main() -> None:
@@ -76,6 +91,8 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=60.0)
     ap.add_argument("--lockstep-duration", type=float, default=10.0)
     ap.add_argument("--processes", default="grouped")
+    ap.add_argument("--rt-priority", type=int, default=None,
+                    help="SCHED_FIFO priority of the rig's processes (default: the launcher's)")
     ap.add_argument("--out", type=Path, default=OUT, help="results file (default: %(default)s)")
     args = ap.parse_args()
     os.environ.setdefault("ROS_DOMAIN_ID", "97")
@@ -83,8 +100,11 @@ def main() -> None:
     with tempfile.TemporaryDirectory(prefix="ehfls-bench-") as d:
         tmp = Path(d)
         out = {"targets": TARGETS,
-               "realtime": realtime(args.duration, args.processes, tmp),
-               "lockstep": lockstep(args.lockstep_duration, args.processes, tmp)}
+               "realtime": realtime(args.duration, args.processes, args.rt_priority, tmp),
+               "lockstep": lockstep(args.lockstep_duration, args.processes, args.rt_priority,
+                                    tmp),
+               # the rig at real-time priority in lockstep too (not the default: docs/timing.md)
+               "lockstep_rt50": lockstep(args.lockstep_duration, args.processes, 50, tmp)}
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(out, indent=1) + "\n")
     print(json.dumps(out, indent=1))

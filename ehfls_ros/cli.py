@@ -133,7 +133,7 @@ def cmd_launch(args: argparse.Namespace) -> int:
                       clock=args.clock, preset=args.preset, seed=args.seed,
                       namespace=args.namespace, processes=args.processes,
                       params_file=args.params_file, bag=args.bag, storage=args.storage,
-                      out_dir=args.out)
+                      out_dir=args.out, rt_priority=args.rt_priority)
     res = launch(o)
     if res.failed:
         print(f"ehfls launch: processes failed: {res.failure_log}", file=sys.stderr)
@@ -328,6 +328,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--namespace", default="/ehfls")
     p.add_argument("--processes", choices=("grouped", "per-node"), default="grouped")
     p.add_argument("--out", metavar="DIR", help="where logs, stats and the summary go")
+    p.add_argument("--rt-priority", type=int, metavar="N",
+                   help="SCHED_FIFO priority of the rig's processes (plant, disturbance, "
+                        "controller, reference), 0 = off; default 50 in realtime, 0 in lockstep")
     p.set_defaults(func=cmd_launch)
 
     p = sub.add_parser("param", help="list, get or set a running node's parameters")

@@ -21,6 +21,7 @@ from typing import Any
 import yaml
 
 from .core.errors import EhflsError
+from .nodes.sched import RT_PRIORITY_ENV
 
 PER_NODE = [["plant_sim"], ["disturbance_actuator"], ["reference_generator"], ["controller"],
             ["metrics"]]
@@ -40,6 +41,11 @@ SUBSCRIBERS = {"force": ("controller", "metrics", "bag_recorder"),
                "disturbance/displacement": ("plant_sim", "controller", "bag_recorder"),
                "reference": ("controller", "metrics", "bag_recorder"),
                "valve_command": ("plant_sim", "metrics", "bag_recorder")}
+HOST_NODES = ("metrics", "bag_recorder")  # the host PC's side: normal scheduling
+# SCHED_FIFO of the rig's processes by clock mode (docs/timing.md, measured): realtime 50, as
+# ros2_control's default; lockstep none, since a rig running flat out at real-time priority
+# starves the host's readers (a monitor lost 267 of 1500 samples so in a test)
+DEFAULT_RT_PRIORITY = {"realtime": 50, "lockstep": 0}
 STARTUP_MARGIN = 4.0  # s between launching and sample 0 in realtime (imports + discovery)
 
 
@@ -63,6 +69,7 @@ class LaunchOptions:
     out_dir: str | None = None
     extra: dict[str, dict[str, Any]] = field(default_factory=dict)
     quiet: bool = False
+    rt_priority: int | None = None  # SCHED_FIFO of the rig's processes; None: the default
 
 
 @dataclass
@@ -150,9 +157,20 @@ def _command(nodes: list[str], params_path: Path, namespace: str, clock_remap: b
     return cmd
 
 
+def _priority(o: LaunchOptions, group: list[str]) -> int:
+    """SCHED_FIFO priority of a process: the rig's processes (plant, disturbance actuator,
+    controller, reference generator) like the xPC target; the host's (monitor, recorder)
+    none."""
+    if any(n in HOST_NODES for n in group):
+        return 0
+    return DEFAULT_RT_PRIORITY[o.clock] if o.rt_priority is None else o.rt_priority
+
+
 def launch(o: LaunchOptions) -> LaunchResult:
     if o.clock not in ("lockstep", "realtime"):
         raise LaunchError(f"--clock must be lockstep or realtime, got {o.clock!r}")
+    if o.rt_priority is not None and not 0 <= o.rt_priority <= 99:
+        raise LaunchError(f"--rt-priority must be 0 (off) to 99, got {o.rt_priority}")
     if not o.namespace.startswith("/"):
         o.namespace = "/" + o.namespace
     out = Path(o.out_dir) if o.out_dir else Path(tempfile.mkdtemp(prefix="ehfls-run-"))
@@ -186,7 +204,8 @@ def launch(o: LaunchOptions) -> LaunchResult:
             name = "+".join(g)
             logs[name] = open(out / f"{name}.log", "wb")  # noqa: SIM115 - closed in finally
             procs[name] = subprocess.Popen(_command(g, params_path, o.namespace, clock_remap),
-                                           stdout=logs[name], stderr=subprocess.STDOUT, env=env)
+                                           stdout=logs[name], stderr=subprocess.STDOUT,
+                                           env={**env, RT_PRIORITY_ENV: str(_priority(o, g))})
         plant = next(n for n in procs if n.split("+")[0] == "plant_sim")
         if o.clock == "lockstep":
             limit = 60.0 + 20.0 * o.duration  # generous: the graph runs faster than real time

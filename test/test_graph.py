@@ -17,6 +17,7 @@ from ehfls_ros.core.simulator import simulate
 from ehfls_ros.launch import LaunchError
 
 from .rosutil import Background, opts, ros_domain
+from .test_sched import fifo_permitted
 
 TYPES = {
     "/ehfls/force": "geometry_msgs/msg/WrenchStamped",
@@ -76,6 +77,9 @@ def test_realtime_graph_comes_up_with_the_interface_types_and_rates(tmp_path):
         assert rate >= 950.0, f"{topic}: {rate:.0f} msg/s"
     assert res.summary["metrics"]["samples"] > 0
     assert res.stats["plant_sim"]["samples"] == 9000
+    if fifo_permitted():  # the rig's processes at real-time priority, as launched by default
+        assert [res.stats[n]["rt_priority"] for n in ("plant_sim", "disturbance_actuator",
+                                                      "controller", "reference_generator")] == [50] * 4
 
 
 def test_controller_swaps_between_all_four_without_a_bump_and_rejects_bad_values(tmp_path):

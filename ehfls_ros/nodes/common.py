@@ -29,6 +29,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 from ..core.errors import ConfigError, EhflsError
 from ..core.schema import ParamSpec, check_value
+from .sched import apply_realtime_priority
 
 # Per-sample signals: RELIABLE so that a recorder and the lockstep handshake lose nothing;
 # KEEP_LAST 200 absorbs a 200 ms stall of a subscriber at 1 kHz. (1000 was tried: once a
@@ -39,9 +40,10 @@ SIGNAL_QOS = QoSProfile(
     depth=200,
     durability=DurabilityPolicy.VOLATILE,
 )
-# A recorder's readers: the same contract with a 2 s queue. The queue lives on the reader's
-# side (filled by the middleware's threads while Python is busy), so a recorder starved for
-# a while, as when a process starts beside it on this 2-core machine, still loses nothing;
+# The host's readers (recorder, monitor): the same contract with a 2 s queue. The queue lives
+# on the reader's side (filled by the middleware's threads while Python is busy), so a host
+# process starved for a while, as when a process starts beside it on this 2-core machine or
+# a real-time-priority rig runs flat out in lockstep, still loses nothing;
 # the writers' depth, and what they keep for a dead reader, is unchanged.
 RECORDER_QOS = QoSProfile(
     reliability=ReliabilityPolicy.RELIABLE,
@@ -438,6 +440,7 @@ def run_nodes(factories: list[Callable[[list[str] | None], Node]], args: list[st
     args = list(sys.argv if args is None else args)
     if not any(a.startswith("__ns:=") for a in args):
         args += ["--ros-args", "-r", f"__ns:={DEFAULT_NAMESPACE}"]
+    apply_realtime_priority()  # before rclpy.init: the middleware's threads inherit it
     rclpy.init(args=args)
 
     stop = {"requested": False}

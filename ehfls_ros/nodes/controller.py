@@ -43,6 +43,7 @@ from .common import (
     result,
     subscribe_raw,
 )
+from .sched import realtime_priority
 from .timing import Stats, write_json
 from .wire import (
     Joints,
@@ -331,7 +332,8 @@ class ControllerNode(Node):
 
     def close(self) -> None:
         write_json(self.get_parameter("stats_file").value, {
-            "node": self.get_fully_qualified_name(), "samples": self.samples,
+            "node": self.get_fully_qualified_name(), "rt_priority": realtime_priority(),
+            "samples": self.samples,
             "switches": self.switches, "stale_inputs": self.stale_inputs,
             "inexact_inputs": self.inexact_inputs,
             "bad_samples": self.bad_samples, "safe_outputs": self.safe_outputs,

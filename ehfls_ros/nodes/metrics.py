@@ -20,7 +20,7 @@ from rclpy.node import Node
 
 from ..core.config import load_experiment, load_rig
 from ..core.metrics import RunningMetrics, compute_metrics
-from .common import CLOCK_MODES, SIGNAL_QOS, STATUS_QOS, declare, subscribe_raw
+from .common import CLOCK_MODES, RECORDER_QOS, STATUS_QOS, declare, subscribe_raw
 from .timing import Stats, write_json
 from .wire import Vector3, Wrench, decode_vector3, decode_wrench
 
@@ -49,12 +49,12 @@ class MetricsNode(Node):
         self.pub = self.create_publisher(DiagnosticArray, "metrics", STATUS_QOS)
         # a monitor needs no wake-up per message: batches (ProcessBus), latency from the
         # middleware's receive times
-        subscribe_raw(self, WrenchStamped, "reference", decode_wrench, self._on_ref, SIGNAL_QOS,
+        subscribe_raw(self, WrenchStamped, "reference", decode_wrench, self._on_ref, RECORDER_QOS,
                       batch=True)
-        subscribe_raw(self, WrenchStamped, "force", decode_wrench, self._on_force, SIGNAL_QOS,
+        subscribe_raw(self, WrenchStamped, "force", decode_wrench, self._on_force, RECORDER_QOS,
                       batch=True)
         subscribe_raw(self, Vector3Stamped, "valve_command", decode_vector3, self._on_command,
-                      SIGNAL_QOS, batch=True)
+                      RECORDER_QOS, batch=True)
         self.refs: dict[int, float] = {}
         self.forces: dict[int, float] = {}
         self.cmds: dict[int, float] = {}

@@ -38,7 +38,8 @@ from .common import (
     sample_ns,
     subscribe_raw,
 )
-from .timing import Stats, TickTimer, write_json
+from .sched import realtime_priority
+from .timing import Stats, TickTimer, create_grid_timer, write_json
 from .wire import (
     Joints,
     JointsEncoder,
@@ -182,7 +183,9 @@ class PlantSim(Node):
 
     def _start_realtime(self) -> None:
         self._start_timer.cancel()
-        self._tick_timer = self.create_timer(self.dt, self._tick)
+        # ticks on the sample instants, as the A/D interrupt of the xPC target
+        self.ticks.on_grid(self.origin_ns, 0.0)
+        self._tick_timer = create_grid_timer(self, self.dt, self.origin_ns, 0.0, self._tick)
         self._tick()
 
     # -- subscriptions -----------------------------------------------------------------------
@@ -402,7 +405,8 @@ class PlantSim(Node):
 
     def close(self) -> None:
         write_json(self.get_parameter("stats_file").value, {
-            "node": self.get_fully_qualified_name(), "samples": self.k,
+            "node": self.get_fully_qualified_name(), "rt_priority": realtime_priority(),
+            "samples": self.k,
             "late_commands": self.late_commands, "lockstep_timeouts": self.timeouts,
             "lockstep_clock_resends": self.clock_resends,
             "stale_disturbance_samples": self.stale_disturbance,

@@ -16,9 +16,11 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 
 from .common import CLOCK_MODES, CLOCK_QOS, Outlet, declare, sample_ns, stamp_to_ns
-from .timing import TickTimer, write_json
+from .sched import realtime_priority
+from .timing import TickTimer, create_grid_timer, write_json
 
 LOOKAHEAD = 2
+SOURCE_PHASE = 0.5  # of a period, after the sample instants (realtime)
 
 
 class ClockedSource(Node):
@@ -89,7 +91,10 @@ class ClockedSource(Node):
 
     def _begin(self) -> None:
         self._start_timer.cancel()
-        self._timer = self.create_timer(self.dt, self._tick)
+        # ticks half a period after the sample instants: away from the plant's tick (in its
+        # process) and the controller's computation; the samples go out two ahead anyway
+        self.ticks.on_grid(self.origin_ns, SOURCE_PHASE)
+        self._timer = create_grid_timer(self, self.dt, self.origin_ns, SOURCE_PHASE, self._tick)
         self._tick()
 
     def _tick(self) -> None:
@@ -110,5 +115,6 @@ class ClockedSource(Node):
 
     def close(self) -> None:
         write_json(self.get_parameter("stats_file").value, {
-            "node": self.get_fully_qualified_name(), "samples": self.next_k,
+            "node": self.get_fully_qualified_name(), "rt_priority": realtime_priority(),
+            "samples": self.next_k,
             "timer": self.ticks.summary()})

@@ -1,0 +1,43 @@
+"""Real-time scheduling of a node process (no ROS imports: the launcher uses it too).
+
+The rig's processes run under SCHED_FIFO when the launcher asks for it, as the xPC target
+ran its model at real-time priority: then neither the host side (monitor, recorder) nor
+anything else on the machine delays a tick (measured in docs/timing.md).
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+
+RT_PRIORITY_ENV = "EHFLS_RT_PRIORITY"
+
+
+def apply_realtime_priority() -> int:
+    """Run this process under SCHED_FIFO at the priority in EHFLS_RT_PRIORITY (1-99; unset
+    or 0: normal scheduling). Called before rclpy.init, so that the middleware's threads,
+    created later, inherit it. Returns the priority in effect; a refusal is one line on
+    stderr and the node runs at normal priority."""
+    text = os.environ.get(RT_PRIORITY_ENV, "").strip()
+    if not text or text == "0":
+        return 0
+    try:
+        priority = int(text)
+        if not 1 <= priority <= 99:
+            raise ValueError
+    except ValueError:
+        print(f"ehfls: {RT_PRIORITY_ENV}={text!r} is not a priority 1-99; normal scheduling",
+              file=sys.stderr)
+        return 0
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except OSError as exc:
+        print(f"ehfls: SCHED_FIFO priority {priority} refused ({exc.strerror}); normal "
+              "scheduling (needs root or CAP_SYS_NICE / an rtprio limit)", file=sys.stderr)
+        return 0
+    return priority
+
+
+def realtime_priority() -> int:
+    """The SCHED_FIFO priority this process runs at (0: normal scheduling)."""
+    return os.sched_getparam(0).sched_priority if os.sched_getscheduler(0) == os.SCHED_FIFO else 0

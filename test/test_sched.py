@@ -1,0 +1,57 @@
+"""Real-time priority of the rig's processes (SCHED_FIFO), asked for through the launcher."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import pytest
+
+from ehfls_ros.launch import GROUPED, PER_NODE, LaunchError, LaunchOptions, _priority, launch
+
+PROBE = ("from ehfls_ros.nodes.sched import apply_realtime_priority, realtime_priority; "
+         "print(apply_realtime_priority(), realtime_priority())")
+
+
+def _probe(value: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-c", PROBE], capture_output=True, text=True,
+                          env={**os.environ, "EHFLS_RT_PRIORITY": value}, timeout=60)
+
+
+def fifo_permitted() -> bool:
+    try:
+        return _probe("1").stdout.split() == ["1", "1"]
+    except (OSError, subprocess.SubprocessError):
+        return False
+
+
+@pytest.mark.skipif(not fifo_permitted(), reason="SCHED_FIFO is not permitted here")
+def test_a_node_process_runs_at_the_priority_it_is_given():
+    done = _probe("37")
+    assert done.stdout.split() == ["37", "37"], done.stderr
+    assert _probe("0").stdout.split() == ["0", "0"]
+
+
+@pytest.mark.parametrize("value", ["high", "120", "-3"])
+def test_a_bad_priority_is_one_line_and_normal_scheduling(value):
+    done = _probe(value)
+    assert done.returncode == 0
+    assert done.stdout.split() == ["0", "0"]
+    assert done.stderr.count("\n") == 1 and "EHFLS_RT_PRIORITY" in done.stderr
+
+
+def test_the_rig_processes_get_the_priority_and_the_host_does_not():
+    realtime, lockstep = LaunchOptions(clock="realtime"), LaunchOptions(clock="lockstep")
+    for groups in (GROUPED, PER_NODE):
+        for g in groups:
+            host = "metrics" in g
+            assert _priority(realtime, g) == (0 if host else 50)
+            assert _priority(lockstep, g) == 0
+            assert _priority(LaunchOptions(clock="lockstep", rt_priority=20), g) == (0 if host else 20)
+    assert _priority(realtime, ["metrics", "bag_recorder"]) == 0
+
+
+def test_launch_rejects_a_priority_out_of_range(tmp_path):
+    with pytest.raises(LaunchError, match="rt-priority"):
+        launch(LaunchOptions(rt_priority=100, out_dir=str(tmp_path)))
