@@ -43,8 +43,8 @@ SUBSCRIBERS = {"force": ("controller", "metrics", "bag_recorder"),
                "valve_command": ("plant_sim", "metrics", "bag_recorder")}
 HOST_NODES = ("metrics", "bag_recorder")  # the host PC's side: normal scheduling
 # SCHED_FIFO of the rig's processes by clock mode (docs/timing.md, measured): realtime 50, as
-# ros2_control's default; lockstep none, since a rig running flat out at real-time priority
-# starves the host's readers (a monitor lost 267 of 1500 samples so in a test)
+# ros2_control's default; lockstep none: a rig running flat out at real-time priority
+# starves everything else on the machine (two such rigs starved their monitors for seconds)
 DEFAULT_RT_PRIORITY = {"realtime": 50, "lockstep": 0}
 STARTUP_MARGIN = 4.0  # s between launching and sample 0 in realtime (imports + discovery)
 
@@ -111,6 +111,9 @@ def _node_params(o: LaunchOptions, out: Path, start_time: float, groups: list[li
         "plant_sim": {**common, **rt, "preset": o.preset, "seed": o.seed, "duration": o.duration,
                       "expected_subscribers": sensors,
                       "expected_source_subscribers": sources,
+                      # lockstep: paced by the host's readers so that their queues never
+                      # overflow (docs/timing.md)
+                      "expected_hosts": sum(1 for g in groups for n in g if n in HOST_NODES),
                       "stats_file": str(out / "plant_sim.stats.json")},
         "disturbance_actuator": {**common, **rt, **sim_time, "preset": o.preset, "seed": o.seed,
                                  "scenario": o.scenario, "duration": o.duration,

@@ -139,6 +139,23 @@ def test_two_namespaced_rigs_run_side_by_side_without_crosstalk(tmp_path):
         assert res.summary["algorithm"] == algo
 
 
+def test_lockstep_is_paced_by_the_host_and_goes_on_without_a_silent_one(tmp_path):
+    with ros_domain(116):
+        # a 30 ms window: the plant has to wait for the monitor's progress again and again
+        tight = Background(opts(tmp_path / "tight", algorithm="pid_vf", scenario="step", seed=2,
+                                duration=1.0, extra={"plant_sim": {"host_window": 0.03}})).join()
+        # a host that never reports: the plant waits command_timeout, says so, goes on
+        ghost = Background(opts(tmp_path / "ghost", algorithm="pid_vf", scenario="step", seed=2,
+                                duration=1.0, extra={"plant_sim": {"expected_hosts": 2}})).join()
+    assert tight.stats["plant_sim"]["lockstep_host_waits"] > 0
+    off = _offline("pid_vf", "step", 2, 1.0)
+    np.testing.assert_array_equal(_record(tight)["force"], off.trace["force"])
+    assert tight.summary["lost_samples"] == 0
+    assert ghost.stats["plant_sim"]["lockstep_timeouts"] == 1
+    assert ghost.stats["plant_sim"]["samples"] == 1000
+    assert "no progress from the host's readers" in (ghost.out_dir / "plant_sim+disturbance_actuator.log").read_text()
+
+
 def test_launch_reports_a_bad_params_file(tmp_path):
     bad = tmp_path / "p.yaml"
     bad.write_text("plant_sim:\n  seed: 3\n")

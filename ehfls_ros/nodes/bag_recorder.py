@@ -22,7 +22,7 @@ from rclpy.node import Node
 from ..bag import STORAGES, TOPIC_TYPES, BagError, BagWriter, QosInfo
 from ..core.errors import ConfigError
 from ..tools import message_class
-from .common import RECORDER_QOS, STATUS_QOS, declare, process_bus
+from .common import RECORDER_QOS, STATUS_QOS, HostProgress, declare, process_bus
 from .timing import write_json
 from .wire import WireError, stamp_of
 
@@ -54,6 +54,8 @@ class BagRecorderNode(Node):
             full = self.resolve_topic_name(rel)
             self.topics[full] = TOPIC_TYPES[rel]
         lockstep = self.get_parameter("clock_mode").value == "lockstep"
+        self.progress = HostProgress(self, lockstep)
+        force_topic = self.resolve_topic_name("force")
         for topic, msgtype in self.topics.items():
             if topic.endswith(("/metrics", "/status")):
                 def on_status(data: bytes, t: str = topic) -> None:
@@ -69,6 +71,8 @@ class BagRecorderNode(Node):
                 except WireError:
                     log_ns = received_ns
                 self._on_message(t, log_ns, data)
+                if t == force_topic:
+                    self.progress.taken(log_ns)  # the sample stamp in lockstep
 
             # shared with this process's other subscribers, in batches (ProcessBus)
             process_bus().subscribe(self, message_class(msgtype), topic, on_sample, RECORDER_QOS,

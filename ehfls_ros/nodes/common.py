@@ -62,6 +62,12 @@ STATUS_QOS = QoSProfile(
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
 
+# Host progress (lockstep back-pressure): RELIABLE, only the newest value matters.
+PROGRESS_QOS = QoSProfile(
+    reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10,
+    durability=DurabilityPolicy.VOLATILE,
+)
+
 CLOCK_MODES = ("realtime", "lockstep")
 DEFAULT_NAMESPACE = "/ehfls"
 
@@ -202,7 +208,9 @@ class ProcessBus:
         if self._batch_node is None:
             self._batch_node = Node(f"{node.get_name()}_batch_reader",
                                     start_parameter_services=False, enable_rosout=False)
-            self._drain_timer = node.create_timer(self.BATCH_PERIOD, self.drain)
+            # wall time: in lockstep the plant may be waiting for what the drain delivers
+            self._drain_timer = node.create_timer(self.BATCH_PERIOD, self.drain,
+                                                  clock=RosClock(clock_type=ClockType.STEADY_TIME))
         return self._batch_node
 
     def publisher(self, node: Node, msg_type: Any, topic: str, qos: QoSProfile) -> Outlet:
@@ -265,6 +273,38 @@ class ProcessBus:
             self.drain()  # what arrived since the last drain
             self._batch_node.destroy_node()
             self._batch_node = None
+
+
+class HostProgress:
+    """A host node's (monitor's, recorder's) progress in lockstep: the stamp of the newest
+    sample it has taken, sent on ``host_progress`` (sensor_msgs/TimeReference, ``source`` =
+    the node) every 20 ms of wall time when it changed. The plant keeps at most
+    ``host_window`` ahead of the slowest host, so their 2 s queues never overflow however
+    the CPU is shared (docs/timing.md)."""
+
+    PERIOD = 0.02  # s
+
+    def __init__(self, node: Node, enabled: bool):
+        from sensor_msgs.msg import TimeReference
+
+        self.newest_ns = -1
+        self._sent_ns = -1
+        self._pub: Any = None
+        if not enabled:
+            return
+        self._msg = TimeReference(source=node.get_name())
+        self._pub = node.create_publisher(TimeReference, "host_progress", PROGRESS_QOS)
+        node.create_timer(self.PERIOD, self._send, clock=RosClock(clock_type=ClockType.STEADY_TIME))
+
+    def taken(self, stamp_ns: int) -> None:
+        if stamp_ns > self.newest_ns:
+            self.newest_ns = stamp_ns
+
+    def _send(self) -> None:
+        if self.newest_ns != self._sent_ns:
+            self._sent_ns = self.newest_ns
+            ns_to_stamp(self.newest_ns, self._msg.time_ref)
+            self._pub.publish(self._msg)
 
 
 _BUS = ProcessBus()

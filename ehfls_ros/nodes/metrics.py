@@ -20,7 +20,7 @@ from rclpy.node import Node
 
 from ..core.config import load_experiment, load_rig
 from ..core.metrics import RunningMetrics, compute_metrics
-from .common import CLOCK_MODES, RECORDER_QOS, STATUS_QOS, declare, subscribe_raw
+from .common import CLOCK_MODES, RECORDER_QOS, STATUS_QOS, HostProgress, declare, subscribe_raw
 from .timing import Stats, write_json
 from .wire import Vector3, Wrench, decode_vector3, decode_wrench
 
@@ -47,6 +47,7 @@ class MetricsNode(Node):
         self.dt = rig.integration.sample_time
         self.running = RunningMetrics(settle)
         self.pub = self.create_publisher(DiagnosticArray, "metrics", STATUS_QOS)
+        self.progress = HostProgress(self, self.lockstep)
         # a monitor needs no wake-up per message: batches (ProcessBus), latency from the
         # middleware's receive times
         subscribe_raw(self, WrenchStamped, "reference", decode_wrench, self._on_ref, RECORDER_QOS,
@@ -86,6 +87,7 @@ class MetricsNode(Node):
         if self.last_force_ns is not None and ns - self.last_force_ns > 1.5 * self.dt * 1e9:
             self.gaps += round((ns - self.last_force_ns) / (self.dt * 1e9)) - 1
         self.last_force_ns = ns
+        self.progress.taken(ns)
         self.forces[ns] = msg.force_x
         self._pair(ns)
 

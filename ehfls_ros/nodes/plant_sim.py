@@ -21,7 +21,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Vector3Stamped, WrenchStamped
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import FluidPressure, JointState
+from sensor_msgs.msg import FluidPressure, JointState, TimeReference
 from std_srvs.srv import Trigger
 
 from ..core.config import load_rig
@@ -30,12 +30,14 @@ from ..core.safety import Event, Readings, SafetySupervisor, load_safety
 from .common import (
     CLOCK_MODES,
     CLOCK_QOS,
+    PROGRESS_QOS,
     SIGNAL_QOS,
     STATUS_QOS,
     declare,
     ns_to_stamp,
     publish_raw,
     sample_ns,
+    stamp_to_ns,
     subscribe_raw,
 )
 from .sched import realtime_priority
@@ -78,6 +80,11 @@ class PlantSim(Node):
         declare(self, "command_timeout", 2.0, "lockstep: wall time before a missing command is "
                 "reported and the controller taken as lost", "s", 0.01, 3600.0, read_only=False)
         declare(self, "stats_file", "", "JSON file for timing statistics at shutdown")
+        declare(self, "expected_hosts", 0, "lockstep: host nodes (monitor, recorder) whose "
+                "host_progress paces the plant; 0: none", "", 0, 100)
+        declare(self, "host_window", 0.15, "lockstep: how far the plant may run ahead of the "
+                "slowest host; below the writers' 200-sample history, so that nothing is lost "
+                "even when a host's middleware threads are starved too", "s", 0.03, 1.9)
         self.lockstep = mode == "lockstep"
         path = self.get_parameter("rig_config").value
         self.rig_params = load_rig(self.get_parameter("preset").value, Path(path) if path else None)
@@ -100,6 +107,15 @@ class PlantSim(Node):
                       SIGNAL_QOS)
         subscribe_raw(self, JointState, "disturbance/displacement", decode_joints,
                       self._on_disturbance, SIGNAL_QOS)
+        self.hosts_expected = int(self.get_parameter("expected_hosts").value) if self.lockstep else 0
+        self.host_window_ns = round(float(self.get_parameter("host_window").value) * 1e9)
+        self.host_progress: dict[str, int] = {}
+        self.waiting_host = False
+        self.host_waits = 0
+        self.host_stalls = 0
+        if self.hosts_expected:
+            self.create_subscription(TimeReference, "host_progress", self._on_host_progress,
+                                     PROGRESS_QOS)
         # message templates built once; each sample packs only the stamp and the numbers
         self.enc_force = WrenchEncoder("load_cell")
         self.enc_disp = JointsEncoder(("load_cylinder",), has_effort=False)
@@ -270,19 +286,60 @@ class PlantSim(Node):
                                        f"({self.k * self.dt / self.lockstep_wall:.2f}x real time)")
                 self.finished = True
                 return
+            if self._host_behind():
+                self.waiting_host = True
+                self.host_waits += 1
+                self._wait_since = time.monotonic()
+                return
             self._publish_clock()
+
+    def _host_behind(self) -> bool:
+        """Lockstep back-pressure: is the slowest host more than host_window behind?"""
+        if not self.hosts_expected:
+            return False
+        slowest = (min(self.host_progress.values())
+                   if len(self.host_progress) >= self.hosts_expected else -1)
+        return sample_ns(self.k, self.dt) - slowest > self.host_window_ns
+
+    def _on_host_progress(self, msg: TimeReference) -> None:
+        self.host_progress[msg.source] = stamp_to_ns(msg.time_ref)
+        if self.waiting_host and not self._host_behind():
+            self.waiting_host = False
+            self._publish_clock()
+            self._lockstep_progress()
 
     def _check_timeout(self) -> None:
         if self.finished:
             return
         waited = time.monotonic() - self._wait_since
+        limit = float(self.get_parameter("command_timeout").value)
+        if self.waiting_host:
+            if waited > limit:
+                alive = self.count_publishers(self.resolve_topic_name("host_progress"))
+                if alive >= self.hosts_expected:
+                    # slow, not gone (starved of CPU, say): waiting loses nothing
+                    self.host_stalls += 1
+                    self._wait_since = time.monotonic()
+                    self.get_logger().warn(f"lockstep: the host's readers are {limit:.1f} s "
+                                           f"behind at sample {self.k} ({self.host_progress}); "
+                                           "waiting for them")
+                    return
+                self.timeouts += 1
+                self.get_logger().error(f"lockstep: no progress from the host's readers "
+                                        f"({self.host_progress}; {alive} of "
+                                        f"{self.hosts_expected} there) for {limit:.1f} s at "
+                                        f"sample {self.k}; going on without pacing by them")
+                self.hosts_expected = 0
+                self.waiting_host = False
+                self._publish_clock()
+                self._lockstep_progress()
+            return
         if waited > CLOCK_RESEND_PERIOD and self.pub_clock is not None:
             # a /clock reader matched after the clock was sent never saw it (VOLATILE; the
             # time sources' readers are not counted before the start): say it again. Sources
             # and time sources take a repeated clock as no change.
             self.pub_clock.publish(self.enc_clock.encode(sample_ns(self.k, self.dt)))
             self.clock_resends += 1
-        limit = float(self.get_parameter("command_timeout").value)
         if waited > limit:
             self.timeouts += 1
             what = "command" if self.sampled else "disturbance sample"
@@ -409,6 +466,7 @@ class PlantSim(Node):
             "samples": self.k,
             "late_commands": self.late_commands, "lockstep_timeouts": self.timeouts,
             "lockstep_clock_resends": self.clock_resends,
+            "lockstep_host_waits": self.host_waits, "lockstep_host_stalls": self.host_stalls,
             "stale_disturbance_samples": self.stale_disturbance,
             "catch_up_samples": self.catch_up,
             "timer": self.ticks.summary(), "command_latency_s": self.latency.summary(),
