@@ -30,6 +30,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from ..core.errors import ConfigError, EhflsError
 from ..core.schema import ParamSpec, check_value
 from .sched import apply_realtime_priority
+from .timing import reset_shared_ticks
 
 # Per-sample signals: RELIABLE so that a recorder and the lockstep handshake lose nothing;
 # KEEP_LAST 200 absorbs a 200 ms stall of a subscriber at 1 kHz. (1000 was tried: once a
@@ -493,6 +494,7 @@ def run_nodes(factories: list[Callable[[list[str] | None], Node]], args: list[st
     nodes: list[Node] = []
     executor = None
     reset_process_bus()
+    reset_shared_ticks()
     try:
         for factory in factories:
             nodes.append(factory(args))

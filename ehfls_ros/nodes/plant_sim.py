@@ -41,7 +41,7 @@ from .common import (
     subscribe_raw,
 )
 from .sched import realtime_priority
-from .timing import Stats, TickTimer, create_grid_timer, write_json
+from .timing import Stats, TickTimer, shared_grid_tick, write_json
 from .wire import (
     Joints,
     JointsEncoder,
@@ -154,7 +154,7 @@ class PlantSim(Node):
         self._wait_since = time.monotonic()
         self._peer_deadline = time.monotonic() + float(self.get_parameter("peer_timeout").value)
         self._ready_timer = self.create_timer(0.05, self._check_peers)
-        self._tick_timer: Any = None
+        self._cancel_tick: Any = None
 
     # -- start-up ------------------------------------------------------------------------
     def _peers_ready(self) -> bool:
@@ -199,9 +199,10 @@ class PlantSim(Node):
 
     def _start_realtime(self) -> None:
         self._start_timer.cancel()
-        # ticks on the sample instants, as the A/D interrupt of the xPC target
+        # ticks on the sample instants, as the A/D interrupt of the xPC target, first of the
+        # nodes of its process that tick
         self.ticks.on_grid(self.origin_ns, 0.0)
-        self._tick_timer = create_grid_timer(self, self.dt, self.origin_ns, 0.0, self._tick)
+        self._cancel_tick = shared_grid_tick(self, self.dt, self.origin_ns, 0.0, self._tick)
         self._tick()
 
     # -- subscriptions -----------------------------------------------------------------------
@@ -457,8 +458,8 @@ class PlantSim(Node):
         self.k += 1
         if self.n_samples >= 0 and self.k >= self.n_samples:
             self.finished = True
-            if self._tick_timer is not None:
-                self._tick_timer.cancel()
+            if self._cancel_tick is not None:
+                self._cancel_tick()
 
     def close(self) -> None:
         write_json(self.get_parameter("stats_file").value, {

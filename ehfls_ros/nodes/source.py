@@ -17,10 +17,10 @@ from rosgraph_msgs.msg import Clock
 
 from .common import CLOCK_MODES, CLOCK_QOS, Outlet, declare, sample_ns, stamp_to_ns
 from .sched import realtime_priority
-from .timing import TickTimer, create_grid_timer, write_json
+from .timing import TickTimer, shared_grid_tick, write_json
 
 LOOKAHEAD = 2
-SOURCE_PHASE = 0.5  # of a period, after the sample instants (realtime)
+SOURCE_ORDER = 1.0  # on a shared tick, after the plant (0)
 
 
 class ClockedSource(Node):
@@ -44,7 +44,7 @@ class ClockedSource(Node):
         self.origin_ns = 0
         self.finished = False
         self.ticks = TickTimer(self.dt)
-        self._timer: Any = None
+        self._cancel_tick: Any = None
         self._start_timer: Any = None
 
     def start(self, outlet: Outlet) -> None:
@@ -91,10 +91,10 @@ class ClockedSource(Node):
 
     def _begin(self) -> None:
         self._start_timer.cancel()
-        # ticks half a period after the sample instants: away from the plant's tick (in its
-        # process) and the controller's computation; the samples go out two ahead anyway
-        self.ticks.on_grid(self.origin_ns, SOURCE_PHASE)
-        self._timer = create_grid_timer(self, self.dt, self.origin_ns, SOURCE_PHASE, self._tick)
+        # on the process's shared tick, after the plant when it is in the same process (the
+        # samples go out two ahead anyway)
+        self.ticks.on_grid(self.origin_ns, 0.0)
+        self._cancel_tick = shared_grid_tick(self, self.dt, self.origin_ns, SOURCE_ORDER, self._tick)
         self._tick()
 
     def _tick(self) -> None:
@@ -110,8 +110,9 @@ class ClockedSource(Node):
         self.ticks.tick(time.monotonic())
         while self.next_k <= j + LOOKAHEAD and not self.finished:
             self._emit_next(sample_ns(self.next_k, self.dt, self.origin_ns))
-        if self.finished and self._timer is not None:
-            self._timer.cancel()
+        if self.finished and self._cancel_tick is not None:
+            self._cancel_tick()
+            self._cancel_tick = None
 
     def close(self) -> None:
         write_json(self.get_parameter("stats_file").value, {

@@ -69,6 +69,55 @@ def create_grid_timer(node: Any, period: float, origin_ns: int, phase: float,
     return node.create_timer(period, callback)
 
 
+class _SharedTick:
+    """One grid timer for every node of a process that ticks on the same grid: each tick
+    calls their callbacks in the order of their phase (a bare 1 kHz timer costs ~7 % of a
+    core here; the plant's process has two nodes that tick)."""
+
+    def __init__(self, node: Any, period: float, origin_ns: int):
+        self.callbacks: list[tuple[float, int, Callable[[], None]]] = []
+        self._serial = 0
+        self.timer = create_grid_timer(node, period, origin_ns, 0.0, self._tick)
+
+    def add(self, phase: float, callback: Callable[[], None]) -> Callable[[], None]:
+        self._serial += 1
+        entry = (phase, self._serial, callback)
+        self.callbacks.append(entry)
+        self.callbacks.sort(key=lambda e: (e[0], e[1]))
+
+        def cancel() -> None:
+            if entry in self.callbacks:
+                self.callbacks.remove(entry)
+            if not self.callbacks:
+                self.timer.cancel()
+
+        return cancel
+
+    def _tick(self) -> None:
+        for _, _, callback in list(self.callbacks):
+            callback()
+
+
+_SHARED_TICKS: dict[tuple[int, int], _SharedTick] = {}
+
+
+def shared_grid_tick(node: Any, period: float, origin_ns: int, phase: float,
+                     callback: Callable[[], None]) -> Callable[[], None]:
+    """Call ``callback`` every period on the wall-clock grid origin + m period, on the one
+    timer this process has for that grid (created on the sample instants by the first node
+    that asks; ``phase`` orders the callbacks within a tick). Returns a cancel function."""
+    key = (round(period * 1e9), origin_ns)
+    tick = _SHARED_TICKS.get(key)
+    if tick is None or not tick.callbacks:
+        tick = _SHARED_TICKS[key] = _SharedTick(node, period, origin_ns)
+    return tick.add(phase, callback)
+
+
+def reset_shared_ticks() -> None:
+    """Forget the ticks of nodes run before (run_nodes does this for the nodes it creates)."""
+    _SHARED_TICKS.clear()
+
+
 class TickTimer:
     """Measures a periodic callback: its period against the nominal one and, once
     :meth:`on_grid` is given its grid, how late each tick is after its grid instant."""
