@@ -70,6 +70,9 @@ PROGRESS_QOS = QoSProfile(
 )
 
 CLOCK_MODES = ("realtime", "lockstep")
+# lockstep: /clock goes out every this many samples, not every sample (each /clock costs
+# every use_sim_time node a reception); the sources run this much further ahead
+CLOCK_EVERY = 10
 DEFAULT_NAMESPACE = "/ehfls"
 
 

@@ -28,6 +28,7 @@ from ..core.config import load_rig
 from ..core.rig import DisturbanceMotion, LoadRig, dac_output
 from ..core.safety import Event, Readings, SafetySupervisor, load_safety
 from .common import (
+    CLOCK_EVERY,
     CLOCK_MODES,
     CLOCK_QOS,
     PROGRESS_QOS,
@@ -144,6 +145,7 @@ class PlantSim(Node):
         self.catch_up = 0
         self.timeouts = 0
         self.clock_resends = 0
+        self._clock_ns = 0  # the last /clock sent
         self.latency = Stats()
         self.wait_disturbance = Stats()  # lockstep: /clock sent -> disturbance sample k in
         self.wait_command = Stats()  # lockstep: sample k sent -> its command in
@@ -253,7 +255,9 @@ class PlantSim(Node):
 
     def _publish_clock(self) -> None:
         assert self.pub_clock is not None
-        self.pub_clock.publish(self.enc_clock.encode(sample_ns(self.k, self.dt)))
+        if self.k % CLOCK_EVERY == 0:
+            self._clock_ns = sample_ns(self.k, self.dt)
+            self.pub_clock.publish(self.enc_clock.encode(self._clock_ns))
         self._wait_since = time.monotonic()
         self._clock_sent = time.perf_counter()
 
@@ -339,7 +343,7 @@ class PlantSim(Node):
             # a /clock reader matched after the clock was sent never saw it (VOLATILE; the
             # time sources' readers are not counted before the start): say it again. Sources
             # and time sources take a repeated clock as no change.
-            self.pub_clock.publish(self.enc_clock.encode(sample_ns(self.k, self.dt)))
+            self.pub_clock.publish(self.enc_clock.encode(self._clock_ns))
             self.clock_resends += 1
         if waited > limit:
             self.timeouts += 1

@@ -15,7 +15,7 @@ from typing import Any
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 
-from .common import CLOCK_MODES, CLOCK_QOS, Outlet, declare, sample_ns, stamp_to_ns
+from .common import CLOCK_EVERY, CLOCK_MODES, CLOCK_QOS, Outlet, declare, sample_ns, stamp_to_ns
 from .sched import realtime_priority
 from .timing import TickTimer, shared_grid_tick, write_json
 
@@ -38,6 +38,8 @@ class ClockedSource(Node):
                 "the first sample is sent (middleware readers, one per subscribing process, "
                 "plus subscribers in this process)", "", 0, 1000)
         self.lockstep = mode == "lockstep"
+        # lockstep: /clock comes every CLOCK_EVERY samples, so run that much further ahead
+        self.lookahead = LOOKAHEAD + (CLOCK_EVERY if self.lockstep else 0)
         self.dt = sample_time  # a subclass may set its rig's sample time before start()
         self.n_samples = -1
         self.next_k = 0
@@ -69,7 +71,7 @@ class ClockedSource(Node):
 
     def _on_clock(self, msg: Clock) -> None:
         k = round(stamp_to_ns(msg.clock) / (self.dt * 1e9))
-        while self.next_k <= k + LOOKAHEAD and not self.finished:
+        while self.next_k <= k + self.lookahead and not self.finished:
             self._emit_next(sample_ns(self.next_k, self.dt))
 
     def _emit_next(self, stamp_ns: int) -> None:
