@@ -68,6 +68,9 @@ def realtime(duration: float, processes: str, rt_priority: int | None,
         "bag_unique_samples": in_bag, "bag_samples_lost": {t: n - c for t, c in in_bag.items()},
         "monitor_lost_samples": res.summary["lost_samples"],
         "rmse_N": res.summary.get("metrics", {}).get("rmse"),
+        # an interlock trip (a watchdog trip after a stall, say) explains a large RMSE
+        "safety_events": [f"{e['source']} at sample {e['sample']}: {e['action']}"
+                          for e in plant.get("safety_events", [])],
     }
 
 
