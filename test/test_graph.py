@@ -87,7 +87,9 @@ def test_controller_swaps_between_all_four_without_a_bump_and_rejects_bad_values
 
     order = ["pid_vf", "backstepping", "abc", "nafbc"]
     with ros_domain(113):
-        run = Background(opts(tmp_path, algorithm="nafbc", duration=12.0, scenario="random"))
+        # long enough that the four swaps (1.2 s of wall time apart) fall inside the run even
+        # when lockstep runs at 3x real time
+        run = Background(opts(tmp_path, algorithm="nafbc", duration=20.0, scenario="random"))
         with GraphClient() as g:
             deadline = time.monotonic() + 30
             while time.monotonic() < deadline:
@@ -96,6 +98,10 @@ def test_controller_swaps_between_all_four_without_a_bump_and_rejects_bad_values
                     break
                 except Exception:
                     time.sleep(0.3)
+            # the experiment is running (commands flow) before anything is swapped: the node
+            # answers parameters before the plant's first sample on a slow start
+            first = g.echo("/ehfls/valve_command", 1, timeout=30.0)
+            assert first and first[0].header.frame_id == "nafbc", first
             ok, reason = g.param_set("/ehfls/controller", "algorithm", "fuzzy_pid")
             assert not ok and "must be one of" in reason and "nafbc goes on" in reason
             ok, reason = g.param_set("/ehfls/controller", "abc.k1", -3.0)
