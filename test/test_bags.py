@@ -200,3 +200,37 @@ def test_short_reproduce_writes_results_report_and_figures(tmp_path):
         assert r["rmse"] == r["online_rmse"]  # from the bag == what the monitor computed
     report = (tmp_path / "rep" / "report.md").read_text()
     assert "Table 3" in report and "Table 4" in report and "858.7" in report
+
+
+def _node_pids(out_dir: Path) -> list[int]:
+    """The node processes of one launch (their command line names its params file)."""
+    found = subprocess.run(["pgrep", "-f", f"ehfls_ros run .*{out_dir}"], capture_output=True,
+                           text=True).stdout.split()
+    return [int(p) for p in found]
+
+
+def test_the_recorder_loses_nothing_when_the_whole_graph_stalls(tmp_path):
+    """A stall of the whole machine (seen here: up to 126 ms) is followed by the plant's
+    catch-up burst; with the default shared-memory queue that lost samples for good
+    (config/fastdds.xml; without it this test failed in 2 runs of 3). Induced: every node
+    process stopped for 150 ms, eight times."""
+    bag = tmp_path / "b"
+    out = tmp_path / "run"
+    with ros_domain(126):
+        run = Background(opts(tmp_path, clock="realtime", algorithm="pid_vf", scenario="step",
+                              duration=14.0, bag=str(bag), out_dir=str(out)))
+        time.sleep(7.0)  # imports, discovery, the common start time, a few seconds running
+        pids = _node_pids(out)
+        assert len(pids) == 3, pids
+        for _ in range(8):
+            for p in pids:
+                os.kill(p, signal.SIGSTOP)
+            time.sleep(0.15)
+            for p in pids:
+                os.kill(p, signal.SIGCONT)
+            time.sleep(0.5)
+        res = run.join()
+    sig = read_signals(bag)
+    missing = {t: 14000 - int(np.unique(sig.stamps[t]).size) for t in ("force", "displacement", "pressure")}
+    assert missing == {"force": 0, "displacement": 0, "pressure": 0}, missing
+    assert res.summary["lost_samples"] == 0

@@ -474,6 +474,19 @@ def die_with_launcher() -> None:
         os.kill(os.getpid(), signal.SIGTERM)
 
 
+MIDDLEWARE_PROFILE_ENV = "FASTRTPS_DEFAULT_PROFILES_FILE"
+
+
+def use_middleware_profile() -> None:
+    """Load config/fastdds.xml (a shared-memory queue deep enough for a catch-up burst),
+    unless a Fast DDS profile file is already set. Before rclpy.init."""
+    from ..core.params import config_dir
+
+    profile = config_dir() / "fastdds.xml"
+    if profile.is_file() and not os.environ.get(MIDDLEWARE_PROFILE_ENV):
+        os.environ[MIDDLEWARE_PROFILE_ENV] = str(profile)
+
+
 def run_nodes(factories: list[Callable[[list[str] | None], Node]], args: list[str] | None = None
               ) -> int:
     """Create the nodes, spin them on one executor until shutdown (SIGINT), clean up.
@@ -485,6 +498,7 @@ def run_nodes(factories: list[Callable[[list[str] | None], Node]], args: list[st
     if not any(a.startswith("__ns:=") for a in args):
         args += ["--ros-args", "-r", f"__ns:={DEFAULT_NAMESPACE}"]
     apply_realtime_priority()  # before rclpy.init: the middleware's threads inherit it
+    use_middleware_profile()
     rclpy.init(args=args)
 
     stop = {"requested": False}
