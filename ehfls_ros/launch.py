@@ -174,6 +174,8 @@ def launch(o: LaunchOptions) -> LaunchResult:
         raise LaunchError(f"--clock must be lockstep or realtime, got {o.clock!r}")
     if o.rt_priority is not None and not 0 <= o.rt_priority <= 99:
         raise LaunchError(f"--rt-priority must be 0 (off) to 99, got {o.rt_priority}")
+    # the nodes declare duration a double: an int from Python callers is one too
+    o.duration = float(o.duration)
     if not o.namespace.startswith("/"):
         o.namespace = "/" + o.namespace
     out = Path(o.out_dir) if o.out_dir else Path(tempfile.mkdtemp(prefix="ehfls-run-"))
