@@ -44,18 +44,22 @@ def _spin(nodes, until, timeout=5.0):
     return until()
 
 
+def _collect(bus, node, topic, field, qos=SIGNAL_QOS):
+    """Subscribe ``node`` to ``topic`` on ``bus``; the list it returns fills with ``field``
+    of every WrenchStamped delivered."""
+    got: list = []
+    bus.subscribe(node, WrenchStamped, topic, lambda d, t: got.append(getattr(decode_wrench(d), field)), qos)
+    return got
+
+
 def test_a_local_subscriber_gets_the_message_by_call_and_has_no_reader(nodes):
     pub_node, sub_node, _ = nodes
     bus = ProcessBus()
-    early: list[float] = []
-    late: list[float] = []
     # subscribed before the publisher exists: a reader first, moved to local delivery after
-    bus.subscribe(sub_node, WrenchStamped, "force", lambda d, t: early.append(decode_wrench(d).force_x),
-                  SIGNAL_QOS)
+    early = _collect(bus, sub_node, "force", "force_x")
     assert len(list(sub_node.subscriptions)) == 1
     outlet = bus.publisher(pub_node, WrenchStamped, "force", SIGNAL_QOS)
-    bus.subscribe(sub_node, WrenchStamped, "force", lambda d, t: late.append(decode_wrench(d).force_x),
-                  SIGNAL_QOS)
+    late = _collect(bus, sub_node, "force", "force_x")
     assert len(list(sub_node.subscriptions)) == 0
     assert outlet.get_subscription_count() == 2
     outlet.publish(ENC.encode(1, 7.5))
@@ -83,12 +87,8 @@ def test_a_callback_that_publishes_locally_does_not_nest(nodes):
 def test_subscribers_of_a_remote_topic_share_one_reader_with_the_deepest_queue(nodes):
     external, metrics, recorder = nodes
     bus = ProcessBus()
-    got_m: list[int] = []
-    got_r: list[int] = []
-    bus.subscribe(metrics, WrenchStamped, "force", lambda d, t: got_m.append(decode_wrench(d).stamp_ns),
-                  SIGNAL_QOS)
-    bus.subscribe(recorder, WrenchStamped, "force", lambda d, t: got_r.append(decode_wrench(d).stamp_ns),
-                  RECORDER_QOS)
+    got_m = _collect(bus, metrics, "force", "stamp_ns")
+    got_r = _collect(bus, recorder, "force", "stamp_ns", RECORDER_QOS)
     readers = external.get_subscriptions_info_by_topic("/bus/force")
     assert len(readers) == 1 and bus.readers["/bus/force"].qos.depth == RECORDER_QOS.depth
     pub = external.create_publisher(WrenchStamped, "force", SIGNAL_QOS)  # another process's
@@ -120,9 +120,7 @@ def test_batch_readers_wait_for_the_drain_and_deliver_in_receive_order(nodes):
     times = [r for _, _, r in got]
     assert times == sorted(times) and all(r > 1e18 for r in times)  # wall-clock receive times
     # a per-message subscriber joining turns the shared reader into a per-message one
-    live: list[int] = []
-    bus.subscribe(metrics, WrenchStamped, "force", lambda d, t: live.append(decode_wrench(d).stamp_ns),
-                  SIGNAL_QOS)
+    _collect(bus, metrics, "force", "stamp_ns")
     assert not bus.readers["/bus/force"].batch and bus.readers["/bus/reference"].batch
     bus.close()
 
@@ -153,9 +151,7 @@ def test_an_outlet_with_its_readers_already_matched_does_not_hold(nodes):
     pub_node, _, _ = nodes
     bus = ProcessBus()
     outlet = bus.publisher(pub_node, WrenchStamped, "free", SIGNAL_QOS)
-    got: list[float] = []
-    bus.subscribe(pub_node, WrenchStamped, "free", lambda d, t: got.append(decode_wrench(d).force_x),
-                  SIGNAL_QOS)
+    got = _collect(bus, pub_node, "free", "force_x")
     outlet.hold_until_matched(pub_node, 1)  # the in-process subscriber counts
     outlet.publish(ENC.encode(0, 4.0))
     assert not outlet.holding and got == [4.0]

@@ -91,6 +91,12 @@ def sample_ns(k: int, sample_time: float, origin_ns: int = 0) -> int:
     return origin_ns + k * round(sample_time * 1e9)
 
 
+def steady_timer(node: Node, period: float, callback: Callable[[], None]) -> Any:
+    """A timer on the steady clock. A use_sim_time node's own timers run on /clock, which in
+    lockstep stands still while the plant waits: the timers that let it go on must not."""
+    return node.create_timer(period, callback, clock=RosClock(clock_type=ClockType.STEADY_TIME))
+
+
 Deliver = Callable[[bytes, int], None]  # (serialized message, receive time in ns since epoch)
 
 
@@ -127,10 +133,8 @@ class Outlet:
         if readers <= 0 or self.get_subscription_count() >= readers:
             return
         self._held, self._readers_needed = [], readers
-        # on the steady clock: in lockstep a use_sim_time node's timers wait for /clock,
-        # which waits for this node's first sample
-        self._hold_timer = node.create_timer(self.HOLD_CHECK_PERIOD, self._release_if_matched,
-                                             clock=RosClock(clock_type=ClockType.STEADY_TIME))
+        # in lockstep this node's first sample is what /clock waits for
+        self._hold_timer = steady_timer(node, self.HOLD_CHECK_PERIOD, self._release_if_matched)
 
     @property
     def holding(self) -> bool:
@@ -212,9 +216,8 @@ class ProcessBus:
         if self._batch_node is None:
             self._batch_node = Node(f"{node.get_name()}_batch_reader",
                                     start_parameter_services=False, enable_rosout=False)
-            # wall time: in lockstep the plant may be waiting for what the drain delivers
-            self._drain_timer = node.create_timer(self.BATCH_PERIOD, self.drain,
-                                                  clock=RosClock(clock_type=ClockType.STEADY_TIME))
+            # in lockstep the plant may be waiting for what the drain delivers
+            self._drain_timer = steady_timer(node, self.BATCH_PERIOD, self.drain)
         return self._batch_node
 
     def publisher(self, node: Node, msg_type: Any, topic: str, qos: QoSProfile) -> Outlet:
@@ -298,7 +301,7 @@ class HostProgress:
             return
         self._msg = TimeReference(source=node.get_name())
         self._pub = node.create_publisher(TimeReference, "host_progress", PROGRESS_QOS)
-        node.create_timer(self.PERIOD, self._send, clock=RosClock(clock_type=ClockType.STEADY_TIME))
+        steady_timer(node, self.PERIOD, self._send)
 
     def taken(self, stamp_ns: int) -> None:
         if stamp_ns > self.newest_ns:

@@ -309,9 +309,12 @@ class PlantSim(Node):
     def _on_host_progress(self, msg: TimeReference) -> None:
         self.host_progress[msg.source] = stamp_to_ns(msg.time_ref)
         if self.waiting_host and not self._host_behind():
-            self.waiting_host = False
-            self._publish_clock()
-            self._lockstep_progress()
+            self._resume_after_host()
+
+    def _resume_after_host(self) -> None:
+        self.waiting_host = False
+        self._publish_clock()
+        self._lockstep_progress()
 
     def _check_timeout(self) -> None:
         if self.finished:
@@ -335,9 +338,7 @@ class PlantSim(Node):
                                         f"{self.hosts_expected} there) for {limit:.1f} s at "
                                         f"sample {self.k}; going on without pacing by them")
                 self.hosts_expected = 0
-                self.waiting_host = False
-                self._publish_clock()
-                self._lockstep_progress()
+                self._resume_after_host()
             return
         if waited > CLOCK_RESEND_PERIOD and self.pub_clock is not None:
             # a /clock reader matched after the clock was sent never saw it (VOLATILE; the

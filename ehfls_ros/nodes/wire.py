@@ -121,25 +121,28 @@ def stamp_of(data: bytes) -> int:
     return int(sec) * 1_000_000_000 + int(nanosec)
 
 
+def _header_doubles(data: bytes, count: int) -> tuple[Stamped, tuple[float, ...]]:
+    """A header followed by ``count`` doubles (the layout HeaderDoublesEncoder writes)."""
+    r = _Reader(data)
+    return r.header(), r.doubles(count)
+
+
 def decode_wrench(data: bytes) -> Wrench:
     """geometry_msgs/msg/WrenchStamped."""
-    r = _Reader(data)
-    stamp = r.header().stamp_ns
-    return Wrench(stamp, *r.doubles(6))
+    h, values = _header_doubles(data, 6)
+    return Wrench(h.stamp_ns, *values)
 
 
 def decode_vector3(data: bytes) -> Vector3:
     """geometry_msgs/msg/Vector3Stamped."""
-    r = _Reader(data)
-    h = r.header()
-    return Vector3(h.stamp_ns, h.frame_id, *r.doubles(3))
+    h, values = _header_doubles(data, 3)
+    return Vector3(h.stamp_ns, h.frame_id, *values)
 
 
 def decode_pressure(data: bytes) -> Pressure:
     """sensor_msgs/msg/FluidPressure."""
-    r = _Reader(data)
-    stamp = r.header().stamp_ns
-    return Pressure(stamp, *r.doubles(2))
+    h, values = _header_doubles(data, 2)
+    return Pressure(h.stamp_ns, *values)
 
 
 def decode_joints(data: bytes) -> Joints:
