@@ -136,15 +136,13 @@ def test_sigkilled_recorder_leaves_a_bag_readable_to_the_last_second(tmp_path, s
         bag = tmp_path / "killed"
         run = Background(opts(tmp_path, clock="realtime", duration=10.0, algorithm="pid_vf",
                               bag=str(bag), storage=storage, processes="per-node"))
+        pid = _pid_of(f"run bag_recorder.*{tmp_path}", 40.0)
         deadline = time.monotonic() + 40
-        pid = None
-        while time.monotonic() < deadline and pid is None:
-            out = subprocess.run(["pgrep", "-f", f"run bag_recorder.*{tmp_path}"],
-                                 capture_output=True, text=True).stdout.split()
-            pid = int(out[0]) if out else None
-            time.sleep(0.2)
-        assert pid is not None
-        time.sleep(7.0)  # 4 s start-up margin, then about 3 s of recording
+        # kill once the recording is under way (its first flush is on disk: start-up can
+        # take longer than the launcher's margin on a loaded machine), 3 s later
+        while time.monotonic() < deadline and _bytes_in(bag) < 100_000:
+            time.sleep(0.1)
+        time.sleep(3.0)
         os.kill(pid, signal.SIGKILL)
         killed_at = time.time()
         res = run.join()
@@ -158,6 +156,40 @@ def test_sigkilled_recorder_leaves_a_bag_readable_to_the_last_second(tmp_path, s
     assert killed_at - last <= 1.0 + 0.3, f"lost {killed_at - last:.2f} s before the kill"
     assert sig.stamps["force"].size > 1500
     assert np.all(np.diff(sig.stamps["force"]) > 0)
+
+
+def _bytes_in(directory):
+    return sum(f.stat().st_size for f in directory.glob("*")) if directory.is_dir() else 0
+
+
+def _pid_of(pattern, within):
+    deadline = time.monotonic() + within
+    while time.monotonic() < deadline:
+        out = subprocess.run(["pgrep", "-f", pattern], capture_output=True, text=True).stdout.split()
+        if out:
+            return int(out[0])
+        time.sleep(0.02)
+    raise AssertionError(f"no process matches {pattern!r} after {within} s")
+
+
+@pytest.mark.parametrize("clock", ["realtime", "lockstep"])
+def test_a_recorder_killed_before_it_is_matched_does_not_freeze_the_rig(tmp_path, clock):
+    """The sources hold their first samples until every expected reader is matched, the
+    recorder among them; one that dies before that is given up at the peer timeout."""
+    timeout = {"peer_timeout": 3.0}
+    extra = {n: timeout for n in ("plant_sim", "disturbance_actuator", "reference_generator",
+                                  "controller")}
+    with ros_domain(127 if clock == "realtime" else 128):
+        run = Background(opts(tmp_path, clock=clock, duration=2.0, algorithm="pid_vf",
+                              bag=str(tmp_path / "bag"), processes="per-node", extra=extra))
+        # killed before its interpreter has got as far as importing rclpy
+        os.kill(_pid_of(f"run bag_recorder.*{tmp_path}", 30.0), signal.SIGKILL)
+        res = run.join()
+    assert res.failed == {"bag_recorder": -9}
+    assert res.stats["plant_sim"]["samples"] == 2000
+    assert res.summary["lost_samples"] == 0
+    logs = "".join(p.read_text() for p in res.out_dir.glob("*.log"))
+    assert "readers matched at the peer timeout; sending" in logs
 
 
 def test_play_feeds_a_metrics_node(lockstep_bag, tmp_path):

@@ -113,6 +113,8 @@ class Outlet:
         self._held: list[bytes] | None = None
         self._readers_needed = 0
         self._hold_timer: Any = None
+        self._hold_deadline = 0.0
+        self._hold_node: Node | None = None
 
     def publish(self, data: bytes) -> None:
         if self._held is not None:
@@ -125,14 +127,18 @@ class Outlet:
     def get_subscription_count(self) -> int:
         return int(self.publisher.get_subscription_count()) + len(self.local)
 
-    def hold_until_matched(self, node: Node, readers: int) -> None:
+    def hold_until_matched(self, node: Node, readers: int, timeout: float) -> None:
         """Keep what is published until ``readers`` subscribers are there (middleware readers
         this publisher has matched, plus subscribers in this process), then send it in
         order. A VOLATILE sample written before a reader is matched never reaches that
-        reader; seeing the reader in the graph is not enough, the match is per publisher."""
+        reader; seeing the reader in the graph is not enough, the match is per publisher.
+        After ``timeout`` seconds it is sent anyway: a reader that died before it was
+        matched (a killed recorder) must not freeze the rig."""
         if readers <= 0 or self.get_subscription_count() >= readers:
             return
         self._held, self._readers_needed = [], readers
+        self._hold_deadline = time.monotonic() + timeout
+        self._hold_node = node
         # in lockstep this node's first sample is what /clock waits for
         self._hold_timer = steady_timer(node, self.HOLD_CHECK_PERIOD, self._release_if_matched)
 
@@ -141,12 +147,26 @@ class Outlet:
         return self._held is not None
 
     def _release_if_matched(self) -> None:
-        if self._held is None or self.get_subscription_count() < self._readers_needed:
+        if self._held is None:
             return
+        have = self.get_subscription_count()
+        if have < self._readers_needed:
+            if time.monotonic() < self._hold_deadline:
+                return
+            assert self._hold_node is not None
+            self._hold_node.get_logger().error(
+                f"{self.publisher.topic_name}: {have} of {self._readers_needed} readers matched "
+                f"at the peer timeout; sending {len(self._held)} held samples anyway")
         held, self._held = self._held, None
         self._hold_timer.cancel()
         for data in held:
             self.publish(data)
+
+
+def declare_peer_timeout(node: Node) -> float:
+    """The one start-up deadline every node that waits for its peers uses (seconds)."""
+    return float(declare(node, "peer_timeout", 20.0, "how long to wait for peers at start-up "
+                         "before going on without them", "s", 0.1, 3600.0))
 
 
 class _SharedReader:

@@ -38,6 +38,7 @@ from .common import (
     check_parameter,
     declare,
     declare_dataclass,
+    declare_peer_timeout,
     descriptor,
     publish_raw,
     result,
@@ -95,7 +96,8 @@ class ControllerNode(Node):
         self.add_post_set_parameters_callback(self._after_set)
 
         self.pub = publish_raw(self, Vector3Stamped, "valve_command", SIGNAL_QOS)
-        self.pub.hold_until_matched(self, int(self.get_parameter("expected_subscribers").value))
+        self.pub.hold_until_matched(self, int(self.get_parameter("expected_subscribers").value),
+                                    declare_peer_timeout(self))
         self._encoders: dict[str, Vector3Encoder] = {}  # one per algorithm (the frame_id)
         subscribe_raw(self, WrenchStamped, "force", decode_wrench, self._on_force, SIGNAL_QOS)
         subscribe_raw(self, JointState, "displacement", decode_joints, self._on_disp, SIGNAL_QOS)

@@ -35,6 +35,7 @@ from .common import (
     SIGNAL_QOS,
     STATUS_QOS,
     declare,
+    declare_peer_timeout,
     ns_to_stamp,
     publish_raw,
     sample_ns,
@@ -77,7 +78,7 @@ class PlantSim(Node):
         declare(self, "expected_source_subscribers", [1, 1], "middleware readers of reference "
                 "and disturbance/displacement (one per subscribing process other than the "
                 "publisher's) to wait for before sample 0")
-        declare(self, "peer_timeout", 20.0, "how long to wait for peers", "s", 0.1, 3600.0)
+        peer_timeout = declare_peer_timeout(self)
         declare(self, "command_timeout", 2.0, "lockstep: wall time before a missing command is "
                 "reported and the controller taken as lost", "s", 0.01, 3600.0, read_only=False)
         declare(self, "stats_file", "", "JSON file for timing statistics at shutdown")
@@ -154,7 +155,7 @@ class PlantSim(Node):
         self.lockstep_wall = 0.0
         self.ticks = TickTimer(self.dt)
         self._wait_since = time.monotonic()
-        self._peer_deadline = time.monotonic() + float(self.get_parameter("peer_timeout").value)
+        self._peer_deadline = time.monotonic() + peer_timeout
         self._ready_timer = self.create_timer(0.05, self._check_peers)
         self._cancel_tick: Any = None
 

@@ -15,7 +15,16 @@ from typing import Any
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 
-from .common import CLOCK_EVERY, CLOCK_MODES, CLOCK_QOS, Outlet, declare, sample_ns, stamp_to_ns
+from .common import (
+    CLOCK_EVERY,
+    CLOCK_MODES,
+    CLOCK_QOS,
+    Outlet,
+    declare,
+    declare_peer_timeout,
+    sample_ns,
+    stamp_to_ns,
+)
 from .sched import realtime_priority
 from .timing import TickTimer, shared_grid_tick, write_json
 
@@ -37,6 +46,7 @@ class ClockedSource(Node):
         declare(self, "expected_subscribers", 1, "subscribers of the output to wait for before "
                 "the first sample is sent (middleware readers, one per subscribing process, "
                 "plus subscribers in this process)", "", 0, 1000)
+        self.peer_timeout = declare_peer_timeout(self)
         self.lockstep = mode == "lockstep"
         # lockstep: /clock comes every CLOCK_EVERY samples, so run that much further ahead
         self.lookahead = LOOKAHEAD + (CLOCK_EVERY if self.lockstep else 0)
@@ -55,7 +65,8 @@ class ClockedSource(Node):
         matched (samples sent earlier are held, then sent in order)."""
         self.outlet = outlet
         self.expected_subscribers = int(self.get_parameter("expected_subscribers").value)
-        outlet.hold_until_matched(self, self.expected_subscribers)
+        outlet.hold_until_matched(self, self.expected_subscribers, self.peer_timeout)
+        self._arm_deadline = time.monotonic() + self.peer_timeout
         duration = float(self.get_parameter("duration").value)
         self.n_samples = round(duration / self.dt) if duration > 0 else -1
         if self.lockstep:
@@ -83,7 +94,10 @@ class ClockedSource(Node):
     def _arm_realtime(self) -> None:
         start = float(self.get_parameter("start_time").value)
         if start <= 0 and not self.has_subscribers():
-            return
+            if time.monotonic() < self._arm_deadline:
+                return
+            self.get_logger().error("realtime: the output's subscribers did not appear in time; "
+                                    "starting anyway")
         self._wait_timer.cancel()
         self.origin_ns = round(start * 1e9) if start > 0 else time.time_ns() + 500_000_000
         # start 50 ms before sample 0 (publishing nothing until 2 samples before it), so the
