@@ -12,6 +12,8 @@ from __future__ import annotations
 import time
 from typing import Any
 
+from rclpy.clock import JumpThreshold
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 
@@ -70,7 +72,18 @@ class ClockedSource(Node):
         duration = float(self.get_parameter("duration").value)
         self.n_samples = round(duration / self.dt) if duration > 0 else -1
         if self.lockstep:
-            self.create_subscription(Clock, "/clock", self._on_clock, CLOCK_QOS)
+            if self.get_parameter("use_sim_time").value:
+                # the node's clock already follows /clock: a second reader of it would cost
+                # every /clock one more delivery (the plant's time, on the critical path)
+                self._jump = self.get_clock().create_jump_callback(
+                    JumpThreshold(min_forward=Duration(nanoseconds=1), min_backward=None,
+                                  on_clock_change=False),
+                    post_callback=lambda _jump: self._run_ahead_of(
+                        self.get_clock().now().nanoseconds))
+            else:
+                self.create_subscription(Clock, "/clock", self._on_clock, CLOCK_QOS)
+            # the clock starts at 0, which is no jump: run ahead of it now
+            self._run_ahead_of(0)
         else:
             self._wait_timer = self.create_timer(0.05, self._arm_realtime)
 
@@ -81,7 +94,10 @@ class ClockedSource(Node):
         return self.outlet.get_subscription_count() >= max(1, self.expected_subscribers)
 
     def _on_clock(self, msg: Clock) -> None:
-        k = round(stamp_to_ns(msg.clock) / (self.dt * 1e9))
+        self._run_ahead_of(stamp_to_ns(msg.clock))
+
+    def _run_ahead_of(self, clock_ns: int) -> None:
+        k = round(clock_ns / (self.dt * 1e9))
         while self.next_k <= k + self.lookahead and not self.finished:
             self._emit_next(sample_ns(self.next_k, self.dt))
 
