@@ -133,7 +133,7 @@ def test_an_outlet_holds_what_it_publishes_until_its_readers_are_matched(nodes):
     nodes.append(pub_node)
     bus = ProcessBus()
     outlet = bus.publisher(pub_node, WrenchStamped, "held", SIGNAL_QOS)
-    outlet.hold_until_matched(pub_node, 1)
+    outlet.hold_until_matched(pub_node, 1, timeout=30.0)
     for k in range(3):  # no reader exists yet: VOLATILE samples would be gone for good
         outlet.publish(ENC.encode(k, float(k)))
     assert outlet.holding
@@ -147,11 +147,26 @@ def test_an_outlet_holds_what_it_publishes_until_its_readers_are_matched(nodes):
     assert not outlet.holding
 
 
+def test_an_outlet_whose_reader_never_comes_sends_at_the_timeout(nodes):
+    pub_node, _, _ = nodes
+    bus = ProcessBus()
+    outlet = bus.publisher(pub_node, WrenchStamped, "orphan", SIGNAL_QOS)
+    outlet.hold_until_matched(pub_node, 1, timeout=0.3)
+    outlet.publish(ENC.encode(0, 1.0))
+    t0 = time.monotonic()
+    assert _spin([pub_node], lambda: time.monotonic() - t0 > 0.15)
+    assert outlet.holding  # not before the timeout
+    assert _spin([pub_node], lambda: not outlet.holding)
+    assert 0.3 <= time.monotonic() - t0 < 5.0
+    outlet.publish(ENC.encode(1, 2.0))  # straight through from now on
+    assert not outlet.holding
+
+
 def test_an_outlet_with_its_readers_already_matched_does_not_hold(nodes):
     pub_node, _, _ = nodes
     bus = ProcessBus()
     outlet = bus.publisher(pub_node, WrenchStamped, "free", SIGNAL_QOS)
     got = _collect(bus, pub_node, "free", "force_x")
-    outlet.hold_until_matched(pub_node, 1)  # the in-process subscriber counts
+    outlet.hold_until_matched(pub_node, 1, timeout=30.0)  # the in-process subscriber counts
     outlet.publish(ENC.encode(0, 4.0))
     assert not outlet.holding and got == [4.0]
