@@ -266,3 +266,7 @@ def test_the_recorder_loses_nothing_when_the_whole_graph_stalls(tmp_path):
     missing = {t: 14000 - int(np.unique(sig.stamps[t]).size) for t in ("force", "displacement", "pressure")}
     assert missing == {"force": 0, "displacement": 0, "pressure": 0}, missing
     assert res.summary["lost_samples"] == 0
+    # the controller, stopped with everything else, then answering the plant's burst, is
+    # alive: no watchdog trip (the watchdog tripped on the burst's backlog before)
+    trips = [e for e in res.stats["plant_sim"]["safety_events"] if e["source"] == "watchdog"]
+    assert not trips, trips
