@@ -83,39 +83,3 @@ def test_a_grid_timer_is_created_on_a_grid_instant():
         create_grid_timer(node, 1e-3, origin, 0.25, lambda: None)
     offsets = [(c - origin - 250_000) % 1_000_000 for c in created]
     assert max(offsets) < 500_000, f"created {offsets} ns after its grid instants"
-
-
-def test_the_spin_loop_runs_the_ticks_on_their_grid_instants(monkeypatch):
-    from ehfls_ros.nodes import timing
-
-    monkeypatch.delenv(timing.TICK_ENV, raising=False)
-    timing.reset_shared_ticks()
-    assert timing.drive_ticks_from_spin_loop(True)
-    try:
-        node = _FakeNode()
-        calls: list[str] = []
-        origin = time.time_ns() - 10_500_000  # the grid began 10.5 periods ago
-        cancel_source = timing.shared_grid_tick(node, 1e-3, origin, 1.0, lambda: calls.append("source"))
-        timing.shared_grid_tick(node, 1e-3, origin, 0.0, lambda: calls.append("plant"))
-        assert node.timers == []  # no timer: the loop waits for the instant itself
-        due = timing.next_tick_ns()
-        assert due is not None and (due - origin) % 1_000_000 == 0 and due > time.time_ns() - 1_000_000
-        if time.time_ns() < due - 200_000:
-            timing.run_due_ticks()  # not yet due: nothing runs
-            assert calls == []
-        while time.time_ns() < due:
-            time.sleep(1e-4)
-        timing.run_due_ticks()
-        assert calls == ["plant", "source"]
-        after = timing.next_tick_ns()
-        assert after is not None and after > due and (after - origin) % 1_000_000 == 0
-        timing.run_due_ticks()  # the same instant is not run twice
-        assert calls == ["plant", "source"]
-        cancel_source()
-        monkeypatch.setenv(timing.TICK_ENV, "timer")  # the fallback: grid timers again
-        assert not timing.drive_ticks_from_spin_loop(True)
-        timing.shared_grid_tick(node, 1e-3, origin + 1, 0.0, lambda: None)
-        assert len(node.timers) == 1
-    finally:
-        timing.drive_ticks_from_spin_loop(False)
-        timing.reset_shared_ticks()

@@ -30,7 +30,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from ..core.errors import ConfigError, EhflsError
 from ..core.schema import ParamSpec, check_value
 from .sched import apply_realtime_priority
-from .timing import drive_ticks_from_spin_loop, next_tick_ns, reset_shared_ticks, run_due_ticks
+from .timing import reset_shared_ticks
 
 # Per-sample signals: RELIABLE so that a recorder and the lockstep handshake lose nothing;
 # KEEP_LAST 200 absorbs a 200 ms stall of a subscriber at 1 kHz. (1000 was tried: once a
@@ -535,7 +535,6 @@ def run_nodes(factories: list[Callable[[list[str] | None], Node]], args: list[st
     executor = None
     reset_process_bus()
     reset_shared_ticks()
-    drive_ticks_from_spin_loop(True)
     try:
         for factory in factories:
             nodes.append(factory(args))
@@ -544,13 +543,7 @@ def run_nodes(factories: list[Callable[[list[str] | None], Node]], args: list[st
             executor.add_node(n)
         while (rclpy.ok() and not stop["requested"]
                and not all(getattr(n, "finished", False) for n in nodes)):
-            # wait for the next event, but no longer than the next sample instant
-            due = next_tick_ns()
-            wait = 0.1 if due is None else (due - time.time_ns()) / 1e9
-            if wait > 0:
-                executor.spin_once(timeout_sec=min(wait, 0.1))
-            else:
-                run_due_ticks()
+            executor.spin_once(timeout_sec=0.1)
         return 0
     except EhflsError as exc:
         print(f"ehfls: {exc}", file=sys.stderr)
@@ -575,5 +568,4 @@ def run_nodes(factories: list[Callable[[list[str] | None], Node]], args: list[st
             n.destroy_node()
         if executor is not None:
             executor.shutdown()
-        drive_ticks_from_spin_loop(False)
         rclpy.try_shutdown()

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -71,30 +70,14 @@ def create_grid_timer(node: Any, period: float, origin_ns: int, phase: float,
 
 
 class _SharedTick:
-    """One tick for every node of a process that ticks on the same grid: each tick calls
-    their callbacks in the order of their phase (a bare 1 kHz timer costs ~7 % of a core
-    here; the plant's process has two nodes that tick).
-
-    Driven either by a grid timer (an rcl timer created on a grid instant) or, in a process
-    whose spin loop runs the ticks (:func:`drive_ticks_from_spin_loop`), by that loop: it
-    waits in the executor until the next grid instant, then calls :func:`run_due_ticks`.
-    That wakes up 2-2.5x closer to the instant than the EventsExecutor's timers, whose
-    expiry is a second thread handing the event over (docs/timing.md)."""
+    """One grid timer for every node of a process that ticks on the same grid: each tick
+    calls their callbacks in the order of their phase (a bare 1 kHz timer costs ~7 % of a
+    core here; the plant's process has two nodes that tick)."""
 
     def __init__(self, node: Any, period: float, origin_ns: int):
         self.callbacks: list[tuple[float, int, Callable[[], None]]] = []
         self._serial = 0
-        self.period_ns = round(period * 1e9)
-        self.origin_ns = origin_ns
-        self.timer: Any = None
-        self.next_ns = self._after(time.time_ns())
-        if not _SPIN_LOOP_TICKS[0]:
-            self.timer = create_grid_timer(node, period, origin_ns, 0.0, self._tick)
-
-    def _after(self, now_ns: int) -> int:
-        """The first grid instant after now (a late tick skips the periods it missed, as
-        an rcl timer does; the nodes catch up by the wall clock)."""
-        return self.origin_ns + ((now_ns - self.origin_ns) // self.period_ns + 1) * self.period_ns
+        self.timer = create_grid_timer(node, period, origin_ns, 0.0, self._tick)
 
     def add(self, phase: float, callback: Callable[[], None]) -> Callable[[], None]:
         self._serial += 1
@@ -105,14 +88,10 @@ class _SharedTick:
         def cancel() -> None:
             if entry in self.callbacks:
                 self.callbacks.remove(entry)
-            if not self.callbacks and self.timer is not None:
+            if not self.callbacks:
                 self.timer.cancel()
 
         return cancel
-
-    @property
-    def loop_driven(self) -> bool:
-        return self.timer is None and bool(self.callbacks)
 
     def _tick(self) -> None:
         for _, _, callback in list(self.callbacks):
@@ -120,14 +99,12 @@ class _SharedTick:
 
 
 _SHARED_TICKS: dict[tuple[int, int], _SharedTick] = {}
-_SPIN_LOOP_TICKS = [False]
-TICK_ENV = "EHFLS_TICK"  # "timer": grid timers even where the spin loop could run the ticks
 
 
 def shared_grid_tick(node: Any, period: float, origin_ns: int, phase: float,
                      callback: Callable[[], None]) -> Callable[[], None]:
     """Call ``callback`` every period on the wall-clock grid origin + m period, on the one
-    tick this process has for that grid (created on the sample instants by the first node
+    timer this process has for that grid (created on the sample instants by the first node
     that asks; ``phase`` orders the callbacks within a tick). Returns a cancel function."""
     key = (round(period * 1e9), origin_ns)
     tick = _SHARED_TICKS.get(key)
@@ -139,28 +116,6 @@ def shared_grid_tick(node: Any, period: float, origin_ns: int, phase: float,
 def reset_shared_ticks() -> None:
     """Forget the ticks of nodes run before (run_nodes does this for the nodes it creates)."""
     _SHARED_TICKS.clear()
-
-
-def drive_ticks_from_spin_loop(enabled: bool) -> bool:
-    """Ticks created from now on are run by the process's spin loop (``next_tick_ns`` /
-    ``run_due_ticks``), not by timers; ``EHFLS_TICK=timer`` keeps the timers. Returns
-    whether the loop drives them."""
-    _SPIN_LOOP_TICKS[0] = enabled and os.environ.get(TICK_ENV, "loop") != "timer"
-    return _SPIN_LOOP_TICKS[0]
-
-
-def next_tick_ns() -> int | None:
-    """The wall-clock instant (ns) of the next tick the spin loop must run, if any."""
-    due = [t.next_ns for t in _SHARED_TICKS.values() if t.loop_driven]
-    return min(due) if due else None
-
-
-def run_due_ticks() -> None:
-    """Run every loop-driven tick whose instant has come."""
-    for tick in list(_SHARED_TICKS.values()):
-        if tick.loop_driven and time.time_ns() >= tick.next_ns:
-            tick._tick()
-            tick.next_ns = tick._after(time.time_ns())
 
 
 class TickTimer:
