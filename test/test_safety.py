@@ -52,20 +52,35 @@ def test_a_controller_answering_a_backlog_does_not_arm_the_watchdog_until_it_kee
     sup = SafetySupervisor(SafetyParams(watchdog_samples=20))
     k = 0
     for lag in range(189, 19, -1):  # a restarted controller catching up from 189 samples behind
-        u, events = sup.step(k, 1.0, 0.0, OK, overdue=float(lag))
+        u, events = sup.step(k, 1.0, 0.0, OK, silent=0.3, lag=float(lag))
         assert u == 1.0 and not events and not sup.armed
         k += 1
     for _ in range(ARM_AFTER - 1):  # now on time
-        sup.step(k, 1.0, 1.0, OK, overdue=0.5)
+        sup.step(k, 1.0, 1.0, OK, silent=0.5, lag=0.5)
         k += 1
     assert not sup.armed
-    sup.step(k, 1.0, 1.0, OK, overdue=30.0)  # one late answer: the count starts again
+    sup.step(k, 1.0, 1.0, OK, silent=0.5, lag=30.0)  # one late answer: the count starts again
     for _ in range(ARM_AFTER):
         assert not sup.armed
-        sup.step(k, 1.0, 1.0, OK, overdue=0.5)
+        sup.step(k, 1.0, 1.0, OK, silent=0.5, lag=0.5)
     assert sup.armed
-    u, events = sup.step(k, None, 1.0, OK, overdue=20.0)  # armed: 20 samples overdue trips
+    u, events = sup.step(k, None, 1.0, OK, silent=19.9, lag=19.9)
+    assert u == 1.0 and not events  # 19.9 periods without a new command: within the window
+    u, events = sup.step(k, None, 1.0, OK, silent=20.0, lag=20.0)  # 20: trips
     assert u == 0.0 and events[0].source == "watchdog"
+
+
+def test_an_armed_watchdog_is_not_tripped_by_a_backlog_that_keeps_answering():
+    """After a stall the controller answers the samples it missed, late but one after the
+    other: it is alive. Silence, not the age of the oldest unanswered sample, trips."""
+    sup = SafetySupervisor(SafetyParams(watchdog_samples=20))
+    for k in range(ARM_AFTER):
+        sup.step(k, 1.0, 1.0, OK, silent=0.5, lag=0.5)
+    assert sup.armed
+    for k in range(ARM_AFTER, ARM_AFTER + 80):  # 80 samples behind, a new command every sample
+        u, events = sup.step(k, 2.0, 1.0, OK, silent=0.3, lag=80.0)
+        assert u == 2.0 and not events
+    assert sup.latched is None
 
 
 @pytest.mark.parametrize("action,expected", [("indicate", 1.5), ("hold", 0.7), ("stop", 0.0)])
@@ -294,3 +309,47 @@ def test_a_bad_start_up_parameter_stops_a_node_with_one_line(node, arg, needle):
     p = _run("run", node, "--ros-args", "-p", arg, env=env)
     lines = p.stderr.strip().splitlines()
     assert p.returncode == 2 and len(lines) == 1 and needle in lines[0], p.stderr
+
+
+def test_a_stall_of_the_whole_machine_does_not_trip_the_watchdog(tmp_path):
+    """Every node process stopped for 26 ms (a stall of the VM, seen here several times a
+    minute), then the plant resumed first and the controller's process 10 ms later (seen:
+    26 and 40 ms), six times. The controller is silent for 10 ms of the plant's running
+    time: within the 20 ms window. Then it works through its backlog, late but answering;
+    measured by the age of the oldest unanswered sample that tripped the watchdog (in 60 s
+    benchmark runs: overdue 21 and 24 > 20, the valve stopped)."""
+    from .rosutil import Background, opts, ros_domain
+
+    lenient = yaml.safe_load((config_dir() / "safety.yaml").read_text())
+    for channel in ("force", "stroke", "pressure", "disturbance_stroke"):
+        lenient[channel]["action"] = "indicate"  # only the watchdog may latch here
+    (tmp_path / "safety.yaml").write_text(yaml.safe_dump(lenient))
+    out = tmp_path / "run"
+    with ros_domain(134):
+        run = Background(opts(tmp_path, clock="realtime", algorithm="nafbc", duration=12.0,
+                              out_dir=str(out),
+                              extra={"plant_sim": {"safety_config": str(tmp_path / "safety.yaml")}}))
+        deadline = time.monotonic() + 30
+        pids: dict[str, int] = {}
+        while len(pids) < 3 and time.monotonic() < deadline:
+            for line in subprocess.run(["pgrep", "-af", f"ehfls_ros run .*{out}"],
+                                       capture_output=True, text=True).stdout.splitlines():
+                pid, cmd = line.split(" ", 1)
+                pids[cmd.split(" run ", 1)[1].split(" ", 1)[0]] = int(pid)
+            time.sleep(0.2)
+        assert len(pids) == 3, pids
+        plant = pids["plant_sim+disturbance_actuator"]
+        others = [p for p in pids.values() if p != plant]
+        time.sleep(7.0)  # start-up, the common start time, the watchdog armed
+        # the stalls are timed by a process above the rig's priority: this one, at normal
+        # priority, would itself wait for the rig's catch-up and stretch the 10 ms
+        stall = (f"import os, signal, time\nfor _ in range(6):\n"
+                 f"    for p in {[plant, *others]}: os.kill(p, signal.SIGSTOP)\n"
+                 f"    time.sleep(0.026)\n    os.kill({plant}, signal.SIGCONT)\n"
+                 f"    time.sleep(0.010)\n    for p in {others}: os.kill(p, signal.SIGCONT)\n"
+                 f"    time.sleep(0.5)\n")
+        subprocess.run(["chrt", "-f", "90", sys.executable, "-c", stall], check=True, timeout=30)
+        res = run.join()
+    events = res.stats["plant_sim"]["safety_events"]
+    assert res.stats["plant_sim"]["samples"] == 12000
+    assert not [e for e in events if e["source"] == "watchdog"], events

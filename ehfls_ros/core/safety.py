@@ -95,17 +95,20 @@ class SafetySupervisor:
         self._limits = [(name, getattr(self.params, name)) for name in CHANNELS]
 
     def step(self, k: int, command: float | None, applied_before: float,
-             readings: Readings | None, overdue: float | None = None
-             ) -> tuple[float, tuple[Event, ...]]:
+             readings: Readings | None, silent: float | None = None,
+             lag: float | None = None) -> tuple[float, tuple[Event, ...]]:
         """The valve voltage to apply for sample k, and the new events.
 
         ``command`` is the valid command answering sample k (None when none arrived in time),
         ``applied_before`` what the valve had until now, ``readings`` the channels (None
-        before the first sample). ``overdue`` (realtime): how many sample periods of wall time
-        the oldest unanswered sample has waited; when given it replaces the count of missed
-        samples. Before the watchdog is armed, a command counts towards arming only while the
-        controller keeps up (nothing older than the watchdog window is unanswered); one that
-        lags behind starts the count again.
+        before the first sample). In realtime the watchdog works in wall time: ``silent`` is
+        how many sample periods have passed since the controller's last new command arrived,
+        not counting time the plant itself stood still; when given it replaces the count of
+        missed samples, so a controller working through a backlog (new commands arriving,
+        for older samples) is alive and does not trip it. ``lag``: how many periods the oldest
+        unanswered sample has waited. Before the watchdog is armed, a command counts towards
+        arming only while the controller keeps up (``lag`` within the watchdog window); one
+        that lags behind starts the count again.
         """
         new: list[Event] | None = None
         if command is None:
@@ -114,11 +117,11 @@ class SafetySupervisor:
         else:
             self.missed = 0
             if not self.armed:
-                keeping_up = overdue is None or overdue < self.params.watchdog_samples
+                keeping_up = lag is None or lag < self.params.watchdog_samples
                 self.commands_kept_up = self.commands_kept_up + 1 if keeping_up else 0
                 self.armed = self.commands_kept_up >= ARM_AFTER
-        if overdue is not None and self.armed:
-            self.missed = int(overdue)
+        if silent is not None and self.armed:
+            self.missed = int(silent)
         if self.missed >= self.params.watchdog_samples and self.latched is None:
             new = [Event(k, "watchdog", float(self.missed), float(self.params.watchdog_samples),
                          "stop")]

@@ -137,6 +137,8 @@ class PlantSim(Node):
         self.unanswered: deque[tuple[int, float]] = deque()  # (stamp, wall time published)
         self._last_tick = 0.0
         self._blind = 0.0
+        self._heard_at = 0.0  # monotonic time the newest command arrived
+        self._excused = 0.0  # how long the plant has stood still since then
         self.last_dist = DisturbanceMotion(0.0, 0.0, 0.0)
         self.held = 0.0
         self.latest_command = 0.0
@@ -202,6 +204,7 @@ class PlantSim(Node):
 
     def _start_realtime(self) -> None:
         self._start_timer.cancel()
+        self._heard_at = time.monotonic()
         # ticks on the sample instants, as the A/D interrupt of the xPC target, first of the
         # nodes of its process that tick
         self.ticks.on_grid(self.origin_ns, 0.0)
@@ -241,6 +244,7 @@ class PlantSim(Node):
             return
         if ns > self.latest_command_ns:
             self.latest_command, self.latest_command_ns = u, ns
+            self._heard_at, self._excused = time.monotonic(), 0.0
             self.latency.add((received_ns - ns) / 1e9)
 
     # -- the sample ----------------------------------------------------------------------------
@@ -360,14 +364,15 @@ class PlantSim(Node):
                 self._lockstep_progress()
 
     # -- safety ------------------------------------------------------------------------------
-    def _apply(self, k: int, command: float | None, overdue: float | None = None) -> None:
+    def _apply(self, k: int, command: float | None, silent: float | None = None,
+               lag: float | None = None) -> None:
         """Decide the valve voltage for sample k through the interlocks."""
         m = self.last_measurement
         readings = (Readings(m.force, m.position, m.pressure, self.last_dist.position)
                     if m is not None else None)
         u, events = self.safety.step(k, None if command is None else
                                      dac_output(command, self.rig_params), self.held, readings,
-                                     overdue)
+                                     silent, lag)
         self.held = u
         for ev in events:
             self._report(ev)
@@ -424,6 +429,7 @@ class PlantSim(Node):
         # how late this tick is: time the plant itself was not running, so could not take the
         # commands that arrived; the watchdog does not blame the controller for it
         self._blind = max(0.0, now - self._last_tick - self.dt) if self._last_tick else 0.0
+        self._excused += self._blind
         self._last_tick = now
         self.ticks.tick(now)
         if self.k == 0 and sample_ns(0, self.dt, self.origin_ns) not in self.dist:
@@ -439,16 +445,20 @@ class PlantSim(Node):
             prev_ns = sample_ns(self.k - 1, self.dt, self.origin_ns)
             if self.latest_command_ns < prev_ns:
                 self.late_commands += 1  # the command answering sample k-1 has not arrived
-            # a command is fresh when a newer one than at the last sample has arrived; the
-            # watchdog measures how long the oldest published, unanswered sample has waited
-            # (wall time), so that a stall of the plant itself is not blamed on the controller
+            # a command is fresh when a newer one than at the last sample has arrived. The
+            # watchdog, in wall time: how long since a new command last arrived, less the time
+            # the plant itself stood still since then (a stall of the plant, or of the whole
+            # machine, is not the controller's); for arming, how long the oldest unanswered
+            # sample has waited
             fresh = self.latest_command_ns > self.last_command_seen_ns
             self.last_command_seen_ns = self.latest_command_ns
             while self.unanswered and self.unanswered[0][0] <= self.latest_command_ns:
                 self.unanswered.popleft()
-            overdue = (max(0.0, time.monotonic() - self.unanswered[0][1] - self._blind) / self.dt
-                       if self.unanswered else 0.0)
-            self._apply(self.k - 1, self.latest_command if fresh else None, overdue)
+            now = time.monotonic()
+            silent = max(0.0, now - self._heard_at - self._excused) / self.dt
+            lag = (max(0.0, now - self.unanswered[0][1] - self._blind) / self.dt
+                   if self.unanswered else 0.0)
+            self._apply(self.k - 1, self.latest_command if fresh else None, silent, lag)
             self.rig.advance(self.held, self.last_dist)
         stamp = sample_ns(self.k, self.dt, self.origin_ns)
         exact = self.dist.pop(stamp, None)
