@@ -14,6 +14,8 @@ import argparse
 import json
 import os
 import tempfile
+import threading
+import time
 from pathlib import Path
 
 import numpy as np
@@ -27,6 +29,50 @@ TARGETS = {"mean_rate_hz": "1000 +- 0.5", "period_deviation_p99_s": "<= 200e-6",
            "lockstep_speed": ">= 2x real time"}
 
 
+class StealMonitor:
+    """CPU time the hypervisor took from this VM (the ``steal`` column of /proc/stat, all
+    CPUs), sampled every 0.1 s while the run lasts: a stall in which every node stands still
+    at once is the VM not running, and shows here."""
+
+    PERIOD = 0.1
+
+    def __init__(self) -> None:
+        self.samples: list[tuple[float, float]] = []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    @staticmethod
+    def steal_seconds() -> float:
+        with open("/proc/stat") as f:
+            fields = f.readline().split()
+        return int(fields[8]) / os.sysconf("SC_CLK_TCK") if len(fields) > 8 else 0.0
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            self.samples.append((time.time(), self.steal_seconds()))
+            self._stop.wait(self.PERIOD)
+
+    def __enter__(self) -> StealMonitor:
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        self._thread.join()
+
+    def summary(self, start_time: float) -> dict[str, object]:
+        """Total steal, the worst 0.1 s window and when it ended (s after sample 0)."""
+        if len(self.samples) < 2:
+            return {}
+        t = np.array([a for a, _ in self.samples])
+        s = np.array([b for _, b in self.samples])
+        step = np.diff(s)
+        worst = int(np.argmax(step))
+        return {"total_s": float(s[-1] - s[0]), "max_in_0_1_s_window_s": float(step[worst]),
+                "windows_with_steal": int(np.count_nonzero(step > 0)),
+                "worst_window_ends_at_s": float(t[worst + 1] - start_time)}
+
+
 def _priorities(res: LaunchResult) -> dict[str, int]:
     """The SCHED_FIFO priority each node ran at, as it reported it (0: normal)."""
     return {name: st.get("rt_priority", 0) for name, st in sorted(res.stats.items())}
@@ -35,9 +81,10 @@ def _priorities(res: LaunchResult) -> dict[str, int]:
 def realtime(duration: float, processes: str, rt_priority: int | None,
              tmp: Path) -> dict[str, object]:
     bag = tmp / "rt_bag"
-    res = launch(LaunchOptions(clock="realtime", duration=duration, algorithm="nafbc",
-                               scenario="random", bag=str(bag), processes=processes,
-                               out_dir=str(tmp / "rt"), rt_priority=rt_priority))
+    with StealMonitor() as steal:
+        res = launch(LaunchOptions(clock="realtime", duration=duration, algorithm="nafbc",
+                                   scenario="random", bag=str(bag), processes=processes,
+                                   out_dir=str(tmp / "rt"), rt_priority=rt_priority))
     plant = res.stats["plant_sim"]
     ctrl = res.stats["controller"]
     nodes = {}
@@ -69,9 +116,20 @@ def realtime(duration: float, processes: str, rt_priority: int | None,
         "monitor_lost_samples": res.summary["lost_samples"],
         "rmse_N": res.summary.get("metrics", {}).get("rmse"),
         # an interlock trip (a watchdog trip after a stall, say) explains a large RMSE
-        "safety_events": [f"{e['source']} at sample {e['sample']}: {e['action']}"
+        "safety_events": [f"{e['source']} at sample {e['sample']}: {e['action']} (value "
+                          f"{e['value']:.6g}, limit {e['limit']:.6g})"
                           for e in plant.get("safety_events", [])],
+        "vm_steal": steal.summary(_start_time(res)),
     }
+
+
+def _start_time(res: LaunchResult) -> float:
+    """Wall time of sample 0 (the launcher's common start time)."""
+    import yaml
+
+    doc = yaml.safe_load((res.out_dir / "params.yaml").read_text())
+    return float(next(v["ros__parameters"]["start_time"] for k, v in doc.items()
+                      if k.endswith("/plant_sim")))
 
 
 def lockstep(duration: float, processes: str, rt_priority: int | None,
