@@ -64,12 +64,18 @@ def test_bag_opens_in_the_mcap_ecosystems_own_reader(lockstep_bag):
     with open(mcap_file, "rb") as f:
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
         first_force = None
-        for _schema, channel, _message, decoded in reader.iter_decoded_messages():
+        latest: dict[str, int] = {}
+        for _schema, channel, message, decoded in reader.iter_decoded_messages():
             counts[channel.topic] = counts.get(channel.topic, 0) + 1
+            latest[channel.topic] = max(latest.get(channel.topic, 0), message.log_time)
             if channel.topic == "/ehfls/force" and first_force is None:
                 first_force = decoded.wrench.force.x
     assert counts["/ehfls/force"] == 2000
     assert first_force == read_signals(bag).values["force"]["value"][0]
+    # a lockstep bag is on the sim timeline, status and metrics too (they were once logged
+    # at the wall clock: a 2 s bag then lasted 57 years, and a replay waited for that)
+    assert counts["/ehfls/status"] >= 1 and counts["/ehfls/metrics"] >= 1
+    assert all(t <= 3_000_000_000 for t in latest.values()), latest
 
 
 def test_resim_with_the_recorded_controller_reproduces_the_recording(lockstep_bag):

@@ -2,8 +2,9 @@
 
 Raw subscriptions: the serialized CDR is stored exactly as received, with each topic's type
 and the QoS its publishers offer. Log time: in realtime the middleware's receive time (wall
-clock); in lockstep a per-sample message's own stamp (its sample instant in sim time, so a
-lockstep bag is the same run after run) and the node clock (sim time) for status topics. The
+clock; for status topics the time they are taken); in lockstep a message's own header stamp,
+in sim time: a per-sample message's sample instant (so a lockstep bag is the same run after
+run), a status message's stamp from its node's sim clock. The
 per-sample topics are taken in batches (ProcessBus), which is why the receive time comes
 from the middleware and not from the moment the callback runs. The run's configuration
 (``run_config``, JSON) is the bag's custom metadata. Every ``flush_period`` seconds the data
@@ -59,7 +60,12 @@ class BagRecorderNode(Node):
         for topic, msgtype in self.topics.items():
             if topic.endswith(("/metrics", "/status")):
                 def on_status(data: bytes, t: str = topic) -> None:
-                    self._on_message(t, self.get_clock().now().nanoseconds, data)
+                    # lockstep: at its header stamp, sim time (this node's clock is the wall's)
+                    try:
+                        log_ns = stamp_of(data) if lockstep else time.time_ns()
+                    except WireError:
+                        log_ns = time.time_ns()
+                    self._on_message(t, log_ns, data)
 
                 self.create_subscription(message_class(msgtype), topic, on_status, STATUS_QOS,
                                          raw=True)
