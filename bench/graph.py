@@ -119,17 +119,8 @@ def realtime(duration: float, processes: str, rt_priority: int | None,
         "safety_events": [f"{e['source']} at sample {e['sample']}: {e['action']} (value "
                           f"{e['value']:.6g}, limit {e['limit']:.6g})"
                           for e in plant.get("safety_events", [])],
-        "vm_steal": steal.summary(_start_time(res)),
+        "vm_steal": steal.summary(res.start_time),
     }
-
-
-def _start_time(res: LaunchResult) -> float:
-    """Wall time of sample 0 (the launcher's common start time)."""
-    import yaml
-
-    doc = yaml.safe_load((res.out_dir / "params.yaml").read_text())
-    return float(next(v["ros__parameters"]["start_time"] for k, v in doc.items()
-                      if k.endswith("/plant_sim")))
 
 
 def lockstep(duration: float, processes: str, rt_priority: int | None,

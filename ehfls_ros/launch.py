@@ -83,6 +83,7 @@ class LaunchResult:
     failed: dict[str, int] = field(default_factory=dict)  # processes that died on their own
     failure_log: str = ""
     forced: list[str] = field(default_factory=list)  # processes that ignored SIGINT for 10 s
+    start_time: float = 0.0  # realtime: wall time of sample 0 (s since epoch); lockstep 0
 
 
 def expected_readers(topic: str, groups: list[list[str]]) -> tuple[int, int]:
@@ -233,7 +234,7 @@ def launch(o: LaunchOptions) -> LaunchResult:
     for p in out.glob("*.stats.json"):
         stats[p.name.split(".")[0]] = json.loads(p.read_text())
     return LaunchResult(json.loads(summary_path.read_text()), out, codes, wall, stats, cpu, failed,
-                        tails, forced)
+                        tails, forced, start_time)
 
 
 def _run_config(o: LaunchOptions) -> dict[str, Any]:

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import os
+import subprocess
 import threading
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Any
@@ -56,3 +58,15 @@ class Background:
 def opts(tmp_path: Any, **kw: Any) -> LaunchOptions:
     kw.setdefault("out_dir", str(tmp_path / "run"))
     return LaunchOptions(**kw)
+
+
+def pid_of(pattern: str, within: float) -> int:
+    """The first process whose command line matches ``pattern`` (pgrep -f), waiting up to
+    ``within`` seconds for it to appear; the test fails if none does."""
+    deadline = time.monotonic() + within
+    while time.monotonic() < deadline:
+        out = subprocess.run(["pgrep", "-f", pattern], capture_output=True, text=True).stdout.split()
+        if out:
+            return int(out[0])
+        time.sleep(0.02)
+    raise AssertionError(f"no process matches {pattern!r} after {within} s")

@@ -17,7 +17,7 @@ import pytest
 from ehfls_ros.bag import SIGNAL_TOPICS, BagError, read_signals, recover
 from ehfls_ros.experiments import evaluate_bag, resim_bag
 
-from .rosutil import Background, opts, ros_domain
+from .rosutil import Background, opts, pid_of, ros_domain
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -142,7 +142,7 @@ def test_sigkilled_recorder_leaves_a_bag_readable_to_the_last_second(tmp_path, s
         bag = tmp_path / "killed"
         run = Background(opts(tmp_path, clock="realtime", duration=10.0, algorithm="pid_vf",
                               bag=str(bag), storage=storage, processes="per-node"))
-        pid = _pid_of(f"run bag_recorder.*{tmp_path}", 40.0)
+        pid = pid_of(f"run bag_recorder.*{tmp_path}", 40.0)
         deadline = time.monotonic() + 40
         # kill once the recording is under way (its first flush is on disk: start-up can
         # take longer than the launcher's margin on a loaded machine), 3 s later
@@ -168,16 +168,6 @@ def _bytes_in(directory):
     return sum(f.stat().st_size for f in directory.glob("*")) if directory.is_dir() else 0
 
 
-def _pid_of(pattern, within):
-    deadline = time.monotonic() + within
-    while time.monotonic() < deadline:
-        out = subprocess.run(["pgrep", "-f", pattern], capture_output=True, text=True).stdout.split()
-        if out:
-            return int(out[0])
-        time.sleep(0.02)
-    raise AssertionError(f"no process matches {pattern!r} after {within} s")
-
-
 @pytest.mark.parametrize("clock", ["realtime", "lockstep"])
 def test_a_recorder_killed_before_it_is_matched_does_not_freeze_the_rig(tmp_path, clock):
     """The sources hold their first samples until every expected reader is matched, the
@@ -189,7 +179,7 @@ def test_a_recorder_killed_before_it_is_matched_does_not_freeze_the_rig(tmp_path
         run = Background(opts(tmp_path, clock=clock, duration=2.0, algorithm="pid_vf",
                               bag=str(tmp_path / "bag"), processes="per-node", extra=extra))
         # killed before its interpreter has got as far as importing rclpy
-        os.kill(_pid_of(f"run bag_recorder.*{tmp_path}", 30.0), signal.SIGKILL)
+        os.kill(pid_of(f"run bag_recorder.*{tmp_path}", 30.0), signal.SIGKILL)
         res = run.join()
     assert res.failed == {"bag_recorder": -9}
     assert res.stats["plant_sim"]["samples"] == 2000

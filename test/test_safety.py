@@ -226,7 +226,7 @@ def test_killed_controller_trips_the_watchdog_and_a_restarted_one_resumes_after_
     """kill -9 of the target's process (controller and reference) during a realtime run."""
     from ehfls_ros.bag import read_signals
 
-    from .rosutil import Background, opts, ros_domain
+    from .rosutil import Background, opts, pid_of, ros_domain
 
     bag = tmp_path / "bag"
     # only the watchdog may latch here: realtime start-up transients on this machine can
@@ -239,14 +239,7 @@ def test_killed_controller_trips_the_watchdog_and_a_restarted_one_resumes_after_
         run = Background(opts(tmp_path, clock="realtime", duration=14.0, algorithm="pid_vf",
                               bag=str(bag),
                               extra={"plant_sim": {"safety_config": str(tmp_path / "safety.yaml")}}))
-        pid = None
-        deadline = time.monotonic() + 30
-        while pid is None and time.monotonic() < deadline:
-            out = subprocess.run(["pgrep", "-f", f"run controller.reference_generator --ros-args --params-file {tmp_path}"],
-                                 capture_output=True, text=True).stdout.split()
-            pid = int(out[0]) if out else None
-            time.sleep(0.2)
-        assert pid is not None
+        pid = pid_of(f"run controller.reference_generator --ros-args --params-file {tmp_path}", 30.0)
         time.sleep(6.0)  # 4 s start-up margin, then 2 s of control
         os.kill(pid, signal.SIGKILL)
         time.sleep(2.0)

@@ -66,9 +66,8 @@ class ClockedSource(Node):
         where emit() publishes. Nothing leaves it before the expected subscribers are
         matched (samples sent earlier are held, then sent in order)."""
         self.outlet = outlet
-        self.expected_subscribers = int(self.get_parameter("expected_subscribers").value)
-        outlet.hold_until_matched(self, self.expected_subscribers, self.peer_timeout)
-        self._arm_deadline = time.monotonic() + self.peer_timeout
+        outlet.hold_until_matched(self, int(self.get_parameter("expected_subscribers").value),
+                                  self.peer_timeout)
         duration = float(self.get_parameter("duration").value)
         self.n_samples = round(duration / self.dt) if duration > 0 else -1
         if self.lockstep:
@@ -90,9 +89,6 @@ class ClockedSource(Node):
     def emit(self, k: int, stamp_ns: int) -> None:
         raise NotImplementedError
 
-    def has_subscribers(self) -> bool:
-        return self.outlet.get_subscription_count() >= max(1, self.expected_subscribers)
-
     def _on_clock(self, msg: Clock) -> None:
         self._run_ahead_of(stamp_to_ns(msg.clock))
 
@@ -109,11 +105,8 @@ class ClockedSource(Node):
 
     def _arm_realtime(self) -> None:
         start = float(self.get_parameter("start_time").value)
-        if start <= 0 and not self.has_subscribers():
-            if time.monotonic() < self._arm_deadline:
-                return
-            self.get_logger().error("realtime: the output's subscribers did not appear in time; "
-                                    "starting anyway")
+        if start <= 0 and self.outlet.holding:
+            return  # sample 0 when the readers are matched (or the hold gave up on them)
         self._wait_timer.cancel()
         self.origin_ns = round(start * 1e9) if start > 0 else time.time_ns() + 500_000_000
         # start 50 ms before sample 0 (publishing nothing until 2 samples before it), so the
