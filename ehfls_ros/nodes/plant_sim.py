@@ -57,6 +57,10 @@ from .wire import (
 
 TRUE_JOINT = "disturbance_cylinder_true"
 CLOCK_RESEND_PERIOD = 0.1  # s: lockstep, repeat /clock while waiting this long
+# realtime: disturbance samples kept, the plant's catch-up bound when it starts late (peers
+# slow to match): later than this, it joins the running experiment instead (ahead of the
+# writers' 200-sample history, so a catch-up burst loses nothing downstream)
+PENDING_DISTURBANCE = 50
 
 
 class PlantSim(Node):
@@ -125,8 +129,10 @@ class PlantSim(Node):
         self.enc_clock = TimeEncoder()
 
         self.k = 0
+        self.first_k = 0  # realtime: the sample the plant began at (0 unless it joined late)
         self.origin_ns = 0
         self.started = False
+        self.rig_started = False
         self.finished = False
         self.sampled = False  # sample k measured and published
         self.dist: dict[int, DisturbanceMotion] = {}
@@ -198,8 +204,13 @@ class PlantSim(Node):
         else:
             start = float(self.get_parameter("start_time").value)
             self.origin_ns = round(start * 1e9) if start > 0 else time.time_ns() + 500_000_000
-            delay = max(0.0, self.origin_ns / 1e9 - time.time())
-            self.get_logger().info(f"realtime: sample 0 in {delay:.3f} s")
+            ahead = self.origin_ns / 1e9 - time.time()
+            if ahead >= 0:
+                self.get_logger().info(f"realtime: sample 0 in {ahead:.3f} s")
+            else:
+                self.get_logger().warn(f"realtime: starting {-ahead:.3f} s after sample 0 was "
+                                       "due (peers late)")
+            delay = max(0.0, ahead)
             self._start_timer = self.create_timer(delay, self._start_realtime)
 
     def _start_realtime(self) -> None:
@@ -229,7 +240,7 @@ class PlantSim(Node):
             self._lockstep_progress()
         else:
             self.latest_dist = motion
-            while len(self.dist) > 50:
+            while len(self.dist) > PENDING_DISTURBANCE:
                 self.dist.pop(next(iter(self.dist)))
 
     def _on_command(self, msg: Vector3, received_ns: int) -> None:
@@ -249,8 +260,9 @@ class PlantSim(Node):
 
     # -- the sample ----------------------------------------------------------------------------
     def _measure_and_publish(self, stamp_ns: int, dist: DisturbanceMotion) -> None:
-        if self.k == 0:
+        if not self.rig_started:
             self.rig.reset(dist)  # at rest, the sensor unloaded, wherever x_ex starts
+            self.rig_started = True
         self.rig.set_disturbance_position(dist.position)
         m = self.rig.measure()
         self.last_measurement = m
@@ -432,7 +444,7 @@ class PlantSim(Node):
         self._excused += self._blind
         self._last_tick = now
         self.ticks.tick(now)
-        if self.k == 0 and sample_ns(0, self.dt, self.origin_ns) not in self.dist:
+        if not self.rig_started and not self._first_sample():
             return  # the rig starts at rest where the disturbance cylinder is: wait for it
         due = (time.time_ns() - self.origin_ns) // round(self.dt * 1e9)
         if due > self.k:
@@ -440,8 +452,22 @@ class PlantSim(Node):
         while self.k <= due and not self.finished:
             self._realtime_sample()
 
+    def _first_sample(self) -> bool:
+        """Realtime: is the disturbance sample to begin at in? Sample 0, or, when the plant
+        starts more than PENDING_DISTURBANCE samples late (or was restarted), the earliest it
+        has: it joins the running experiment there, as a restarted source does, rather than
+        emulate seconds of an uncontrolled rig in one burst."""
+        stamps = [s for s in self.dist if s >= self.origin_ns]
+        if not stamps:
+            return False
+        first = min(stamps)
+        if first != self.origin_ns:
+            self.k = self.first_k = round((first - self.origin_ns) / (self.dt * 1e9))
+            self.get_logger().warn(f"joining the running experiment at sample {self.k}")
+        return True
+
     def _realtime_sample(self) -> None:
-        if self.k > 0:
+        if self.rig_started:
             prev_ns = sample_ns(self.k - 1, self.dt, self.origin_ns)
             if self.latest_command_ns < prev_ns:
                 self.late_commands += 1  # the command answering sample k-1 has not arrived
@@ -480,7 +506,7 @@ class PlantSim(Node):
     def close(self) -> None:
         write_json(self.get_parameter("stats_file").value, {
             "node": self.get_fully_qualified_name(), "rt_priority": realtime_priority(),
-            "samples": self.k,
+            "samples": self.k, "first_sample": self.first_k,
             "late_commands": self.late_commands, "lockstep_timeouts": self.timeouts,
             "lockstep_clock_resends": self.clock_resends,
             "lockstep_host_waits": self.host_waits, "lockstep_host_stalls": self.host_stalls,
