@@ -9,6 +9,15 @@
   overflowed a receiving port and samples went missing from the bag for good (8 induced
   150 ms stalls in 30 s: 12-27 samples lost per topic); with the queue and segment below,
   none (docs/timing.md). UDPv4 stays available for processes that cannot share memory.
+
+  The participant lease, 1 s (Fast DDS: 20 s), is how long a process that died without
+  saying goodbye (SIGKILL) stays matched, and its shared-memory port keeps receiving with
+  nobody emptying it. With 20 s, a controller killed mid-run froze the plant, from about
+  1.7 s after the kill (when some 8192 messages had gone to the dead port), for 30 ms to
+  28 s at a time, its publish waiting in SharedMemManager::Port::try_push on the port's
+  mutex (a CI failure; 3 of 4 runs here). With 1 s the plant's longest tick gap was
+  6-23 ms in 6 runs. Announced every 0.2 s, a live participant has to miss five in a
+  row to be dropped (docs/timing.md).
 -->
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <transport_descriptors>
@@ -30,6 +39,12 @@
         <transport_id>ehfls_udp</transport_id>
       </userTransports>
       <useBuiltinTransports>false</useBuiltinTransports>
+      <builtin>
+        <discovery_config>
+          <leaseDuration><sec>1</sec></leaseDuration>
+          <leaseAnnouncement><nanosec>200000000</nanosec></leaseAnnouncement>
+        </discovery_config>
+      </builtin>
     </rtps>
   </participant>
 </profiles>
