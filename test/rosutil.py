@@ -70,3 +70,17 @@ def pid_of(pattern: str, within: float) -> int:
             return int(out[0])
         time.sleep(0.02)
     raise AssertionError(f"no process matches {pattern!r} after {within} s")
+
+
+def wait_for_recording(bag: Any, within: float, at_least: int = 100_000) -> None:
+    """Wait until the bag's first flush is on disk: the experiment is under way (start-up can
+    take longer than the launcher's margin on a loaded machine); fail after ``within`` s."""
+    deadline = time.monotonic() + within
+    while bytes_in(bag) < at_least:
+        if time.monotonic() > deadline:
+            raise AssertionError(f"{bag}: fewer than {at_least} bytes recorded after {within} s")
+        time.sleep(0.1)
+
+
+def bytes_in(directory: Any) -> int:
+    return sum(f.stat().st_size for f in directory.glob("*")) if directory.is_dir() else 0

@@ -17,7 +17,7 @@ import pytest
 from ehfls_ros.bag import SIGNAL_TOPICS, BagError, read_signals, recover
 from ehfls_ros.experiments import evaluate_bag, resim_bag
 
-from .rosutil import Background, opts, pid_of, ros_domain
+from .rosutil import Background, opts, pid_of, ros_domain, wait_for_recording
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -143,11 +143,7 @@ def test_sigkilled_recorder_leaves_a_bag_readable_to_the_last_second(tmp_path, s
         run = Background(opts(tmp_path, clock="realtime", duration=10.0, algorithm="pid_vf",
                               bag=str(bag), storage=storage, processes="per-node"))
         pid = pid_of(f"run bag_recorder.*{tmp_path}", 40.0)
-        deadline = time.monotonic() + 40
-        # kill once the recording is under way (its first flush is on disk: start-up can
-        # take longer than the launcher's margin on a loaded machine), 3 s later
-        while time.monotonic() < deadline and _bytes_in(bag) < 100_000:
-            time.sleep(0.1)
+        wait_for_recording(bag, 40.0)
         time.sleep(3.0)
         os.kill(pid, signal.SIGKILL)
         killed_at = time.time()
@@ -162,10 +158,6 @@ def test_sigkilled_recorder_leaves_a_bag_readable_to_the_last_second(tmp_path, s
     assert killed_at - last <= 1.0 + 0.3, f"lost {killed_at - last:.2f} s before the kill"
     assert sig.stamps["force"].size > 1500
     assert np.all(np.diff(sig.stamps["force"]) > 0)
-
-
-def _bytes_in(directory):
-    return sum(f.stat().st_size for f in directory.glob("*")) if directory.is_dir() else 0
 
 
 @pytest.mark.parametrize("clock", ["realtime", "lockstep"])

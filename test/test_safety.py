@@ -226,7 +226,7 @@ def test_killed_controller_trips_the_watchdog_and_a_restarted_one_resumes_after_
     """kill -9 of the target's process (controller and reference) during a realtime run."""
     from ehfls_ros.bag import read_signals
 
-    from .rosutil import Background, opts, pid_of, ros_domain
+    from .rosutil import Background, opts, pid_of, ros_domain, wait_for_recording
 
     bag = tmp_path / "bag"
     # only the watchdog may latch here: realtime start-up transients on this machine can
@@ -240,15 +240,13 @@ def test_killed_controller_trips_the_watchdog_and_a_restarted_one_resumes_after_
                               bag=str(bag),
                               extra={"plant_sim": {"safety_config": str(tmp_path / "safety.yaml")}}))
         pid = pid_of(f"run controller.reference_generator --ros-args --params-file {tmp_path}", 30.0)
-        time.sleep(6.0)  # 4 s start-up margin, then 2 s of control
+        # during control: once the recording is under way (a controller killed before the
+        # plant starts never armed the watchdog), 1 s later
+        wait_for_recording(bag, 40.0)
+        time.sleep(1.0)
         os.kill(pid, signal.SIGKILL)
         time.sleep(2.0)
-        # the restarted controller is this test's child: it must not outlive the test
-        env = dict(os.environ, PYTHONPATH=str(ROOT), EHFLS_PARENT_PID=str(os.getpid()))
-        params = tmp_path / "run" / "params.yaml"
-        restarted = subprocess.Popen([sys.executable, "-m", "ehfls_ros", "run", "controller+reference_generator",
-                                      "--ros-args", "--params-file", str(params), "-r", "__ns:=/ehfls"],
-                                     env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        restarted, env = _restart_target(tmp_path / "run" / "params.yaml")
         try:
             time.sleep(3.0)
             reset = _run("rig", "reset", env=env)
@@ -260,7 +258,10 @@ def test_killed_controller_trips_the_watchdog_and_a_restarted_one_resumes_after_
     assert reset.returncode == 0 and "reset watchdog fault" in reset.stdout, reset.stdout + reset.stderr
     assert res.failed == {"controller+reference_generator": -9}
     plant = res.stats["plant_sim"]
-    assert plant["samples"] == 14000  # the plant kept publishing throughout
+    assert plant["samples"] == 14000  # the plant kept publishing throughout ...
+    # ... and never froze (with Fast DDS's 20 s lease the dead process's full shared-memory
+    # port blocked its writers for up to 28 s; config/fastdds.xml)
+    assert plant["timer"]["period_deviation_s"]["max"] < 1.0, plant["timer"]
     sig = read_signals(bag)
     steps = np.diff(sig.stamps["force"]) // 1_000_000
     lost = [(int(i), int(steps[i]) - 1) for i in np.flatnonzero(steps != 1)]
@@ -289,6 +290,47 @@ def test_killed_controller_trips_the_watchdog_and_a_restarted_one_resumes_after_
     assert not [e for e in trips if reset_sample < e["sample"] < reset_sample + 500], trips
     assert any(v.get("event") == "watchdog" or v.get("latched") == "watchdog"
                for _, v, _ in sig.status), "the bag records the fault"
+
+
+def _restart_target(params: Path) -> tuple[subprocess.Popen[bytes], dict[str, str]]:
+    """Start the target's process (controller and reference) again with the run's parameters;
+    it is this test's child and must not outlive it."""
+    env = dict(os.environ, PYTHONPATH=str(ROOT), EHFLS_PARENT_PID=str(os.getpid()))
+    return subprocess.Popen([sys.executable, "-m", "ehfls_ros", "run", "controller+reference_generator",
+                             "--ros-args", "--params-file", str(params), "-r", "__ns:=/ehfls"],
+                            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL), env
+
+
+def test_a_plant_whose_peers_come_up_after_sample_0_joins_the_running_experiment(tmp_path):
+    """The target's process dies at launch and is started again after sample 0 was due: the
+    disturbance actuator has run on, and the plant, waiting for the controller, starts late.
+    It used to wait for disturbance sample 0, long dropped, for ever."""
+    from .rosutil import Background, opts, pid_of, ros_domain
+
+    with ros_domain(135):
+        run = Background(opts(tmp_path, clock="realtime", duration=6.0, algorithm="pid_vf"))
+        os.kill(pid_of(f"run controller.reference_generator --ros-args --params-file {tmp_path}", 30.0),
+                signal.SIGKILL)
+        params = tmp_path / "run" / "params.yaml"
+        start = yaml.safe_load(params.read_text())["/ehfls/plant_sim"]["ros__parameters"]["start_time"]
+        time.sleep(max(0.0, start + 1.5 - time.time()))
+        restarted, _ = _restart_target(params)
+        try:
+            res = run.join()
+        finally:
+            restarted.send_signal(signal.SIGINT)
+            restarted.wait(timeout=10)
+    assert res.failed == {"controller+reference_generator": -9}
+    plant = res.stats["plant_sim"]
+    assert plant["samples"] == 6000
+    assert 1450 <= plant["first_sample"] < 6000
+    log = (res.out_dir / "plant_sim+disturbance_actuator.log").read_text()
+    assert f"joining the running experiment at sample {plant['first_sample']}" in log
+    # from there on every sample measured, and closed-loop samples once the restarted
+    # reference generator's first sample (its own first tick, up to some 0.1 s later) is in
+    assert res.summary["lost_samples"] == 0
+    closed = 6000 - plant["first_sample"]
+    assert closed - 500 <= res.summary["samples"] <= closed
 
 
 @pytest.mark.parametrize("node,arg,needle", [
