@@ -155,8 +155,9 @@ def main() -> None:
                "realtime": realtime(args.duration, args.processes, args.rt_priority, tmp),
                "lockstep": lockstep(args.lockstep_duration, args.processes, args.rt_priority,
                                     tmp),
-               # the rig at real-time priority in lockstep too (not the default: docs/timing.md)
-               "lockstep_rt50": lockstep(args.lockstep_duration, args.processes, 50, tmp)}
+               # the rig at normal priority (the default before; docs/timing.md)
+               "lockstep_normal_priority": lockstep(args.lockstep_duration, args.processes, 0,
+                                                    tmp)}
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(out, indent=1) + "\n")
     print(json.dumps(out, indent=1))

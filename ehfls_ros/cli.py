@@ -330,7 +330,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", metavar="DIR", help="where logs, stats and the summary go")
     p.add_argument("--rt-priority", type=int, metavar="N",
                    help="SCHED_FIFO priority of the rig's processes (plant, disturbance, "
-                        "controller, reference), 0 = off; default 50 in realtime, 0 in lockstep")
+                        "controller, reference), 0 = off; default 50")
     p.set_defaults(func=cmd_launch)
 
     p = sub.add_parser("param", help="list, get or set a running node's parameters")

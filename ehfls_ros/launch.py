@@ -42,10 +42,11 @@ SUBSCRIBERS = {"force": ("controller", "metrics", "bag_recorder"),
                "reference": ("controller", "metrics", "bag_recorder"),
                "valve_command": ("plant_sim", "metrics", "bag_recorder")}
 HOST_NODES = ("metrics", "bag_recorder")  # the host PC's side: normal scheduling
-# SCHED_FIFO of the rig's processes by clock mode (docs/timing.md, measured): realtime 50, as
-# ros2_control's default; lockstep none: a rig running flat out at real-time priority
-# starves everything else on the machine (two such rigs starved their monitors for seconds)
-DEFAULT_RT_PRIORITY = {"realtime": 50, "lockstep": 0}
+# SCHED_FIFO of the rig's processes by clock mode (docs/timing.md, measured): 50, as
+# ros2_control's default, in both. Lockstep runs flat out, and at real-time priority it once
+# starved the host's processes for seconds; the plant is now paced by the host's progress,
+# so it waits for them instead (two rigs side by side: no host stall, nothing lost)
+DEFAULT_RT_PRIORITY = {"realtime": 50, "lockstep": 50}
 STARTUP_MARGIN = 4.0  # s between launching and sample 0 in realtime (imports + discovery)
 
 

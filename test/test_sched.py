@@ -47,7 +47,8 @@ def test_the_rig_processes_get_the_priority_and_the_host_does_not():
         for g in groups:
             host = "metrics" in g
             assert _priority(realtime, g) == (0 if host else 50)
-            assert _priority(lockstep, g) == 0
+            assert _priority(lockstep, g) == (0 if host else 50)
+            assert _priority(LaunchOptions(clock="lockstep", rt_priority=0), g) == 0
             assert _priority(LaunchOptions(clock="lockstep", rt_priority=20), g) == (0 if host else 20)
     assert _priority(realtime, ["metrics", "bag_recorder"]) == 0
 
