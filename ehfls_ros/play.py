@@ -11,7 +11,7 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 
 from .bag import BagError, _open_reader
-from .nodes.common import CLOCK_QOS, SIGNAL_QOS, STATUS_QOS, ns_to_stamp
+from .nodes.common import CLOCK_QOS, SIGNAL_QOS, STATUS_QOS, ns_to_stamp, use_middleware_profile
 from .tools import DISCOVERY_WAIT, message_class
 
 
@@ -24,6 +24,7 @@ def play(path: Path, rate: float = 1.0, topics: list[str] | None = None, clock: 
             missing = sorted(set(topics) - {c.topic for c in conns})
             if missing:
                 raise BagError(f"{path}: no topic {', '.join(missing)} in the bag")
+        use_middleware_profile()
         rclpy.init(args=["ehfls-play"])
         node = Node("ehfls_play")
         pubs = {c.id: node.create_publisher(message_class(c.msgtype), c.topic,

@@ -15,7 +15,13 @@ from rclpy.node import Node
 
 from .core.errors import EhflsError
 from .core.schema import load_yaml_text
-from .nodes.common import DEFAULT_NAMESPACE, RECORDER_QOS, SIGNAL_QOS, make_executor
+from .nodes.common import (
+    DEFAULT_NAMESPACE,
+    RECORDER_QOS,
+    SIGNAL_QOS,
+    make_executor,
+    use_middleware_profile,
+)
 
 DISCOVERY_WAIT = 2.5  # s: the graph needs this long to be discovered here
 
@@ -68,6 +74,7 @@ class GraphClient:
     def __init__(self) -> None:
         self._own = not rclpy.ok()
         if self._own:
+            use_middleware_profile()  # the rig's transport and lease (config/fastdds.xml)
             rclpy.init(args=["ehfls-tool", "--ros-args", "--log-level", "warn"])
         self.node = Node(f"ehfls_tool_{int(time.time() * 1e3) % 1_000_000}")
 

@@ -501,8 +501,9 @@ MIDDLEWARE_PROFILE_ENV = "FASTRTPS_DEFAULT_PROFILES_FILE"
 
 
 def use_middleware_profile() -> None:
-    """Load config/fastdds.xml (a shared-memory queue deep enough for a catch-up burst),
-    unless a Fast DDS profile file is already set. Before rclpy.init."""
+    """Load config/fastdds.xml (a shared-memory queue deep enough for a catch-up burst, a
+    1 s participant lease) unless a Fast DDS profile file is already set. Before rclpy.init,
+    in every process of the project that joins the graph (nodes, tools, player)."""
     from ..core.params import config_dir
 
     profile = config_dir() / "fastdds.xml"
