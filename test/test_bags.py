@@ -180,6 +180,27 @@ def test_a_recorder_killed_before_it_is_matched_does_not_freeze_the_rig(tmp_path
     assert "readers matched at the peer timeout; sending" in logs
 
 
+@pytest.mark.parametrize("topics", [["reference", "metrics"], ["status"]])
+def test_a_recorder_of_some_topics_paces_a_lockstep_run_by_them(tmp_path, topics):
+    """The plant waits for the recorder's progress; one that records neither the force nor
+    the command reports it by what it records (or, recording no per-sample topic, is never
+    behind). It used to report none, and the plant waited for it for ever."""
+    from ehfls_ros.bag import read_signals
+
+    bag = tmp_path / "bag"
+    with ros_domain(129):
+        res = Background(opts(tmp_path, algorithm="pid_vf", duration=1.0, bag=str(bag),
+                              extra={"bag_recorder": {"topics": topics}})).join()
+    assert res.stats["plant_sim"]["samples"] == 1000
+    assert res.stats["plant_sim"]["lockstep_timeouts"] == 0
+    assert res.stats["plant_sim"]["lockstep_host_stalls"] == 0
+    sig = read_signals(bag)
+    assert sorted(t.rsplit("/", 1)[-1] for t in sig.stamps) == sorted(
+        t for t in topics if t not in ("metrics", "status"))
+    if "reference" in topics:
+        assert np.unique(sig.stamps["reference"]).size >= 1000
+
+
 def test_play_feeds_a_metrics_node(lockstep_bag, tmp_path):
     """Replay the recorded reference, force and command into a fresh metrics node."""
     bag, res = lockstep_bag

@@ -56,7 +56,18 @@ class BagRecorderNode(Node):
             self.topics[full] = TOPIC_TYPES[rel]
         lockstep = self.get_parameter("clock_mode").value == "lockstep"
         self.progress = HostProgress(self, lockstep)
+        # lockstep progress by the force and the command when they are recorded, else by a
+        # per-sample topic that is; a recorder of none is never behind (the plant would
+        # wait for it for ever)
+        per_sample = [t for t in self.topics if not t.endswith(("/metrics", "/status"))]
         force_topic = self.resolve_topic_name("force")
+        command_topic = self.resolve_topic_name("valve_command")
+        if force_topic not in self.topics:
+            force_topic = per_sample[0] if per_sample else ""
+        if command_topic not in self.topics:
+            command_topic = force_topic
+        if not per_sample:
+            self.progress.unbounded()
         for topic, msgtype in self.topics.items():
             if topic.endswith(("/metrics", "/status")):
                 def on_status(data: bytes, t: str = topic) -> None:
@@ -79,6 +90,8 @@ class BagRecorderNode(Node):
                 self._on_message(t, log_ns, data)
                 if t == force_topic:
                     self.progress.taken(log_ns)  # the sample stamp in lockstep
+                if t == command_topic:
+                    self.progress.answered(log_ns)
 
             # shared with this process's other subscribers, in batches (ProcessBus)
             process_bus().subscribe(self, message_class(msgtype), topic, on_sample, RECORDER_QOS,

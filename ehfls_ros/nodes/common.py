@@ -63,10 +63,12 @@ STATUS_QOS = QoSProfile(
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
 
-# Host progress (lockstep back-pressure): RELIABLE, only the newest value matters.
+# Host progress (lockstep back-pressure): RELIABLE, only the newest value matters, and it is
+# kept for the plant's reader if that matches after it was sent (a value that no longer
+# changes, at the end of a run or from a host that is never behind, is sent once)
 PROGRESS_QOS = QoSProfile(
-    reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10,
-    durability=DurabilityPolicy.VOLATILE,
+    reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=1,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
 
 CLOCK_MODES = ("realtime", "lockstep")
@@ -303,11 +305,13 @@ class ProcessBus:
 
 
 class HostProgress:
-    """A host node's (monitor's, recorder's) progress in lockstep: the stamp of the newest
-    sample it has taken, sent on ``host_progress`` (sensor_msgs/TimeReference, ``source`` =
-    the node) every 20 ms of wall time when it changed. The plant keeps at most
-    ``host_window`` ahead of the slowest host, so their 2 s queues never overflow however
-    the CPU is shared (docs/timing.md)."""
+    """A host node's (monitor's, recorder's) progress in lockstep, sent on ``host_progress``
+    (sensor_msgs/TimeReference, ``source`` = the node) every 20 ms of wall time when it
+    changed: ``time_ref`` = the stamp of the newest sample (force) it has taken,
+    ``header.stamp`` = that of the newest command. The plant keeps at most ``host_window``
+    ahead of the slowest host by the first, so their 2 s queues never overflow however the
+    CPU is shared, and ends a run only when every host has both of the last sample (a
+    command is the last message of its sample; docs/timing.md)."""
 
     PERIOD = 0.02  # s
 
@@ -315,7 +319,8 @@ class HostProgress:
         from sensor_msgs.msg import TimeReference
 
         self.newest_ns = -1
-        self._sent_ns = -1
+        self.newest_command_ns = -1
+        self._sent = (-1, -1)
         self._pub: Any = None
         if not enabled:
             return
@@ -327,10 +332,21 @@ class HostProgress:
         if stamp_ns > self.newest_ns:
             self.newest_ns = stamp_ns
 
+    def unbounded(self) -> None:
+        """A host that takes no per-sample topic: never behind."""
+        self.newest_ns = self.newest_command_ns = (2**31 - 1) * 1_000_000_000  # Time.sec max
+
+    def answered(self, stamp_ns: int) -> None:
+        """The command answering sample ``stamp_ns`` has been taken."""
+        if stamp_ns > self.newest_command_ns:
+            self.newest_command_ns = stamp_ns
+
     def _send(self) -> None:
-        if self.newest_ns != self._sent_ns:
-            self._sent_ns = self.newest_ns
+        now = (self.newest_ns, self.newest_command_ns)
+        if now != self._sent:
+            self._sent = now
             ns_to_stamp(self.newest_ns, self._msg.time_ref)
+            ns_to_stamp(self.newest_command_ns, self._msg.header.stamp)
             self._pub.publish(self._msg)
 
 

@@ -59,6 +59,7 @@ from .wire import (
 ALGORITHM_SPEC = ParamSpec("", "force control law", choices=ALGORITHMS)
 SENSED_JOINT = "disturbance_cylinder"
 MAX_PENDING = 200
+STALE_CHECK_PERIOD = 0.005  # s: realtime, how often the inputs are checked for staleness
 
 
 class ControllerNode(Node):
@@ -122,6 +123,8 @@ class ControllerNode(Node):
         self.safe_outputs = 0
         self.stale = False
         self._last_sample_wall = time.monotonic()
+        self._last_check = 0.0
+        self._not_running = 0.0  # how long this process stood still since the last sample
         rig = self.rig
         # plausible ranges of each input: beyond them a reading is a sensor fault, not data
         self._ranges = (
@@ -132,7 +135,7 @@ class ControllerNode(Node):
 
         self.pub_status = self.create_publisher(DiagnosticArray, "status", STATUS_QOS)
         if not self.lockstep:
-            self.create_timer(0.005, self._check_stale)
+            self.create_timer(STALE_CHECK_PERIOD, self._check_stale)
         self.compute_time = Stats()
         self.finished = False
 
@@ -242,6 +245,7 @@ class ControllerNode(Node):
         sample = ControlSample(ns * 1e-9, force, pos, vel, pres, d[0], d[1], d[2], *r)
         reason = self._invalid(sample)
         self._last_sample_wall = time.monotonic()
+        self._not_running = 0.0
         if self.stale:
             self.stale = False
             self._status(0, "inputs fresh again")
@@ -294,7 +298,14 @@ class ControllerNode(Node):
     def _check_stale(self) -> None:
         """Realtime: no sensor sample for stale_timeout -> report and hold the safe output."""
         limit = float(self.get_parameter("stale_timeout").value)
-        if time.monotonic() - self._last_sample_wall <= limit or self.samples == 0:
+        # a stall of this process (or of the whole machine) is not the plant's silence: the
+        # samples it missed are waiting in its queues. Counted as the plant counts the
+        # controller's: the time since the last sample, less the time this check was late
+        now = time.monotonic()
+        if self._last_check:
+            self._not_running += max(0.0, now - self._last_check - STALE_CHECK_PERIOD)
+        self._last_check = now
+        if now - self._last_sample_wall - self._not_running <= limit or self.samples == 0:
             return
         if not self.stale:
             self.stale = True

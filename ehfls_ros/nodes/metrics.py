@@ -93,6 +93,7 @@ class MetricsNode(Node):
 
     def _on_command(self, msg: Vector3, received_ns: int) -> None:
         ns = msg.stamp_ns
+        self.progress.answered(ns)
         if not self.lockstep:
             self.latency.add((received_ns - ns) / 1e9)
         algo = msg.frame_id

@@ -116,7 +116,10 @@ class PlantSim(Node):
         self.hosts_expected = int(self.get_parameter("expected_hosts").value) if self.lockstep else 0
         self.host_window_ns = round(float(self.get_parameter("host_window").value) * 1e9)
         self.host_progress: dict[str, int] = {}
+        self.host_commands: dict[str, int] = {}  # the newest command each host has taken
         self.waiting_host = False
+        self.draining = False  # lockstep: the samples are done, the hosts not yet
+        self.last_answered_ns = -1  # lockstep: the newest sample whose command came
         self.host_waits = 0
         self.host_stalls = 0
         if self.hosts_expected:
@@ -150,6 +153,7 @@ class PlantSim(Node):
         self.latest_command = 0.0
         self.latest_command_ns = -1
         self.late_commands = 0
+        self.future_commands = 0  # realtime: commands stamped after the newest sample, ignored
         self.stale_disturbance = 0
         self.catch_up = 0
         self.timeouts = 0
@@ -253,6 +257,13 @@ class PlantSim(Node):
             self.commands[ns] = u
             self._lockstep_progress()
             return
+        if self.rig_started and ns > sample_ns(self.k - 1, self.dt, self.origin_ns):
+            # stamped after the newest sample: it answers none. A controller whose inputs
+            # went stale after a stall of the plant sends its safe command so, at the wall
+            # clock; taken as the newest, it made the answers to the samples before it look
+            # old, and the watchdog tripped on a live controller
+            self.future_commands += 1
+            return
         if ns > self.latest_command_ns:
             self.latest_command, self.latest_command_ns = u, ns
             self._heard_at, self._excused = time.monotonic(), 0.0
@@ -279,7 +290,7 @@ class PlantSim(Node):
         self._clock_sent = time.perf_counter()
 
     def _lockstep_progress(self) -> None:
-        while self.started and not self.finished:
+        while self.started and not self.finished and not self.draining:
             t_ns = sample_ns(self.k, self.dt)
             if not self.sampled:
                 d = self.dist.get(t_ns)
@@ -296,6 +307,7 @@ class PlantSim(Node):
                 return
             if u is not None:
                 self.controller_lost = False
+                self.last_answered_ns = t_ns
                 self.wait_command.add(time.perf_counter() - self._sample_sent)
             self._apply(self.k, u)
             self.rig.advance(self.held, self.last_dist)
@@ -306,7 +318,7 @@ class PlantSim(Node):
                 self.lockstep_wall = time.perf_counter() - self._lockstep_t0
                 self.get_logger().info(f"lockstep: {self.k} samples done in {self.lockstep_wall:.2f} s "
                                        f"({self.k * self.dt / self.lockstep_wall:.2f}x real time)")
-                self.finished = True
+                self._end_when_hosts_have_all()
                 return
             if self._host_behind():
                 self.waiting_host = True
@@ -325,8 +337,35 @@ class PlantSim(Node):
 
     def _on_host_progress(self, msg: TimeReference) -> None:
         self.host_progress[msg.source] = stamp_to_ns(msg.time_ref)
+        self.host_commands[msg.source] = stamp_to_ns(msg.header.stamp)
         if self.waiting_host and not self._host_behind():
             self._resume_after_host()
+        elif self.draining and self._hosts_have_all():
+            self.get_logger().info(f"lockstep: the hosts had taken the last sample "
+                                   f"{time.monotonic() - self._wait_since:.3f} s after it")
+            self._end()
+
+    def _hosts_have_all(self) -> bool:
+        """Lockstep, after the last sample: has every host taken it and the last command?
+        (A host starved of CPU by a rig at real-time priority, such as another rig's, can be
+        up to host_window behind; what its middleware had not yet received when it was
+        stopped was lost.)"""
+        if len(self.host_progress) < self.hosts_expected:
+            return False
+        last = sample_ns(self.k - 1, self.dt)
+        return (min(self.host_progress.values(), default=last) >= last
+                and min(self.host_commands.values(), default=last) >= self.last_answered_ns)
+
+    def _end_when_hosts_have_all(self) -> None:
+        if not self.hosts_expected or self._hosts_have_all():
+            self._end()
+        else:
+            self.draining = True
+            self._wait_since = time.monotonic()
+
+    def _end(self) -> None:
+        self.draining = False
+        self.finished = True
 
     def _resume_after_host(self) -> None:
         self.waiting_host = False
@@ -338,7 +377,7 @@ class PlantSim(Node):
             return
         waited = time.monotonic() - self._wait_since
         limit = float(self.get_parameter("command_timeout").value)
-        if self.waiting_host:
+        if self.waiting_host or self.draining:
             if waited > limit:
                 alive = self.count_publishers(self.resolve_topic_name("host_progress"))
                 if alive >= self.hosts_expected:
@@ -355,7 +394,10 @@ class PlantSim(Node):
                                         f"{self.hosts_expected} there) for {limit:.1f} s at "
                                         f"sample {self.k}; going on without pacing by them")
                 self.hosts_expected = 0
-                self._resume_after_host()
+                if self.draining:
+                    self._end()
+                else:
+                    self._resume_after_host()
             return
         if waited > CLOCK_RESEND_PERIOD and self.pub_clock is not None:
             # a /clock reader matched after the clock was sent never saw it (VOLATILE; the
@@ -507,7 +549,8 @@ class PlantSim(Node):
         write_json(self.get_parameter("stats_file").value, {
             "node": self.get_fully_qualified_name(), "rt_priority": realtime_priority(),
             "samples": self.k, "first_sample": self.first_k,
-            "late_commands": self.late_commands, "lockstep_timeouts": self.timeouts,
+            "late_commands": self.late_commands, "future_commands": self.future_commands,
+            "lockstep_timeouts": self.timeouts,
             "lockstep_clock_resends": self.clock_resends,
             "lockstep_host_waits": self.host_waits, "lockstep_host_stalls": self.host_stalls,
             "stale_disturbance_samples": self.stale_disturbance,
