@@ -251,13 +251,17 @@ def _write(rows: list[dict[str, Any]]) -> None:
 
 
 def main() -> None:
-    os.environ.setdefault("ROS_DOMAIN_ID", "96")
+    base_domain = int(os.environ.get("ROS_DOMAIN_ID", "96"))
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     rows: list[dict[str, Any]] = []
     with tempfile.TemporaryDirectory(prefix="ehfls-faults-") as d:
         tmp = Path(d)
-        for step in (kill_controller, kill_plant, limit_trip, bad_parameter, kill_recorder,
-                     false_trips):
+        for i, step in enumerate((kill_controller, kill_plant, limit_trip, bad_parameter,
+                                  kill_recorder, false_trips)):
+            # a domain of its own per step: its middleware ports are others than those of
+            # the processes the step before killed (a lockstep run right after the plant
+            # kill once hung; docs/timing.md)
+            os.environ["ROS_DOMAIN_ID"] = str(base_domain + i)
             print(f"== {step.__name__}", flush=True)
             got = step(tmp)
             rows.extend(got if isinstance(got, list) else [got])
