@@ -63,11 +63,12 @@ STATUS_QOS = QoSProfile(
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
 
-# Host progress (lockstep back-pressure): RELIABLE, only the newest value matters, and it is
-# kept for the plant's reader if that matches after it was sent (a value that no longer
-# changes, at the end of a run or from a host that is never behind, is sent once)
+# Host progress (lockstep back-pressure): RELIABLE, kept for a reader that matches late
+# (TRANSIENT_LOCAL). Depth 10, not 1: the type has no key, so the plant's one reader holds
+# the hosts' messages in one history, and with depth 1 one host's value could overwrite
+# another's before it was taken; the plant then waited for ever (a CI run here)
 PROGRESS_QOS = QoSProfile(
-    reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=1,
+    reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10,
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
 
@@ -306,12 +307,12 @@ class ProcessBus:
 
 class HostProgress:
     """A host node's (monitor's, recorder's) progress in lockstep, sent on ``host_progress``
-    (sensor_msgs/TimeReference, ``source`` = the node) every 20 ms of wall time when it
-    changed: ``time_ref`` = the stamp of the newest sample (force) it has taken,
-    ``header.stamp`` = that of the newest command. The plant keeps at most ``host_window``
-    ahead of the slowest host by the first, so their 2 s queues never overflow however the
-    CPU is shared, and ends a run only when every host has both of the last sample (a
-    command is the last message of its sample; docs/timing.md)."""
+    (sensor_msgs/TimeReference, ``source`` = the node) every 20 ms of wall time, changed or
+    not (a lost message is made good 20 ms later): ``time_ref`` = the stamp of the newest
+    sample (force) it has taken, ``header.stamp`` = that of the newest command. The plant
+    keeps at most ``host_window`` ahead of the slowest host by the first, so their 2 s
+    queues never overflow however the CPU is shared, and ends a run only when every host has
+    both of the last sample (a command is the last message of its sample; docs/timing.md)."""
 
     PERIOD = 0.02  # s
 
@@ -320,7 +321,6 @@ class HostProgress:
 
         self.newest_ns = -1
         self.newest_command_ns = -1
-        self._sent = (-1, -1)
         self._pub: Any = None
         if not enabled:
             return
@@ -342,12 +342,11 @@ class HostProgress:
             self.newest_command_ns = stamp_ns
 
     def _send(self) -> None:
-        now = (self.newest_ns, self.newest_command_ns)
-        if now != self._sent:
-            self._sent = now
-            ns_to_stamp(self.newest_ns, self._msg.time_ref)
-            ns_to_stamp(self.newest_command_ns, self._msg.header.stamp)
-            self._pub.publish(self._msg)
+        if self.newest_ns < 0 and self.newest_command_ns < 0:
+            return  # nothing taken yet
+        ns_to_stamp(self.newest_ns, self._msg.time_ref)
+        ns_to_stamp(self.newest_command_ns, self._msg.header.stamp)
+        self._pub.publish(self._msg)
 
 
 _BUS = ProcessBus()
