@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import subprocess
 import threading
@@ -83,4 +84,8 @@ def wait_for_recording(bag: Any, within: float, at_least: int = 100_000) -> None
 
 
 def bytes_in(directory: Any) -> int:
-    return sum(f.stat().st_size for f in directory.glob("*")) if directory.is_dir() else 0
+    total = 0
+    for f in directory.glob("*") if directory.is_dir() else ():
+        with contextlib.suppress(FileNotFoundError):  # sqlite3's journal comes and goes
+            total += f.stat().st_size
+    return total

@@ -56,7 +56,8 @@ class ClockedSource(Node):
         self.n_samples = -1
         self.next_k = 0
         self.origin_ns = 0
-        self.finished = False
+        self.emitted_all = False
+        self.outlet: Outlet | None = None
         self.ticks = TickTimer(self.dt)
         self._cancel_tick: Any = None
         self._start_timer: Any = None
@@ -86,6 +87,13 @@ class ClockedSource(Node):
         else:
             self._wait_timer = self.create_timer(0.05, self._arm_realtime)
 
+    @property
+    def finished(self) -> bool:
+        """Every sample emitted and sent: a source that finishes while its outlet still
+        holds them (a reader that died before it was matched, waited for until the peer
+        timeout) must not end its process with them unsent."""
+        return self.emitted_all and not (self.outlet is not None and self.outlet.holding)
+
     def emit(self, k: int, stamp_ns: int) -> None:
         raise NotImplementedError
 
@@ -94,14 +102,14 @@ class ClockedSource(Node):
 
     def _run_ahead_of(self, clock_ns: int) -> None:
         k = round(clock_ns / (self.dt * 1e9))
-        while self.next_k <= k + self.lookahead and not self.finished:
+        while self.next_k <= k + self.lookahead and not self.emitted_all:
             self._emit_next(sample_ns(self.next_k, self.dt))
 
     def _emit_next(self, stamp_ns: int) -> None:
         self.emit(self.next_k, stamp_ns)
         self.next_k += 1
         if self.n_samples >= 0 and self.next_k >= self.n_samples + LOOKAHEAD:
-            self.finished = True
+            self.emitted_all = True
 
     def _arm_realtime(self) -> None:
         start = float(self.get_parameter("start_time").value)
@@ -133,9 +141,9 @@ class ClockedSource(Node):
             self.get_logger().warn(f"joining a running experiment at sample {j}")
             self.next_k = j
         self.ticks.tick(time.monotonic())
-        while self.next_k <= j + LOOKAHEAD and not self.finished:
+        while self.next_k <= j + LOOKAHEAD and not self.emitted_all:
             self._emit_next(sample_ns(self.next_k, self.dt, self.origin_ns))
-        if self.finished and self._cancel_tick is not None:
+        if self.emitted_all and self._cancel_tick is not None:
             self._cancel_tick()
             self._cancel_tick = None
 
