@@ -144,7 +144,6 @@ class PlantSim(Node):
         self.last_measurement: Any = None
         self.last_command_seen_ns = -1
         self.unanswered: deque[tuple[int, float]] = deque()  # (stamp, wall time published)
-        self._last_tick = 0.0
         self._blind = 0.0
         self._heard_at = 0.0  # monotonic time the newest command arrived
         self._excused = 0.0  # how long the plant has stood still since then
@@ -154,6 +153,7 @@ class PlantSim(Node):
         self.latest_command_ns = -1
         self.late_commands = 0
         self.future_commands = 0  # realtime: commands stamped after the newest sample, ignored
+        self.newest_sample_ns = -1  # realtime: the stamp of the newest sample published
         self.stale_disturbance = 0
         self.catch_up = 0
         self.timeouts = 0
@@ -257,7 +257,7 @@ class PlantSim(Node):
             self.commands[ns] = u
             self._lockstep_progress()
             return
-        if self.rig_started and ns > sample_ns(self.k - 1, self.dt, self.origin_ns):
+        if ns > self.newest_sample_ns:
             # stamped after the newest sample: it answers none. A controller whose inputs
             # went stale after a stall of the plant sends its safe command so, at the wall
             # clock; taken as the newest, it made the answers to the samples before it look
@@ -482,10 +482,8 @@ class PlantSim(Node):
         now = time.monotonic()
         # how late this tick is: time the plant itself was not running, so could not take the
         # commands that arrived; the watchdog does not blame the controller for it
-        self._blind = max(0.0, now - self._last_tick - self.dt) if self._last_tick else 0.0
+        self._blind = self.ticks.tick(now)
         self._excused += self._blind
-        self._last_tick = now
-        self.ticks.tick(now)
         if not self.rig_started and not self._first_sample():
             return  # the rig starts at rest where the disturbance cylinder is: wait for it
         due = (time.time_ns() - self.origin_ns) // round(self.dt * 1e9)
@@ -536,6 +534,7 @@ class PlantSim(Node):
             self.last_dist = self.latest_dist
             self.stale_disturbance += 1
         self._measure_and_publish(stamp, self.last_dist)
+        self.newest_sample_ns = stamp
         self.unanswered.append((stamp, time.monotonic()))
         if len(self.unanswered) > 10000:
             self.unanswered.popleft()

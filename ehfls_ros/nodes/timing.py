@@ -136,7 +136,10 @@ class TickTimer:
         period_ns = round(self.period * 1e9)
         self._grid = (origin_ns + round(phase * period_ns), period_ns)
 
-    def tick(self, now: float) -> None:
+    def tick(self, now: float) -> float:
+        """Record a tick at ``now`` (monotonic s); return how much longer than the nominal
+        period it came after the last one (0 for the first): time the process stood still."""
+        late = 0.0
         if self._grid is not None:
             offset, period_ns = self._grid
             self.lateness.add(((time.time_ns() - offset) % period_ns) / 1e9)
@@ -145,10 +148,12 @@ class TickTimer:
             self.deviation.add(abs(p - self.period))
             if p > 1.5 * self.period:
                 self.overruns += 1
+            late = max(0.0, p - self.period)
         else:
             self.first = now
         self._last = now
         self.ticks += 1
+        return late
 
     def mean_rate(self) -> float:
         if self.first is None or self._last is None or self.ticks < 2:
