@@ -24,43 +24,12 @@ import yaml
 
 from ehfls_ros.bag import BagError, read_signals, recover
 from ehfls_ros.core.params import config_dir
-from ehfls_ros.launch import LaunchOptions, LaunchResult, launch
+from ehfls_ros.launch import LaunchOptions, launch
+from test.rosutil import Background as Run  # the tests' helpers: one pgrep loop, one launch thread
+from test.rosutil import pid_of
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = Path(__file__).parent / "results"
-
-
-class Run:
-    def __init__(self, options: LaunchOptions):
-        import threading
-
-        self.result: LaunchResult | None = None
-        self.error: BaseException | None = None
-        self.thread = threading.Thread(target=self._go, args=(options,), daemon=True)
-        self.thread.start()
-
-    def _go(self, options: LaunchOptions) -> None:
-        try:
-            self.result = launch(options)
-        except BaseException as exc:
-            self.error = exc
-
-    def join(self) -> LaunchResult:
-        self.thread.join(300)
-        if self.error:
-            raise self.error
-        assert self.result is not None
-        return self.result
-
-
-def _pid(pattern: str, timeout: float = 30.0) -> int:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        out = subprocess.run(["pgrep", "-f", pattern], capture_output=True, text=True).stdout.split()
-        if out:
-            return int(out[0])
-        time.sleep(0.2)
-    raise RuntimeError(f"no process {pattern}")
 
 
 def _safety(tmp: Path, **changes: Any) -> str:
@@ -92,7 +61,7 @@ def kill_controller(tmp: Path) -> dict[str, Any]:
     run = Run(LaunchOptions(clock="realtime", duration=12.0, algorithm="pid_vf", bag=str(bag),
                             out_dir=str(tmp / "kc"),
                             extra={"plant_sim": {"safety_config": _safety(tmp, **lenient)}}, quiet=True))
-    pid = _pid(f"run controller.reference_generator --ros-args --params-file {tmp / 'kc'}")
+    pid = pid_of(f"run controller.reference_generator --ros-args --params-file {tmp / 'kc'}", 30.0)
     time.sleep(6.5)
     os.kill(pid, signal.SIGKILL)
     time.sleep(2.0)
@@ -131,7 +100,7 @@ def kill_controller(tmp: Path) -> dict[str, Any]:
 def kill_plant(tmp: Path) -> dict[str, Any]:
     run = Run(LaunchOptions(clock="realtime", duration=10.0, algorithm="backstepping",
                             out_dir=str(tmp / "kp"), quiet=True))
-    pid = _pid(f"run plant_sim.disturbance_actuator --ros-args --params-file {tmp / 'kp'}")
+    pid = pid_of(f"run plant_sim.disturbance_actuator --ros-args --params-file {tmp / 'kp'}", 30.0)
     time.sleep(6.0)
     os.kill(pid, signal.SIGKILL)
     killed = time.time()
@@ -199,7 +168,7 @@ def kill_recorder(tmp: Path) -> dict[str, Any]:
     run = Run(LaunchOptions(clock="realtime", duration=10.0, algorithm="backstepping",
                             bag=str(bag), out_dir=str(tmp / "kr"), quiet=True,
                             processes="per-node"))  # the recorder alone in its process
-    pid = _pid(f"run bag_recorder --ros-args --params-file {tmp / 'kr'}")
+    pid = pid_of(f"run bag_recorder --ros-args --params-file {tmp / 'kr'}", 30.0)
     time.sleep(7.0)
     os.kill(pid, signal.SIGKILL)
     killed = time.time()
