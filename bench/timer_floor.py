@@ -2,13 +2,16 @@
 
 The graph's realtime targets (p99 |period - 1 ms| <= 200 us) are set against nodes that do
 work; this measures what an empty process gets, with the same measurement the nodes use
-(``TickTimer``, ticks on the grid from ``create_grid_timer``):
+(``TickTimer`` against the wall-clock grid):
 
-- ``executor``: an rclpy EventsExecutor timer whose callback only measures (as the nodes);
+- ``grid``: the nodes' own loop (``spin_once_on_grid`` on an EventsExecutor: a timed wait of
+  the executor, then, at realtime priority, a busy wait of the last 60 us);
+- ``timer``: an rcl timer on an EventsExecutor, created on a grid instant (what the nodes
+  used before the grid loop);
 - ``sleep``: a plain loop that sleeps until each grid instant (``time.sleep``, no ROS).
 
 Each at normal priority and at SCHED_FIFO 50 (as the launcher runs the rig), one child
-process per run, alternating, ``--rounds`` times.
+process per run, alternating, ``--rounds`` times; CPU is the child's own (user + system).
 
     python bench/timer_floor.py [--duration 20] [--rounds 2] [--out bench/results/timer_floor.json]
 """
@@ -18,6 +21,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import subprocess
 import sys
 import time
@@ -28,18 +32,30 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 PERIOD = 1e-3
-KINDS = ("executor", "sleep")
+KINDS = ("grid", "timer", "sleep")
 PRIORITIES = (0, 50)
+
+
+def _timer_on_grid_instant(node: Any, origin_ns: int, callback: Any) -> Any:
+    """An rcl timer first ticks one period after it is created: create it on an instant."""
+    period_ns = round(PERIOD * 1e9)
+    now = time.time_ns()
+    target = origin_ns - ((origin_ns - now - 300_000) // period_ns) * period_ns
+    time.sleep(max(0.0, (target - now - 200_000) / 1e9))
+    while time.time_ns() < target:
+        pass
+    return node.create_timer(PERIOD, callback)
 
 
 def _child(kind: str, duration: float) -> dict[str, Any]:
     from ehfls_ros.nodes.sched import realtime_priority
-    from ehfls_ros.nodes.timing import TickTimer, create_grid_timer
+    from ehfls_ros.nodes.timing import TickTimer
 
     ticks = TickTimer(PERIOD)
     origin = time.time_ns() + 200_000_000
     ticks.on_grid(origin, 0.0)
     n = round(duration / PERIOD)
+    cpu0 = resource.getrusage(resource.RUSAGE_SELF)
     if kind == "sleep":
         period_ns = round(PERIOD * 1e9)
         while time.time_ns() < origin:
@@ -55,24 +71,37 @@ def _child(kind: str, duration: float) -> dict[str, Any]:
         import rclpy
         from rclpy.experimental import EventsExecutor
 
+        from ehfls_ros.nodes.timing import shared_grid_tick, spin_once_on_grid
+
         rclpy.init()
         try:
             node = rclpy.create_node("timer_floor")
             executor = EventsExecutor()
             executor.add_node(node)
-            create_grid_timer(node, PERIOD, origin, 0.0, lambda: ticks.tick(time.monotonic()))
-            while ticks.ticks < n:
-                executor.spin_once(timeout_sec=0.1)
+            while time.time_ns() < origin - 20_000_000:
+                executor.spin_once(timeout_sec=0.01)
+            cpu0 = resource.getrusage(resource.RUSAGE_SELF)
+            if kind == "grid":
+                shared_grid_tick(PERIOD, origin, 0.0, lambda: ticks.tick(time.monotonic()))
+                while ticks.ticks < n:
+                    spin_once_on_grid(executor, 0.1)
+            else:
+                _timer_on_grid_instant(node, origin, lambda: ticks.tick(time.monotonic()))
+                while ticks.ticks < n:
+                    executor.spin_once(timeout_sec=0.1)
             node.destroy_node()
         finally:
             rclpy.try_shutdown()
+    cpu1 = resource.getrusage(resource.RUSAGE_SELF)
+    cpu = (cpu1.ru_utime + cpu1.ru_stime - cpu0.ru_utime - cpu0.ru_stime) / duration
     s = ticks.summary()
     return {"kind": kind, "rt_priority": realtime_priority(), "ticks": s["ticks"],
             "mean_rate_hz": s["mean_rate_hz"], "overruns": s["overruns"],
             "period_deviation_p50_s": s["period_deviation_s"]["p50"],
             "period_deviation_p99_s": s["period_deviation_s"]["p99"],
             "period_deviation_max_s": s["period_deviation_s"]["max"],
-            "lateness_p50_s": s["lateness_s"]["p50"], "lateness_p99_s": s["lateness_s"]["p99"]}
+            "lateness_p50_s": s["lateness_s"]["p50"], "lateness_p99_s": s["lateness_s"]["p99"],
+            "cpu_cores": cpu}
 
 
 def _run(kind: str, priority: int, duration: float) -> dict[str, Any]:
@@ -109,7 +138,7 @@ def main() -> int:
                       f"{res['period_deviation_p99_s'] * 1e6:5.0f} / "
                       f"{res['period_deviation_max_s'] * 1e6:6.0f} us, lateness p50/p99 "
                       f"{res['lateness_p50_s'] * 1e6:4.0f} / {res['lateness_p99_s'] * 1e6:4.0f} us, "
-                      f"overruns {res['overruns']}", flush=True)
+                      f"overruns {res['overruns']}, cpu {res['cpu_cores']:.3f}", flush=True)
     Path(a.out).write_text(json.dumps({"duration_s": a.duration, "period_s": PERIOD,
                                        "runs": runs}, indent=1) + "\n")
     print(f"written: {a.out}")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import time
 
 import numpy as np
@@ -29,57 +30,46 @@ def test_tick_timer_counts_overruns_and_rate():
     np.testing.assert_allclose(t.mean_rate(), 4 / 0.0052, rtol=1e-12)
 
 
-class _FakeTimer:
-    def __init__(self) -> None:
-        self.cancelled = False
-
-    def cancel(self) -> None:
-        self.cancelled = True
-
-
-class _FakeNode:
-    """Records the timers made; a real rcl timer is not needed to check the sharing."""
+class _SleepingExecutor:
+    """Stands in for the executor: no events, so every wait is a sleep for its timeout."""
 
     def __init__(self) -> None:
-        self.timers: list[tuple[float, object, _FakeTimer]] = []
+        self.waits: list[float] = []
 
-    def create_timer(self, period, callback):
-        timer = _FakeTimer()
-        self.timers.append((period, callback, timer))
-        return timer
+    def spin_once(self, timeout_sec: float) -> None:
+        self.waits.append(timeout_sec)
+        time.sleep(timeout_sec)
 
 
-def test_nodes_of_a_process_share_one_grid_timer_called_in_phase_order():
-    from ehfls_ros.nodes.timing import reset_shared_ticks, shared_grid_tick
+def test_nodes_of_a_process_share_one_grid_tick_called_in_phase_order_never_early():
+    from ehfls_ros.nodes.timing import reset_shared_ticks, shared_grid_tick, spin_once_on_grid
 
     reset_shared_ticks()
-    node = _FakeNode()
-    calls: list[str] = []
-    origin = time.time_ns()
-    cancel_source = shared_grid_tick(node, 1e-3, origin, 1.0, lambda: calls.append("source"))
-    cancel_plant = shared_grid_tick(node, 1e-3, origin, 0.0, lambda: calls.append("plant"))
-    assert len(node.timers) == 1  # one timer for both
-    period, tick, timer = node.timers[0]
-    assert period == 1e-3
-    tick()
-    assert calls == ["plant", "source"]
+    calls: list[tuple[str, int]] = []
+    period_ns = 1_000_000
+    origin = time.time_ns() + 3_456_789
+    created = time.time_ns()
+    cancel_source = shared_grid_tick(1e-3, origin, 1.0,
+                                     lambda: calls.append(("source", time.time_ns())))
+    cancel_plant = shared_grid_tick(1e-3, origin, 0.0,
+                                    lambda: calls.append(("plant", time.time_ns())))
+    executor = _SleepingExecutor()
+    end = origin + 20 * period_ns
+    while time.time_ns() < end:
+        spin_once_on_grid(executor, 0.1)
+    names = [name for name, _ in calls]
+    assert names[:4] == ["plant", "source", "plant", "source"]
+    assert names.count("plant") == names.count("source")
+    # the grid is origin + m period for every m, so it ticks before the origin too; a late
+    # tick (a loaded machine) skips instants: only a loose lower bound on the count
+    assert 10 <= names.count("plant") <= 24
+    instants = [(t - origin) // period_ns for name, t in calls if name == "plant"]
+    assert instants[0] >= (created - origin) // period_ns
+    # a tick before its instant would fall in the instant before it, ticked already
+    assert all(b > a for a, b in itertools.pairwise(instants)), "early or repeated ticks"
+    assert max(executor.waits) <= 1e-3 + 1e-9  # never waits past the next tick
     cancel_source()
-    tick()
-    assert calls == ["plant", "source", "plant"] and not timer.cancelled
     cancel_plant()
-    assert timer.cancelled
-    shared_grid_tick(node, 1e-3, origin + 1, 0.0, lambda: None)  # another grid: its own timer
-    assert len(node.timers) == 2
-
-
-def test_a_grid_timer_is_created_on_a_grid_instant():
-    from ehfls_ros.nodes.timing import create_grid_timer
-
-    node = _FakeNode()
-    created: list[int] = []
-    node.create_timer = lambda period, cb: created.append(time.time_ns())  # type: ignore[method-assign]
-    origin = time.time_ns() + 123_456
-    for _ in range(3):  # loose bound (shared machine); a phase left to chance fails 7 in 8
-        create_grid_timer(node, 1e-3, origin, 0.25, lambda: None)
-    offsets = [(c - origin - 250_000) % 1_000_000 for c in created]
-    assert max(offsets) < 500_000, f"created {offsets} ns after its grid instants"
+    calls.clear()
+    spin_once_on_grid(executor, 0.002)  # nothing on the grid: just the executor's wait
+    assert not calls and executor.waits[-1] == 0.002

@@ -30,7 +30,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from ..core.errors import ConfigError, EhflsError
 from ..core.schema import ParamSpec, check_value
 from .sched import apply_realtime_priority
-from .timing import reset_shared_ticks
+from .timing import reset_shared_ticks, spin_once_on_grid
 
 # Per-sample signals: RELIABLE so that a recorder and the lockstep handshake lose nothing;
 # KEEP_LAST 200 absorbs a 200 ms stall of a subscriber at 1 kHz. (1000 was tried: once a
@@ -486,15 +486,6 @@ def make_executor() -> Any:
     return SingleThreadedExecutor()
 
 
-def wait_until(node: Node, executor: Any, condition: Callable[[], bool], timeout: float) -> bool:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if condition():
-            return True
-        executor.spin_once(timeout_sec=0.02)
-    return condition()
-
-
 def die_with_launcher() -> None:
     """Started by ``ehfls launch``: end (SIGTERM) when the launcher ends, so no node outlives
     it. Done here, after exec: a preexec_fn is unsafe when the launcher has threads."""
@@ -559,7 +550,7 @@ def run_nodes(factories: list[Callable[[list[str] | None], Node]], args: list[st
             executor.add_node(n)
         while (rclpy.ok() and not stop["requested"]
                and not all(getattr(n, "finished", False) for n in nodes)):
-            executor.spin_once(timeout_sec=0.1)
+            spin_once_on_grid(executor, 0.1)
         return 0
     except EhflsError as exc:
         print(f"ehfls: {exc}", file=sys.stderr)

@@ -214,7 +214,8 @@ class PlantSim(Node):
             else:
                 self.get_logger().warn(f"realtime: starting {-ahead:.3f} s after sample 0 was "
                                        "due (peers late)")
-            delay = max(0.0, ahead)
+            # on the grid just before sample 0, so that its first tick is sample 0's
+            delay = max(0.0, ahead - 0.9 * self.dt)
             self._start_timer = self.create_timer(delay, self._start_realtime)
 
     def _start_realtime(self) -> None:
@@ -223,8 +224,7 @@ class PlantSim(Node):
         # ticks on the sample instants, as the A/D interrupt of the xPC target, first of the
         # nodes of its process that tick
         self.ticks.on_grid(self.origin_ns, 0.0)
-        self._cancel_tick = shared_grid_tick(self, self.dt, self.origin_ns, 0.0, self._tick)
-        self._tick()
+        self._cancel_tick = shared_grid_tick(self.dt, self.origin_ns, 0.0, self._tick)
 
     # -- subscriptions -----------------------------------------------------------------------
     def _on_disturbance(self, msg: Joints, _received_ns: int) -> None:

@@ -127,8 +127,7 @@ class ClockedSource(Node):
         # on the process's shared tick, after the plant when it is in the same process (the
         # samples go out two ahead anyway)
         self.ticks.on_grid(self.origin_ns, 0.0)
-        self._cancel_tick = shared_grid_tick(self, self.dt, self.origin_ns, SOURCE_ORDER, self._tick)
-        self._tick()
+        self._cancel_tick = shared_grid_tick(self.dt, self.origin_ns, SOURCE_ORDER, self._tick)
 
     def _tick(self) -> None:
         # the sample index follows the wall clock, not the tick count: rcl timers skip late

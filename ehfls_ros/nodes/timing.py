@@ -10,6 +10,8 @@ from typing import Any
 
 import numpy as np
 
+from .sched import realtime_priority
+
 
 class Stats:
     """Count, mean and maximum over the whole run; percentiles over the last ``size`` values.
@@ -46,38 +48,26 @@ class Stats:
                 "max": self.maximum, "percentiles_over_last": int(w.size)}
 
 
-GRID_LEAD_NS = 300_000  # create_grid_timer: sleep until this close, then watch the clock
+# realtime priority only: the last stretch before a tick is waited out on the clock, since a
+# timed wait here wakes 50-60 us late (bench/timer_floor.py). At normal priority the busy
+# wait costs more than it gains (the scheduler takes the core away from a spinning process)
+BUSY_WAIT_NS = 60_000
 
 
-def create_grid_timer(node: Any, period: float, origin_ns: int, phase: float,
-                      callback: Callable[[], None]) -> Any:
-    """A periodic timer whose ticks fall on the wall-clock grid origin + (m + phase) period.
+class _GridTick:
+    """The ticks of one wall-clock grid origin + m period in this process: each calls the
+    callbacks of every node on that grid, in the order of their phase (the plant's process
+    has two nodes that tick, and one wake-up per tick is cheaper than two)."""
 
-    An rcl timer first ticks one period after it is created, so its phase is wherever its
-    creation happened to fall: left to chance, that adds up to one period of delay to
-    everything waiting for the tick (measured before this: the plant sent its samples
-    0.4-0.6 ms after their stamps). So the timer is created on a grid instant: a sleep to
-    within GRID_LEAD_NS of it, then a spin on the clock (blocks at most period + 0.3 ms, once).
-    """
-    period_ns = round(period * 1e9)
-    offset = origin_ns + round(phase * period_ns)
-    now = time.time_ns()
-    target = offset - ((offset - now - GRID_LEAD_NS) // period_ns) * period_ns
-    time.sleep(max(0.0, (target - now - 2 * GRID_LEAD_NS // 3) / 1e9))
-    while time.time_ns() < target:
-        pass
-    return node.create_timer(period, callback)
-
-
-class _SharedTick:
-    """One grid timer for every node of a process that ticks on the same grid: each tick
-    calls their callbacks in the order of their phase (a bare 1 kHz timer costs ~7 % of a
-    core here; the plant's process has two nodes that tick)."""
-
-    def __init__(self, node: Any, period: float, origin_ns: int):
+    def __init__(self, period_ns: int, origin_ns: int):
+        self.period_ns, self.origin_ns = period_ns, origin_ns
         self.callbacks: list[tuple[float, int, Callable[[], None]]] = []
         self._serial = 0
-        self.timer = create_grid_timer(node, period, origin_ns, 0.0, self._tick)
+        self.due_ns = self._instant_at_or_after(time.time_ns())
+        self.busy_wait_ns = BUSY_WAIT_NS if realtime_priority() > 0 else 0
+
+    def _instant_at_or_after(self, t_ns: int) -> int:
+        return self.origin_ns - ((self.origin_ns - t_ns) // self.period_ns) * self.period_ns
 
     def add(self, phase: float, callback: Callable[[], None]) -> Callable[[], None]:
         self._serial += 1
@@ -88,34 +78,60 @@ class _SharedTick:
         def cancel() -> None:
             if entry in self.callbacks:
                 self.callbacks.remove(entry)
-            if not self.callbacks:
-                self.timer.cancel()
 
         return cancel
 
-    def _tick(self) -> None:
+    def fire(self) -> None:
         for _, _, callback in list(self.callbacks):
             callback()
+        # periods missed while the process stood still are skipped: the nodes take the sample
+        # due from the wall clock and catch up themselves
+        self.due_ns = max(self.due_ns + self.period_ns,
+                          self._instant_at_or_after(time.time_ns()))
 
 
-_SHARED_TICKS: dict[tuple[int, int], _SharedTick] = {}
+_GRIDS: dict[tuple[int, int], _GridTick] = {}
 
 
-def shared_grid_tick(node: Any, period: float, origin_ns: int, phase: float,
+def shared_grid_tick(period: float, origin_ns: int, phase: float,
                      callback: Callable[[], None]) -> Callable[[], None]:
-    """Call ``callback`` every period on the wall-clock grid origin + m period, on the one
-    timer this process has for that grid (created on the sample instants by the first node
-    that asks; ``phase`` orders the callbacks within a tick). Returns a cancel function."""
+    """Call ``callback`` on every instant origin + m period of the wall clock, from the
+    process's loop (:func:`spin_once_on_grid`), on the one tick this process has for that
+    grid; ``phase`` orders the callbacks within a tick. Returns a cancel function."""
     key = (round(period * 1e9), origin_ns)
-    tick = _SHARED_TICKS.get(key)
-    if tick is None or not tick.callbacks:
-        tick = _SHARED_TICKS[key] = _SharedTick(node, period, origin_ns)
-    return tick.add(phase, callback)
+    grid = _GRIDS.get(key)
+    if grid is None or not grid.callbacks:
+        grid = _GRIDS[key] = _GridTick(*key)
+    return grid.add(phase, callback)
 
 
 def reset_shared_ticks() -> None:
     """Forget the ticks of nodes run before (run_nodes does this for the nodes it creates)."""
-    _SHARED_TICKS.clear()
+    _GRIDS.clear()
+
+
+def spin_once_on_grid(executor: Any, timeout: float) -> None:
+    """One turn of a process's loop: the grid tick when it is due, otherwise the executor's
+    next event, waited for at most until the tick (and ``timeout``).
+
+    The ticks are not rcl timers: an rcl timer on the EventsExecutor wakes its timer thread,
+    which wakes the executor, and the tick came 130-150 us after its instant (median); a
+    timed wait of the executor itself, then a busy wait of the last ``BUSY_WAIT_NS`` at
+    realtime priority, gives about 1 us, for less CPU (docs/timing.md). A tick is never
+    early, and it comes before events pending at its instant, as the A/D interrupt would.
+    """
+    grid = min((g for g in _GRIDS.values() if g.callbacks), key=lambda g: g.due_ns,
+               default=None)
+    if grid is None:
+        executor.spin_once(timeout_sec=timeout)
+        return
+    wait_ns = grid.due_ns - time.time_ns()
+    if wait_ns > grid.busy_wait_ns:
+        executor.spin_once(timeout_sec=min(timeout, (wait_ns - grid.busy_wait_ns) / 1e9))
+        return
+    while time.time_ns() < grid.due_ns:
+        pass
+    grid.fire()
 
 
 class TickTimer:
