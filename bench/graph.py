@@ -3,7 +3,10 @@
 Reports per node: mean rate, period deviation p50/p99/max, overruns (period > 1.5 ms),
 sensor-to-command latency p50/p99, tick lateness, CPU per process, samples lost at the
 controller and in the bag; and the lockstep speed (x real time), at the launcher's default
-priority and with the rig at SCHED_FIFO 50. Writes bench/results/graph.json.
+priority and at normal priority. The machine's floor in the same hour is measured too: an
+empty process ticking with the nodes' own loop at the rig's priority, 10 s just before and
+just after the realtime run (this VM's timing varies from hour to hour by a factor of two,
+so a figure against the target means little without it). Writes bench/results/graph.json.
 
     python bench/graph.py [--duration 60] [--lockstep-duration 10] [--processes grouped] [--out F]
 """
@@ -20,13 +23,17 @@ from pathlib import Path
 
 import numpy as np
 
+from bench.timer_floor import run_floor
 from ehfls_ros.bag import SIGNAL_TOPICS, read_signals
-from ehfls_ros.launch import LaunchOptions, LaunchResult, launch
+from ehfls_ros.launch import DEFAULT_RT_PRIORITY, LaunchOptions, LaunchResult, launch
 
 OUT = Path(__file__).parent / "results" / "graph.json"
 TARGETS = {"mean_rate_hz": "1000 +- 0.5", "period_deviation_p99_s": "<= 200e-6",
            "latency_p99_s": "<= 1e-3", "graph_cpu_cores": "<= 1.0", "samples_lost": "0",
            "lockstep_speed": ">= 2x real time"}
+
+
+FLOOR_DURATION = 10.0  # s, each side of the realtime run
 
 
 class StealMonitor:
@@ -149,10 +156,17 @@ def main() -> None:
     args = ap.parse_args()
     os.environ.setdefault("ROS_DOMAIN_ID", "97")
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    floor_priority = (DEFAULT_RT_PRIORITY["realtime"] if args.rt_priority is None
+                      else args.rt_priority)
     with tempfile.TemporaryDirectory(prefix="ehfls-bench-") as d:
         tmp = Path(d)
+        floor_before = run_floor("grid", floor_priority, FLOOR_DURATION)
+        rt = realtime(args.duration, args.processes, args.rt_priority, tmp)
+        floor_after = run_floor("grid", floor_priority, FLOOR_DURATION)
         out = {"targets": TARGETS,
-               "realtime": realtime(args.duration, args.processes, args.rt_priority, tmp),
+               "machine_floor": {"duration_s": FLOOR_DURATION, "before": floor_before,
+                                 "after": floor_after},
+               "realtime": rt,
                "lockstep": lockstep(args.lockstep_duration, args.processes, args.rt_priority,
                                     tmp),
                # the rig at normal priority (the default before; docs/timing.md)

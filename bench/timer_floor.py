@@ -104,7 +104,8 @@ def _child(kind: str, duration: float) -> dict[str, Any]:
             "cpu_cores": cpu}
 
 
-def _run(kind: str, priority: int, duration: float) -> dict[str, Any]:
+def run_floor(kind: str, priority: int, duration: float) -> dict[str, Any]:
+    """One child process ticking ``kind`` at ``priority`` for ``duration`` s: its figures."""
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID="97")
     cmd = [sys.executable, __file__, "--child", kind, "--duration", str(duration)]
     if priority:
@@ -130,7 +131,7 @@ def main() -> int:
     for r in range(a.rounds):
         for kind in KINDS:
             for prio in PRIORITIES:
-                res = _run(kind, prio, a.duration)
+                res = run_floor(kind, prio, a.duration)
                 res["round"] = r
                 runs.append(res)
                 print(f"round {r} {kind:8s} prio {res['rt_priority']:2d}: period deviation "
