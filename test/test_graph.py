@@ -77,6 +77,11 @@ def test_realtime_graph_comes_up_with_the_interface_types_and_rates(tmp_path):
         assert rate >= 950.0, f"{topic}: {rate:.0f} msg/s"
     assert res.summary["metrics"]["samples"] > 0
     assert res.stats["plant_sim"]["samples"] == 9000
+    for name in ("plant_sim", "disturbance_actuator", "reference_generator"):
+        # ticks on the sample instants (0.01-0.2 ms after them here, median); ticks at a
+        # phase left to chance would be 0.5 ms late on average
+        lateness = res.stats[name]["timer"]["lateness_s"]
+        assert lateness["p50"] < 0.4e-3, f"{name}: ticks {lateness['p50'] * 1e3:.2f} ms late"
     if fifo_permitted():  # the rig's processes at real-time priority, as launched by default
         assert [res.stats[n]["rt_priority"] for n in ("plant_sim", "disturbance_actuator",
                                                       "controller", "reference_generator")] == [50] * 4
