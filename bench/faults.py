@@ -26,7 +26,7 @@ from ehfls_ros.bag import BagError, read_signals, recover
 from ehfls_ros.core.params import config_dir
 from ehfls_ros.launch import LaunchOptions, launch
 from test.rosutil import Background as Run  # the tests' helpers: one pgrep loop, one launch thread
-from test.rosutil import pid_of
+from test.rosutil import pid_of, wait_for_recording
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = Path(__file__).parent / "results"
@@ -55,6 +55,20 @@ def _lost(bag: Path, topic: str = "force") -> int:
     return int(np.sum(np.diff(st) // 1_000_000 - 1))
 
 
+def _wait_for_start(log: Path, within: float) -> None:
+    """Wait until the plant has logged when its sample 0 is due, then until that instant."""
+    deadline = time.monotonic() + within
+    while time.monotonic() < deadline:
+        text = log.read_text(errors="replace") if log.exists() else ""
+        if "realtime: sample 0 in " in text:
+            time.sleep(float(text.split("realtime: sample 0 in ")[1].split()[0]))
+            return
+        if "realtime: starting " in text:  # sample 0 was due already
+            return
+        time.sleep(0.1)
+    raise SystemExit(f"faults: the plant did not start within {within} s ({log})")
+
+
 def kill_controller(tmp: Path) -> dict[str, Any]:
     lenient = {f"{c}.action": "indicate" for c in ("force", "stroke", "pressure", "disturbance_stroke")}
     bag = tmp / "kc_bag"
@@ -62,7 +76,10 @@ def kill_controller(tmp: Path) -> dict[str, Any]:
                             out_dir=str(tmp / "kc"),
                             extra={"plant_sim": {"safety_config": _safety(tmp, **lenient)}}, quiet=True))
     pid = pid_of(f"run controller.reference_generator --ros-args --params-file {tmp / 'kc'}", 30.0)
-    time.sleep(6.5)
+    # killed once the experiment is under way (not at a fixed time: on a loaded machine the
+    # start-up can take longer than the launcher's margin)
+    wait_for_recording(bag, 40.0)
+    time.sleep(1.0)
     os.kill(pid, signal.SIGKILL)
     time.sleep(2.0)
     env = dict(os.environ, PYTHONPATH=str(ROOT))
@@ -85,10 +102,16 @@ def kill_controller(tmp: Path) -> dict[str, Any]:
     after = [e for e in trips if origin + e["sample"] * 1_000_000 > last]
     detected = (origin + after[0]["sample"] * 1_000_000 - last) / 1e6 if after else None
     resumed = int(np.sum(cmd > reset_at))
+    action = "watchdog: valve to null, fault latched and published on status (in the bag)"
+    before = [e for e in trips if origin + e["sample"] * 1_000_000 <= last]
+    if before and not after:  # latched already, so the kill could not trip it again
+        action = (f"none seen: the watchdog had tripped at sample {before[0]['sample']}, "
+                  f"{(last - origin) / 1e6 - before[0]['sample']:.0f} ms before the kill "
+                  "(a false trip, latched)")
     return [
         {"fault": "controller process killed (kill -9), realtime",
          "detected": bool(after), "after_ms": detected,
-         "action": "watchdog: valve to null, fault latched and published on status (in the bag)",
+         "action": action,
          "graph_running": res.stats["plant_sim"]["samples"] == 12000, "bag_samples_lost": _lost(bag)},
         {"fault": "controller restarted, then `ehfls rig reset`",
          "detected": reset.returncode == 0, "after_ms": None,
@@ -101,7 +124,8 @@ def kill_plant(tmp: Path) -> dict[str, Any]:
     run = Run(LaunchOptions(clock="realtime", duration=10.0, algorithm="backstepping",
                             out_dir=str(tmp / "kp"), quiet=True))
     pid = pid_of(f"run plant_sim.disturbance_actuator --ros-args --params-file {tmp / 'kp'}", 30.0)
-    time.sleep(6.0)
+    _wait_for_start(tmp / "kp" / "plant_sim+disturbance_actuator.log", 40.0)
+    time.sleep(2.0)
     os.kill(pid, signal.SIGKILL)
     killed = time.time()
     with contextlib.suppress(Exception):
@@ -169,7 +193,8 @@ def kill_recorder(tmp: Path) -> dict[str, Any]:
                             bag=str(bag), out_dir=str(tmp / "kr"), quiet=True,
                             processes="per-node"))  # the recorder alone in its process
     pid = pid_of(f"run bag_recorder --ros-args --params-file {tmp / 'kr'}", 30.0)
-    time.sleep(7.0)
+    wait_for_recording(bag, 40.0)  # returns just after a flush (every flush_period, 1 s)
+    time.sleep(3.5)  # half a flush period after one: what is lost ranges over 0-1 s with it
     os.kill(pid, signal.SIGKILL)
     killed = time.time()
     res = run.join()
