@@ -6,7 +6,9 @@ controller and in the bag; and the lockstep speed (x real time), at the launcher
 priority and at normal priority. The machine's floor in the same hour is measured too: an
 empty process ticking with the nodes' own loop at the rig's priority, 10 s just before and
 just after the realtime run (this VM's timing varies from hour to hour by a factor of two,
-so a figure against the target means little without it). Writes bench/results/graph.json.
+so a figure against the target means little without it). A stall witness, a process at
+SCHED_FIFO 99 that only sleeps, tells which of the nodes' stalls (periods of 5 ms or more)
+were the whole VM's. Writes bench/results/graph.json.
 
     python bench/graph.py [--duration 60] [--lockstep-duration 10] [--processes grouped] [--out F]
 """
@@ -16,6 +18,9 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import signal
+import subprocess
+import sys
 import tempfile
 import threading
 import time
@@ -80,6 +85,73 @@ class StealMonitor:
                 "worst_window_ends_at_s": float(t[worst + 1] - start_time)}
 
 
+WITNESS = r"""
+import json, signal, time
+stop = []
+signal.signal(signal.SIGINT, lambda *_: stop.append(1))
+gaps, last = [], time.time()
+while not stop:
+    time.sleep(0.0005)
+    now = time.time()
+    if now - last > GAP:
+        gaps.append((now, now - last))
+    last = now
+print(json.dumps(gaps))
+"""
+
+
+class StallWitness:
+    """A process at SCHED_FIFO 99 that only sleeps 0.5 ms at a time and notes every wake-up
+    more than ``GAP`` late: nothing in the guest can hold it off that long, so a gap it sees
+    is the whole VM not running. A node's stall that one overlaps is the machine's; one that
+    none does happened inside the guest (the node's process, its priority, the kernel)."""
+
+    GAP = 0.003  # s
+
+    def __init__(self) -> None:
+        code = WITNESS.replace("GAP", repr(self.GAP))
+        self._proc = subprocess.Popen(["chrt", "-f", "99", sys.executable, "-c", code],
+                                      stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        self.gaps: list[tuple[float, float]] = []
+        self.error = ""
+
+    def __enter__(self) -> StallWitness:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._proc.send_signal(signal.SIGINT)
+        out, err = self._proc.communicate(timeout=10)
+        if self._proc.returncode == 0 and out.strip():
+            self.gaps = [(float(t), float(g)) for t, g in json.loads(out)]
+        else:
+            self.error = (err.strip().splitlines() or ["no output"])[-1]
+
+    def overlaps(self, ended_at: float, length: float) -> bool:
+        return any(t - g < ended_at and ended_at - length < t for t, g in self.gaps)
+
+    def compare(self, stalls: dict[str, list[dict[str, float]]], start_time: float
+                ) -> dict[str, object]:
+        """Per node: its stalls (periods of 5 ms or more), how many of them the witness saw
+        too, and its longest with when it ended (s after sample 0)."""
+        if self.error:
+            return {"error": f"the witness did not run: {self.error}"}
+        out: dict[str, object] = {
+            "witness_gaps": len(self.gaps),
+            "witness_longest_s": max((g for _, g in self.gaps), default=0.0)}
+        for name, list_ in stalls.items():
+            longest = max(list_, key=lambda x: x["length_s"], default=None)
+            out[name] = {
+                "stalls": len(list_),
+                "also_seen_by_the_witness": sum(self.overlaps(x["ended_at"], x["length_s"])
+                                                for x in list_),
+                "longest_s": longest["length_s"] if longest else 0.0,
+                "longest_ended_at_s": longest["ended_at"] - start_time if longest else None,
+                "longest_seen_by_the_witness": (self.overlaps(longest["ended_at"],
+                                                              longest["length_s"])
+                                                if longest else None)}
+        return out
+
+
 def _priorities(res: LaunchResult) -> dict[str, int]:
     """The SCHED_FIFO priority each node ran at, as it reported it (0: normal)."""
     return {name: st.get("rt_priority", 0) for name, st in sorted(res.stats.items())}
@@ -88,7 +160,7 @@ def _priorities(res: LaunchResult) -> dict[str, int]:
 def realtime(duration: float, processes: str, rt_priority: int | None,
              tmp: Path) -> dict[str, object]:
     bag = tmp / "rt_bag"
-    with StealMonitor() as steal:
+    with StealMonitor() as steal, StallWitness() as witness:
         res = launch(LaunchOptions(clock="realtime", duration=duration, algorithm="nafbc",
                                    scenario="random", bag=str(bag), processes=processes,
                                    out_dir=str(tmp / "rt"), rt_priority=rt_priority))
@@ -127,6 +199,8 @@ def realtime(duration: float, processes: str, rt_priority: int | None,
                           f"{e['value']:.6g}, limit {e['limit']:.6g})"
                           for e in plant.get("safety_events", [])],
         "vm_steal": steal.summary(res.start_time),
+        "stalls": witness.compare({name: res.stats[name]["timer"].get("stalls", [])
+                                   for name in nodes}, res.start_time),
     }
 
 

@@ -28,6 +28,11 @@ def test_tick_timer_counts_overruns_and_rate():
         t.tick(now)
     assert t.overruns == 1 and t.ticks == 5
     np.testing.assert_allclose(t.mean_rate(), 4 / 0.0052, rtol=1e-12)
+    assert t.summary()["stalls"] == []  # 2.2 ms is an overrun, not a stall
+    t.tick(0.0102)
+    (stall,) = t.summary()["stalls"]
+    np.testing.assert_allclose(stall["length_s"], 0.005, rtol=1e-9)
+    assert abs(stall["ended_at"] - time.time()) < 60.0  # wall time, for lining up processes
 
 
 class _SleepingExecutor:

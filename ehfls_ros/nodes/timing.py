@@ -138,11 +138,17 @@ class TickTimer:
     """Measures a periodic callback: its period against the nominal one and, once
     :meth:`on_grid` is given its grid, how late each tick is after its grid instant."""
 
+    STALL_PERIODS = 5
+    MAX_STALLS = 1000
+
     def __init__(self, period: float):
         self.period = period
         self.deviation = Stats()  # |period - nominal|, s
         self.lateness = Stats()  # tick time - the grid instant it belongs to, s
         self.overruns = 0  # periods longer than 1.5 nominal
+        # the periods of STALL_PERIODS nominal periods or more, (wall time it ended, length s):
+        # for telling a stall of the process from one of the whole machine (bench/graph.py)
+        self.stalls: list[tuple[float, float]] = []
         self._last: float | None = None
         self.first: float | None = None
         self.ticks = 0
@@ -164,6 +170,8 @@ class TickTimer:
             self.deviation.add(abs(p - self.period))
             if p > 1.5 * self.period:
                 self.overruns += 1
+                if p >= self.STALL_PERIODS * self.period and len(self.stalls) < self.MAX_STALLS:
+                    self.stalls.append((time.time(), p))
             late = max(0.0, p - self.period)
         else:
             self.first = now
@@ -179,7 +187,8 @@ class TickTimer:
     def summary(self) -> dict[str, Any]:
         return {"ticks": self.ticks, "mean_rate_hz": self.mean_rate(), "overruns": self.overruns,
                 "period_deviation_s": self.deviation.summary(),
-                "lateness_s": self.lateness.summary()}
+                "lateness_s": self.lateness.summary(),
+                "stalls": [{"ended_at": t, "length_s": p} for t, p in self.stalls]}
 
 
 def write_json(path: str, data: dict[str, Any]) -> None:
