@@ -160,10 +160,12 @@ def _priorities(res: LaunchResult) -> dict[str, int]:
 def realtime(duration: float, processes: str, rt_priority: int | None,
              tmp: Path) -> dict[str, object]:
     bag = tmp / "rt_bag"
+    wall0, raw0 = time.time_ns(), time.clock_gettime_ns(time.CLOCK_MONOTONIC_RAW)
     with StealMonitor() as steal, StallWitness() as witness:
         res = launch(LaunchOptions(clock="realtime", duration=duration, algorithm="nafbc",
                                    scenario="random", bag=str(bag), processes=processes,
                                    out_dir=str(tmp / "rt"), rt_priority=rt_priority))
+    wall1, raw1 = time.time_ns(), time.clock_gettime_ns(time.CLOCK_MONOTONIC_RAW)
     plant = res.stats["plant_sim"]
     ctrl = res.stats["controller"]
     nodes = {}
@@ -199,6 +201,8 @@ def realtime(duration: float, processes: str, rt_priority: int | None,
                           f"{e['value']:.6g}, limit {e['limit']:.6g})"
                           for e in plant.get("safety_events", [])],
         "vm_steal": steal.summary(res.start_time),
+        # a stepped wall clock (docs/timing.md): the graph's clock does not follow it
+        "wall_clock_fast_by_ppm": ((wall1 - wall0) - (raw1 - raw0)) / (raw1 - raw0) * 1e6,
         "stalls": witness.compare({name: res.stats[name]["timer"].get("stalls", [])
                                    for name in nodes}, res.start_time),
     }

@@ -22,6 +22,7 @@ import yaml
 
 from .core.errors import EhflsError
 from .nodes.sched import RT_PRIORITY_ENV
+from .nodes.timing import CLOCK_OFFSET_ENV
 
 PER_NODE = [["plant_sim"], ["disturbance_actuator"], ["reference_generator"], ["controller"],
             ["metrics"]]
@@ -182,7 +183,11 @@ def launch(o: LaunchOptions) -> LaunchResult:
         o.namespace = "/" + o.namespace
     out = Path(o.out_dir) if o.out_dir else Path(tempfile.mkdtemp(prefix="ehfls-run-"))
     out.mkdir(parents=True, exist_ok=True)
-    start_time = time.time() + STARTUP_MARGIN if o.clock == "realtime" else 0.0
+    # the graph's clock (nodes/timing.grid_now_ns): this wall-clock reading carried on by
+    # CLOCK_MONOTONIC in every process, so a step of the wall clock moves no sample
+    clock_offset_ns = time.time_ns() - time.monotonic_ns()
+    start_time = ((time.monotonic_ns() + clock_offset_ns) / 1e9 + STARTUP_MARGIN
+                  if o.clock == "realtime" else 0.0)
     groups = [list(g) for g in (PER_NODE if o.processes == "per-node" else GROUPED)]
     if o.bag:
         groups[-1].append("bag_recorder") if o.processes != "per-node" else groups.append(
@@ -202,6 +207,7 @@ def launch(o: LaunchOptions) -> LaunchResult:
     root = str(Path(__file__).resolve().parents[1])
     env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
     env["EHFLS_PARENT_PID"] = str(os.getpid())  # the nodes end when the launcher does
+    env[CLOCK_OFFSET_ENV] = str(clock_offset_ns)
     clock_remap = o.clock == "lockstep" and o.namespace != "/ehfls"
     procs: dict[str, subprocess.Popen[bytes]] = {}
     logs: dict[str, Any] = {}

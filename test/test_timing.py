@@ -78,3 +78,18 @@ def test_nodes_of_a_process_share_one_grid_tick_called_in_phase_order_never_earl
     calls.clear()
     spin_once_on_grid(executor, 0.002)  # nothing on the grid: just the executor's wait
     assert not calls and executor.waits[-1] == 0.002
+
+
+def test_the_graph_clock_is_the_monotonic_clock_at_the_launchers_offset():
+    import os
+    import subprocess
+    import sys
+
+    probe = ("import time; from ehfls_ros.nodes.timing import grid_now_ns; "
+             "a = time.monotonic_ns(); g = grid_now_ns(); b = time.monotonic_ns(); "
+             "print(g - a, g - b)")
+    env = {**os.environ, "EHFLS_CLOCK_OFFSET_NS": "123456789"}
+    done = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
+                          env=env, timeout=60)
+    from_before, from_after = (int(v) for v in done.stdout.split())
+    assert from_after <= 123456789 <= from_before, done.stderr  # monotonic + the offset

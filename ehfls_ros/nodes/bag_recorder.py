@@ -24,7 +24,7 @@ from ..bag import STORAGES, TOPIC_TYPES, BagError, BagWriter, QosInfo
 from ..core.errors import ConfigError
 from ..tools import message_class
 from .common import RECORDER_QOS, STATUS_QOS, HostProgress, declare, process_bus
-from .timing import write_json
+from .timing import grid_now_ns, write_json
 from .wire import WireError, stamp_of
 
 
@@ -73,9 +73,9 @@ class BagRecorderNode(Node):
                 def on_status(data: bytes, t: str = topic) -> None:
                     # lockstep: at its header stamp, sim time (this node's clock is the wall's)
                     try:
-                        log_ns = stamp_of(data) if lockstep else time.time_ns()
+                        log_ns = stamp_of(data) if lockstep else grid_now_ns()
                     except WireError:
-                        log_ns = time.time_ns()
+                        log_ns = grid_now_ns()
                     self._on_message(t, log_ns, data)
 
                 self.create_subscription(message_class(msgtype), topic, on_status, STATUS_QOS,

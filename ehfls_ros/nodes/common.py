@@ -30,7 +30,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from ..core.errors import ConfigError, EhflsError
 from ..core.schema import ParamSpec, check_value
 from .sched import apply_realtime_priority
-from .timing import reset_shared_ticks, spin_once_on_grid
+from .timing import grid_now_ns, reset_shared_ticks, spin_once_on_grid
 
 # Per-sample signals: RELIABLE so that a recorder and the lockstep handshake lose nothing;
 # KEEP_LAST 200 absorbs a 200 ms stall of a subscriber at 1 kHz. (1000 was tried: once a
@@ -186,20 +186,24 @@ class _SharedReader:
                                                             qos, raw=True)
 
     def _on_data(self, data: bytes) -> None:
-        now = time.time_ns()
+        now = grid_now_ns()
         for cb in self.callbacks:
             cb(data, now)
 
     def take_all(self, into: list[tuple[int, list[Deliver], bytes]]) -> None:
         handle = self.subscription.handle
+        # the middleware stamps receptions with the wall clock: into the graph's clock
+        # (exact unless the wall clock was stepped since; timing.grid_now_ns)
+        wall_to_grid = grid_now_ns() - time.time_ns()
         while True:
             with handle:
                 got = handle.take_message(self.msg_type, True)
             if got is None:
                 return
             data, info = got
-            into.append((int(info.get("received_timestamp") or time.time_ns()), self.callbacks,
-                         data))
+            received = info.get("received_timestamp")
+            into.append((int(received) + wall_to_grid if received else grid_now_ns(),
+                         self.callbacks, data))
 
     def close(self) -> None:
         self._owner.destroy_subscription(self.subscription)
@@ -282,7 +286,7 @@ class ProcessBus:
         try:
             while self._queue:
                 cbs, payload = self._queue.popleft()
-                now = time.time_ns()
+                now = grid_now_ns()
                 for cb in cbs:
                     cb(payload, now)
         finally:

@@ -45,7 +45,7 @@ from .common import (
     subscribe_raw,
 )
 from .sched import realtime_priority
-from .timing import Stats, write_json
+from .timing import Stats, grid_now_ns, write_json
 from .wire import (
     Joints,
     Pressure,
@@ -314,7 +314,7 @@ class ControllerNode(Node):
                                     "(plant down?); holding the safe command 0 V")
             self._status(2, "stale inputs: holding the safe command")
         self.last_command = 0.0
-        self._publish(time.time_ns(), 0.0, safe=True)
+        self._publish(grid_now_ns(), 0.0, safe=True)
 
     def _status(self, level: int, message: str) -> None:
         from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue

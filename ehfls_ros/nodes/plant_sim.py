@@ -43,7 +43,7 @@ from .common import (
     subscribe_raw,
 )
 from .sched import realtime_priority
-from .timing import Stats, TickTimer, shared_grid_tick, write_json
+from .timing import Stats, TickTimer, grid_now_ns, shared_grid_tick, write_json
 from .wire import (
     Joints,
     JointsEncoder,
@@ -207,8 +207,8 @@ class PlantSim(Node):
             self._timeout_timer = self.create_timer(CLOCK_RESEND_PERIOD, self._check_timeout)
         else:
             start = float(self.get_parameter("start_time").value)
-            self.origin_ns = round(start * 1e9) if start > 0 else time.time_ns() + 500_000_000
-            ahead = self.origin_ns / 1e9 - time.time()
+            self.origin_ns = round(start * 1e9) if start > 0 else grid_now_ns() + 500_000_000
+            ahead = (self.origin_ns - grid_now_ns()) / 1e9
             if ahead >= 0:
                 self.get_logger().info(f"realtime: sample 0 in {ahead:.3f} s")
             else:
@@ -486,7 +486,7 @@ class PlantSim(Node):
         self._excused += self._blind
         if not self.rig_started and not self._first_sample():
             return  # the rig starts at rest where the disturbance cylinder is: wait for it
-        due = (time.time_ns() - self.origin_ns) // round(self.dt * 1e9)
+        due = (grid_now_ns() - self.origin_ns) // round(self.dt * 1e9)
         if due > self.k:
             self.catch_up += due - self.k
         while self.k <= due and not self.finished:

@@ -28,7 +28,7 @@ from .common import (
     stamp_to_ns,
 )
 from .sched import realtime_priority
-from .timing import TickTimer, shared_grid_tick, write_json
+from .timing import TickTimer, grid_now_ns, shared_grid_tick, write_json
 
 LOOKAHEAD = 2
 SOURCE_ORDER = 1.0  # on a shared tick, after the plant (0)
@@ -116,10 +116,10 @@ class ClockedSource(Node):
         if start <= 0 and self.outlet.holding:
             return  # sample 0 when the readers are matched (or the hold gave up on them)
         self._wait_timer.cancel()
-        self.origin_ns = round(start * 1e9) if start > 0 else time.time_ns() + 500_000_000
+        self.origin_ns = round(start * 1e9) if start > 0 else grid_now_ns() + 500_000_000
         # start 50 ms before sample 0 (publishing nothing until 2 samples before it), so the
         # plant finds disturbance sample 0 waiting when it starts
-        delay = max(0.0, self.origin_ns / 1e9 - time.time() - 0.05)
+        delay = max(0.0, (self.origin_ns - grid_now_ns()) / 1e9 - 0.05)
         self._start_timer = self.create_timer(delay, self._begin)
 
     def _begin(self) -> None:
@@ -132,7 +132,7 @@ class ClockedSource(Node):
     def _tick(self) -> None:
         # the sample index follows the wall clock, not the tick count: rcl timers skip late
         # periods, and every node must agree on which sample is due (catch up, never drift)
-        j = (time.time_ns() - self.origin_ns) // round(self.dt * 1e9)
+        j = (grid_now_ns() - self.origin_ns) // round(self.dt * 1e9)
         if j < -LOOKAHEAD:
             return
         if self.ticks.ticks == 0 and j > self.next_k:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -11,6 +12,34 @@ from typing import Any
 import numpy as np
 
 from .sched import realtime_priority
+
+CLOCK_OFFSET_ENV = "EHFLS_CLOCK_OFFSET_NS"
+
+
+def _clock_offset_ns() -> int:
+    text = os.environ.get(CLOCK_OFFSET_ENV, "").strip()
+    try:
+        return int(text)
+    except ValueError:
+        return time.time_ns() - time.monotonic_ns()
+
+
+_GRID_OFFSET_NS = _clock_offset_ns()
+
+
+def grid_now_ns() -> int:
+    """The realtime graph's clock, ns: the wall clock as the launcher read it, run on by
+    CLOCK_MONOTONIC (its offset in EHFLS_CLOCK_OFFSET_NS, set by ``ehfls launch`` for every
+    process; without it, this process's own at start-up).
+
+    Not the wall clock itself: this machine's is stepped, 0.5 ms forward every 0.1 s when
+    measured (0.5 % fast against CLOCK_MONOTONIC and CLOCK_MONOTONIC_RAW), and once 16 s
+    forward in a run; every step moved the sample grid, so 1 % of the periods came 0.5 ms
+    short, and the 16 s step made the plant emulate 16 s in one burst (docs/timing.md).
+    CLOCK_MONOTONIC is one clock for every process of the machine, so the nodes agree on
+    the sample instants however far apart they started. Stamps are sample instants in this
+    frame; latencies are measured in it too."""
+    return time.monotonic_ns() + _GRID_OFFSET_NS
 
 
 class Stats:
@@ -63,7 +92,7 @@ class _GridTick:
         self.period_ns, self.origin_ns = period_ns, origin_ns
         self.callbacks: list[tuple[float, int, Callable[[], None]]] = []
         self._serial = 0
-        self.due_ns = self._instant_at_or_after(time.time_ns())
+        self.due_ns = self._instant_at_or_after(grid_now_ns())
         self.busy_wait_ns = BUSY_WAIT_NS if realtime_priority() > 0 else 0
 
     def _instant_at_or_after(self, t_ns: int) -> int:
@@ -87,7 +116,7 @@ class _GridTick:
         # periods missed while the process stood still are skipped: the nodes take the sample
         # due from the wall clock and catch up themselves
         self.due_ns = max(self.due_ns + self.period_ns,
-                          self._instant_at_or_after(time.time_ns()))
+                          self._instant_at_or_after(grid_now_ns()))
 
 
 _GRIDS: dict[tuple[int, int], _GridTick] = {}
@@ -95,7 +124,7 @@ _GRIDS: dict[tuple[int, int], _GridTick] = {}
 
 def shared_grid_tick(period: float, origin_ns: int, phase: float,
                      callback: Callable[[], None]) -> Callable[[], None]:
-    """Call ``callback`` on every instant origin + m period of the wall clock, from the
+    """Call ``callback`` on every instant origin + m period of :func:`grid_now_ns`, from the
     process's loop (:func:`spin_once_on_grid`), on the one tick this process has for that
     grid; ``phase`` orders the callbacks within a tick. Returns a cancel function."""
     key = (round(period * 1e9), origin_ns)
@@ -125,11 +154,11 @@ def spin_once_on_grid(executor: Any, timeout: float) -> None:
     if grid is None:
         executor.spin_once(timeout_sec=timeout)
         return
-    wait_ns = grid.due_ns - time.time_ns()
+    wait_ns = grid.due_ns - grid_now_ns()
     if wait_ns > grid.busy_wait_ns:
         executor.spin_once(timeout_sec=min(timeout, (wait_ns - grid.busy_wait_ns) / 1e9))
         return
-    while time.time_ns() < grid.due_ns:
+    while grid_now_ns() < grid.due_ns:
         pass
     grid.fire()
 
@@ -164,7 +193,7 @@ class TickTimer:
         late = 0.0
         if self._grid is not None:
             offset, period_ns = self._grid
-            self.lateness.add(((time.time_ns() - offset) % period_ns) / 1e9)
+            self.lateness.add(((grid_now_ns() - offset) % period_ns) / 1e9)
         if self._last is not None:
             p = now - self._last
             self.deviation.add(abs(p - self.period))
@@ -188,7 +217,8 @@ class TickTimer:
         return {"ticks": self.ticks, "mean_rate_hz": self.mean_rate(), "overruns": self.overruns,
                 "period_deviation_s": self.deviation.summary(),
                 "lateness_s": self.lateness.summary(),
-                "stalls": [{"ended_at": t, "length_s": p} for t, p in self.stalls]}
+                "stalls": [{"ended_at": t, "length_s": p} for t, p in self.stalls],
+                "grid_clock_offset_ns": _GRID_OFFSET_NS}
 
 
 def write_json(path: str, data: dict[str, Any]) -> None:
