@@ -89,7 +89,7 @@ def kill_controller(tmp: Path) -> dict[str, Any]:
     time.sleep(2.5)
     reset = subprocess.run([sys.executable, "-m", "ehfls_ros", "rig", "reset"], env=env,
                            capture_output=True, text=True)
-    reset_at = time.time_ns()
+    reset_mono_ns = time.monotonic_ns()
     res = run.join()
     again.send_signal(signal.SIGINT)
     again.wait(10)
@@ -101,7 +101,8 @@ def kill_controller(tmp: Path) -> dict[str, Any]:
     trips = [e for e in res.stats["plant_sim"]["safety_events"] if e["source"] == "watchdog"]
     after = [e for e in trips if origin + e["sample"] * 1_000_000 > last]
     detected = (origin + after[0]["sample"] * 1_000_000 - last) / 1e6 if after else None
-    resumed = int(np.sum(cmd > reset_at))
+    reset_at = reset_mono_ns + res.stats["plant_sim"]["timer"]["grid_clock_offset_ns"]
+    resumed = int(np.sum(cmd > reset_at))  # on the stamps' clock
     action = "watchdog: valve to null, fault latched and published on status (in the bag)"
     before = [e for e in trips if origin + e["sample"] * 1_000_000 <= last]
     if before and not after:  # latched already, so the kill could not trip it again
@@ -196,7 +197,7 @@ def kill_recorder(tmp: Path) -> dict[str, Any]:
     wait_for_recording(bag, 40.0)  # returns just after a flush (every flush_period, 1 s)
     time.sleep(3.5)  # half a flush period after one: what is lost ranges over 0-1 s with it
     os.kill(pid, signal.SIGKILL)
-    killed = time.time()
+    killed_mono_ns = time.monotonic_ns()
     res = run.join()
     readable_as_is = True
     try:
@@ -205,7 +206,8 @@ def kill_recorder(tmp: Path) -> dict[str, Any]:
         readable_as_is = False
         recover(bag)
     sig = read_signals(bag)
-    lost_s = killed - sig.stamps["force"][-1] / 1e9
+    killed = killed_mono_ns + res.stats["plant_sim"]["timer"]["grid_clock_offset_ns"]
+    lost_s = (killed - sig.stamps["force"][-1]) / 1e9  # on the stamps' clock
     return {"fault": "recorder process killed (kill -9), realtime",
             "detected": True, "after_ms": None,
             "action": f"bag {'readable as is' if readable_as_is else 'recovered by ehfls bag recover'}; "

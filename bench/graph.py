@@ -61,7 +61,7 @@ class StealMonitor:
 
     def _run(self) -> None:
         while not self._stop.is_set():
-            self.samples.append((time.time(), self.steal_seconds()))
+            self.samples.append((time.monotonic(), self.steal_seconds()))
             self._stop.wait(self.PERIOD)
 
     def __enter__(self) -> StealMonitor:
@@ -72,8 +72,9 @@ class StealMonitor:
         self._stop.set()
         self._thread.join()
 
-    def summary(self, start_time: float) -> dict[str, object]:
-        """Total steal, the worst 0.1 s window and when it ended (s after sample 0)."""
+    def summary(self, sample0: float) -> dict[str, object]:
+        """Total steal, the worst 0.1 s window and when it ended (s after sample 0, given
+        on CLOCK_MONOTONIC)."""
         if len(self.samples) < 2:
             return {}
         t = np.array([a for a, _ in self.samples])
@@ -82,17 +83,17 @@ class StealMonitor:
         worst = int(np.argmax(step))
         return {"total_s": float(s[-1] - s[0]), "max_in_0_1_s_window_s": float(step[worst]),
                 "windows_with_steal": int(np.count_nonzero(step > 0)),
-                "worst_window_ends_at_s": float(t[worst + 1] - start_time)}
+                "worst_window_ends_at_s": float(t[worst + 1] - sample0)}
 
 
 WITNESS = r"""
 import json, signal, time
 stop = []
 signal.signal(signal.SIGINT, lambda *_: stop.append(1))
-gaps, last = [], time.time()
+gaps, last = [], time.monotonic()
 while not stop:
     time.sleep(0.0005)
-    now = time.time()
+    now = time.monotonic()
     if now - last > GAP:
         gaps.append((now, now - last))
     last = now
@@ -104,7 +105,8 @@ class StallWitness:
     """A process at SCHED_FIFO 99 that only sleeps 0.5 ms at a time and notes every wake-up
     more than ``GAP`` late: nothing in the guest can hold it off that long, so a gap it sees
     is the whole VM not running. A node's stall that one overlaps is the machine's; one that
-    none does happened inside the guest (the node's process, its priority, the kernel)."""
+    none does happened inside the guest (the node's process, its priority, the kernel).
+    On CLOCK_MONOTONIC, like the nodes' clock: a step of the wall clock is no gap."""
 
     GAP = 0.003  # s
 
@@ -129,26 +131,25 @@ class StallWitness:
     def overlaps(self, ended_at: float, length: float) -> bool:
         return any(t - g < ended_at and ended_at - length < t for t, g in self.gaps)
 
-    def compare(self, stalls: dict[str, list[dict[str, float]]], start_time: float
-                ) -> dict[str, object]:
-        """Per node: its stalls (periods of 5 ms or more), how many of them the witness saw
-        too, and its longest with when it ended (s after sample 0)."""
+    def compare(self, stalls: dict[str, list[dict[str, float]]], offset_s: float,
+                sample0: float) -> dict[str, object]:
+        """Per node: its stalls (periods of 5 ms or more, ending at ``ended_at`` on the
+        graph's clock, CLOCK_MONOTONIC + ``offset_s``), how many of them the witness saw
+        too, and its longest with when it ended (s after ``sample0``, on CLOCK_MONOTONIC)."""
         if self.error:
             return {"error": f"the witness did not run: {self.error}"}
         out: dict[str, object] = {
             "witness_gaps": len(self.gaps),
             "witness_longest_s": max((g for _, g in self.gaps), default=0.0)}
         for name, list_ in stalls.items():
-            longest = max(list_, key=lambda x: x["length_s"], default=None)
+            periods = [(x["ended_at"] - offset_s, x["length_s"]) for x in list_]
+            longest = max(periods, key=lambda x: x[1], default=None)
             out[name] = {
-                "stalls": len(list_),
-                "also_seen_by_the_witness": sum(self.overlaps(x["ended_at"], x["length_s"])
-                                                for x in list_),
-                "longest_s": longest["length_s"] if longest else 0.0,
-                "longest_ended_at_s": longest["ended_at"] - start_time if longest else None,
-                "longest_seen_by_the_witness": (self.overlaps(longest["ended_at"],
-                                                              longest["length_s"])
-                                                if longest else None)}
+                "stalls": len(periods),
+                "also_seen_by_the_witness": sum(self.overlaps(*x) for x in periods),
+                "longest_s": longest[1] if longest else 0.0,
+                "longest_ended_at_s": longest[0] - sample0 if longest else None,
+                "longest_seen_by_the_witness": self.overlaps(*longest) if longest else None}
         return out
 
 
@@ -168,6 +169,9 @@ def realtime(duration: float, processes: str, rt_priority: int | None,
     wall1, raw1 = time.time_ns(), time.clock_gettime_ns(time.CLOCK_MONOTONIC_RAW)
     plant = res.stats["plant_sim"]
     ctrl = res.stats["controller"]
+    # the run's clock is CLOCK_MONOTONIC + this offset (nodes/timing.grid_now_ns)
+    offset_s = plant["timer"]["grid_clock_offset_ns"] / 1e9
+    sample0 = res.start_time - offset_s  # on CLOCK_MONOTONIC
     nodes = {}
     for name in ("plant_sim", "disturbance_actuator", "reference_generator"):
         t = res.stats[name]["timer"]
@@ -200,11 +204,11 @@ def realtime(duration: float, processes: str, rt_priority: int | None,
         "safety_events": [f"{e['source']} at sample {e['sample']}: {e['action']} (value "
                           f"{e['value']:.6g}, limit {e['limit']:.6g})"
                           for e in plant.get("safety_events", [])],
-        "vm_steal": steal.summary(res.start_time),
+        "vm_steal": steal.summary(sample0),
         # a stepped wall clock (docs/timing.md): the graph's clock does not follow it
         "wall_clock_fast_by_ppm": ((wall1 - wall0) - (raw1 - raw0)) / (raw1 - raw0) * 1e6,
         "stalls": witness.compare({name: res.stats[name]["timer"].get("stalls", [])
-                                   for name in nodes}, res.start_time),
+                                   for name in nodes}, offset_s, sample0),
     }
 
 

@@ -38,35 +38,37 @@ PRIORITIES = (0, 50)
 
 def _timer_on_grid_instant(node: Any, origin_ns: int, callback: Any) -> Any:
     """An rcl timer first ticks one period after it is created: create it on an instant."""
+    from ehfls_ros.nodes.timing import grid_now_ns
+
     period_ns = round(PERIOD * 1e9)
-    now = time.time_ns()
+    now = grid_now_ns()
     target = origin_ns - ((origin_ns - now - 300_000) // period_ns) * period_ns
     time.sleep(max(0.0, (target - now - 200_000) / 1e9))
-    while time.time_ns() < target:
+    while grid_now_ns() < target:
         pass
     return node.create_timer(PERIOD, callback)
 
 
 def _child(kind: str, duration: float) -> dict[str, Any]:
     from ehfls_ros.nodes.sched import realtime_priority
-    from ehfls_ros.nodes.timing import TickTimer
+    from ehfls_ros.nodes.timing import TickTimer, grid_now_ns
 
     ticks = TickTimer(PERIOD)
-    origin = time.time_ns() + 200_000_000
+    origin = grid_now_ns() + 200_000_000
     ticks.on_grid(origin, 0.0)
     n = round(duration / PERIOD)
     cpu0 = resource.getrusage(resource.RUSAGE_SELF)
     if kind == "sleep":
         period_ns = round(PERIOD * 1e9)
-        while time.time_ns() < origin:
+        while grid_now_ns() < origin:
             time.sleep(0.01)
-        k = (time.time_ns() - origin) // period_ns + 1
+        k = (grid_now_ns() - origin) // period_ns + 1
         while ticks.ticks < n:
-            delay = origin + k * period_ns - time.time_ns()
+            delay = origin + k * period_ns - grid_now_ns()
             if delay > 0:
                 time.sleep(delay / 1e9)
-            ticks.tick(time.monotonic())
-            k = (time.time_ns() - origin) // period_ns + 1
+            ticks.tick(grid_now_ns())
+            k = (grid_now_ns() - origin) // period_ns + 1
     else:
         import rclpy
         from rclpy.experimental import EventsExecutor
@@ -78,15 +80,15 @@ def _child(kind: str, duration: float) -> dict[str, Any]:
             node = rclpy.create_node("timer_floor")
             executor = EventsExecutor()
             executor.add_node(node)
-            while time.time_ns() < origin - 20_000_000:
+            while grid_now_ns() < origin - 20_000_000:
                 executor.spin_once(timeout_sec=0.01)
             cpu0 = resource.getrusage(resource.RUSAGE_SELF)
             if kind == "grid":
-                shared_grid_tick(PERIOD, origin, 0.0, lambda: ticks.tick(time.monotonic()))
+                shared_grid_tick(PERIOD, origin, 0.0, lambda: ticks.tick(grid_now_ns()))
                 while ticks.ticks < n:
                     spin_once_on_grid(executor, 0.1)
             else:
-                _timer_on_grid_instant(node, origin, lambda: ticks.tick(time.monotonic()))
+                _timer_on_grid_instant(node, origin, lambda: ticks.tick(grid_now_ns()))
                 while ticks.ticks < n:
                     executor.spin_once(timeout_sec=0.1)
             node.destroy_node()

@@ -185,9 +185,9 @@ def launch(o: LaunchOptions) -> LaunchResult:
     out.mkdir(parents=True, exist_ok=True)
     # the graph's clock (nodes/timing.grid_now_ns): this wall-clock reading carried on by
     # CLOCK_MONOTONIC in every process, so a step of the wall clock moves no sample
-    clock_offset_ns = time.time_ns() - time.monotonic_ns()
-    start_time = ((time.monotonic_ns() + clock_offset_ns) / 1e9 + STARTUP_MARGIN
-                  if o.clock == "realtime" else 0.0)
+    now_ns = time.time_ns()
+    clock_offset_ns = now_ns - time.monotonic_ns()
+    start_time = now_ns / 1e9 + STARTUP_MARGIN if o.clock == "realtime" else 0.0
     groups = [list(g) for g in (PER_NODE if o.processes == "per-node" else GROUPED)]
     if o.bag:
         groups[-1].append("bag_recorder") if o.processes != "per-node" else groups.append(

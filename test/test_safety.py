@@ -250,7 +250,7 @@ def test_killed_controller_trips_the_watchdog_and_a_restarted_one_resumes_after_
         try:
             time.sleep(3.0)
             reset = _run("rig", "reset", env=env)
-            reset_at = time.time()
+            reset_mono_ns = time.monotonic_ns()
             res = run.join()
         finally:
             restarted.send_signal(signal.SIGINT)
@@ -268,6 +268,7 @@ def test_killed_controller_trips_the_watchdog_and_a_restarted_one_resumes_after_
     assert not lost, f"force samples lost in the bag, (index, count): {lost[:10]}"
     cmd_stamps = sig.stamps["valve_command"]
     origin = sig.stamps["force"][0]
+    reset_ns = reset_mono_ns + plant["timer"]["grid_clock_offset_ns"]  # the stamps' clock
     # the kill: the longest silence of the command stream before the restart
     gaps = np.diff(cmd_stamps)
     i = int(np.argmax(gaps))
@@ -282,11 +283,11 @@ def test_killed_controller_trips_the_watchdog_and_a_restarted_one_resumes_after_
     # false trips (the 5 ms window missed while the controller was alive) are measured in
     # bench/faults.py; here they are only reported
     print(f"watchdog trips: {len(trips)}, detection after the kill: {detected_ms:.1f} ms")
-    after = cmd_stamps[cmd_stamps > reset_at * 1e9]
+    after = cmd_stamps[cmd_stamps > reset_ns]
     assert after.size > 1000  # the restarted controller drives the rig after the reset ...
     # ... without the watchdog re-tripping on its slow first answers (it re-arms once the
     # controller is online again); later false trips are measured in bench/faults.py
-    reset_sample = (reset_at * 1e9 - origin) / 1e6
+    reset_sample = (reset_ns - origin) / 1e6
     assert not [e for e in trips if reset_sample < e["sample"] < reset_sample + 500], trips
     assert any(v.get("event") == "watchdog" or v.get("latched") == "watchdog"
                for _, v, _ in sig.status), "the bag records the fault"

@@ -24,15 +24,17 @@ def test_stats_keep_exact_totals_and_a_bounded_window():
 
 def test_tick_timer_counts_overruns_and_rate():
     t = TickTimer(1e-3)
-    for now in (0.0, 0.001, 0.002, 0.0042, 0.0052):
-        t.tick(now)
+    t.on_grid(0, 0.0)
+    for now_ns in (200_000, 1_200_000, 2_200_000, 4_400_000, 5_400_000):
+        t.tick(now_ns)
     assert t.overruns == 1 and t.ticks == 5
-    np.testing.assert_allclose(t.mean_rate(), 4 / 0.0052, rtol=1e-12)
+    np.testing.assert_allclose(t.mean_rate(), 4 / 0.0052, rtol=1e-9)
+    np.testing.assert_allclose(t.summary()["lateness_s"]["max"], 0.4e-3, rtol=1e-9)
     assert t.summary()["stalls"] == []  # 2.2 ms is an overrun, not a stall
-    t.tick(0.0102)
+    np.testing.assert_allclose(t.tick(10_400_000), 0.004, rtol=1e-9)  # stood still 4 ms
     (stall,) = t.summary()["stalls"]
     np.testing.assert_allclose(stall["length_s"], 0.005, rtol=1e-9)
-    assert abs(stall["ended_at"] - time.time()) < 60.0  # wall time, for lining up processes
+    np.testing.assert_allclose(stall["ended_at"], 0.0104, rtol=1e-12)  # when, on that clock
 
 
 class _SleepingExecutor:
@@ -47,20 +49,25 @@ class _SleepingExecutor:
 
 
 def test_nodes_of_a_process_share_one_grid_tick_called_in_phase_order_never_early():
-    from ehfls_ros.nodes.timing import reset_shared_ticks, shared_grid_tick, spin_once_on_grid
+    from ehfls_ros.nodes.timing import (
+        grid_now_ns,
+        reset_shared_ticks,
+        shared_grid_tick,
+        spin_once_on_grid,
+    )
 
     reset_shared_ticks()
     calls: list[tuple[str, int]] = []
     period_ns = 1_000_000
-    origin = time.time_ns() + 3_456_789
-    created = time.time_ns()
+    origin = grid_now_ns() + 3_456_789
+    created = grid_now_ns()
     cancel_source = shared_grid_tick(1e-3, origin, 1.0,
-                                     lambda: calls.append(("source", time.time_ns())))
+                                     lambda: calls.append(("source", grid_now_ns())))
     cancel_plant = shared_grid_tick(1e-3, origin, 0.0,
-                                    lambda: calls.append(("plant", time.time_ns())))
+                                    lambda: calls.append(("plant", grid_now_ns())))
     executor = _SleepingExecutor()
     end = origin + 20 * period_ns
-    while time.time_ns() < end:
+    while grid_now_ns() < end:
         spin_once_on_grid(executor, 0.1)
     names = [name for name, _ in calls]
     assert names[:4] == ["plant", "source", "plant", "source"]

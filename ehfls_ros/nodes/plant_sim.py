@@ -43,7 +43,15 @@ from .common import (
     subscribe_raw,
 )
 from .sched import realtime_priority
-from .timing import Stats, TickTimer, grid_now_ns, shared_grid_tick, write_json
+from .timing import (
+    Stats,
+    TickTimer,
+    grid_now_ns,
+    realtime_origin_ns,
+    sample_due,
+    shared_grid_tick,
+    write_json,
+)
 from .wire import (
     Joints,
     JointsEncoder,
@@ -206,8 +214,7 @@ class PlantSim(Node):
             self._lockstep_progress()
             self._timeout_timer = self.create_timer(CLOCK_RESEND_PERIOD, self._check_timeout)
         else:
-            start = float(self.get_parameter("start_time").value)
-            self.origin_ns = round(start * 1e9) if start > 0 else grid_now_ns() + 500_000_000
+            self.origin_ns = realtime_origin_ns(float(self.get_parameter("start_time").value))
             ahead = (self.origin_ns - grid_now_ns()) / 1e9
             if ahead >= 0:
                 self.get_logger().info(f"realtime: sample 0 in {ahead:.3f} s")
@@ -477,16 +484,16 @@ class PlantSim(Node):
         return response
 
     def _tick(self) -> None:
-        # the sample due follows the wall clock (rcl timers skip late periods); samples missed
-        # by a late tick are integrated and published in a burst, and counted as catch-ups
-        now = time.monotonic()
-        # how late this tick is: time the plant itself was not running, so could not take the
-        # commands that arrived; the watchdog does not blame the controller for it
-        self._blind = self.ticks.tick(now)
+        # samples missed by a late tick are integrated and published in a burst, and counted
+        # as catch-ups. How late this tick is: time the plant itself was not running, so
+        # could not take the commands that arrived; the watchdog does not blame the
+        # controller for it
+        now_ns = grid_now_ns()
+        self._blind = self.ticks.tick(now_ns)
         self._excused += self._blind
         if not self.rig_started and not self._first_sample():
             return  # the rig starts at rest where the disturbance cylinder is: wait for it
-        due = (grid_now_ns() - self.origin_ns) // round(self.dt * 1e9)
+        due = sample_due(now_ns, self.origin_ns, self.dt)
         if due > self.k:
             self.catch_up += due - self.k
         while self.k <= due and not self.finished:

@@ -9,7 +9,6 @@ controller find the sample with their own stamp (docs/timing.md).
 
 from __future__ import annotations
 
-import time
 from typing import Any
 
 from rclpy.clock import JumpThreshold
@@ -28,7 +27,14 @@ from .common import (
     stamp_to_ns,
 )
 from .sched import realtime_priority
-from .timing import TickTimer, grid_now_ns, shared_grid_tick, write_json
+from .timing import (
+    TickTimer,
+    grid_now_ns,
+    realtime_origin_ns,
+    sample_due,
+    shared_grid_tick,
+    write_json,
+)
 
 LOOKAHEAD = 2
 SOURCE_ORDER = 1.0  # on a shared tick, after the plant (0)
@@ -116,7 +122,7 @@ class ClockedSource(Node):
         if start <= 0 and self.outlet.holding:
             return  # sample 0 when the readers are matched (or the hold gave up on them)
         self._wait_timer.cancel()
-        self.origin_ns = round(start * 1e9) if start > 0 else grid_now_ns() + 500_000_000
+        self.origin_ns = realtime_origin_ns(start)
         # start 50 ms before sample 0 (publishing nothing until 2 samples before it), so the
         # plant finds disturbance sample 0 waiting when it starts
         delay = max(0.0, (self.origin_ns - grid_now_ns()) / 1e9 - 0.05)
@@ -130,16 +136,15 @@ class ClockedSource(Node):
         self._cancel_tick = shared_grid_tick(self.dt, self.origin_ns, SOURCE_ORDER, self._tick)
 
     def _tick(self) -> None:
-        # the sample index follows the wall clock, not the tick count: rcl timers skip late
-        # periods, and every node must agree on which sample is due (catch up, never drift)
-        j = (grid_now_ns() - self.origin_ns) // round(self.dt * 1e9)
+        now_ns = grid_now_ns()
+        j = sample_due(now_ns, self.origin_ns, self.dt)
         if j < -LOOKAHEAD:
             return
         if self.ticks.ticks == 0 and j > self.next_k:
             # a restarted source joins at the current sample instead of replaying the past
             self.get_logger().warn(f"joining a running experiment at sample {j}")
             self.next_k = j
-        self.ticks.tick(time.monotonic())
+        self.ticks.tick(now_ns)
         while self.next_k <= j + LOOKAHEAD and not self.emitted_all:
             self._emit_next(sample_ns(self.next_k, self.dt, self.origin_ns))
         if self.emitted_all and self._cancel_tick is not None:

@@ -42,6 +42,23 @@ def grid_now_ns() -> int:
     return time.monotonic_ns() + _GRID_OFFSET_NS
 
 
+START_DELAY_NS = 500_000_000  # realtime without a start_time: sample 0 this long from now
+
+
+def realtime_origin_ns(start_time: float) -> int:
+    """The graph-clock instant of sample 0: ``start_time`` (s, the launcher's, in the
+    graph's clock), or, when it is 0 (a node run by hand), half a second from now."""
+    return round(start_time * 1e9) if start_time > 0 else grid_now_ns() + START_DELAY_NS
+
+
+def sample_due(now_ns: int, origin_ns: int, period: float) -> int:
+    """The index of the newest sample whose instant has come at ``now_ns`` (the graph's
+    clock): every node takes it from the clock, not from its tick count (ticks skip the
+    periods missed in a stall, and the nodes must agree on which sample is due: catch up,
+    never drift)."""
+    return (now_ns - origin_ns) // round(period * 1e9)
+
+
 class Stats:
     """Count, mean and maximum over the whole run; percentiles over the last ``size`` values.
 
@@ -84,7 +101,7 @@ BUSY_WAIT_NS = 60_000
 
 
 class _GridTick:
-    """The ticks of one wall-clock grid origin + m period in this process: each calls the
+    """The ticks of one grid origin + m period of the graph's clock in this process: each calls the
     callbacks of every node on that grid, in the order of their phase (the plant's process
     has two nodes that tick, and one wake-up per tick is cheaper than two)."""
 
@@ -114,7 +131,7 @@ class _GridTick:
         for _, _, callback in list(self.callbacks):
             callback()
         # periods missed while the process stood still are skipped: the nodes take the sample
-        # due from the wall clock and catch up themselves
+        # due from the clock (sample_due) and catch up themselves
         self.due_ns = max(self.due_ns + self.period_ns,
                           self._instant_at_or_after(grid_now_ns()))
 
@@ -149,8 +166,10 @@ def spin_once_on_grid(executor: Any, timeout: float) -> None:
     realtime priority, gives about 1 us, for less CPU (docs/timing.md). A tick is never
     early, and it comes before events pending at its instant, as the A/D interrupt would.
     """
-    grid = min((g for g in _GRIDS.values() if g.callbacks), key=lambda g: g.due_ns,
-               default=None)
+    grid = None
+    for g in _GRIDS.values():  # one or two: no generator and key function per turn
+        if g.callbacks and (grid is None or g.due_ns < grid.due_ns):
+            grid = g
     if grid is None:
         executor.spin_once(timeout_sec=timeout)
         return
@@ -175,49 +194,51 @@ class TickTimer:
         self.deviation = Stats()  # |period - nominal|, s
         self.lateness = Stats()  # tick time - the grid instant it belongs to, s
         self.overruns = 0  # periods longer than 1.5 nominal
-        # the periods of STALL_PERIODS nominal periods or more, (wall time it ended, length s):
+        # the periods of STALL_PERIODS nominal periods or more, (graph-clock s it ended, length s):
         # for telling a stall of the process from one of the whole machine (bench/graph.py)
         self.stalls: list[tuple[float, float]] = []
-        self._last: float | None = None
-        self.first: float | None = None
+        self._period_ns = round(period * 1e9)
+        self._last: int | None = None  # ns, the graph's clock
+        self.first: int | None = None
         self.ticks = 0
         self._grid: tuple[int, int] | None = None
 
     def on_grid(self, origin_ns: int, phase: float) -> None:
-        period_ns = round(self.period * 1e9)
-        self._grid = (origin_ns + round(phase * period_ns), period_ns)
+        self._grid = (origin_ns + round(phase * self._period_ns), self._period_ns)
 
-    def tick(self, now: float) -> float:
-        """Record a tick at ``now`` (monotonic s); return how much longer than the nominal
-        period it came after the last one (0 for the first): time the process stood still."""
+    def tick(self, now_ns: int) -> float:
+        """Record a tick at ``now_ns`` (the graph's clock, :func:`grid_now_ns`); return how
+        much longer than the nominal period it came after the last one (0 for the first):
+        time the process stood still."""
         late = 0.0
         if self._grid is not None:
             offset, period_ns = self._grid
-            self.lateness.add(((grid_now_ns() - offset) % period_ns) / 1e9)
+            self.lateness.add(((now_ns - offset) % period_ns) / 1e9)
         if self._last is not None:
-            p = now - self._last
+            p_ns = now_ns - self._last  # in integer ns: a stall of exactly 5 periods is one
+            p = p_ns / 1e9
             self.deviation.add(abs(p - self.period))
-            if p > 1.5 * self.period:
+            if 2 * p_ns > 3 * self._period_ns:
                 self.overruns += 1
-                if p >= self.STALL_PERIODS * self.period and len(self.stalls) < self.MAX_STALLS:
-                    self.stalls.append((time.time(), p))
+                if p_ns >= self.STALL_PERIODS * self._period_ns and len(self.stalls) < self.MAX_STALLS:
+                    self.stalls.append((now_ns / 1e9, p))
             late = max(0.0, p - self.period)
         else:
-            self.first = now
-        self._last = now
+            self.first = now_ns
+        self._last = now_ns
         self.ticks += 1
         return late
 
     def mean_rate(self) -> float:
         if self.first is None or self._last is None or self.ticks < 2:
             return 0.0
-        return (self.ticks - 1) / (self._last - self.first)
+        return (self.ticks - 1) * 1e9 / (self._last - self.first)
 
     def summary(self) -> dict[str, Any]:
         return {"ticks": self.ticks, "mean_rate_hz": self.mean_rate(), "overruns": self.overruns,
                 "period_deviation_s": self.deviation.summary(),
                 "lateness_s": self.lateness.summary(),
-                "stalls": [{"ended_at": t, "length_s": p} for t, p in self.stalls],
+                "stalls": [{"ended_at": t, "length_s": p} for t, p in self.stalls],  # graph clock
                 "grid_clock_offset_ns": _GRID_OFFSET_NS}
 
 
