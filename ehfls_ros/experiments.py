@@ -145,8 +145,8 @@ def report_tables(runs: list[dict[str, Any]]) -> str:
             continue
         base = sel.get("pid_vf")
         lines += [f"**{table}: {scenario} position disturbance** (errors in N)", "",
-                  "| controller | peak error | RMSE | paper peak | paper RMSE | RMSE vs PID+VF "
-                  "| paper vs PID+VF |", "|---|---|---|---|---|---|---|"]
+                  "| controller | peak error | RMSE | paper peak | paper RMSE "
+                  "| RMSE reduction vs PID+VF | paper's reduction |", "|---|---|---|---|---|---|---|"]
         for a in ALGORITHMS:
             if a not in sel:
                 continue
@@ -168,7 +168,7 @@ def report_markdown(result: dict[str, Any]) -> str:
 
 Run through the ROS 2 graph ({result['clock']} clock), {result['duration']:g} s per run, seed
 {result['seed']}, preset `{result['preset']}`; metrics computed from the recorded bags only,
-over t >= {result['settle_time']:g} s. "vs PID+VF" is the RMSE reduction relative to PID+VF.
+over t >= {result['settle_time']:g} s. "Reduction vs PID+VF": 1 - RMSE / RMSE of PID+VF.
 Total time {result['total_time_s']:.0f} s.
 
 {report_tables(runs)}
