@@ -281,3 +281,31 @@ def test_the_recorder_loses_nothing_when_the_whole_graph_stalls(tmp_path):
     # alive: no watchdog trip (the watchdog tripped on the burst's backlog before)
     trips = [e for e in res.stats["plant_sim"]["safety_events"] if e["source"] == "watchdog"]
     assert not trips, trips
+    _assert_open_loop_sources_match_the_offline_ones(sig, "step", 14000)
+
+
+def _assert_open_loop_sources_match_the_offline_ones(sig, scenario: str, n: int) -> None:
+    """The sources do not depend on the loop: in realtime, catch-up bursts and all, they
+    must send the offline sequence, each sample once, on its own stamp."""
+    from ehfls_ros.core.config import load_experiment, load_rig
+    from ehfls_ros.core.disturbance import DisturbanceActuator, PositionProfile
+    from ehfls_ros.core.reference import Reference
+
+    rig, experiment = load_rig("rig"), load_experiment(None)
+    dt_ns = round(rig.integration.sample_time * 1e9)
+    actuator = DisturbanceActuator(rig, PositionProfile(experiment.disturbance(scenario), 0), 0)
+    reference = Reference(experiment.reference, 0)
+    expected_dist = []
+    for _ in range(n):
+        d = actuator.sample()
+        expected_dist.append((d.position, d.true.position, d.true.acceleration))
+        actuator.advance()
+    expected_ref = [reference.at_sample(k, rig.integration.sample_time)[0] for k in range(n)]
+    for topic in ("disturbance/displacement", "reference"):
+        stamps = sig.stamps[topic]
+        assert np.unique(stamps).size == stamps.size, f"{topic}: a sample sent twice"
+        np.testing.assert_array_equal(stamps[:n] - stamps[0], np.arange(n) * dt_ns)
+    dist = sig.values["disturbance/displacement"]
+    got = np.column_stack([dist["position"], dist["true_position"], dist["true_acceleration"]])
+    np.testing.assert_array_equal(got[:n], np.array(expected_dist))
+    np.testing.assert_array_equal(sig.values["reference"]["value"][:n], np.array(expected_ref))
