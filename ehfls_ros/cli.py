@@ -117,13 +117,14 @@ def cmd_tune(args: argparse.Namespace) -> int:
 
 def cmd_run(args: argparse.Namespace) -> int:
     from .nodes.common import run_nodes
-    from .nodes.registry import NODES, node_factory
+    from .nodes.registry import HOST_NODES, NODES, node_factory
 
     names = args.node.split("+")
     for n in names:
         if n not in NODES:
             raise CliError(f"run: unknown node {n!r} (known: {', '.join(NODES)})")
-    return run_nodes([node_factory(n) for n in names], ["ehfls", *args.ros_args])
+    return run_nodes([node_factory(n) for n in names], ["ehfls", *args.ros_args],
+                     rig_side=any(n not in HOST_NODES for n in names))
 
 
 def cmd_launch(args: argparse.Namespace) -> int:

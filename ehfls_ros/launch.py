@@ -21,7 +21,8 @@ from typing import Any
 import yaml
 
 from .core.errors import EhflsError
-from .nodes.sched import RT_PRIORITY_ENV
+from .nodes.registry import HOST_NODES
+from .nodes.sched import RIG_PRIORITY, RT_PRIORITY_ENV
 from .nodes.timing import CLOCK_OFFSET_ENV
 
 PER_NODE = [["plant_sim"], ["disturbance_actuator"], ["reference_generator"], ["controller"],
@@ -42,12 +43,11 @@ SUBSCRIBERS = {"force": ("controller", "metrics", "bag_recorder"),
                "disturbance/displacement": ("plant_sim", "controller", "bag_recorder"),
                "reference": ("controller", "metrics", "bag_recorder"),
                "valve_command": ("plant_sim", "metrics", "bag_recorder")}
-HOST_NODES = ("metrics", "bag_recorder")  # the host PC's side: normal scheduling
 # SCHED_FIFO of the rig's processes by clock mode (docs/timing.md, measured): 50, as
 # ros2_control's default, in both. Lockstep runs flat out, and at real-time priority it once
 # starved the host's processes for seconds; the plant is now paced by the host's progress,
 # so it waits for them instead (two rigs side by side: no host stall, nothing lost)
-DEFAULT_RT_PRIORITY = {"realtime": 50, "lockstep": 50}
+DEFAULT_RT_PRIORITY = {"realtime": RIG_PRIORITY, "lockstep": RIG_PRIORITY}
 STARTUP_MARGIN = 4.0  # s between launching and sample 0 in realtime (imports + discovery)
 
 

@@ -8,6 +8,7 @@ nodes wait for matched peers before sample 0). Realtime assertions are deliberat
 from __future__ import annotations
 
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -18,6 +19,8 @@ from ehfls_ros.launch import LaunchError
 
 from .rosutil import Background, opts, ros_domain
 from .test_sched import fifo_permitted
+
+ROOT = Path(__file__).resolve().parents[1]
 
 TYPES = {
     "/ehfls/force": "geometry_msgs/msg/WrenchStamped",
@@ -170,6 +173,62 @@ def test_lockstep_is_paced_by_the_host_and_goes_on_without_a_silent_one(tmp_path
     assert ghost.stats["plant_sim"]["lockstep_timeouts"] == 1
     assert ghost.stats["plant_sim"]["samples"] == 1000
     assert "no progress from the host's readers" in (ghost.out_dir / "plant_sim+disturbance_actuator.log").read_text()
+
+
+def test_nodes_started_by_hand_stamp_on_one_grid(tmp_path):
+    """Started one by one as a user would, without the launcher (no common start time, no
+    common clock offset, no priority asked for): the sources' samples carry the sensors'
+    stamps, so the controller
+    answers with same-stamp inputs and the monitor pairs the samples. Each node used to
+    start its grid half a second after itself: no stamp in common, the monitor paired none."""
+    import json
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    import yaml
+
+    from ehfls_ros.nodes.timing import CLOCK_OFFSET_ENV
+
+    files = {n: tmp_path / f"{n}.json" for n in ("plant_sim", "controller", "metrics")}
+    params = {"/ehfls/plant_sim": {"stats_file": str(files["plant_sim"])},
+              "/ehfls/controller": {"stats_file": str(files["controller"]),
+                                    "algorithm": "pid_vf"},
+              "/ehfls/metrics": {"summary_file": str(files["metrics"]), "settle_time": 0.5}}
+    params_file = tmp_path / "params.yaml"
+    params_file.write_text(yaml.safe_dump(
+        {k: {"ros__parameters": {"clock_mode": "realtime", **v}} for k, v in params.items()}))
+    env = {k: v for k, v in os.environ.items() if k not in (CLOCK_OFFSET_ENV, "EHFLS_RT_PRIORITY")}
+    env["PYTHONPATH"] = str(ROOT)
+    procs = []
+    with ros_domain(117):
+        env.update({k: os.environ[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")})
+        try:
+            # the monitor first, so that it sees the run from sample 0 (the plant waits
+            # for the controller and the disturbance actuator, not for it)
+            for group in ("metrics", "plant_sim+disturbance_actuator",
+                          "controller+reference_generator"):
+                procs.append(subprocess.Popen(
+                    [sys.executable, "-m", "ehfls_ros", "run", group, "--ros-args",
+                     "--params-file", str(params_file)], env=env,
+                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+                time.sleep(1.5)  # one after the other, each with its own start-up
+            time.sleep(8.0)  # discovery, the peers' wait, a few seconds running
+        finally:
+            for p in procs:
+                p.send_signal(signal.SIGINT)
+            for p in procs:
+                p.wait(timeout=30)
+    plant, controller, monitor = (json.loads(files[n].read_text()) for n in
+                                  ("plant_sim", "controller", "metrics"))
+    assert plant["samples"] > 2000, plant["samples"]
+    assert controller["samples"] > 2000
+    # the sources run two samples ahead: only a late one (a stall) is answered inexactly
+    assert controller["inexact_inputs"] < 0.02 * controller["samples"], controller
+    assert monitor["samples"] > 0.95 * controller["samples"], (monitor["samples"], controller)
+    if fifo_permitted():  # the rig's side at the launcher's priority without being asked
+        assert plant["rt_priority"] == controller["rt_priority"] == 50
 
 
 def test_launch_reports_a_bad_params_file(tmp_path):

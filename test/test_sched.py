@@ -1,4 +1,4 @@
-"""Real-time priority of the rig's processes (SCHED_FIFO), asked for through the launcher."""
+"""Real-time priority of the rig's processes (SCHED_FIFO): through the launcher, and by hand."""
 
 from __future__ import annotations
 
@@ -31,6 +31,18 @@ def test_a_node_process_runs_at_the_priority_it_is_given():
     done = _probe("37")
     assert done.stdout.split() == ["37", "37"], done.stderr
     assert _probe("0").stdout.split() == ["0", "0"]
+
+
+@pytest.mark.skipif(not fifo_permitted(), reason="SCHED_FIFO is not permitted here")
+def test_a_rig_process_started_by_hand_takes_the_rig_priority_unless_told_otherwise():
+    probe = ("from ehfls_ros.nodes.sched import RIG_PRIORITY, apply_realtime_priority, "
+             "realtime_priority; print(apply_realtime_priority(RIG_PRIORITY), realtime_priority())")
+    env = {k: v for k, v in os.environ.items() if k != "EHFLS_RT_PRIORITY"}
+    for extra, expected in (({}, ["50", "50"]), ({"EHFLS_RT_PRIORITY": "0"}, ["0", "0"]),
+                            ({"EHFLS_RT_PRIORITY": "12"}, ["12", "12"])):
+        done = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
+                              env={**env, **extra}, timeout=60)
+        assert done.stdout.split() == expected, (extra, done.stderr)
 
 
 @pytest.mark.parametrize("value", ["high", "120", "-3"])

@@ -135,4 +135,4 @@ class BagRecorderNode(Node):
 def main(args: list[str] | None = None) -> int:
     from .common import run_nodes
 
-    return run_nodes([BagRecorderNode], args)
+    return run_nodes([BagRecorderNode], args, rig_side=False)

@@ -29,7 +29,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 from ..core.errors import ConfigError, EhflsError
 from ..core.schema import ParamSpec, check_value
-from .sched import apply_realtime_priority
+from .sched import RIG_PRIORITY, apply_realtime_priority
 from .timing import grid_now_ns, reset_shared_ticks, spin_once_on_grid
 
 # Per-sample signals: RELIABLE so that a recorder and the lockstep handshake lose nothing;
@@ -521,17 +521,20 @@ def use_middleware_profile() -> None:
         os.environ[MIDDLEWARE_PROFILE_ENV] = str(profile)
 
 
-def run_nodes(factories: list[Callable[[list[str] | None], Node]], args: list[str] | None = None
-              ) -> int:
+def run_nodes(factories: list[Callable[[list[str] | None], Node]], args: list[str] | None = None,
+              rig_side: bool = True) -> int:
     """Create the nodes, spin them on one executor until shutdown (SIGINT), clean up.
 
     A configuration error prints one line and returns 2 (no traceback). Without a namespace
-    remap the nodes run in the default namespace ``/ehfls``.
+    remap the nodes run in the default namespace ``/ehfls``. ``rig_side``: a process with a
+    rig node (plant, sources, controller) runs at SCHED_FIFO RIG_PRIORITY unless
+    EHFLS_RT_PRIORITY says otherwise; the host's (monitor, recorder) at normal priority.
     """
     args = list(sys.argv if args is None else args)
     if not any(a.startswith("__ns:=") for a in args):
         args += ["--ros-args", "-r", f"__ns:={DEFAULT_NAMESPACE}"]
-    apply_realtime_priority()  # before rclpy.init: the middleware's threads inherit it
+    # before rclpy.init: the middleware's threads inherit it
+    apply_realtime_priority(RIG_PRIORITY if rig_side else 0)
     use_middleware_profile()
     rclpy.init(args=args)
 

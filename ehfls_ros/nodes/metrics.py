@@ -168,4 +168,4 @@ class MetricsNode(Node):
 def main(args: list[str] | None = None) -> int:
     from .common import run_nodes
 
-    return run_nodes([MetricsNode], args)
+    return run_nodes([MetricsNode], args, rig_side=False)

@@ -214,7 +214,8 @@ class PlantSim(Node):
             self._lockstep_progress()
             self._timeout_timer = self.create_timer(CLOCK_RESEND_PERIOD, self._check_timeout)
         else:
-            self.origin_ns = realtime_origin_ns(float(self.get_parameter("start_time").value))
+            self.origin_ns = realtime_origin_ns(float(self.get_parameter("start_time").value),
+                                                self.dt)
             ahead = (self.origin_ns - grid_now_ns()) / 1e9
             if ahead >= 0:
                 self.get_logger().info(f"realtime: sample 0 in {ahead:.3f} s")

@@ -14,6 +14,7 @@ NODES: dict[str, tuple[str, str]] = {
     "metrics": ("ehfls_ros.nodes.metrics", "MetricsNode"),
     "bag_recorder": ("ehfls_ros.nodes.bag_recorder", "BagRecorderNode"),
 }
+HOST_NODES = ("metrics", "bag_recorder")  # the host PC's side: normal scheduling
 
 
 def node_factory(name: str) -> Callable[[list[str] | None], Any]:

@@ -1,8 +1,9 @@
 """Real-time scheduling of a node process (no ROS imports: the launcher uses it too).
 
-The rig's processes run under SCHED_FIFO when the launcher asks for it, as the xPC target
-ran its model at real-time priority: then neither the host side (monitor, recorder) nor
-anything else on the machine delays a tick (measured in docs/timing.md).
+The rig's processes run under SCHED_FIFO, as the xPC target ran its model at real-time
+priority: then neither the host side (monitor, recorder) nor anything else on the machine
+delays a tick (measured in docs/timing.md). The launcher sets the priority of each process;
+a rig node started by hand takes RIG_PRIORITY unless EHFLS_RT_PRIORITY says otherwise.
 """
 
 from __future__ import annotations
@@ -11,15 +12,18 @@ import os
 import sys
 
 RT_PRIORITY_ENV = "EHFLS_RT_PRIORITY"
+# the rig's processes, as ros2_control's default: the launcher's default and that of a rig
+# node started by hand (which, at normal priority, ended NAFBC runs in the force limit here)
+RIG_PRIORITY = 50
 
 
-def apply_realtime_priority() -> int:
-    """Run this process under SCHED_FIFO at the priority in EHFLS_RT_PRIORITY (1-99; unset
-    or 0: normal scheduling). Called before rclpy.init, so that the middleware's threads,
-    created later, inherit it. Returns the priority in effect; a refusal is one line on
-    stderr and the node runs at normal priority."""
-    text = os.environ.get(RT_PRIORITY_ENV, "").strip()
-    if not text or text == "0":
+def apply_realtime_priority(default: int = 0) -> int:
+    """Run this process under SCHED_FIFO at the priority in EHFLS_RT_PRIORITY (1-99; 0:
+    normal scheduling; unset: ``default``). Called before rclpy.init, so that the
+    middleware's threads, created later, inherit it. Returns the priority in effect; a
+    refusal is one line on stderr and the node runs at normal priority."""
+    text = os.environ.get(RT_PRIORITY_ENV, "").strip() or str(default)
+    if text == "0":
         return 0
     try:
         priority = int(text)
@@ -33,7 +37,8 @@ def apply_realtime_priority() -> int:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
     except OSError as exc:
         print(f"ehfls: SCHED_FIFO priority {priority} refused ({exc.strerror}); normal "
-              "scheduling (needs root or CAP_SYS_NICE / an rtprio limit)", file=sys.stderr)
+              f"scheduling (needs root or CAP_SYS_NICE / an rtprio limit; {RT_PRIORITY_ENV}=0 "
+              "asks for none)", file=sys.stderr)
         return 0
     return priority
 

@@ -122,7 +122,7 @@ class ClockedSource(Node):
         if start <= 0 and self.outlet.holding:
             return  # sample 0 when the readers are matched (or the hold gave up on them)
         self._wait_timer.cancel()
-        self.origin_ns = realtime_origin_ns(start)
+        self.origin_ns = realtime_origin_ns(start, self.dt)
         # start 50 ms before sample 0 (publishing nothing until 2 samples before it), so the
         # plant finds disturbance sample 0 waiting when it starts
         delay = max(0.0, (self.origin_ns - grid_now_ns()) / 1e9 - 0.05)
