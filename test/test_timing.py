@@ -100,3 +100,17 @@ def test_the_graph_clock_is_the_monotonic_clock_at_the_launchers_offset():
                           env=env, timeout=60)
     from_before, from_after = (int(v) for v in done.stdout.split())
     assert from_after <= 123456789 <= from_before, done.stderr  # monotonic + the offset
+
+
+def test_the_monitor_counts_missing_stamps_between_samples_and_before_sample_0():
+    from ehfls_ros.nodes.metrics import _StampGaps
+
+    ms = 1_000_000
+    lockstep = _StampGaps(ms, first_ns=0)
+    for k in range(13, 20):  # the first 13 never came (seen once in a two-rig lockstep test)
+        lockstep.seen(k * ms)
+    assert lockstep.missing == 13
+    realtime = _StampGaps(ms, first_ns=None)  # sample 0's stamp unknown: from the first
+    for k in (5, 6, 7, 10, 11, 11, 12):  # a gap of two, a repeat
+        realtime.seen(5_000_000_000 + k * ms)
+    assert realtime.missing == 2

@@ -3,8 +3,9 @@
 Subscribes ``reference``, ``force`` and ``valve_command``; pairs them by sample stamp and
 publishes ``metrics`` (diagnostic_msgs/DiagnosticArray, a few Hz): running RMSE and peak error
 over the evaluation window (t >= settle_time after the first sample), sample count, the active
-algorithm and every swap, and timing health (force message rate, stamp gaps = lost samples,
-sensor-to-command latency in realtime). On shutdown it writes the full end-of-run metrics,
+algorithm and every swap, and timing health (force message rate, lost samples = the stamps
+missing between received force and reference samples and, in lockstep, before the first of
+each, sensor-to-command latency in realtime). On shutdown it writes the full end-of-run metrics,
 computed by the same function as the offline simulator, to ``summary_file``.
 """
 
@@ -23,6 +24,23 @@ from ..core.metrics import RunningMetrics, compute_metrics
 from .common import CLOCK_MODES, RECORDER_QOS, STATUS_QOS, HostProgress, declare, subscribe_raw
 from .timing import Stats, write_json
 from .wire import Vector3, Wrench, decode_vector3, decode_wrench
+
+
+class _StampGaps:
+    """Samples missing from one per-sample topic: gaps between consecutive stamps (a reader
+    gets a writer's samples in order) and, when sample 0's stamp is known (lockstep: 0),
+    the samples before the first one received."""
+
+    def __init__(self, period_ns: int, first_ns: int | None):
+        self.period_ns = period_ns
+        self.last_ns = None if first_ns is None else first_ns - period_ns
+        self.missing = 0
+
+    def seen(self, ns: int) -> None:
+        if self.last_ns is not None and 2 * (ns - self.last_ns) > 3 * self.period_ns:
+            self.missing += round((ns - self.last_ns) / self.period_ns) - 1
+        if self.last_ns is None or ns > self.last_ns:
+            self.last_ns = ns
 
 
 class MetricsNode(Node):
@@ -66,8 +84,9 @@ class MetricsNode(Node):
         self.u: list[float] = []
         self.algorithm = ""
         self.switches: list[tuple[float, str]] = []
-        self.last_force_ns: int | None = None
-        self.gaps = 0
+        period_ns = round(self.dt * 1e9)
+        first = 0 if self.lockstep else None
+        self.force_gaps, self.reference_gaps = _StampGaps(period_ns, first), _StampGaps(period_ns, first)
         self.force_count = 0
         self.latency = Stats()
         self._rate_mark = (time.monotonic(), 0)
@@ -78,15 +97,14 @@ class MetricsNode(Node):
 
     def _on_ref(self, msg: Wrench, _received_ns: int) -> None:
         ns = msg.stamp_ns
+        self.reference_gaps.seen(ns)
         self.refs[ns] = msg.force_x
         self._pair(ns)
 
     def _on_force(self, msg: Wrench, _received_ns: int) -> None:
         ns = msg.stamp_ns
         self.force_count += 1
-        if self.last_force_ns is not None and ns - self.last_force_ns > 1.5 * self.dt * 1e9:
-            self.gaps += round((ns - self.last_force_ns) / (self.dt * 1e9)) - 1
-        self.last_force_ns = ns
+        self.force_gaps.seen(ns)
         self.progress.taken(ns)
         self.forces[ns] = msg.force_x
         self._pair(ns)
@@ -121,6 +139,10 @@ class MetricsNode(Node):
             while len(buf) > 2000:
                 buf.pop(next(iter(buf)))
 
+    @property
+    def lost(self) -> int:
+        return self.force_gaps.missing + self.reference_gaps.missing
+
     def _publish(self) -> None:
         now = time.monotonic()
         t0, c0 = self._rate_mark
@@ -130,14 +152,14 @@ class MetricsNode(Node):
         arr = DiagnosticArray()
         arr.header.stamp = self.get_clock().now().to_msg()
         st = DiagnosticStatus(name=f"{self.get_namespace().rstrip('/')}/metrics", hardware_id="ehfls")
-        st.level = DiagnosticStatus.OK if self.gaps == 0 else DiagnosticStatus.WARN
+        st.level = DiagnosticStatus.OK if self.lost == 0 else DiagnosticStatus.WARN
         st.message = f"{self.algorithm or 'waiting'}: RMSE {self.running.rmse:.1f} N"
         values: dict[str, Any] = {
             "rmse_N": f"{self.running.rmse:.6f}", "peak_error_N": f"{self.running.peak:.6f}",
             "samples": self.running.count, "paired_samples": len(self.t),
             "algorithm": self.algorithm,
             "switches": ";".join(f"{t:.3f}:{a}" for t, a in self.switches),
-            "force_rate_hz": f"{self.rate:.1f}", "lost_samples": self.gaps,
+            "force_rate_hz": f"{self.rate:.1f}", "lost_samples": self.lost,
             "latency_p50_s": f"{self.latency.percentile(50):.6f}",
             "latency_p99_s": f"{self.latency.percentile(99):.6f}",
         }
@@ -146,7 +168,9 @@ class MetricsNode(Node):
         self.pub.publish(arr)
 
     def summary(self) -> dict[str, Any]:
-        out: dict[str, Any] = {"samples": len(self.t), "lost_samples": self.gaps,
+        out: dict[str, Any] = {"samples": len(self.t), "lost_samples": self.lost,
+                               "lost_force_samples": self.force_gaps.missing,
+                               "lost_reference_samples": self.reference_gaps.missing,
                                "switches": self.switches, "algorithm": self.algorithm,
                                "latency_s": self.latency.summary(), "settle_time": self.settle_time,
                                "running_rmse": self.running.rmse, "running_peak": self.running.peak}
