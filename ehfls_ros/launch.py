@@ -110,20 +110,23 @@ def _node_params(o: LaunchOptions, out: Path, start_time: float, groups: list[li
     sources = [expected_readers(t, groups)[0] for t in ("reference", "disturbance/displacement")]
     # the other publishers hold their first samples until their own readers are matched
     readers = {t: sum(expected_readers(t, groups)) for t in PUBLISHER}
+    hosts = sum(1 for g in groups for n in g if n in HOST_NODES)
     params: dict[str, dict[str, Any]] = {
         "plant_sim": {**common, **rt, "preset": o.preset, "seed": o.seed, "duration": o.duration,
                       "expected_subscribers": sensors,
                       "expected_source_subscribers": sources,
                       # lockstep: paced by the host's readers so that their queues never
                       # overflow (docs/timing.md)
-                      "expected_hosts": sum(1 for g in groups for n in g if n in HOST_NODES),
+                      "expected_hosts": hosts,
                       "stats_file": str(out / "plant_sim.stats.json")},
         "disturbance_actuator": {**common, **rt, **sim_time, "preset": o.preset, "seed": o.seed,
                                  "scenario": o.scenario, "duration": o.duration,
                                  "expected_subscribers": readers["disturbance/displacement"],
+                                 "expected_hosts": hosts,
                                  "stats_file": str(out / "disturbance_actuator.stats.json")},
         "reference_generator": {**common, **rt, **sim_time, "seed": o.seed, "duration": o.duration,
                                 "expected_subscribers": readers["reference"],
+                                "expected_hosts": hosts,
                                 "stats_file": str(out / "reference_generator.stats.json")},
         "controller": {**common, **sim_time, "algorithm": o.algorithm,
                        "expected_subscribers": readers["valve_command"],

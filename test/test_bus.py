@@ -170,3 +170,55 @@ def test_an_outlet_with_its_readers_already_matched_does_not_hold(nodes):
     outlet.hold_until_matched(pub_node, 1, timeout=30.0)  # the in-process subscriber counts
     outlet.publish(ENC.encode(0, 4.0))
     assert not outlet.holding and got == [4.0]
+
+
+def test_a_deferred_bus_makes_no_reader_for_a_topic_published_in_the_process(nodes):
+    """run_nodes' bus: readers only once every node exists. A reader made before the
+    publisher and closed when it came was still counted as matched by the new writer,
+    whose hold then took it for a reader in another process."""
+    pub_node, sub_node, other = nodes
+    bus = ProcessBus(deferred=True)
+    local = _collect(bus, sub_node, "force", "force_x")
+    remote = _collect(bus, sub_node, "reference", "force_x")
+    assert len(list(sub_node.subscriptions)) == 0  # nothing before open()
+    outlet = bus.publisher(pub_node, WrenchStamped, "force", SIGNAL_QOS)
+    bus.open()
+    assert sorted(bus.readers) == ["/bus/reference"]  # the one published elsewhere
+    assert len(list(sub_node.subscriptions)) == 1
+    pub = other.create_publisher(WrenchStamped, "reference", SIGNAL_QOS)
+    assert _spin([other, sub_node], lambda: pub.get_subscription_count() == 1)
+    # no middleware reader of its own to count, ever: only this process's subscriber
+    assert _spin([pub_node, sub_node], lambda: False, timeout=0.3) is False
+    assert outlet.get_subscription_count() == 1
+    outlet.publish(ENC.encode(1, 7.5))
+    pub.publish(ENC.encode(2, 2.5))
+    assert _spin([other, sub_node], lambda: remote == [2.5])
+    assert local == [7.5]
+    bus.close()
+
+
+def test_a_host_says_nothing_until_its_readers_have_matched_a_writer(nodes):
+    """Lockstep start-up: the plant and the sources wait for this word, since what a writer
+    sends before the reader's side has matched it never reaches that reader."""
+    from sensor_msgs.msg import TimeReference
+
+    from ehfls_ros.nodes import common
+
+    host, external, listener = nodes
+    common.reset_process_bus()
+    try:
+        common.process_bus().subscribe(host, WrenchStamped, "force", lambda d, t: None,
+                                       RECORDER_QOS, batch=True)
+        progress = common.HostProgress(host, enabled=True)
+        heard: list[int] = []
+        listener.create_subscription(TimeReference, "host_progress",
+                                     lambda m: heard.append(common.stamp_to_ns(m.time_ref)),
+                                     common.PROGRESS_QOS)
+        assert not _spin([host, listener], lambda: bool(heard), timeout=0.5)  # no writer yet
+        external.create_publisher(WrenchStamped, "force", SIGNAL_QOS)
+        assert _spin([host, external, listener], lambda: bool(heard))
+        assert heard[0] == -1  # matched, nothing taken yet
+        progress.taken(5_000_000)
+        assert _spin([host, external, listener], lambda: heard[-1] == 5_000_000)
+    finally:
+        common.reset_process_bus()

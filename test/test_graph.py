@@ -165,7 +165,8 @@ def test_lockstep_is_paced_by_the_host_and_goes_on_without_a_silent_one(tmp_path
         # a host that never reports: the plant waits command_timeout, says so, goes on
         # (an int duration from a Python caller is accepted as the nodes' double)
         ghost = Background(opts(tmp_path / "ghost", algorithm="pid_vf", scenario="step", seed=2,
-                                duration=1, extra={"plant_sim": {"expected_hosts": 2}})).join()
+                                duration=1, extra={"plant_sim": {"expected_hosts": 2,
+                                                                "peer_timeout": 3.0}})).join()
     assert tight.stats["plant_sim"]["lockstep_host_waits"] > 0
     off = _offline("pid_vf", "step", 2, 1.0)
     np.testing.assert_array_equal(_record(tight)["force"], off.trace["force"])

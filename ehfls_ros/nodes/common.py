@@ -118,6 +118,7 @@ class Outlet:
         self._hold_timer: Any = None
         self._hold_deadline = 0.0
         self._hold_node: Node | None = None
+        self._also: Callable[[], bool] | None = None
 
     def publish(self, data: bytes) -> None:
         if self._held is not None:
@@ -130,14 +131,18 @@ class Outlet:
     def get_subscription_count(self) -> int:
         return int(self.publisher.get_subscription_count()) + len(self.local)
 
-    def hold_until_matched(self, node: Node, readers: int, timeout: float) -> None:
+    def hold_until_matched(self, node: Node, readers: int, timeout: float,
+                           also: Callable[[], bool] | None = None) -> None:
         """Keep what is published until ``readers`` subscribers are there (middleware readers
         this publisher has matched, plus subscribers in this process), then send it in
         order. A VOLATILE sample written before a reader is matched never reaches that
         reader; seeing the reader in the graph is not enough, the match is per publisher.
         After ``timeout`` seconds it is sent anyway: a reader that died before it was
-        matched (a killed recorder) must not freeze the rig."""
-        if readers <= 0 or self.get_subscription_count() >= readers:
+        matched (a killed recorder) must not freeze the rig. ``also``: a further condition
+        (lockstep: the hosts say their readers have matched their writers, HostProgress)."""
+        self._also = also
+        if (readers <= 0 or self.get_subscription_count() >= readers) and (
+                also is None or also()):
             return
         self._held, self._readers_needed = [], readers
         self._hold_deadline = time.monotonic() + timeout
@@ -153,13 +158,15 @@ class Outlet:
         if self._held is None:
             return
         have = self.get_subscription_count()
-        if have < self._readers_needed:
+        also = self._also is None or self._also()
+        if have < self._readers_needed or not also:
             if time.monotonic() < self._hold_deadline:
                 return
             assert self._hold_node is not None
             self._hold_node.get_logger().error(
                 f"{self.publisher.topic_name}: {have} of {self._readers_needed} readers matched "
-                f"at the peer timeout; sending {len(self._held)} held samples anyway")
+                f"at the peer timeout; sending {len(self._held)} held samples anyway"
+                f"{'' if also else ' (the hosts had not said their readers were matched)'}")
         held, self._held = self._held, None
         self._hold_timer.cancel()
         for data in held:
@@ -225,13 +232,23 @@ class ProcessBus:
     Delivery is in publication order; a callback that publishes locally itself has its
     message queued until the current delivery returns, so no callback runs inside another's
     delivery of the same bus. docs/timing.md has the measurements.
+
+    ``deferred`` (run_nodes): the middleware readers are created by :meth:`open`, once every
+    node of the process exists, so a topic that a later node of this process publishes never
+    gets one. Created at once and closed when the publisher came, such a reader was still
+    counted by the new writer as matched for a while: its hold (Outlet.hold_until_matched)
+    took it for a reader in another process and sent before that one was there (seen in a
+    two-rig lockstep test: a writer with one remote reader to wait for counted 2 at once).
     """
 
     BATCH_PERIOD = 0.02
 
-    def __init__(self) -> None:
+    def __init__(self, deferred: bool = False) -> None:
         self.outlets: dict[str, Outlet] = {}
         self.readers: dict[str, _SharedReader] = {}
+        # deferred until open(): topic -> (node, type, qos, batch, callbacks)
+        self._pending: dict[str, tuple[Node, Any, QoSProfile, bool, list[Deliver]]] | None = (
+            {} if deferred else None)
         self._queue: deque[tuple[list[Deliver], bytes]] = deque()
         self._delivering = False
         self._batch_node: Node | None = None
@@ -252,6 +269,8 @@ class ProcessBus:
         if name in self.outlets:
             raise ConfigError(f"{node.get_name()}: a second publisher of {name} in one process")
         outlet = self.outlets[name] = Outlet(self, node.create_publisher(msg_type, topic, qos))
+        if self._pending is not None and name in self._pending:
+            outlet.local.extend(self._pending.pop(name)[4])
         reader = self.readers.pop(name, None)
         if reader is not None:  # subscribers created earlier now take it from here
             outlet.local.extend(reader.callbacks)
@@ -263,6 +282,16 @@ class ProcessBus:
         name = node.resolve_topic_name(topic)
         if name in self.outlets:
             self.outlets[name].local.append(callback)
+            return
+        if self._pending is not None:
+            old_pending = self._pending.get(name)
+            if old_pending is None:
+                self._pending[name] = (node, msg_type, qos, batch, [callback])
+            else:
+                _, _, old_qos, old_batch, callbacks = old_pending
+                deeper = qos if qos.depth > old_qos.depth else old_qos
+                self._pending[name] = (node if not batch else old_pending[0], msg_type, deeper,
+                                       old_batch and batch, [*callbacks, callback])
             return
         reader = self.readers.get(name)
         if reader is not None and (reader.qos.depth < qos.depth or (reader.batch and not batch)):
@@ -277,6 +306,14 @@ class ProcessBus:
         elif reader is None:
             reader = self.readers[name] = _SharedReader(self, node, msg_type, name, qos, batch)
         reader.callbacks.append(callback)
+
+    def open(self) -> None:
+        """Create the middleware readers deferred so far; later subscriptions get theirs at
+        once."""
+        pending, self._pending = self._pending or {}, None
+        for name, (node, msg_type, qos, batch, callbacks) in pending.items():
+            reader = self.readers[name] = _SharedReader(self, node, msg_type, name, qos, batch)
+            reader.callbacks.extend(callbacks)
 
     def deliver(self, callbacks: list[Deliver], data: bytes) -> None:
         self._queue.append((callbacks, data))
@@ -316,7 +353,14 @@ class HostProgress:
     sample (force) it has taken, ``header.stamp`` = that of the newest command. The plant
     keeps at most ``host_window`` ahead of the slowest host by the first, so their 2 s
     queues never overflow however the CPU is shared, and ends a run only when every host has
-    both of the last sample (a command is the last message of its sample; docs/timing.md)."""
+    both of the last sample (a command is the last message of its sample; docs/timing.md).
+
+    It sends nothing until every middleware reader of its process has matched a writer, and
+    then -1 until it has taken a sample: the plant and the sources wait for that before
+    their first sample. A writer sees a reader matched before the reader has matched it, and
+    what it sends in between never reaches that reader; a host at normal priority beside
+    rig processes at real-time priority matched up to a second late (two rigs side by side:
+    the monitor lost the reference's first 13-800 samples in 7 runs of 27)."""
 
     PERIOD = 0.02  # s
 
@@ -325,6 +369,7 @@ class HostProgress:
 
         self.newest_ns = -1
         self.newest_command_ns = -1
+        self._ready = False
         self._pub: Any = None
         if not enabled:
             return
@@ -346,8 +391,13 @@ class HostProgress:
             self.newest_command_ns = stamp_ns
 
     def _send(self) -> None:
-        if self.newest_ns < 0 and self.newest_command_ns < 0:
-            return  # nothing taken yet
+        if not self._ready:
+            readers = list(_BUS.readers.values())
+            if not readers and self.newest_ns < 0:
+                return  # its readers not made yet (ProcessBus.open)
+            if not all(r.subscription.get_publisher_count() >= 1 for r in readers):
+                return
+            self._ready = True
         ns_to_stamp(self.newest_ns, self._msg.time_ref)
         ns_to_stamp(self.newest_command_ns, self._msg.header.stamp)
         self._pub.publish(self._msg)
@@ -360,11 +410,11 @@ def process_bus() -> ProcessBus:
     return _BUS
 
 
-def reset_process_bus() -> None:
-    """A fresh bus for the nodes run_nodes creates next."""
+def reset_process_bus(deferred: bool = False) -> None:
+    """A fresh bus for the nodes run_nodes creates next (``deferred``: ProcessBus)."""
     global _BUS
     _BUS.close()
-    _BUS = ProcessBus()
+    _BUS = ProcessBus(deferred)
 
 
 def subscribe_raw(node: Node, msg_type: Any, topic: str, decode: Callable[[bytes], Any],
@@ -547,11 +597,12 @@ def run_nodes(factories: list[Callable[[list[str] | None], Node]], args: list[st
     die_with_launcher()
     nodes: list[Node] = []
     executor = None
-    reset_process_bus()
+    reset_process_bus(deferred=True)
     reset_shared_ticks()
     try:
         for factory in factories:
             nodes.append(factory(args))
+        _BUS.open()  # the readers of the topics no node of this process publishes
         executor = make_executor()
         for n in nodes:
             executor.add_node(n)

@@ -193,7 +193,9 @@ class PlantSim(Node):
               and all(h >= n for h, n in zip(src_have, src_need)))
         if self.lockstep and self.pub_clock is not None:
             ok = ok and self.pub_clock.get_subscription_count() >= 1
-        return ok
+        # lockstep: every host has said its readers have matched (HostProgress), or it would
+        # lose what is sent before they have
+        return ok and len(self.host_progress) >= self.hosts_expected
 
     def _check_peers(self) -> None:
         if self.started:

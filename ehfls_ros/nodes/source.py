@@ -15,11 +15,13 @@ from rclpy.clock import JumpThreshold
 from rclpy.duration import Duration
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import TimeReference
 
 from .common import (
     CLOCK_EVERY,
     CLOCK_MODES,
     CLOCK_QOS,
+    PROGRESS_QOS,
     Outlet,
     declare,
     declare_peer_timeout,
@@ -54,8 +56,16 @@ class ClockedSource(Node):
         declare(self, "expected_subscribers", 1, "subscribers of the output to wait for before "
                 "the first sample is sent (middleware readers, one per subscribing process, "
                 "plus subscribers in this process)", "", 0, 1000)
+        declare(self, "expected_hosts", 0, "lockstep: host nodes (monitor, recorder) whose "
+                "readers must have matched before the first sample is sent (host_progress)",
+                "", 0, 100)
         self.peer_timeout = declare_peer_timeout(self)
         self.lockstep = mode == "lockstep"
+        self.hosts_expected = int(self.get_parameter("expected_hosts").value) if self.lockstep else 0
+        self.hosts_ready: set[str] = set()
+        if self.hosts_expected:
+            self.create_subscription(TimeReference, "host_progress",
+                                     lambda msg: self.hosts_ready.add(msg.source), PROGRESS_QOS)
         # lockstep: /clock comes every CLOCK_EVERY samples, so run that much further ahead
         self.lookahead = LOOKAHEAD + (CLOCK_EVERY if self.lockstep else 0)
         self.dt = sample_time  # a subclass may set its rig's sample time before start()
@@ -74,7 +84,8 @@ class ClockedSource(Node):
         matched (samples sent earlier are held, then sent in order)."""
         self.outlet = outlet
         outlet.hold_until_matched(self, int(self.get_parameter("expected_subscribers").value),
-                                  self.peer_timeout)
+                                  self.peer_timeout,
+                                  also=lambda: len(self.hosts_ready) >= self.hosts_expected)
         duration = float(self.get_parameter("duration").value)
         self.n_samples = round(duration / self.dt) if duration > 0 else -1
         if self.lockstep:
