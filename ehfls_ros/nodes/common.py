@@ -185,9 +185,9 @@ class _SharedReader:
     bus's timer (from a reader node the executor does not watch)."""
 
     def __init__(self, bus: ProcessBus, node: Node, msg_type: Any, topic: str,
-                 qos: QoSProfile, batch: bool):
+                 qos: QoSProfile, batch: bool, callbacks: list[Deliver]):
         self.msg_type, self.qos, self.batch = msg_type, qos, batch
-        self.callbacks: list[Deliver] = []
+        self.callbacks = callbacks
         self._owner = bus.batch_node(node) if batch else node
         self.subscription = self._owner.create_subscription(msg_type, topic, self._on_data,
                                                             qos, raw=True)
@@ -235,10 +235,12 @@ class ProcessBus:
 
     ``deferred`` (run_nodes): the middleware readers are created by :meth:`open`, once every
     node of the process exists, so a topic that a later node of this process publishes never
-    gets one. Created at once and closed when the publisher came, such a reader was still
-    counted by the new writer as matched for a while: its hold (Outlet.hold_until_matched)
-    took it for a reader in another process and sent before that one was there (seen in a
-    two-rig lockstep test: a writer with one remote reader to wait for counted 2 at once).
+    gets one, and each topic gets one reader with the deepest queue, not one rebuilt for
+    every deeper subscriber. Created at once and closed when the publisher came, such a
+    reader was still counted by the new writer as matched for a while: its hold
+    (Outlet.hold_until_matched) took it for a reader in another process and sent before
+    that one was there (seen in a two-rig lockstep test: a writer with one remote reader to
+    wait for counted 2 at once).
     """
 
     BATCH_PERIOD = 0.02
@@ -246,9 +248,10 @@ class ProcessBus:
     def __init__(self, deferred: bool = False) -> None:
         self.outlets: dict[str, Outlet] = {}
         self.readers: dict[str, _SharedReader] = {}
-        # deferred until open(): topic -> (node, type, qos, batch, callbacks)
-        self._pending: dict[str, tuple[Node, Any, QoSProfile, bool, list[Deliver]]] | None = (
-            {} if deferred else None)
+        # what this process's subscribers of topics published elsewhere ask of their shared
+        # reader: topic -> [node, type, qos (the deepest), batch (all of them), callbacks]
+        self._wanted: dict[str, list[Any]] = {}
+        self._open = not deferred
         self._queue: deque[tuple[list[Deliver], bytes]] = deque()
         self._delivering = False
         self._batch_node: Node | None = None
@@ -269,12 +272,12 @@ class ProcessBus:
         if name in self.outlets:
             raise ConfigError(f"{node.get_name()}: a second publisher of {name} in one process")
         outlet = self.outlets[name] = Outlet(self, node.create_publisher(msg_type, topic, qos))
-        if self._pending is not None and name in self._pending:
-            outlet.local.extend(self._pending.pop(name)[4])
-        reader = self.readers.pop(name, None)
-        if reader is not None:  # subscribers created earlier now take it from here
-            outlet.local.extend(reader.callbacks)
-            reader.close()
+        wanted = self._wanted.pop(name, None)
+        if wanted is not None:  # subscribers created earlier now take it from here
+            outlet.local.extend(wanted[4])
+            reader = self.readers.pop(name, None)
+            if reader is not None:
+                reader.close()
         return outlet
 
     def subscribe(self, node: Node, msg_type: Any, topic: str, callback: Deliver,
@@ -283,37 +286,34 @@ class ProcessBus:
         if name in self.outlets:
             self.outlets[name].local.append(callback)
             return
-        if self._pending is not None:
-            old_pending = self._pending.get(name)
-            if old_pending is None:
-                self._pending[name] = (node, msg_type, qos, batch, [callback])
-            else:
-                _, _, old_qos, old_batch, callbacks = old_pending
-                deeper = qos if qos.depth > old_qos.depth else old_qos
-                self._pending[name] = (node if not batch else old_pending[0], msg_type, deeper,
-                                       old_batch and batch, [*callbacks, callback])
-            return
+        wanted = self._wanted.get(name)
+        if wanted is None:
+            self._wanted[name] = [node, msg_type, qos, batch, [callback]]
+        else:
+            if qos.depth > wanted[2].depth:
+                wanted[2] = qos
+            wanted[3] = wanted[3] and batch  # per-message if any subscriber is
+            wanted[4].append(callback)
+        if self._open:
+            self._make_reader(name)
+
+    def _make_reader(self, name: str) -> None:
+        """The shared reader of ``name`` as its subscribers want it, rebuilt if it is not
+        (after open(): a subscriber that wants a deeper or a per-message one)."""
+        node, msg_type, qos, batch, callbacks = self._wanted[name]
         reader = self.readers.get(name)
-        if reader is not None and (reader.qos.depth < qos.depth or (reader.batch and not batch)):
-            # rebuild deeper or per-message (at construction, before any sample flows)
+        if reader is not None:
+            if reader.qos is qos and reader.batch == batch:
+                return
             reader.close()
-            old = reader
-            reader = _SharedReader(self, node, msg_type, name,
-                                   qos if qos.depth > old.qos.depth else old.qos,
-                                   old.batch and batch)
-            reader.callbacks.extend(old.callbacks)
-            self.readers[name] = reader
-        elif reader is None:
-            reader = self.readers[name] = _SharedReader(self, node, msg_type, name, qos, batch)
-        reader.callbacks.append(callback)
+        self.readers[name] = _SharedReader(self, node, msg_type, name, qos, batch, callbacks)
 
     def open(self) -> None:
         """Create the middleware readers deferred so far; later subscriptions get theirs at
         once."""
-        pending, self._pending = self._pending or {}, None
-        for name, (node, msg_type, qos, batch, callbacks) in pending.items():
-            reader = self.readers[name] = _SharedReader(self, node, msg_type, name, qos, batch)
-            reader.callbacks.extend(callbacks)
+        self._open = True
+        for name in self._wanted:
+            self._make_reader(name)
 
     def deliver(self, callbacks: list[Deliver], data: bytes) -> None:
         self._queue.append((callbacks, data))
