@@ -63,9 +63,9 @@ class ClockedSource(Node):
         self.lockstep = mode == "lockstep"
         self.hosts_expected = int(self.get_parameter("expected_hosts").value) if self.lockstep else 0
         self.hosts_ready: set[str] = set()
-        if self.hosts_expected:
-            self.create_subscription(TimeReference, "host_progress",
-                                     lambda msg: self.hosts_ready.add(msg.source), PROGRESS_QOS)
+        self._host_progress = self.create_subscription(
+            TimeReference, "host_progress", lambda msg: self.hosts_ready.add(msg.source),
+            PROGRESS_QOS) if self.hosts_expected else None
         # lockstep: /clock comes every CLOCK_EVERY samples, so run that much further ahead
         self.lookahead = LOOKAHEAD + (CLOCK_EVERY if self.lockstep else 0)
         self.dt = sample_time  # a subclass may set its rig's sample time before start()
@@ -85,7 +85,7 @@ class ClockedSource(Node):
         self.outlet = outlet
         outlet.hold_until_matched(self, int(self.get_parameter("expected_subscribers").value),
                                   self.peer_timeout,
-                                  also=lambda: len(self.hosts_ready) >= self.hosts_expected)
+                                  also=self._hosts_are_ready)
         duration = float(self.get_parameter("duration").value)
         self.n_samples = round(duration / self.dt) if duration > 0 else -1
         if self.lockstep:
@@ -103,6 +103,16 @@ class ClockedSource(Node):
             self._run_ahead_of(0)
         else:
             self._wait_timer = self.create_timer(0.05, self._arm_realtime)
+
+    def _hosts_are_ready(self) -> bool:
+        """Lockstep: every expected host has said its readers are matched (HostProgress);
+        then its progress, 50 messages a second from each, is no longer read here."""
+        if len(self.hosts_ready) < self.hosts_expected:
+            return False
+        if self._host_progress is not None:
+            self.destroy_subscription(self._host_progress)
+            self._host_progress = None
+        return True
 
     @property
     def finished(self) -> bool:
