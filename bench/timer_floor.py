@@ -55,7 +55,7 @@ def _child(kind: str, duration: float) -> dict[str, Any]:
 
     ticks = TickTimer(PERIOD)
     origin = grid_now_ns() + 200_000_000
-    ticks.on_grid(origin, 0.0)
+    ticks.on_grid(origin)
     n = round(duration / PERIOD)
     cpu0 = resource.getrusage(resource.RUSAGE_SELF)
     if kind == "sleep":

@@ -24,7 +24,7 @@ def test_stats_keep_exact_totals_and_a_bounded_window():
 
 def test_tick_timer_counts_overruns_and_rate():
     t = TickTimer(1e-3)
-    t.on_grid(0, 0.0)
+    t.on_grid(0)
     for now_ns in (200_000, 1_200_000, 2_200_000, 4_400_000, 5_400_000):
         t.tick(now_ns)
     assert t.overruns == 1 and t.ticks == 5
@@ -48,7 +48,7 @@ class _SleepingExecutor:
         time.sleep(timeout_sec)
 
 
-def test_nodes_of_a_process_share_one_grid_tick_called_in_phase_order_never_early():
+def test_nodes_of_a_process_share_one_grid_tick_called_in_order_never_early():
     from ehfls_ros.nodes.timing import (
         grid_now_ns,
         reset_shared_ticks,

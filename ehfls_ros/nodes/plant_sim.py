@@ -233,7 +233,7 @@ class PlantSim(Node):
         self._heard_at = time.monotonic()
         # ticks on the sample instants, as the A/D interrupt of the xPC target, first of the
         # nodes of its process that tick
-        self.ticks.on_grid(self.origin_ns, 0.0)
+        self.ticks.on_grid(self.origin_ns)
         self._cancel_tick = shared_grid_tick(self.dt, self.origin_ns, 0.0, self._tick)
 
     # -- subscriptions -----------------------------------------------------------------------

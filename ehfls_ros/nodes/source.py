@@ -153,7 +153,7 @@ class ClockedSource(Node):
         self._start_timer.cancel()
         # on the process's shared tick, after the plant when it is in the same process (the
         # samples go out two ahead anyway)
-        self.ticks.on_grid(self.origin_ns, 0.0)
+        self.ticks.on_grid(self.origin_ns)
         self._cancel_tick = shared_grid_tick(self.dt, self.origin_ns, SOURCE_ORDER, self._tick)
 
     def _tick(self) -> None:

@@ -108,9 +108,9 @@ BUSY_WAIT_NS = 60_000
 
 
 class _GridTick:
-    """The ticks of one grid origin + m period of the graph's clock in this process: each calls the
-    callbacks of every node on that grid, in the order of their phase (the plant's process
-    has two nodes that tick, and one wake-up per tick is cheaper than two)."""
+    """The ticks of one grid origin + m period of the graph's clock in this process: each
+    calls the callbacks of every node on that grid, in their order (the plant's process has
+    two nodes that tick, and one wake-up per tick is cheaper than two)."""
 
     def __init__(self, period_ns: int, origin_ns: int):
         self.period_ns, self.origin_ns = period_ns, origin_ns
@@ -122,9 +122,9 @@ class _GridTick:
     def _instant_at_or_after(self, t_ns: int) -> int:
         return self.origin_ns - ((self.origin_ns - t_ns) // self.period_ns) * self.period_ns
 
-    def add(self, phase: float, callback: Callable[[], None]) -> Callable[[], None]:
+    def add(self, order: float, callback: Callable[[], None]) -> Callable[[], None]:
         self._serial += 1
-        entry = (phase, self._serial, callback)
+        entry = (order, self._serial, callback)
         self.callbacks.append(entry)
         self.callbacks.sort(key=lambda e: (e[0], e[1]))
 
@@ -146,16 +146,16 @@ class _GridTick:
 _GRIDS: dict[tuple[int, int], _GridTick] = {}
 
 
-def shared_grid_tick(period: float, origin_ns: int, phase: float,
+def shared_grid_tick(period: float, origin_ns: int, order: float,
                      callback: Callable[[], None]) -> Callable[[], None]:
     """Call ``callback`` on every instant origin + m period of :func:`grid_now_ns`, from the
     process's loop (:func:`spin_once_on_grid`), on the one tick this process has for that
-    grid; ``phase`` orders the callbacks within a tick. Returns a cancel function."""
+    grid; ``order`` orders the callbacks within a tick. Returns a cancel function."""
     key = (round(period * 1e9), origin_ns)
     grid = _GRIDS.get(key)
     if grid is None or not grid.callbacks:
         grid = _GRIDS[key] = _GridTick(*key)
-    return grid.add(phase, callback)
+    return grid.add(order, callback)
 
 
 def reset_shared_ticks() -> None:
@@ -210,8 +210,8 @@ class TickTimer:
         self.ticks = 0
         self._grid: tuple[int, int] | None = None
 
-    def on_grid(self, origin_ns: int, phase: float) -> None:
-        self._grid = (origin_ns + round(phase * self._period_ns), self._period_ns)
+    def on_grid(self, origin_ns: int) -> None:
+        self._grid = (origin_ns, self._period_ns)
 
     def tick(self, now_ns: int) -> float:
         """Record a tick at ``now_ns`` (the graph's clock, :func:`grid_now_ns`); return how
@@ -219,8 +219,8 @@ class TickTimer:
         time the process stood still."""
         late = 0.0
         if self._grid is not None:
-            offset, period_ns = self._grid
-            self.lateness.add(((now_ns - offset) % period_ns) / 1e9)
+            origin_ns, period_ns = self._grid
+            self.lateness.add(((now_ns - origin_ns) % period_ns) / 1e9)
         if self._last is not None:
             p_ns = now_ns - self._last  # in integer ns: a stall of exactly 5 periods is one
             p = p_ns / 1e9
