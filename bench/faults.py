@@ -101,8 +101,7 @@ def kill_controller(tmp: Path) -> dict[str, Any]:
     trips = [e for e in res.stats["plant_sim"]["safety_events"] if e["source"] == "watchdog"]
     after = [e for e in trips if origin + e["sample"] * 1_000_000 > last]
     detected = (origin + after[0]["sample"] * 1_000_000 - last) / 1e6 if after else None
-    reset_at = reset_mono_ns + res.stats["plant_sim"]["timer"]["grid_clock_offset_ns"]
-    resumed = int(np.sum(cmd > reset_at))  # on the stamps' clock
+    resumed = int(np.sum(cmd > res.on_graph_clock(reset_mono_ns)))  # on the stamps' clock
     action = "watchdog: valve to null, fault latched and published on status (in the bag)"
     before = [e for e in trips if origin + e["sample"] * 1_000_000 <= last]
     if before and not after:  # latched already, so the kill could not trip it again
@@ -206,8 +205,7 @@ def kill_recorder(tmp: Path) -> dict[str, Any]:
         readable_as_is = False
         recover(bag)
     sig = read_signals(bag)
-    killed = killed_mono_ns + res.stats["plant_sim"]["timer"]["grid_clock_offset_ns"]
-    lost_s = (killed - sig.stamps["force"][-1]) / 1e9  # on the stamps' clock
+    lost_s = (res.on_graph_clock(killed_mono_ns) - sig.stamps["force"][-1]) / 1e9
     return {"fault": "recorder process killed (kill -9), realtime",
             "detected": True, "after_ms": None,
             "action": f"bag {'readable as is' if readable_as_is else 'recovered by ehfls bag recover'}; "

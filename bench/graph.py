@@ -170,7 +170,7 @@ def realtime(duration: float, processes: str, rt_priority: int | None,
     plant = res.stats["plant_sim"]
     ctrl = res.stats["controller"]
     # the run's clock is CLOCK_MONOTONIC + this offset (nodes/timing.grid_now_ns)
-    offset_s = plant["timer"]["grid_clock_offset_ns"] / 1e9
+    offset_s = res.clock_offset_ns / 1e9
     sample0 = res.start_time - offset_s  # on CLOCK_MONOTONIC
     nodes = {}
     for name in ("plant_sim", "disturbance_actuator", "reference_generator"):

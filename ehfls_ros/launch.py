@@ -86,6 +86,11 @@ class LaunchResult:
     failure_log: str = ""
     forced: list[str] = field(default_factory=list)  # processes that ignored SIGINT for 10 s
     start_time: float = 0.0  # realtime: wall time of sample 0 (s since epoch); lockstep 0
+    clock_offset_ns: int = 0  # the graph's clock is CLOCK_MONOTONIC + this (EHFLS_CLOCK_OFFSET_NS)
+
+    def on_graph_clock(self, monotonic_ns: int) -> int:
+        """A ``time.monotonic_ns()`` reading on the graph's clock, that of the stamps."""
+        return monotonic_ns + self.clock_offset_ns
 
 
 def expected_readers(topic: str, groups: list[list[str]]) -> tuple[int, int]:
@@ -244,7 +249,7 @@ def launch(o: LaunchOptions) -> LaunchResult:
     for p in out.glob("*.stats.json"):
         stats[p.name.split(".")[0]] = json.loads(p.read_text())
     return LaunchResult(json.loads(summary_path.read_text()), out, codes, wall, stats, cpu, failed,
-                        tails, forced, start_time)
+                        tails, forced, start_time, clock_offset_ns)
 
 
 def _run_config(o: LaunchOptions) -> dict[str, Any]:

@@ -155,8 +155,7 @@ def test_sigkilled_recorder_leaves_a_bag_readable_to_the_last_second(tmp_path, s
         recover(bag)
         sig = read_signals(bag)
     last = sig.stamps["force"][-1] / 1e9
-    # on the stamps' clock (CLOCK_MONOTONIC at the launcher's offset, nodes/timing.py)
-    killed_at = (killed_mono_ns + res.stats["plant_sim"]["timer"]["grid_clock_offset_ns"]) / 1e9
+    killed_at = res.on_graph_clock(killed_mono_ns) / 1e9  # on the stamps' clock
     assert killed_at - last <= 1.0 + 0.3, f"lost {killed_at - last:.2f} s before the kill"
     assert sig.stamps["force"].size > 1500
     assert np.all(np.diff(sig.stamps["force"]) > 0)

@@ -88,7 +88,7 @@ def test_realtime_graph_comes_up_with_the_interface_types_and_rates(tmp_path):
     # one clock for the rig's processes, whenever each started (timing.grid_now_ns)
     offsets = {res.stats[n]["timer"]["grid_clock_offset_ns"]
                for n in ("plant_sim", "disturbance_actuator", "reference_generator")}
-    assert len(offsets) == 1, offsets
+    assert offsets == {res.clock_offset_ns}, (offsets, res.clock_offset_ns)
     if fifo_permitted():  # the rig's processes at real-time priority, as launched by default
         assert [res.stats[n]["rt_priority"] for n in ("plant_sim", "disturbance_actuator",
                                                       "controller", "reference_generator")] == [50] * 4

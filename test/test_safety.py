@@ -268,7 +268,7 @@ def test_killed_controller_trips_the_watchdog_and_a_restarted_one_resumes_after_
     assert not lost, f"force samples lost in the bag, (index, count): {lost[:10]}"
     cmd_stamps = sig.stamps["valve_command"]
     origin = sig.stamps["force"][0]
-    reset_ns = reset_mono_ns + plant["timer"]["grid_clock_offset_ns"]  # the stamps' clock
+    reset_ns = res.on_graph_clock(reset_mono_ns)  # the stamps' clock
     # the kill: the longest silence of the command stream before the restart
     gaps = np.diff(cmd_stamps)
     i = int(np.argmax(gaps))
