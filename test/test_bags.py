@@ -281,6 +281,10 @@ def test_the_recorder_loses_nothing_when_the_whole_graph_stalls(tmp_path):
     trips = [e for e in res.stats["plant_sim"]["safety_events"] if e["source"] == "watchdog"]
     assert not trips, trips
     _assert_open_loop_sources_match_the_offline_ones(sig, "step", 14000)
+    # the end of the run is no fault: no safe command stamped after the last sample (the
+    # recorder runs on after the plant has ended)
+    assert sig.stamps["valve_command"].max() <= sig.stamps["force"].max()
+    assert any(v.get("experiment_finished") == "true" for _, v, _ in sig.status), sig.status[-3:]
 
 
 def _assert_open_loop_sources_match_the_offline_ones(sig, scenario: str, n: int) -> None:

@@ -9,6 +9,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -153,65 +154,102 @@ def test_a_bad_config_file_stops_a_node_with_one_line(tmp_path, mutate, needle):
     assert "Traceback" not in p.stderr
 
 
+class _ControllerFeeder:
+    """A controller process started by hand, fed sensor samples by a test node (no plant):
+    ``sample()`` sends one sample of every input, ``spin()`` collects the commands."""
+
+    def __init__(self, *ros_args: str):
+        import rclpy
+        from geometry_msgs.msg import Vector3Stamped, WrenchStamped
+        from rclpy.node import Node
+        from sensor_msgs.msg import FluidPressure, JointState
+
+        from ehfls_ros.nodes.common import SIGNAL_QOS, STATUS_QOS
+
+        env = dict(os.environ, PYTHONPATH=str(ROOT))
+        self.proc = subprocess.Popen([sys.executable, "-m", "ehfls_ros", "run", "controller",
+                                      "--ros-args", *ros_args], env=env,
+                                     stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        rclpy.init()
+        self.node = Node("fault_feeder")
+        self.types = {"force": WrenchStamped, "displacement": JointState,
+                      "pressure": FluidPressure, "disturbance/displacement": JointState,
+                      "reference": WrenchStamped}
+        self.pubs = {n: self.node.create_publisher(t, f"/ehfls/{n}", SIGNAL_QOS)
+                     for n, t in self.types.items()}
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        self.status_pub = self.node.create_publisher(DiagnosticArray, "/ehfls/status", STATUS_QOS)
+        self.got: list[Vector3Stamped] = []
+        self.node.create_subscription(Vector3Stamped, "/ehfls/valve_command", self.got.append,
+                                      SIGNAL_QOS)
+        deadline = time.monotonic() + 20
+        while time.monotonic() < deadline and not all(
+                p.get_subscription_count() for p in self.pubs.values()):
+            rclpy.spin_once(self.node, timeout_sec=0.05)
+        self.spin(0.5)
+
+    def sample(self, force: float, ns: int) -> None:
+        from sensor_msgs.msg import JointState
+
+        msgs = {name: t() for name, t in self.types.items()}
+        msgs["displacement"] = JointState(name=["load_cylinder"], position=[0.0], velocity=[0.0])
+        msgs["disturbance/displacement"] = JointState(
+            name=["disturbance_cylinder", "disturbance_cylinder_true"], position=[0.0, 0.0],
+            velocity=[0.0, 0.0], effort=[0.0, 0.0])
+        msgs["force"].wrench.force.x = force
+        msgs["reference"].wrench.force.x = 1000.0
+        for name in ("disturbance/displacement", "reference", "force", "displacement", "pressure"):
+            m = msgs[name]
+            m.header.stamp.sec, m.header.stamp.nanosec = divmod(ns, 1_000_000_000)
+            self.pubs[name].publish(m)
+
+    def plant_finished(self, end_ns: int, samples: int) -> None:
+        """What the plant says with its last sample (its interlocks status)."""
+        from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+
+        from ehfls_ros.nodes.common import EXPERIMENT_FINISHED_KEY
+
+        arr = DiagnosticArray()
+        arr.header.stamp.sec, arr.header.stamp.nanosec = divmod(end_ns, 1_000_000_000)
+        arr.status = [DiagnosticStatus(name="/ehfls/plant_sim/interlocks", message="experiment finished",
+                                       values=[KeyValue(key="sample", value=str(samples)),
+                                               KeyValue(key=EXPERIMENT_FINISHED_KEY, value="true")])]
+        self.status_pub.publish(arr)
+
+    def spin(self, seconds: float, until: Any = None) -> None:
+        import rclpy
+
+        end = time.monotonic() + seconds
+        while time.monotonic() < end and not (until is not None and until()):
+            rclpy.spin_once(self.node, timeout_sec=0.01)
+
+    def close(self) -> str:
+        import rclpy
+
+        self.node.destroy_node()
+        rclpy.try_shutdown()
+        self.proc.send_signal(signal.SIGINT)
+        out, _ = self.proc.communicate(timeout=10)
+        return out
+
+
 def test_bad_sensor_samples_and_stale_inputs_give_a_safe_command():
     """A controller fed NaN, inf, out-of-range and then no samples at all (plant killed)."""
-    import rclpy
-    from geometry_msgs.msg import Vector3Stamped, WrenchStamped
-    from rclpy.node import Node
-    from sensor_msgs.msg import FluidPressure, JointState
-
-    from ehfls_ros.nodes.common import SIGNAL_QOS
-
     from .rosutil import ros_domain
 
     with ros_domain(132):
-        env = dict(os.environ, PYTHONPATH=str(ROOT))
-        ctrl = subprocess.Popen([sys.executable, "-m", "ehfls_ros", "run", "controller", "--ros-args",
-                                 "-p", "stale_timeout:=1.0"], env=env,
-                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-        rclpy.init()
-        node = Node("fault_feeder")
+        feeder = _ControllerFeeder("-p", "stale_timeout:=1.0")
         try:
-            pubs = {n: node.create_publisher(t, f"/ehfls/{n}", SIGNAL_QOS) for n, t in (
-                ("force", WrenchStamped), ("displacement", JointState), ("pressure", FluidPressure),
-                ("disturbance/displacement", JointState), ("reference", WrenchStamped))}
-            got: list[Vector3Stamped] = []
-            node.create_subscription(Vector3Stamped, "/ehfls/valve_command", got.append, SIGNAL_QOS)
-            deadline = time.monotonic() + 20
-            while time.monotonic() < deadline and not all(p.get_subscription_count() for p in pubs.values()):
-                rclpy.spin_once(node, timeout_sec=0.05)
-            time.sleep(0.5)
-
-            def sample(k, force):
-                ns = time.time_ns()
-                msgs = {"force": WrenchStamped(), "displacement": JointState(name=["load_cylinder"], position=[0.0], velocity=[0.0]),
-                        "pressure": FluidPressure(), "reference": WrenchStamped(),
-                        "disturbance/displacement": JointState(name=["disturbance_cylinder", "disturbance_cylinder_true"],
-                                                               position=[0.0, 0.0], velocity=[0.0, 0.0], effort=[0.0, 0.0])}
-                msgs["force"].wrench.force.x = force
-                msgs["reference"].wrench.force.x = 1000.0
-                for name in ("disturbance/displacement", "reference", "force", "displacement", "pressure"):
-                    m = msgs[name]
-                    m.header.stamp.sec, m.header.stamp.nanosec = divmod(ns, 1_000_000_000)
-                    pubs[name].publish(m)
-
-            for k, f in enumerate([100.0, math.nan, math.inf, 1e9, 200.0]):
-                sample(k, f)
-                end = time.monotonic() + 0.05
-                while time.monotonic() < end:
-                    rclpy.spin_once(node, timeout_sec=0.01)
-            end = time.monotonic() + 0.3
-            while time.monotonic() < end and len(got) < 5:
-                rclpy.spin_once(node, timeout_sec=0.01)
-            n_before_stale = len(got)
-            end = time.monotonic() + 1.6  # no samples for 1 s: the controller must go safe
-            while time.monotonic() < end:
-                rclpy.spin_once(node, timeout_sec=0.01)
+            for f in [100.0, math.nan, math.inf, 1e9, 200.0]:
+                feeder.sample(f, time.time_ns())
+                feeder.spin(0.05)
+            feeder.spin(0.3, until=lambda: len(feeder.got) >= 5)
+            n_before_stale = len(feeder.got)
+            feeder.spin(1.6)  # no samples for 1 s: the controller must go safe
         finally:
-            node.destroy_node()
-            rclpy.try_shutdown()
-            ctrl.send_signal(signal.SIGINT)
-            out, _ = ctrl.communicate(timeout=10)
+            out = feeder.close()
+    got = feeder.got
     values = [m.vector.x for m in got]
     assert all(math.isfinite(v) for v in values)
     flags = [m.vector.y for m in got[:n_before_stale]]
@@ -220,6 +258,44 @@ def test_bad_sensor_samples_and_stale_inputs_give_a_safe_command():
     stale = got[n_before_stale:]
     assert len(stale) >= 10 and all(m.vector.x == 0.0 and m.vector.y == 1.0 for m in stale)
     assert "bad sample" in out and "no sensor sample" in out
+
+
+def test_the_silence_after_the_plants_last_sample_is_no_fault_but_a_new_experiments_is():
+    """The plant says its experiment is over with its last sample: the controller stays
+    quiet after it (it used to log an error and send ~100 safe commands stamped after the
+    experiment at the end of every realtime run); a later experiment's silence is a fault
+    again."""
+    from .rosutil import ros_domain
+
+    def answered_all(n):
+        return lambda: len(feeder.got) >= n
+
+    with ros_domain(136):
+        feeder = _ControllerFeeder("-p", "stale_timeout:=0.1")
+        try:
+            t0 = time.time_ns()
+            for k in range(3):
+                feeder.sample(100.0, t0 + k * 1_000_000)
+            feeder.spin(2.0, until=answered_all(3))
+            feeder.plant_finished(t0 + 3 * 1_000_000, 3)
+            feeder.spin(0.6)  # six stale timeouts of silence
+            after_first = len(feeder.got)
+            t1 = time.time_ns()  # a new experiment, later stamps
+            for k in range(3):
+                feeder.sample(100.0, t1 + k * 1_000_000)
+            feeder.spin(2.0, until=answered_all(after_first + 3))
+            answered_second = len(feeder.got)
+            feeder.spin(0.6)  # and then silence without the plant's word
+        finally:
+            out = feeder.close()
+    flags = [m.vector.y for m in feeder.got]
+    assert after_first == 3 and flags[:3] == [0.0] * 3, (flags, out)
+    assert answered_second == 6 and flags[3:6] == [0.0] * 3, (flags, out)
+    stale = feeder.got[6:]
+    assert len(stale) >= 10 and all(m.vector.y == 1.0 for m in stale), (len(stale), out)
+    assert all(m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec > t1 for m in stale)
+    assert "the plant finished its experiment after 3 samples" in out
+    assert out.count("no sensor sample") == 1, out
 
 
 def test_killed_controller_trips_the_watchdog_and_a_restarted_one_resumes_after_reset(tmp_path):

@@ -62,6 +62,9 @@ STATUS_QOS = QoSProfile(
     reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10,
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
+# the key of the plant's interlocks status that says its experiment is over ("true"), sent
+# with its last sample: the controller then goes quiet instead of alarming at the silence
+EXPERIMENT_FINISHED_KEY = "experiment_finished"
 
 # Host progress (lockstep back-pressure): RELIABLE, kept for a reader that matches late
 # (TRANSIENT_LOCAL). Depth 10, not 1: the type has no key, so the plant's one reader holds

@@ -33,6 +33,7 @@ from ..core.errors import ConfigError
 from ..core.schema import ParamSpec
 from .common import (
     CLOCK_MODES,
+    EXPERIMENT_FINISHED_KEY,
     SIGNAL_QOS,
     STATUS_QOS,
     check_parameter,
@@ -42,6 +43,7 @@ from .common import (
     descriptor,
     publish_raw,
     result,
+    stamp_to_ns,
     subscribe_raw,
 )
 from .sched import realtime_priority
@@ -122,6 +124,11 @@ class ControllerNode(Node):
         self.bad_samples = 0
         self.safe_outputs = 0
         self.stale = False
+        # realtime: the stamp after the plant's last sample, once it has said its experiment
+        # is over; the silence after it is no fault (it was an error and ~100 safe commands
+        # stamped after the experiment at the end of every run)
+        self.plant_finished_ns: int | None = None
+        self._newest_ns = 0
         self._last_sample_wall = time.monotonic()
         self._last_check = 0.0
         self._not_running = 0.0  # how long this process stood still since the last sample
@@ -136,6 +143,7 @@ class ControllerNode(Node):
         self.pub_status = self.create_publisher(DiagnosticArray, "status", STATUS_QOS)
         if not self.lockstep:
             self.create_timer(STALE_CHECK_PERIOD, self._check_stale)
+            self.create_subscription(DiagnosticArray, "status", self._on_status, STATUS_QOS)
         self.compute_time = Stats()
         self.finished = False
 
@@ -245,6 +253,9 @@ class ControllerNode(Node):
         sample = ControlSample(ns * 1e-9, force, pos, vel, pres, d[0], d[1], d[2], *r)
         reason = self._invalid(sample)
         self._last_sample_wall = time.monotonic()
+        self._newest_ns = ns
+        if self.plant_finished_ns is not None and ns >= self.plant_finished_ns:
+            self.plant_finished_ns = None  # a new experiment
         self._not_running = 0.0
         if self.stale:
             self.stale = False
@@ -302,6 +313,9 @@ class ControllerNode(Node):
         # samples it missed are waiting in its queues. Counted as the plant counts the
         # controller's: the time since the last sample, less the time this check was late
         now = time.monotonic()
+        if self.plant_finished_ns is not None:
+            self._last_check = now
+            return
         if self._last_check:
             self._not_running += max(0.0, now - self._last_check - STALE_CHECK_PERIOD)
         self._last_check = now
@@ -315,6 +329,22 @@ class ControllerNode(Node):
             self._status(2, "stale inputs: holding the safe command")
         self.last_command = 0.0
         self._publish(grid_now_ns(), 0.0, safe=True)
+
+    def _on_status(self, msg: Any) -> None:
+        """Realtime: the plant's interlocks status; it says when its experiment is over."""
+        for st in msg.status:
+            values = {kv.key: kv.value for kv in st.values}
+            if values.get(EXPERIMENT_FINISHED_KEY) != "true":
+                continue
+            end_ns = stamp_to_ns(msg.header.stamp)  # the instant after its last sample
+            if self.plant_finished_ns is not None or end_ns <= self._newest_ns:
+                return  # said already, or an earlier experiment's
+            self.plant_finished_ns = end_ns
+            self.stale = False
+            self.get_logger().info(f"controller: the plant finished its experiment after "
+                                   f"{values.get('sample', '?')} samples; waiting for the next")
+            self._status(0, "the plant finished its experiment")
+            return
 
     def _status(self, level: int, message: str) -> None:
         from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -350,6 +380,7 @@ class ControllerNode(Node):
             "switches": self.switches, "stale_inputs": self.stale_inputs,
             "inexact_inputs": self.inexact_inputs,
             "bad_samples": self.bad_samples, "safe_outputs": self.safe_outputs,
+            "plant_finished": self.plant_finished_ns is not None,
             "compute_time_s": self.compute_time.summary()})
 
 

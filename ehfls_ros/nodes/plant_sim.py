@@ -31,6 +31,7 @@ from .common import (
     CLOCK_EVERY,
     CLOCK_MODES,
     CLOCK_QOS,
+    EXPERIMENT_FINISHED_KEY,
     PROGRESS_QOS,
     SIGNAL_QOS,
     STATUS_QOS,
@@ -376,6 +377,7 @@ class PlantSim(Node):
     def _end(self) -> None:
         self.draining = False
         self.finished = True
+        self._publish_status()
 
     def _resume_after_host(self) -> None:
         self.waiting_host = False
@@ -463,11 +465,16 @@ class PlantSim(Node):
         elif ev is not None:
             st.level = DiagnosticStatus.WARN
             st.message = f"{ev.source} limit indicated"
+        elif self.finished:
+            st.level = DiagnosticStatus.OK
+            st.message = "experiment finished"
         else:
             st.level = DiagnosticStatus.OK
             st.message = "ok"
         values = {"latched": latched.source if latched else "", "trips": len(self.safety.events),
-                  "missed_commands": self.safety.missed, "sample": self.k}
+                  "missed_commands": self.safety.missed, "sample": self.k,
+                  # read by the controller: no sample after this is late, the run is over
+                  EXPERIMENT_FINISHED_KEY: "true" if self.finished else "false"}
         if ev is not None:
             values.update({"event": ev.source, "event_sample": ev.sample,
                            "event_value": f"{ev.value:.9g}", "event_limit": f"{ev.limit:.9g}",
@@ -553,6 +560,7 @@ class PlantSim(Node):
             self.finished = True
             if self._cancel_tick is not None:
                 self._cancel_tick()
+            self._publish_status()  # the end of the experiment: the controller expects no more
 
     def close(self) -> None:
         write_json(self.get_parameter("stats_file").value, {
