@@ -3,6 +3,7 @@ resim, recovery after SIGKILL, play feeding a metrics node, bad bags."""
 
 from __future__ import annotations
 
+import itertools
 import json
 import os
 import signal
@@ -274,7 +275,7 @@ def test_the_recorder_loses_nothing_when_the_whole_graph_stalls(tmp_path):
         res = run.join()
     sig = read_signals(bag)
     missing = {t: 14000 - int(np.unique(sig.stamps[t]).size) for t in ("force", "displacement", "pressure")}
-    assert missing == {"force": 0, "displacement": 0, "pressure": 0}, missing
+    assert missing == {"force": 0, "displacement": 0, "pressure": 0}, (missing, _gaps(sig.stamps["force"]))
     assert res.summary["lost_samples"] == 0
     # the controller, stopped with everything else, then answering the plant's burst, is
     # alive: no watchdog trip (the watchdog tripped on the burst's backlog before)
@@ -285,6 +286,14 @@ def test_the_recorder_loses_nothing_when_the_whole_graph_stalls(tmp_path):
     # recorder runs on after the plant has ended)
     assert sig.stamps["valve_command"].max() <= sig.stamps["force"].max()
     assert any(v.get("experiment_finished") == "true" for _, v, _ in sig.status), sig.status[-3:]
+
+
+def _gaps(stamps: np.ndarray, dt_ns: int = 1_000_000) -> str:
+    """Where samples are missing from a stamp sequence, and how many (for a failure message)."""
+    s = np.unique(stamps)
+    k = (s - s[0]) // dt_ns
+    holes = [(int(a), int(b - a - 1)) for a, b in itertools.pairwise(k) if b - a > 1]
+    return f"{s.size} samples, k 0-{int(k[-1])}; missing after (k, how many): {holes[:10]}"
 
 
 def _assert_open_loop_sources_match_the_offline_ones(sig, scenario: str, n: int) -> None:

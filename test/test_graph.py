@@ -81,6 +81,9 @@ def test_realtime_graph_comes_up_with_the_interface_types_and_rates(tmp_path):
     assert res.summary["metrics"]["samples"] > 0
     assert res.stats["plant_sim"]["samples"] == 9000
     assert res.stats["controller"]["plant_finished"]  # told, so quiet after the last sample
+    # the plant's process (its writers) outlived the hosts' taking its last sample
+    plant_log = (res.out_dir / "plant_sim+disturbance_actuator.log").read_text()
+    assert "realtime: the hosts had taken the last sample" in plant_log, plant_log[-2000:]
     for name in ("plant_sim", "disturbance_actuator", "reference_generator"):
         # ticks on the sample instants (0.01-0.2 ms after them here, median); ticks at a
         # phase left to chance would be 0.5 ms late on average

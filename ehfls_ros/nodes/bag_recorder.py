@@ -55,10 +55,10 @@ class BagRecorderNode(Node):
             full = self.resolve_topic_name(rel)
             self.topics[full] = TOPIC_TYPES[rel]
         lockstep = self.get_parameter("clock_mode").value == "lockstep"
-        self.progress = HostProgress(self, lockstep)
-        # lockstep progress by the force and the command when they are recorded, else by a
-        # per-sample topic that is; a recorder of none is never behind (the plant would
-        # wait for it for ever)
+        # progress (lockstep: pacing; both modes: the plant ends when the hosts have its last
+        # sample) by the force and the command when they are recorded, else by a per-sample
+        # topic that is; a recorder of none is never behind (the plant would wait for ever)
+        self.progress = HostProgress(self, True)
         per_sample = [t for t in self.topics if not t.endswith(("/metrics", "/status"))]
         force_topic = self.resolve_topic_name("force")
         command_topic = self.resolve_topic_name("valve_command")
@@ -84,14 +84,16 @@ class BagRecorderNode(Node):
 
             def on_sample(data: bytes, received_ns: int, t: str = topic) -> None:
                 try:
-                    log_ns = stamp_of(data) if lockstep else received_ns
+                    stamp: int | None = stamp_of(data)
                 except WireError:
-                    log_ns = received_ns
-                self._on_message(t, log_ns, data)
-                if t == force_topic:
-                    self.progress.taken(log_ns)  # the sample stamp in lockstep
-                if t == command_topic:
-                    self.progress.answered(log_ns)
+                    stamp = None
+                self._on_message(t, stamp if lockstep and stamp is not None else received_ns,
+                                 data)
+                if stamp is not None:  # progress by sample stamps, in either mode
+                    if t == force_topic:
+                        self.progress.taken(stamp)
+                    if t == command_topic:
+                        self.progress.answered(stamp)
 
             # shared with this process's other subscribers, in batches (ProcessBus)
             process_bus().subscribe(self, message_class(msgtype), topic, on_sample, RECORDER_QOS,

@@ -350,13 +350,14 @@ class ProcessBus:
 
 
 class HostProgress:
-    """A host node's (monitor's, recorder's) progress in lockstep, sent on ``host_progress``
+    """A host node's (monitor's, recorder's) progress, sent on ``host_progress``
     (sensor_msgs/TimeReference, ``source`` = the node) every 20 ms of wall time, changed or
     not (a lost message is made good 20 ms later): ``time_ref`` = the stamp of the newest
     sample (force) it has taken, ``header.stamp`` = that of the newest command. The plant
     keeps at most ``host_window`` ahead of the slowest host by the first, so their 2 s
-    queues never overflow however the CPU is shared, and ends a run only when every host has
-    both of the last sample (a command is the last message of its sample; docs/timing.md).
+    queues never overflow however the CPU is shared (lockstep), and ends a run only when every
+    host has both of the last sample (both modes; a command is the last message of its
+    sample; docs/timing.md).
 
     It sends nothing until every middleware reader of its process has matched a writer, and
     then -1 until it has taken a sample: the plant and the sources wait for that before

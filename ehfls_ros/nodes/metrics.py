@@ -65,7 +65,7 @@ class MetricsNode(Node):
         self.dt = rig.integration.sample_time
         self.running = RunningMetrics(settle)
         self.pub = self.create_publisher(DiagnosticArray, "metrics", STATUS_QOS)
-        self.progress = HostProgress(self, self.lockstep)
+        self.progress = HostProgress(self, True)  # both modes: the plant ends when the hosts have all
         # a monitor needs no wake-up per message: batches (ProcessBus), latency from the
         # middleware's receive times
         subscribe_raw(self, WrenchStamped, "reference", decode_wrench, self._on_ref, RECORDER_QOS,

@@ -95,12 +95,14 @@ class PlantSim(Node):
         declare(self, "command_timeout", 2.0, "lockstep: wall time before a missing command is "
                 "reported and the controller taken as lost", "s", 0.01, 3600.0, read_only=False)
         declare(self, "stats_file", "", "JSON file for timing statistics at shutdown")
-        declare(self, "expected_hosts", 0, "lockstep: host nodes (monitor, recorder) whose "
-                "host_progress paces the plant; 0: none", "", 0, 100)
+        declare(self, "expected_hosts", 0, "host nodes (monitor, recorder) whose host_progress "
+                "paces the plant (lockstep) and must have the last sample before the plant's "
+                "process ends (both modes); 0: none", "", 0, 100)
         declare(self, "host_window", 0.15, "lockstep: how far the plant may run ahead of the "
                 "slowest host; below the writers' 200-sample history, so that nothing is lost "
                 "even when a host's middleware threads are starved too", "s", 0.03, 1.9)
         self.lockstep = mode == "lockstep"
+        self._mode = mode
         path = self.get_parameter("rig_config").value
         self.rig_params = load_rig(self.get_parameter("preset").value, Path(path) if path else None)
         self.dt = self.rig_params.integration.sample_time
@@ -122,12 +124,15 @@ class PlantSim(Node):
                       SIGNAL_QOS)
         subscribe_raw(self, JointState, "disturbance/displacement", decode_joints,
                       self._on_disturbance, SIGNAL_QOS)
-        self.hosts_expected = int(self.get_parameter("expected_hosts").value) if self.lockstep else 0
+        # lockstep: paced by them and ended when they have the last sample; realtime: ended
+        # when they have it (the end of a run, below)
+        self.hosts_expected = int(self.get_parameter("expected_hosts").value)
         self.host_window_ns = round(float(self.get_parameter("host_window").value) * 1e9)
         self.host_progress: dict[str, int] = {}
         self.host_commands: dict[str, int] = {}  # the newest command each host has taken
         self.waiting_host = False
-        self.draining = False  # lockstep: the samples are done, the hosts not yet
+        self.experiment_over = False  # the last sample is out (status: experiment_finished)
+        self.draining = False  # the samples are done, the hosts not yet
         self.last_answered_ns = -1  # lockstep: the newest sample whose command came
         self.host_waits = 0
         self.host_stalls = 0
@@ -195,8 +200,8 @@ class PlantSim(Node):
         if self.lockstep and self.pub_clock is not None:
             ok = ok and self.pub_clock.get_subscription_count() >= 1
         # lockstep: every host has said its readers have matched (HostProgress), or it would
-        # lose what is sent before they have
-        return ok and len(self.host_progress) >= self.hosts_expected
+        # lose what is sent before they have (realtime: the outlets hold until matched)
+        return ok and (not self.lockstep or len(self.host_progress) >= self.hosts_expected)
 
     def _check_peers(self) -> None:
         if self.started:
@@ -327,6 +332,7 @@ class PlantSim(Node):
             self.sampled = False
             if self.n_samples >= 0 and self.k >= self.n_samples:
                 self.lockstep_wall = time.perf_counter() - self._lockstep_t0
+                self.experiment_over = True
                 self.get_logger().info(f"lockstep: {self.k} samples done in {self.lockstep_wall:.2f} s "
                                        f"({self.k * self.dt / self.lockstep_wall:.2f}x real time)")
                 self._end_when_hosts_have_all()
@@ -352,18 +358,20 @@ class PlantSim(Node):
         if self.waiting_host and not self._host_behind():
             self._resume_after_host()
         elif self.draining and self._hosts_have_all():
-            self.get_logger().info(f"lockstep: the hosts had taken the last sample "
+            self.get_logger().info(f"{self._mode}: the hosts had taken the last sample "
                                    f"{time.monotonic() - self._wait_since:.3f} s after it")
             self._end()
 
     def _hosts_have_all(self) -> bool:
-        """Lockstep, after the last sample: has every host taken it and the last command?
-        (A host starved of CPU by a rig at real-time priority, such as another rig's, can be
-        up to host_window behind; what its middleware had not yet received when it was
-        stopped was lost.)"""
+        """After the last sample: has every host taken it and the last command? (Lockstep: a
+        host starved of CPU by a rig at real-time priority, such as another rig's, can be up
+        to host_window behind; what its middleware had not yet received when it was stopped
+        was lost. Realtime: the plant's process ended right after its last sample, and that
+        sample went missing from the bag in 2 of about 30 runs of the whole-graph stall test:
+        a writer that is gone takes what its readers had not yet taken with it.)"""
         if len(self.host_progress) < self.hosts_expected:
             return False
-        last = sample_ns(self.k - 1, self.dt)
+        last = sample_ns(self.k - 1, self.dt, self.origin_ns)
         return (min(self.host_progress.values(), default=last) >= last
                 and min(self.host_commands.values(), default=last) >= self.last_answered_ns)
 
@@ -373,11 +381,14 @@ class PlantSim(Node):
         else:
             self.draining = True
             self._wait_since = time.monotonic()
+            if not self.lockstep:  # bounded as in lockstep (command_timeout)
+                self._timeout_timer = self.create_timer(CLOCK_RESEND_PERIOD, self._check_timeout)
 
     def _end(self) -> None:
         self.draining = False
         self.finished = True
-        self._publish_status()
+        if self.lockstep:
+            self._publish_status()  # realtime: sent with the last sample
 
     def _resume_after_host(self) -> None:
         self.waiting_host = False
@@ -396,12 +407,12 @@ class PlantSim(Node):
                     # slow, not gone (starved of CPU, say): waiting loses nothing
                     self.host_stalls += 1
                     self._wait_since = time.monotonic()
-                    self.get_logger().warn(f"lockstep: the host's readers are {limit:.1f} s "
+                    self.get_logger().warn(f"{self._mode}: the host's readers are {limit:.1f} s "
                                            f"behind at sample {self.k} ({self.host_progress}); "
                                            "waiting for them")
                     return
                 self.timeouts += 1
-                self.get_logger().error(f"lockstep: no progress from the host's readers "
+                self.get_logger().error(f"{self._mode}: no progress from the host's readers "
                                         f"({self.host_progress}; {alive} of "
                                         f"{self.hosts_expected} there) for {limit:.1f} s at "
                                         f"sample {self.k}; going on without pacing by them")
@@ -465,7 +476,7 @@ class PlantSim(Node):
         elif ev is not None:
             st.level = DiagnosticStatus.WARN
             st.message = f"{ev.source} limit indicated"
-        elif self.finished:
+        elif self.experiment_over:
             st.level = DiagnosticStatus.OK
             st.message = "experiment finished"
         else:
@@ -474,7 +485,7 @@ class PlantSim(Node):
         values = {"latched": latched.source if latched else "", "trips": len(self.safety.events),
                   "missed_commands": self.safety.missed, "sample": self.k,
                   # read by the controller: no sample after this is late, the run is over
-                  EXPERIMENT_FINISHED_KEY: "true" if self.finished else "false"}
+                  EXPERIMENT_FINISHED_KEY: "true" if self.experiment_over else "false"}
         if ev is not None:
             values.update({"event": ev.source, "event_sample": ev.sample,
                            "event_value": f"{ev.value:.9g}", "event_limit": f"{ev.limit:.9g}",
@@ -506,7 +517,7 @@ class PlantSim(Node):
         due = sample_due(now_ns, self.origin_ns, self.dt)
         if due > self.k:
             self.catch_up += due - self.k
-        while self.k <= due and not self.finished:
+        while self.k <= due and not self.experiment_over:
             self._realtime_sample()
 
     def _first_sample(self) -> bool:
@@ -557,10 +568,14 @@ class PlantSim(Node):
             self.unanswered.popleft()
         self.k += 1
         if self.n_samples >= 0 and self.k >= self.n_samples:
-            self.finished = True
+            self.experiment_over = True
             if self._cancel_tick is not None:
                 self._cancel_tick()
             self._publish_status()  # the end of the experiment: the controller expects no more
+            # the process ends when the hosts have taken the last sample and command (its
+            # writers must outlive that)
+            self.last_answered_ns = self.latest_command_ns
+            self._end_when_hosts_have_all()
 
     def close(self) -> None:
         write_json(self.get_parameter("stats_file").value, {
