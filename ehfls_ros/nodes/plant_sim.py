@@ -415,7 +415,9 @@ class PlantSim(Node):
                 self.get_logger().error(f"{self._mode}: no progress from the host's readers "
                                         f"({self.host_progress}; {alive} of "
                                         f"{self.hosts_expected} there) for {limit:.1f} s at "
-                                        f"sample {self.k}; going on without pacing by them")
+                                        f"sample {self.k}; "
+                                        + ("ending without them" if self.draining
+                                           else "going on without pacing by them"))
                 self.hosts_expected = 0
                 if self.draining:
                     self._end()
