@@ -84,6 +84,9 @@ def test_realtime_graph_comes_up_with_the_interface_types_and_rates(tmp_path):
     # the plant's process (its writers) outlived the hosts' taking its last sample
     plant_log = (res.out_dir / "plant_sim+disturbance_actuator.log").read_text()
     assert "realtime: the hosts had taken the last sample" in plant_log, plant_log[-2000:]
+    for log in res.out_dir.glob("*.log"):  # stopped cleanly: no callback failing at SIGINT
+        text = log.read_text(errors="replace")
+        assert "FATAL" not in text and "Traceback" not in text, (log.name, text[-2000:])
     for name in ("plant_sim", "disturbance_actuator", "reference_generator"):
         # ticks on the sample instants (0.01-0.2 ms after them here, median); ticks at a
         # phase left to chance would be 0.5 ms late on average

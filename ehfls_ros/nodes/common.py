@@ -26,6 +26,7 @@ from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValu
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
 
 from ..core.errors import ConfigError, EhflsError
 from ..core.schema import ParamSpec, check_value
@@ -590,13 +591,17 @@ def run_nodes(factories: list[Callable[[list[str] | None], Node]], args: list[st
     # before rclpy.init: the middleware's threads inherit it
     apply_realtime_priority(RIG_PRIORITY if rig_side else 0)
     use_middleware_profile()
-    rclpy.init(args=args)
+    # SIGINT and SIGTERM end the loop, and the nodes close with rclpy still up: rclpy's own
+    # SIGINT handler shut the context down at once, and a timer already queued then failed
+    # on it (a FATAL "Exception in 'timers' callback" in the hosts' logs at the end of runs)
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
 
     stop = {"requested": False}
 
     def _terminate(_sig: int, _frame: object) -> None:
-        stop["requested"] = True  # SIGTERM stops as cleanly as SIGINT (stats, bag closed)
+        stop["requested"] = True  # stats written, bag closed, as at the end of a run
 
+    signal.signal(signal.SIGINT, _terminate)
     signal.signal(signal.SIGTERM, _terminate)
     die_with_launcher()
     nodes: list[Node] = []
