@@ -367,8 +367,8 @@ class PlantSim(Node):
         host starved of CPU by a rig at real-time priority, such as another rig's, can be up
         to host_window behind; what its middleware had not yet received when it was stopped
         was lost. Realtime: the plant's process ended right after its last sample, and that
-        sample went missing from the bag in 2 of about 30 runs of the whole-graph stall test:
-        a writer that is gone takes what its readers had not yet taken with it.)"""
+        sample went missing from the bag in 2 of about 20 runs of the whole-graph stall test;
+        likely, a reader drops the samples of a writer that has unmatched, docs/timing.md.)"""
         if len(self.host_progress) < self.hosts_expected:
             return False
         last = sample_ns(self.k - 1, self.dt, self.origin_ns)
