@@ -14,6 +14,7 @@ completes such a bag). SIGINT closes the bag properly.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import time
 from pathlib import Path
@@ -82,14 +83,19 @@ class BagRecorderNode(Node):
                                          raw=True)
                 continue
 
-            def on_sample(data: bytes, received_ns: int, t: str = topic) -> None:
-                try:
-                    stamp: int | None = stamp_of(data)
-                except WireError:
-                    stamp = None
+            # the sample stamp is read only where it is used: the log time in lockstep, the
+            # progress (by stamps, in either mode) on the force and the command
+            needs_stamp = lockstep or topic in (force_topic, command_topic)
+
+            def on_sample(data: bytes, received_ns: int, t: str = topic,
+                          needs_stamp: bool = needs_stamp) -> None:
+                stamp: int | None = None
+                if needs_stamp:
+                    with contextlib.suppress(WireError):
+                        stamp = stamp_of(data)
                 self._on_message(t, stamp if lockstep and stamp is not None else received_ns,
                                  data)
-                if stamp is not None:  # progress by sample stamps, in either mode
+                if stamp is not None:
                     if t == force_topic:
                         self.progress.taken(stamp)
                     if t == command_topic:
