@@ -102,7 +102,6 @@ class PlantSim(Node):
                 "slowest host; below the writers' 200-sample history, so that nothing is lost "
                 "even when a host's middleware threads are starved too", "s", 0.03, 1.9)
         self.lockstep = mode == "lockstep"
-        self._mode = mode
         path = self.get_parameter("rig_config").value
         self.rig_params = load_rig(self.get_parameter("preset").value, Path(path) if path else None)
         self.dt = self.rig_params.integration.sample_time
@@ -184,6 +183,10 @@ class PlantSim(Node):
         self._peer_deadline = time.monotonic() + peer_timeout
         self._ready_timer = self.create_timer(0.05, self._check_peers)
         self._cancel_tick: Any = None
+
+    @property
+    def clock_mode(self) -> str:
+        return "lockstep" if self.lockstep else "realtime"
 
     # -- start-up ------------------------------------------------------------------------
     def _peers_ready(self) -> bool:
@@ -332,7 +335,6 @@ class PlantSim(Node):
             self.sampled = False
             if self.n_samples >= 0 and self.k >= self.n_samples:
                 self.lockstep_wall = time.perf_counter() - self._lockstep_t0
-                self.experiment_over = True
                 self.get_logger().info(f"lockstep: {self.k} samples done in {self.lockstep_wall:.2f} s "
                                        f"({self.k * self.dt / self.lockstep_wall:.2f}x real time)")
                 self._end_when_hosts_have_all()
@@ -358,7 +360,7 @@ class PlantSim(Node):
         if self.waiting_host and not self._host_behind():
             self._resume_after_host()
         elif self.draining and self._hosts_have_all():
-            self.get_logger().info(f"{self._mode}: the hosts had taken the last sample "
+            self.get_logger().info(f"{self.clock_mode}: the hosts had taken the last sample "
                                    f"{time.monotonic() - self._wait_since:.3f} s after it")
             self._end()
 
@@ -376,6 +378,10 @@ class PlantSim(Node):
                 and min(self.host_commands.values(), default=last) >= self.last_answered_ns)
 
     def _end_when_hosts_have_all(self) -> None:
+        """The last sample is out: say so (the controller expects no more), and end when the
+        hosts have taken it and the last command (the process's writers must outlive that)."""
+        self.experiment_over = True
+        self._publish_status()
         if not self.hosts_expected or self._hosts_have_all():
             self._end()
         else:
@@ -387,8 +393,6 @@ class PlantSim(Node):
     def _end(self) -> None:
         self.draining = False
         self.finished = True
-        if self.lockstep:
-            self._publish_status()  # realtime: sent with the last sample
 
     def _resume_after_host(self) -> None:
         self.waiting_host = False
@@ -407,12 +411,12 @@ class PlantSim(Node):
                     # slow, not gone (starved of CPU, say): waiting loses nothing
                     self.host_stalls += 1
                     self._wait_since = time.monotonic()
-                    self.get_logger().warn(f"{self._mode}: the host's readers are {limit:.1f} s "
+                    self.get_logger().warn(f"{self.clock_mode}: the host's readers are {limit:.1f} s "
                                            f"behind at sample {self.k} ({self.host_progress}); "
                                            "waiting for them")
                     return
                 self.timeouts += 1
-                self.get_logger().error(f"{self._mode}: no progress from the host's readers "
+                self.get_logger().error(f"{self.clock_mode}: no progress from the host's readers "
                                         f"({self.host_progress}; {alive} of "
                                         f"{self.hosts_expected} there) for {limit:.1f} s at "
                                         f"sample {self.k}; "
@@ -570,12 +574,8 @@ class PlantSim(Node):
             self.unanswered.popleft()
         self.k += 1
         if self.n_samples >= 0 and self.k >= self.n_samples:
-            self.experiment_over = True
             if self._cancel_tick is not None:
                 self._cancel_tick()
-            self._publish_status()  # the end of the experiment: the controller expects no more
-            # the process ends when the hosts have taken the last sample and command (its
-            # writers must outlive that)
             self.last_answered_ns = self.latest_command_ns
             self._end_when_hosts_have_all()
 
