@@ -408,6 +408,38 @@ class HostProgress:
         self._pub.publish(self._msg)
 
 
+class HostsHeard:
+    """The rig's side of HostProgress: the newest sample and command each host has said it
+    took (``samples``, ``commands``: graph-clock ns by host), read from ``host_progress``
+    while ``expected`` > 0; ``on_update`` is called after each message."""
+
+    def __init__(self, node: Node, expected: int, on_update: Callable[[], None] | None = None):
+        from sensor_msgs.msg import TimeReference
+
+        self.expected = expected
+        self.samples: dict[str, int] = {}
+        self.commands: dict[str, int] = {}
+        self._node, self._on_update = node, on_update
+        self._sub: Any = node.create_subscription(
+            TimeReference, "host_progress", self._on_progress, PROGRESS_QOS) if expected else None
+
+    def _on_progress(self, msg: Any) -> None:
+        self.samples[msg.source] = stamp_to_ns(msg.time_ref)
+        self.commands[msg.source] = stamp_to_ns(msg.header.stamp)
+        if self._on_update is not None:
+            self._on_update()
+
+    @property
+    def all_heard(self) -> bool:
+        """Every expected host has said something (its readers are matched, HostProgress)."""
+        return len(self.samples) >= self.expected
+
+    def stop_reading(self) -> None:
+        if self._sub is not None:
+            self._node.destroy_subscription(self._sub)
+            self._sub = None
+
+
 _BUS = ProcessBus()
 
 

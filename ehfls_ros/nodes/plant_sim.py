@@ -21,7 +21,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Vector3Stamped, WrenchStamped
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import FluidPressure, JointState, TimeReference
+from sensor_msgs.msg import FluidPressure, JointState
 from std_srvs.srv import Trigger
 
 from ..core.config import load_rig
@@ -32,15 +32,14 @@ from .common import (
     CLOCK_MODES,
     CLOCK_QOS,
     EXPERIMENT_FINISHED_KEY,
-    PROGRESS_QOS,
     SIGNAL_QOS,
     STATUS_QOS,
+    HostsHeard,
     declare,
     declare_peer_timeout,
     ns_to_stamp,
     publish_raw,
     sample_ns,
-    stamp_to_ns,
     subscribe_raw,
 )
 from .sched import realtime_priority
@@ -125,19 +124,15 @@ class PlantSim(Node):
                       self._on_disturbance, SIGNAL_QOS)
         # lockstep: paced by them and ended when they have the last sample; realtime: ended
         # when they have it (the end of a run, below)
-        self.hosts_expected = int(self.get_parameter("expected_hosts").value)
         self.host_window_ns = round(float(self.get_parameter("host_window").value) * 1e9)
-        self.host_progress: dict[str, int] = {}
-        self.host_commands: dict[str, int] = {}  # the newest command each host has taken
+        self.hosts = HostsHeard(self, int(self.get_parameter("expected_hosts").value),
+                                self._on_host_progress)
         self.waiting_host = False
         self.experiment_over = False  # the last sample is out (status: experiment_finished)
         self.draining = False  # the samples are done, the hosts not yet
         self.last_answered_ns = -1  # lockstep: the newest sample whose command came
         self.host_waits = 0
         self.host_stalls = 0
-        if self.hosts_expected:
-            self.create_subscription(TimeReference, "host_progress", self._on_host_progress,
-                                     PROGRESS_QOS)
         # message templates built once; each sample packs only the stamp and the numbers
         self.enc_force = WrenchEncoder("load_cell")
         self.enc_disp = JointsEncoder(("load_cylinder",), has_effort=False)
@@ -204,7 +199,7 @@ class PlantSim(Node):
             ok = ok and self.pub_clock.get_subscription_count() >= 1
         # lockstep: every host has said its readers have matched (HostProgress), or it would
         # lose what is sent before they have (realtime: the outlets hold until matched)
-        return ok and (not self.lockstep or len(self.host_progress) >= self.hosts_expected)
+        return ok and (not self.lockstep or self.hosts.all_heard)
 
     def _check_peers(self) -> None:
         if self.started:
@@ -348,15 +343,13 @@ class PlantSim(Node):
 
     def _host_behind(self) -> bool:
         """Lockstep back-pressure: is the slowest host more than host_window behind?"""
-        if not self.hosts_expected:
+        if not self.hosts.expected:
             return False
-        slowest = (min(self.host_progress.values())
-                   if len(self.host_progress) >= self.hosts_expected else -1)
+        slowest = (min(self.hosts.samples.values())
+                   if self.hosts.all_heard else -1)
         return sample_ns(self.k, self.dt) - slowest > self.host_window_ns
 
-    def _on_host_progress(self, msg: TimeReference) -> None:
-        self.host_progress[msg.source] = stamp_to_ns(msg.time_ref)
-        self.host_commands[msg.source] = stamp_to_ns(msg.header.stamp)
+    def _on_host_progress(self) -> None:
         if self.waiting_host and not self._host_behind():
             self._resume_after_host()
         elif self.draining and self._hosts_have_all():
@@ -371,18 +364,18 @@ class PlantSim(Node):
         was lost. Realtime: the plant's process ended right after its last sample, and that
         sample went missing from the bag in 2 of about 20 runs of the whole-graph stall test;
         likely, a reader drops the samples of a writer that has unmatched, docs/timing.md.)"""
-        if len(self.host_progress) < self.hosts_expected:
+        if not self.hosts.all_heard:
             return False
         last = sample_ns(self.k - 1, self.dt, self.origin_ns)
-        return (min(self.host_progress.values(), default=last) >= last
-                and min(self.host_commands.values(), default=last) >= self.last_answered_ns)
+        return (min(self.hosts.samples.values(), default=last) >= last
+                and min(self.hosts.commands.values(), default=last) >= self.last_answered_ns)
 
     def _end_when_hosts_have_all(self) -> None:
         """The last sample is out: say so (the controller expects no more), and end when the
         hosts have taken it and the last command (the process's writers must outlive that)."""
         self.experiment_over = True
         self._publish_status()
-        if not self.hosts_expected or self._hosts_have_all():
+        if not self.hosts.expected or self._hosts_have_all():
             self._end()
         else:
             self.draining = True
@@ -407,22 +400,22 @@ class PlantSim(Node):
         if self.waiting_host or self.draining:
             if waited > limit:
                 alive = self.count_publishers(self.resolve_topic_name("host_progress"))
-                if alive >= self.hosts_expected:
+                if alive >= self.hosts.expected:
                     # slow, not gone (starved of CPU, say): waiting loses nothing
                     self.host_stalls += 1
                     self._wait_since = time.monotonic()
                     self.get_logger().warn(f"{self.clock_mode}: the host's readers are {limit:.1f} s "
-                                           f"behind at sample {self.k} ({self.host_progress}); "
+                                           f"behind at sample {self.k} ({self.hosts.samples}); "
                                            "waiting for them")
                     return
                 self.timeouts += 1
                 self.get_logger().error(f"{self.clock_mode}: no progress from the host's readers "
-                                        f"({self.host_progress}; {alive} of "
-                                        f"{self.hosts_expected} there) for {limit:.1f} s at "
+                                        f"({self.hosts.samples}; {alive} of "
+                                        f"{self.hosts.expected} there) for {limit:.1f} s at "
                                         f"sample {self.k}; "
                                         + ("ending without them" if self.draining
                                            else "going on without pacing by them"))
-                self.hosts_expected = 0
+                self.hosts.expected = 0
                 if self.draining:
                     self._end()
                 else:

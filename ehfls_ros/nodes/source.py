@@ -15,13 +15,12 @@ from rclpy.clock import JumpThreshold
 from rclpy.duration import Duration
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import TimeReference
 
 from .common import (
     CLOCK_EVERY,
     CLOCK_MODES,
     CLOCK_QOS,
-    PROGRESS_QOS,
+    HostsHeard,
     Outlet,
     declare,
     declare_peer_timeout,
@@ -61,11 +60,8 @@ class ClockedSource(Node):
                 "", 0, 100)
         self.peer_timeout = declare_peer_timeout(self)
         self.lockstep = mode == "lockstep"
-        self.hosts_expected = int(self.get_parameter("expected_hosts").value) if self.lockstep else 0
-        self.hosts_ready: set[str] = set()
-        self._host_progress = self.create_subscription(
-            TimeReference, "host_progress", lambda msg: self.hosts_ready.add(msg.source),
-            PROGRESS_QOS) if self.hosts_expected else None
+        self.hosts = HostsHeard(
+            self, int(self.get_parameter("expected_hosts").value) if self.lockstep else 0)
         # lockstep: /clock comes every CLOCK_EVERY samples, so run that much further ahead
         self.lookahead = LOOKAHEAD + (CLOCK_EVERY if self.lockstep else 0)
         self.dt = sample_time  # a subclass may set its rig's sample time before start()
@@ -107,11 +103,9 @@ class ClockedSource(Node):
     def _hosts_are_ready(self) -> bool:
         """Lockstep: every expected host has said its readers are matched (HostProgress);
         then its progress, 50 messages a second from each, is no longer read here."""
-        if len(self.hosts_ready) < self.hosts_expected:
+        if not self.hosts.all_heard:
             return False
-        if self._host_progress is not None:
-            self.destroy_subscription(self._host_progress)
-            self._host_progress = None
+        self.hosts.stop_reading()
         return True
 
     @property
