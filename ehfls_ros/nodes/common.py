@@ -183,6 +183,18 @@ def declare_peer_timeout(node: Node) -> float:
                          "before going on without them", "s", 0.1, 3600.0))
 
 
+@dataclasses.dataclass
+class _Wanted:
+    """What the subscribers in this process of a topic published elsewhere ask of their
+    shared reader: the deepest queue, batches only if all of them take batches."""
+
+    node: Node
+    msg_type: Any
+    qos: QoSProfile
+    batch: bool
+    callbacks: list[Deliver]
+
+
 class _SharedReader:
     """One middleware reader of a topic for every subscriber of it in this process: called
     per message by the executor, or, when every subscriber takes batches, drained by the
@@ -252,9 +264,7 @@ class ProcessBus:
     def __init__(self, deferred: bool = False) -> None:
         self.outlets: dict[str, Outlet] = {}
         self.readers: dict[str, _SharedReader] = {}
-        # what this process's subscribers of topics published elsewhere ask of their shared
-        # reader: topic -> [node, type, qos (the deepest), batch (all of them), callbacks]
-        self._wanted: dict[str, list[Any]] = {}
+        self._wanted: dict[str, _Wanted] = {}  # by topic published elsewhere
         self._open = not deferred
         self._queue: deque[tuple[list[Deliver], bytes]] = deque()
         self._delivering = False
@@ -278,7 +288,7 @@ class ProcessBus:
         outlet = self.outlets[name] = Outlet(self, node.create_publisher(msg_type, topic, qos))
         wanted = self._wanted.pop(name, None)
         if wanted is not None:  # subscribers created earlier now take it from here
-            outlet.local.extend(wanted[4])
+            outlet.local.extend(wanted.callbacks)
             reader = self.readers.pop(name, None)
             if reader is not None:
                 reader.close()
@@ -292,25 +302,26 @@ class ProcessBus:
             return
         wanted = self._wanted.get(name)
         if wanted is None:
-            self._wanted[name] = [node, msg_type, qos, batch, [callback]]
+            self._wanted[name] = _Wanted(node, msg_type, qos, batch, [callback])
         else:
-            if qos.depth > wanted[2].depth:
-                wanted[2] = qos
-            wanted[3] = wanted[3] and batch  # per-message if any subscriber is
-            wanted[4].append(callback)
+            if qos.depth > wanted.qos.depth:
+                wanted.qos = qos
+            wanted.batch = wanted.batch and batch  # per-message if any subscriber is
+            wanted.callbacks.append(callback)
         if self._open:
             self._make_reader(name)
 
     def _make_reader(self, name: str) -> None:
         """The shared reader of ``name`` as its subscribers want it, rebuilt if it is not
         (after open(): a subscriber that wants a deeper or a per-message one)."""
-        node, msg_type, qos, batch, callbacks = self._wanted[name]
+        w = self._wanted[name]
         reader = self.readers.get(name)
         if reader is not None:
-            if reader.qos is qos and reader.batch == batch:
+            if reader.qos is w.qos and reader.batch == w.batch:
                 return
             reader.close()
-        self.readers[name] = _SharedReader(self, node, msg_type, name, qos, batch, callbacks)
+        self.readers[name] = _SharedReader(self, w.node, w.msg_type, name, w.qos, w.batch,
+                                           w.callbacks)
 
     def open(self) -> None:
         """Create the middleware readers deferred so far; later subscriptions get theirs at
