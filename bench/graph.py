@@ -224,7 +224,8 @@ def lockstep(duration: float, processes: str, rt_priority: int | None,
             "speed_x_real_time": duration / wall, "cpu_cores_per_process": res.cpu,
             "command_wait_s": res.stats["plant_sim"]["lockstep_wait_command_s"],
             "monitor_lost_samples": res.summary["lost_samples"],
-            "lockstep_timeouts": res.stats["plant_sim"]["lockstep_timeouts"]}
+            "lockstep_timeouts": res.stats["plant_sim"]["lockstep_timeouts"],
+            "hosts_given_up": res.stats["plant_sim"]["hosts_given_up"]}
 
 
 def main() -> None:

@@ -150,6 +150,10 @@ def test_sigkilled_recorder_leaves_a_bag_readable_to_the_last_second(tmp_path, s
         killed_mono_ns = time.monotonic_ns()
         res = run.join()
         assert res.failed == {"bag_recorder": -9}  # reported; the rest ran and stopped cleanly
+    # the plant waited for the dead recorder at the end (command_timeout), then gave it up;
+    # that is no lockstep timeout (it used to be counted as one, in a realtime run)
+    assert res.stats["plant_sim"]["hosts_given_up"] == 1
+    assert res.stats["plant_sim"]["lockstep_timeouts"] == 0
     try:
         sig = read_signals(bag)
     except BagError:

@@ -178,7 +178,9 @@ def test_lockstep_is_paced_by_the_host_and_goes_on_without_a_silent_one(tmp_path
     off = _offline("pid_vf", "step", 2, 1.0)
     np.testing.assert_array_equal(_record(tight)["force"], off.trace["force"])
     assert tight.summary["lost_samples"] == 0
-    assert ghost.stats["plant_sim"]["lockstep_timeouts"] == 1
+    # a host gone is no lockstep timeout: the plant still had every command
+    assert ghost.stats["plant_sim"]["hosts_given_up"] == 1
+    assert ghost.stats["plant_sim"]["lockstep_timeouts"] == 0
     assert ghost.stats["plant_sim"]["samples"] == 1000
     assert "no progress from the host's readers" in (ghost.out_dir / "plant_sim+disturbance_actuator.log").read_text()
 

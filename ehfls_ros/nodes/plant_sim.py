@@ -164,7 +164,8 @@ class PlantSim(Node):
         self.newest_sample_ns = -1  # realtime: the stamp of the newest sample published
         self.stale_disturbance = 0
         self.catch_up = 0
-        self.timeouts = 0
+        self.timeouts = 0  # lockstep: went on without a command or a disturbance sample
+        self.hosts_given_up = 0  # hosts gone: no longer waited for (pacing, end of a run)
         self.clock_resends = 0
         self._clock_ns = 0  # the last /clock sent
         self.latency = Stats()
@@ -408,7 +409,7 @@ class PlantSim(Node):
                                            f"behind at sample {self.k} ({self.hosts.samples}); "
                                            "waiting for them")
                     return
-                self.timeouts += 1
+                self.hosts_given_up += 1
                 self.get_logger().error(f"{self.clock_mode}: no progress from the host's readers "
                                         f"({self.hosts.samples}; {alive} of "
                                         f"{self.hosts.expected} there) for {limit:.1f} s at "
@@ -577,7 +578,7 @@ class PlantSim(Node):
             "node": self.get_fully_qualified_name(), "rt_priority": realtime_priority(),
             "samples": self.k, "first_sample": self.first_k,
             "late_commands": self.late_commands, "future_commands": self.future_commands,
-            "lockstep_timeouts": self.timeouts,
+            "lockstep_timeouts": self.timeouts, "hosts_given_up": self.hosts_given_up,
             "lockstep_clock_resends": self.clock_resends,
             "lockstep_host_waits": self.host_waits, "lockstep_host_stalls": self.host_stalls,
             "stale_disturbance_samples": self.stale_disturbance,
