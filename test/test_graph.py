@@ -187,10 +187,13 @@ def test_lockstep_is_paced_by_the_host_and_goes_on_without_a_silent_one(tmp_path
 
 def test_nodes_started_by_hand_stamp_on_one_grid(tmp_path):
     """Started one by one as a user would, without the launcher (no common start time, no
-    common clock offset, no priority asked for): the sources' samples carry the sensors'
-    stamps, so the controller
+    common clock offset, no priority asked for, no count of the hosts): the sources' samples
+    carry the sensors' stamps, so the controller
     answers with same-stamp inputs and the monitor pairs the samples. Each node used to
-    start its grid half a second after itself: no stamp in common, the monitor paired none."""
+    start its grid half a second after itself: no stamp in common, the monitor paired none.
+    The plant, given a duration, ends only when the hosts it has heard from (a recorder and a
+    monitor started by hand) have its last sample; it used to end at once, and a last
+    sample could miss the bag."""
     import json
     import os
     import signal
@@ -199,10 +202,13 @@ def test_nodes_started_by_hand_stamp_on_one_grid(tmp_path):
 
     import yaml
 
+    from ehfls_ros.bag import read_signals
     from ehfls_ros.nodes.timing import CLOCK_OFFSET_ENV
 
     files = {n: tmp_path / f"{n}.json" for n in ("plant_sim", "controller", "metrics")}
-    params = {"/ehfls/plant_sim": {"stats_file": str(files["plant_sim"])},
+    bag = tmp_path / "bag"
+    params = {"/ehfls/plant_sim": {"stats_file": str(files["plant_sim"]), "duration": 4.0},
+              "/ehfls/bag_recorder": {"output": str(bag)},
               "/ehfls/controller": {"stats_file": str(files["controller"]),
                                     "algorithm": "pid_vf"},
               "/ehfls/metrics": {"summary_file": str(files["metrics"]), "settle_time": 0.5}}
@@ -215,16 +221,20 @@ def test_nodes_started_by_hand_stamp_on_one_grid(tmp_path):
     with ros_domain(117):
         env.update({k: os.environ[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")})
         try:
-            # the monitor first, so that it sees the run from sample 0 (the plant waits
-            # for the controller and the disturbance actuator, not for it)
-            for group in ("metrics", "plant_sim+disturbance_actuator",
+            # the monitor and the recorder first, so that they see the run from sample 0
+            # (the plant waits for the controller and the disturbance actuator, not for
+            # them); the plant alone, as `ros2 run` starts it: its process ends with its
+            # duration
+            for group in ("metrics+bag_recorder", "disturbance_actuator", "plant_sim",
                           "controller+reference_generator"):
-                procs.append(subprocess.Popen(
-                    [sys.executable, "-m", "ehfls_ros", "run", group, "--ros-args",
-                     "--params-file", str(params_file)], env=env,
-                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+                with open(tmp_path / f"{group}.log", "wb") as log:
+                    procs.append(subprocess.Popen(
+                        [sys.executable, "-m", "ehfls_ros", "run", group, "--ros-args",
+                         "--params-file", str(params_file)], env=env,
+                        stdout=log, stderr=subprocess.STDOUT))
                 time.sleep(1.5)  # one after the other, each with its own start-up
-            time.sleep(8.0)  # discovery, the peers' wait, a few seconds running
+            procs[2].wait(timeout=60)  # the plant ends by itself after its duration
+            assert procs[2].returncode == 0
         finally:
             for p in procs:
                 p.send_signal(signal.SIGINT)
@@ -232,8 +242,14 @@ def test_nodes_started_by_hand_stamp_on_one_grid(tmp_path):
                 p.wait(timeout=30)
     plant, controller, monitor = (json.loads(files[n].read_text()) for n in
                                   ("plant_sim", "controller", "metrics"))
-    assert plant["samples"] > 2000, plant["samples"]
+    assert plant["samples"] == 4000, plant["samples"]
     assert controller["samples"] > 2000
+    plant_log = (tmp_path / "plant_sim.log").read_text()
+    assert "realtime: the hosts had taken the last sample" in plant_log, plant_log
+    assert plant["hosts_given_up"] == 0
+    stamps = read_signals(bag).stamps["force"]
+    assert stamps.size == 4000 and np.all(np.diff(stamps) == 1_000_000), (
+        f"{stamps.size} force samples in the bag, stamps {stamps[0]} to {stamps[-1]}")
     # the sources run two samples ahead: only a late one (a stall) is answered inexactly
     assert controller["inexact_inputs"] < 0.02 * controller["samples"], controller
     assert monitor["samples"] > 0.95 * controller["samples"], (monitor["samples"], controller)

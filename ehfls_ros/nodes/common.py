@@ -422,9 +422,12 @@ class HostProgress:
 class HostsHeard:
     """The rig's side of HostProgress: the newest sample and command each host has said it
     took (``samples``, ``commands``: graph-clock ns by host), read from ``host_progress``
-    while ``expected`` > 0; ``on_update`` is called after each message."""
+    while ``expected`` > 0, or always with ``listen`` (the plant: it also waits at the end
+    for hosts nobody told it of, started by hand); ``on_update`` is called after each
+    message."""
 
-    def __init__(self, node: Node, expected: int, on_update: Callable[[], None] | None = None):
+    def __init__(self, node: Node, expected: int, on_update: Callable[[], None] | None = None,
+                 listen: bool = False):
         from sensor_msgs.msg import TimeReference
 
         self.expected = expected
@@ -432,7 +435,8 @@ class HostsHeard:
         self.commands: dict[str, int] = {}
         self._node, self._on_update = node, on_update
         self._sub: Any = node.create_subscription(
-            TimeReference, "host_progress", self._on_progress, PROGRESS_QOS) if expected else None
+            TimeReference, "host_progress", self._on_progress, PROGRESS_QOS,
+        ) if expected or listen else None
 
     def _on_progress(self, msg: Any) -> None:
         self.samples[msg.source] = stamp_to_ns(msg.time_ref)
@@ -444,6 +448,18 @@ class HostsHeard:
     def all_heard(self) -> bool:
         """Every expected host has said something (its readers are matched, HostProgress)."""
         return len(self.samples) >= self.expected
+
+    @property
+    def required(self) -> int:
+        """The hosts to wait for: the expected ones, or as many as have been heard."""
+        return max(self.expected, len(self.samples))
+
+    def give_up(self) -> None:
+        """Wait for no host from now on (one of them is gone)."""
+        self.expected = 0
+        self.samples.clear()
+        self.commands.clear()
+        self.stop_reading()
 
     def stop_reading(self) -> None:
         if self._sub is not None:

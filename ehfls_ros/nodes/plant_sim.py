@@ -96,7 +96,8 @@ class PlantSim(Node):
         declare(self, "stats_file", "", "JSON file for timing statistics at shutdown")
         declare(self, "expected_hosts", 0, "host nodes (monitor, recorder) whose host_progress "
                 "paces the plant (lockstep) and must have the last sample before the plant's "
-                "process ends (both modes); 0: none", "", 0, 100)
+                "process ends (both modes; hosts heard from on host_progress must have it too, "
+                "such as one started by hand); 0: none", "", 0, 100)
         declare(self, "host_window", 0.15, "lockstep: how far the plant may run ahead of the "
                 "slowest host; below the writers' 200-sample history, so that nothing is lost "
                 "even when a host's middleware threads are starved too", "s", 0.03, 1.9)
@@ -126,7 +127,7 @@ class PlantSim(Node):
         # when they have it (the end of a run, below)
         self.host_window_ns = round(float(self.get_parameter("host_window").value) * 1e9)
         self.hosts = HostsHeard(self, int(self.get_parameter("expected_hosts").value),
-                                self._on_host_progress)
+                                self._on_host_progress, listen=True)
         self.waiting_host = False
         self.experiment_over = False  # the last sample is out (status: experiment_finished)
         self.draining = False  # the samples are done, the hosts not yet
@@ -376,7 +377,7 @@ class PlantSim(Node):
         hosts have taken it and the last command (the process's writers must outlive that)."""
         self.experiment_over = True
         self._publish_status()
-        if not self.hosts.expected or self._hosts_have_all():
+        if not self.hosts.required or self._hosts_have_all():
             self._end()
         else:
             self.draining = True
@@ -401,7 +402,7 @@ class PlantSim(Node):
         if self.waiting_host or self.draining:
             if waited > limit:
                 alive = self.count_publishers(self.resolve_topic_name("host_progress"))
-                if alive >= self.hosts.expected:
+                if alive >= self.hosts.required:
                     # slow, not gone (starved of CPU, say): waiting loses nothing
                     self.host_stalls += 1
                     self._wait_since = time.monotonic()
@@ -412,11 +413,11 @@ class PlantSim(Node):
                 self.hosts_given_up += 1
                 self.get_logger().error(f"{self.clock_mode}: no progress from the host's readers "
                                         f"({self.hosts.samples}; {alive} of "
-                                        f"{self.hosts.expected} there) for {limit:.1f} s at "
+                                        f"{self.hosts.required} there) for {limit:.1f} s at "
                                         f"sample {self.k}; "
                                         + ("ending without them" if self.draining
                                            else "going on without pacing by them"))
-                self.hosts.expected = 0
+                self.hosts.give_up()
                 if self.draining:
                     self._end()
                 else:
