@@ -190,6 +190,9 @@ def realtime(duration: float, processes: str, rt_priority: int | None,
         "nodes": nodes,
         "plant_samples": plant["samples"], "plant_sample_rate_hz": sample_rate,
         "plant_catch_up_samples": plant["catch_up_samples"],
+        # samples the plant took with an older disturbance sample than its own: what the
+        # disturbance actuator's timing costs the signals (its samples go out two ahead)
+        "plant_stale_disturbance_samples": plant["stale_disturbance_samples"],
         "late_commands": plant["late_commands"],
         "sensor_to_command_latency_s": plant["command_latency_s"],
         "controller_samples": ctrl["samples"], "samples_lost_at_controller": n - ctrl["samples"],
