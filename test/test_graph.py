@@ -193,7 +193,10 @@ def test_nodes_started_by_hand_stamp_on_one_grid(tmp_path):
     start its grid half a second after itself: no stamp in common, the monitor paired none.
     The plant, given a duration, ends only when the hosts it has heard from (a recorder and a
     monitor started by hand) have its last sample; it used to end at once, and a last
-    sample could miss the bag."""
+    sample could miss the bag. The sources start again from their sample 0 at the plant's,
+    which it says on its status, so the experiment is the offline one: each used to start
+    its signal half a second after itself (here the disturbance 1.5 s before the plant, the
+    reference 21 ms after it, and the controller left the first samples unanswered)."""
     import json
     import os
     import signal
@@ -247,9 +250,21 @@ def test_nodes_started_by_hand_stamp_on_one_grid(tmp_path):
     plant_log = (tmp_path / "plant_sim.log").read_text()
     assert "realtime: the hosts had taken the last sample" in plant_log, plant_log
     assert plant["hosts_given_up"] == 0
-    stamps = read_signals(bag).stamps["force"]
+    sig = read_signals(bag)
+    stamps = sig.stamps["force"]
     assert stamps.size == 4000 and np.all(np.diff(stamps) == 1_000_000), (
         f"{stamps.size} force samples in the bag, stamps {stamps[0]} to {stamps[-1]}")
+    # the open-loop signals of the experiment are the offline run's, sample for sample
+    off = _offline("pid_vf", "random", 0, 4.0)
+    for topic, field, trace in (("reference", "value", "reference"),
+                                ("disturbance/displacement", "position", "dist_position")):
+        st = sig.stamps[topic]
+        during = (st >= stamps[0]) & (st <= stamps[-1])
+        np.testing.assert_array_equal(st[during], stamps, err_msg=topic)
+        np.testing.assert_array_equal(sig.values[topic][field][during], off.trace[trace],
+                                      err_msg=topic)
+    unanswered = np.setdiff1d(stamps, sig.stamps["valve_command"])
+    assert unanswered.size == 0, f"{unanswered.size} samples unanswered, the first {unanswered[:3]}"
     # the sources run two samples ahead: only a late one (a stall) is answered inexactly
     assert controller["inexact_inputs"] < 0.02 * controller["samples"], controller
     assert monitor["samples"] > 0.95 * controller["samples"], (monitor["samples"], controller)

@@ -66,6 +66,21 @@ STATUS_QOS = QoSProfile(
 # the key of the plant's interlocks status that says its experiment is over ("true"), sent
 # with its last sample: the controller then goes quiet instead of alarming at the silence
 EXPERIMENT_FINISHED_KEY = "experiment_finished"
+# realtime: the stamp (graph-clock ns) of the plant's sample 0, on its status once it has
+# chosen it; the sources started by hand take it as theirs (ClockedSource)
+SAMPLE_0_KEY = "sample_0_stamp_ns"
+
+
+def plant_sample_0_ns(msg: Any) -> int | None:
+    """The plant's sample-0 stamp from a ``status`` DiagnosticArray, if it says one."""
+    for st in msg.status:
+        for kv in st.values:
+            if kv.key == SAMPLE_0_KEY:
+                try:
+                    return int(kv.value)
+                except ValueError:
+                    return None
+    return None
 
 # Host progress (lockstep back-pressure): RELIABLE, kept for a reader that matches late
 # (TRANSIENT_LOCAL). Depth 10, not 1: the type has no key, so the plant's one reader holds

@@ -32,6 +32,7 @@ from .common import (
     CLOCK_MODES,
     CLOCK_QOS,
     EXPERIMENT_FINISHED_KEY,
+    SAMPLE_0_KEY,
     SIGNAL_QOS,
     STATUS_QOS,
     HostsHeard,
@@ -192,10 +193,12 @@ class PlantSim(Node):
                 self.pub_pres.get_subscription_count()]
         have_ctrl = self.count_publishers(self.resolve_topic_name("valve_command")) > 0
         have_dist = self.count_publishers(self.resolve_topic_name("disturbance/displacement")) > 0
+        # the controller answers no sample without a reference
+        have_ref = self.count_publishers(self.resolve_topic_name("reference")) > 0
         src_need = list(self.get_parameter("expected_source_subscribers").value)
         src_have = [self.count_subscribers(self.resolve_topic_name("reference")),
                     self.count_subscribers(self.resolve_topic_name("disturbance/displacement"))]
-        ok = (all(h >= n for h, n in zip(have, need)) and have_ctrl and have_dist
+        ok = (all(h >= n for h, n in zip(have, need)) and have_ctrl and have_dist and have_ref
               and all(h >= n for h, n in zip(src_have, src_need)))
         if self.lockstep and self.pub_clock is not None:
             ok = ok and self.pub_clock.get_subscription_count() >= 1
@@ -230,6 +233,7 @@ class PlantSim(Node):
             else:
                 self.get_logger().warn(f"realtime: starting {-ahead:.3f} s after sample 0 was "
                                        "due (peers late)")
+            self._publish_status()  # says sample 0's stamp: the sources started by hand follow
             # on the grid just before sample 0, so that its first tick is sample 0's
             delay = max(0.0, ahead - 0.9 * self.dt)
             self._start_timer = self.create_timer(delay, self._start_realtime)
@@ -487,6 +491,8 @@ class PlantSim(Node):
                   "missed_commands": self.safety.missed, "sample": self.k,
                   # read by the controller: no sample after this is late, the run is over
                   EXPERIMENT_FINISHED_KEY: "true" if self.experiment_over else "false"}
+        if self.started and not self.lockstep:
+            values[SAMPLE_0_KEY] = self.origin_ns
         if ev is not None:
             values.update({"event": ev.source, "event_sample": ev.sample,
                            "event_value": f"{ev.value:.9g}", "event_limit": f"{ev.limit:.9g}",

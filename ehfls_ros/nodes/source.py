@@ -4,13 +4,17 @@ Their outputs do not depend on the closed loop, so in lockstep they run one samp
 ``/clock``: when the clock reads t_k they publish samples up to k+1, and the plant finds
 sample k+1 waiting when it gets there. In realtime they run their own 1 kHz wall timer from
 the common ``start_time`` and also publish one sample ahead, so that the plant and the
-controller find the sample with their own stamp (docs/timing.md).
+controller find the sample with their own stamp (docs/timing.md). Started by hand (no
+``start_time``), they run on their own grid until the plant says on ``status`` which stamp
+its sample 0 has, and then start again from their sample 0 there, so that the experiment's
+signals start together.
 """
 
 from __future__ import annotations
 
 from typing import Any
 
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import JumpThreshold
 from rclpy.duration import Duration
 from rclpy.node import Node
@@ -20,10 +24,12 @@ from .common import (
     CLOCK_EVERY,
     CLOCK_MODES,
     CLOCK_QOS,
+    STATUS_QOS,
     HostsHeard,
     Outlet,
     declare,
     declare_peer_timeout,
+    plant_sample_0_ns,
     sample_ns,
     stamp_to_ns,
 )
@@ -48,8 +54,9 @@ class ClockedSource(Node):
         super().__init__(name)
         mode = declare(self, "clock_mode", "realtime", "realtime: own 1 kHz timer; lockstep: "
                        "follow /clock", choices=CLOCK_MODES)
-        declare(self, "start_time", 0.0, "realtime: wall time of sample 0, 0 = when subscribed",
-                "s since epoch", 0.0, 1e11)
+        start = declare(self, "start_time", 0.0, "realtime: wall time of sample 0; 0 (started "
+                        "by hand): the plant's sample 0, which its status says",
+                        "s since epoch", 0.0, 1e11)
         declare(self, "duration", 0.0, "emulated time to run; 0 runs until stopped", "s", 0.0, 1e7)
         declare(self, "stats_file", "", "JSON file for timing statistics at shutdown")
         declare(self, "expected_subscribers", 1, "subscribers of the output to wait for before "
@@ -73,6 +80,10 @@ class ClockedSource(Node):
         self.ticks = TickTimer(self.dt)
         self._cancel_tick: Any = None
         self._start_timer: Any = None
+        self.plant_origin_ns: int | None = None  # by hand, realtime: the plant's sample 0
+        self.restarts = 0  # by hand: times it started again on the plant's sample 0
+        if not self.lockstep and float(start) <= 0:
+            self.create_subscription(DiagnosticArray, "status", self._on_status, STATUS_QOS)
 
     def start(self, outlet: Outlet) -> None:
         """Call at the end of the subclass constructor, when emit() can run; ``outlet`` is
@@ -118,6 +129,28 @@ class ClockedSource(Node):
     def emit(self, k: int, stamp_ns: int) -> None:
         raise NotImplementedError
 
+    def restart_signal(self) -> None:
+        """Put the signal back to its sample 0 (a source with state overrides this)."""
+
+    def _on_status(self, msg: DiagnosticArray) -> None:
+        origin = plant_sample_0_ns(msg)
+        if origin is None or origin == self.plant_origin_ns:
+            return
+        self.plant_origin_ns = origin
+        if self._start_timer is None or origin == self.origin_ns:
+            return  # not armed yet (_arm_realtime takes it), or there already
+        # the plant chose its sample 0 (a new experiment): start again from ours there; the
+        # samples sent so far were on this source's own grid, before the experiment
+        self.restarts += 1
+        self.get_logger().info(f"realtime: the plant's sample 0 is in "
+                               f"{(origin - grid_now_ns()) / 1e9:.3f} s; starting again from "
+                               "sample 0 there")
+        self.next_k = 0
+        self.emitted_all = False
+        self.restart_signal()
+        self.ticks = TickTimer(self.dt)  # the statistics are the experiment's
+        self._schedule(origin)
+
     def _on_clock(self, msg: Clock) -> None:
         self._run_ahead_of(stamp_to_ns(msg.clock))
 
@@ -137,9 +170,18 @@ class ClockedSource(Node):
         if start <= 0 and self.outlet.holding:
             return  # sample 0 when the readers are matched (or the hold gave up on them)
         self._wait_timer.cancel()
-        self.origin_ns = realtime_origin_ns(start, self.dt)
-        # start 50 ms before sample 0 (publishing nothing until 2 samples before it), so the
-        # plant finds disturbance sample 0 waiting when it starts
+        self._schedule(self.plant_origin_ns if start <= 0 and self.plant_origin_ns is not None
+                       else realtime_origin_ns(start, self.dt))
+
+    def _schedule(self, origin_ns: int) -> None:
+        """Sample 0 at ``origin_ns``: tick from 50 ms before it (publishing nothing until 2
+        samples before it), so the plant finds disturbance sample 0 waiting when it starts."""
+        self.origin_ns = origin_ns
+        if self._start_timer is not None:
+            self._start_timer.cancel()
+        if self._cancel_tick is not None:
+            self._cancel_tick()
+            self._cancel_tick = None
         delay = max(0.0, (self.origin_ns - grid_now_ns()) / 1e9 - 0.05)
         self._start_timer = self.create_timer(delay, self._begin)
 
@@ -169,5 +211,5 @@ class ClockedSource(Node):
     def close(self) -> None:
         write_json(self.get_parameter("stats_file").value, {
             "node": self.get_fully_qualified_name(), "rt_priority": realtime_priority(),
-            "samples": self.next_k,
+            "samples": self.next_k, "restarts": self.restarts,
             "timer": self.ticks.summary()})
