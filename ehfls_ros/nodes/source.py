@@ -178,7 +178,7 @@ class ClockedSource(Node):
         samples before it), so the plant finds disturbance sample 0 waiting when it starts."""
         self.origin_ns = origin_ns
         if self._start_timer is not None:
-            self._start_timer.cancel()
+            self.destroy_timer(self._start_timer)
         if self._cancel_tick is not None:
             self._cancel_tick()
             self._cancel_tick = None
