@@ -220,6 +220,15 @@ class PlantSim(Node):
             # discovery is asymmetric: give the reverse direction a moment to match as well
             time.sleep(0.5)
             self.get_logger().info("lockstep: starting")
+            if not self.hosts.expected:
+                # measured by hand (docs/timing.md): the sources sent their first samples
+                # before the controller's readers had matched, sample 0 went unanswered, and
+                # the plant went on after its timeout without the controller
+                self.get_logger().warn(
+                    "lockstep without the launcher's counts (expected_hosts 0, started by "
+                    "hand?): nodes that come up after a source miss its first samples, and "
+                    "the run is then neither complete nor deterministic; `ehfls launch "
+                    "--clock lockstep` counts them")
             self._lockstep_t0 = time.perf_counter()
             self._publish_clock()
             self._lockstep_progress()
