@@ -222,3 +222,25 @@ def test_a_host_says_nothing_until_its_readers_have_matched_a_writer(nodes):
         assert _spin([host, external, listener], lambda: heard[-1] == 5_000_000)
     finally:
         common.reset_process_bus()
+
+
+def test_hosts_given_up_stay_given_up_when_a_queued_message_comes_late(nodes):
+    """The plant gives the hosts up when one is gone; a host_progress message the executor
+    had queued before the subscription was destroyed used to count that host again, and a
+    lockstep plant then waited at its end for a host it no longer heard (a CI run of a
+    test with a killed recorder did not finish)."""
+    from sensor_msgs.msg import TimeReference
+
+    from ehfls_ros.nodes import common
+
+    plant, host, _ = nodes
+    heard = common.HostsHeard(plant, expected=2, listen=True)
+    pub = host.create_publisher(TimeReference, "host_progress", common.PROGRESS_QOS)
+    msg = TimeReference(source="metrics")
+    msg.time_ref = common.ns_to_stamp(149_000_000)
+    pub.publish(msg)
+    assert _spin([plant, host], lambda: heard.samples == {"metrics": 149_000_000})
+    assert heard.required == 2
+    heard.give_up()
+    heard._on_progress(msg)  # what the executor still had queued
+    assert heard.samples == {} and heard.required == 0

@@ -454,6 +454,10 @@ class HostsHeard:
         ) if expected or listen else None
 
     def _on_progress(self, msg: Any) -> None:
+        if self._sub is None:
+            # delivered after stop_reading (queued before it): after give_up it would count
+            # a host again that is no longer heard, and the plant waited for ever at the end
+            return
         self.samples[msg.source] = stamp_to_ns(msg.time_ref)
         self.commands[msg.source] = stamp_to_ns(msg.header.stamp)
         if self._on_update is not None:
