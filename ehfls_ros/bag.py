@@ -12,6 +12,7 @@ import shutil
 import sqlite3
 import struct
 import tempfile
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -197,7 +198,8 @@ def read_signals(path: Path, namespace: str | None = None) -> BagSignals:
     reader = _open_reader(path)
     try:
         config = _config_from(path, custom_data(path))
-        ns = namespace if namespace is not None else config.get("namespace", "/ehfls")
+        ns = namespace if namespace is not None else config.get(
+            "namespace", _namespace_of(c.topic for c in reader.connections))
         prefix = ns.rstrip("/") + "/"
         out = BagSignals(path=path, config=config)
         wanted = {}
@@ -268,6 +270,17 @@ def custom_data(path: Path) -> dict[str, str]:
     except (OSError, KeyError, TypeError, yaml.YAMLError):
         return {}
     return {str(k): str(v) for k, v in data.items()}
+
+
+def _namespace_of(topics: Iterable[str]) -> str:
+    """The one namespace the rig's topics are under in a bag that does not say it (recorded
+    by another tool); /ehfls if none or several."""
+    found = set()
+    for topic in topics:
+        rels = [rel for rel in TOPIC_TYPES if topic.endswith("/" + rel)]
+        if rels:  # the longest: disturbance/displacement, not displacement
+            found.add(topic[:-len(max(rels, key=len)) - 1] or "/")
+    return found.pop() if len(found) == 1 else "/ehfls"
 
 
 def _config_from(path: Path, custom: dict[str, str]) -> dict[str, Any]:

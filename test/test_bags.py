@@ -136,6 +136,26 @@ def test_wrong_type_bag_is_rejected(tmp_path):
         read_signals(path)
 
 
+def test_a_bag_that_does_not_say_its_namespace_is_read_under_the_one_its_topics_have(tmp_path):
+    """Recorded by another tool (or by the recorder before session 9, started by hand): no
+    run configuration. It was read under /ehfls and `ehfls evaluate` found no topics."""
+    from ehfls_ros.bag import BagWriter
+    from ehfls_ros.nodes.wire import JointsEncoder, WrenchEncoder
+
+    path = tmp_path / "rig2"
+    force, dist = WrenchEncoder("load_cell"), JointsEncoder(("disturbance_cylinder",))
+    with BagWriter(path, "mcap", {}) as w:
+        w.add_topic("/rig2/force", "geometry_msgs/msg/WrenchStamped")
+        w.add_topic("/rig2/disturbance/displacement", "sensor_msgs/msg/JointState")
+        for k in range(3):
+            w.write("/rig2/force", k, force.encode(k * 1_000_000, 100.0 * k, 0, 0, 0, 0, 0))
+            w.write("/rig2/disturbance/displacement", k,
+                    dist.encode(k * 1_000_000, (0.001 * k,), (0.0,), (0.0,)))
+    sig = read_signals(path)
+    np.testing.assert_array_equal(sig.values["force"]["value"], [0.0, 100.0, 200.0])
+    assert sig.stamps["disturbance/displacement"].size == 3
+
+
 @pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
 def test_sigkilled_recorder_leaves_a_bag_readable_to_the_last_second(tmp_path, storage):
     """A realtime run; the recorder is killed with SIGKILL mid-run."""

@@ -251,6 +251,8 @@ def test_nodes_started_by_hand_stamp_on_one_grid(tmp_path):
     assert "realtime: the hosts had taken the last sample" in plant_log, plant_log
     assert plant["hosts_given_up"] == 0
     sig = read_signals(bag)
+    # what the recorder knows of the run (by hand there is no run configuration)
+    assert sig.config == {"namespace": "/ehfls", "clock": "realtime"}, sig.config
     stamps = sig.stamps["force"]
     assert stamps.size == 4000 and np.all(np.diff(stamps) == 1_000_000), (
         f"{stamps.size} force samples in the bag, stamps {stamps[0]} to {stamps[-1]}")

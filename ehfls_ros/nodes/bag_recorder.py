@@ -47,6 +47,10 @@ class BagRecorderNode(Node):
             run = json.loads(self.get_parameter("run_config").value)
         except json.JSONDecodeError as exc:
             raise ConfigError(f"bag_recorder: run_config is not JSON ({exc})") from None
+        # what this recorder knows of the run, for a bag recorded without the launcher (its
+        # readers look for the topics under this namespace)
+        run.setdefault("namespace", self.get_namespace())
+        run.setdefault("clock", self.get_parameter("clock_mode").value)
         self.writer = BagWriter(Path(out), storage, run)
         self.finished = False
         self.topics: dict[str, str] = {}
