@@ -70,6 +70,10 @@ CLOCK_RESEND_PERIOD = 0.1  # s: lockstep, repeat /clock while waiting this long
 # slow to match): later than this, it joins the running experiment instead (ahead of the
 # writers' 200-sample history, so a catch-up burst loses nothing downstream)
 PENDING_DISTURBANCE = 50
+# started by hand (no start_time): sample 0 this long after the peers are there. The sources
+# start again from their sample 0 there once they hear it on status; a source that had just
+# started heard it 0.36 s after it was said (a run under /rig2), against 0.5 s of margin
+BY_HAND_START_DELAY_NS = 1_000_000_000
 
 
 class PlantSim(Node):
@@ -235,7 +239,7 @@ class PlantSim(Node):
             self._timeout_timer = self.create_timer(CLOCK_RESEND_PERIOD, self._check_timeout)
         else:
             self.origin_ns = realtime_origin_ns(float(self.get_parameter("start_time").value),
-                                                self.dt)
+                                                self.dt, BY_HAND_START_DELAY_NS)
             ahead = (self.origin_ns - grid_now_ns()) / 1e9
             if ahead >= 0:
                 self.get_logger().info(f"realtime: sample 0 in {ahead:.3f} s")

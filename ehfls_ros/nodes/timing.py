@@ -45,17 +45,17 @@ def grid_now_ns() -> int:
 START_DELAY_NS = 500_000_000  # realtime without a start_time: sample 0 this long from now
 
 
-def realtime_origin_ns(start_time: float, period: float) -> int:
+def realtime_origin_ns(start_time: float, period: float, delay_ns: int = START_DELAY_NS) -> int:
     """The graph-clock instant of sample 0: ``start_time`` (s, the launcher's, in the
     graph's clock), or, when it is 0 (a node run by hand), the first whole multiple of the
-    period half a second from now. So nodes started by hand, each when its user starts it,
+    period ``delay_ns`` from now (half a second; the plant takes a second). So nodes started by hand, each when its user starts it,
     still stamp their samples on one grid, and the controller and the monitor find the
     reference and the disturbance with the sensors' stamps (with origins left to the start
     time, no two nodes shared a stamp: the monitor paired nothing)."""
     if start_time > 0:
         return round(start_time * 1e9)
     period_ns = round(period * 1e9)
-    return -(-(grid_now_ns() + START_DELAY_NS) // period_ns) * period_ns
+    return -(-(grid_now_ns() + delay_ns) // period_ns) * period_ns
 
 
 def sample_due(now_ns: int, origin_ns: int, period: float) -> int:
