@@ -48,10 +48,11 @@ START_DELAY_NS = 500_000_000  # realtime without a start_time: sample 0 this lon
 def realtime_origin_ns(start_time: float, period: float, delay_ns: int = START_DELAY_NS) -> int:
     """The graph-clock instant of sample 0: ``start_time`` (s, the launcher's, in the
     graph's clock), or, when it is 0 (a node run by hand), the first whole multiple of the
-    period ``delay_ns`` from now (half a second; the plant takes a second). So nodes started by hand, each when its user starts it,
-    still stamp their samples on one grid, and the controller and the monitor find the
-    reference and the disturbance with the sensors' stamps (with origins left to the start
-    time, no two nodes shared a stamp: the monitor paired nothing)."""
+    period ``delay_ns`` from now (half a second; the plant takes a second). So nodes started
+    by hand, each when its user starts it, still stamp their samples on one grid, and the
+    controller and the monitor find the reference and the disturbance with the sensors'
+    stamps (with origins left to the start time, no two nodes shared a stamp: the monitor
+    paired nothing)."""
     if start_time > 0:
         return round(start_time * 1e9)
     period_ns = round(period * 1e9)
