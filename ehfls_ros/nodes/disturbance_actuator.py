@@ -43,7 +43,7 @@ class DisturbanceNode(ClockedSource):
         self.dt = rig.integration.sample_time
         seed = int(self.get_parameter("seed").value)
         self._actuator_args = (rig, profile, seed)
-        self.actuator = DisturbanceActuator(rig, PositionProfile(profile, seed), seed)
+        self.restart_signal()
         self.pub = publish_raw(self, JointState, "disturbance/displacement", SIGNAL_QOS)
         self.encoder = JointsEncoder(("disturbance_cylinder", "disturbance_cylinder_true"),
                                      "disturbance_cylinder")
@@ -52,7 +52,8 @@ class DisturbanceNode(ClockedSource):
     def restart_signal(self) -> None:
         """The cylinder back at rest and its profile at t = 0 (a fresh servo loop)."""
         rig, profile, seed = self._actuator_args
-        self.actuator = DisturbanceActuator(rig, PositionProfile(profile, seed), seed)
+        self.actuator: DisturbanceActuator = DisturbanceActuator(
+            rig, PositionProfile(profile, seed), seed)
 
     def emit(self, k: int, stamp_ns: int) -> None:
         s = self.actuator.sample()
