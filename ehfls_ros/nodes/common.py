@@ -71,16 +71,23 @@ EXPERIMENT_FINISHED_KEY = "experiment_finished"
 SAMPLE_0_KEY = "sample_0_stamp_ns"
 
 
+def plant_status(msg: Any) -> dict[str, str] | None:
+    """The values of the plant's interlocks status in a ``status`` DiagnosticArray (the one
+    that says whether its experiment is over), or None: the controller's status is there too."""
+    for st in msg.status:
+        values = {kv.key: kv.value for kv in st.values}
+        if EXPERIMENT_FINISHED_KEY in values:
+            return values
+    return None
+
+
 def plant_sample_0_ns(msg: Any) -> int | None:
     """The plant's sample-0 stamp from a ``status`` DiagnosticArray, if it says one."""
-    for st in msg.status:
-        for kv in st.values:
-            if kv.key == SAMPLE_0_KEY:
-                try:
-                    return int(kv.value)
-                except ValueError:
-                    return None
-    return None
+    values = plant_status(msg)
+    try:
+        return int(values[SAMPLE_0_KEY]) if values and SAMPLE_0_KEY in values else None
+    except ValueError:
+        return None
 
 # Host progress (lockstep back-pressure): RELIABLE, kept for a reader that matches late
 # (TRANSIENT_LOCAL). Depth 10, not 1: the type has no key, so the plant's one reader holds

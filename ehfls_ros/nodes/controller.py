@@ -41,6 +41,7 @@ from .common import (
     declare_dataclass,
     declare_peer_timeout,
     descriptor,
+    plant_status,
     publish_raw,
     result,
     stamp_to_ns,
@@ -332,19 +333,17 @@ class ControllerNode(Node):
 
     def _on_status(self, msg: Any) -> None:
         """Realtime: the plant's interlocks status; it says when its experiment is over."""
-        for st in msg.status:
-            values = {kv.key: kv.value for kv in st.values}
-            if values.get(EXPERIMENT_FINISHED_KEY) != "true":
-                continue
-            end_ns = stamp_to_ns(msg.header.stamp)  # the instant after its last sample
-            if self.plant_finished_ns is not None or end_ns <= self._newest_ns:
-                return  # said already, or an earlier experiment's
-            self.plant_finished_ns = end_ns
-            self.stale = False
-            self.get_logger().info(f"controller: the plant finished its experiment after "
-                                   f"{values.get('sample', '?')} samples; waiting for the next")
-            self._status(0, "the plant finished its experiment")
+        values = plant_status(msg)
+        if values is None or values[EXPERIMENT_FINISHED_KEY] != "true":
             return
+        end_ns = stamp_to_ns(msg.header.stamp)  # the instant after its last sample
+        if self.plant_finished_ns is not None or end_ns <= self._newest_ns:
+            return  # said already, or an earlier experiment's
+        self.plant_finished_ns = end_ns
+        self.stale = False
+        self.get_logger().info(f"controller: the plant finished its experiment after "
+                               f"{values.get('sample', '?')} samples; waiting for the next")
+        self._status(0, "the plant finished its experiment")
 
     def _status(self, level: int, message: str) -> None:
         from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
