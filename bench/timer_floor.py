@@ -38,7 +38,7 @@ PRIORITIES = (0, 50)
 
 def _timer_on_grid_instant(node: Any, origin_ns: int, callback: Any) -> Any:
     """An rcl timer first ticks one period after it is created: create it on an instant."""
-    from ehfls_ros.nodes.timing import grid_now_ns
+    from ehfls_ros.ros.clock import grid_now_ns
 
     period_ns = round(PERIOD * 1e9)
     now = grid_now_ns()
@@ -50,8 +50,9 @@ def _timer_on_grid_instant(node: Any, origin_ns: int, callback: Any) -> Any:
 
 
 def _child(kind: str, duration: float) -> dict[str, Any]:
-    from ehfls_ros.nodes.sched import realtime_priority
-    from ehfls_ros.nodes.timing import TickTimer, grid_now_ns
+    from ehfls_ros.protocol.timing import TickTimer
+    from ehfls_ros.ros.clock import grid_now_ns
+    from ehfls_ros.ros.sched import realtime_priority
 
     ticks = TickTimer(PERIOD)
     origin = grid_now_ns() + 200_000_000
@@ -73,7 +74,7 @@ def _child(kind: str, duration: float) -> dict[str, Any]:
         import rclpy
         from rclpy.experimental import EventsExecutor
 
-        from ehfls_ros.nodes.timing import shared_grid_tick, spin_once_on_grid
+        from ehfls_ros.ros.clock import shared_grid_tick, spin_once_on_grid
 
         rclpy.init()
         try:

@@ -7,10 +7,15 @@ import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from .core.errors import EhflsError
 from .core.paper import LABELS, PAPER_TABLES
+from .interface import DEFAULT_NAMESPACE
+
+if TYPE_CHECKING:
+    from .core.config import ControllerConfig, ExperimentParams
+    from .core.params import RigParams
 
 
 class CliError(EhflsError):
@@ -28,7 +33,7 @@ def _positive(text: str) -> float:
 
 
 def _load(preset: str, rig_file: str | None, controllers_file: str | None,
-          experiment_file: str | None):  # type: ignore[no-untyped-def]
+          experiment_file: str | None) -> tuple[RigParams, ControllerConfig, ExperimentParams]:
     from .core.config import load_controllers, load_experiment, load_rig
 
     rig = load_rig(preset, Path(rig_file) if rig_file else None)
@@ -116,8 +121,8 @@ def cmd_tune(args: argparse.Namespace) -> int:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from .nodes.common import run_nodes
     from .nodes.registry import HOST_NODES, NODES, node_factory
+    from .ros.runner import run_nodes
 
     names = args.node.split("+")
     for n in names:
@@ -326,7 +331,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--params-file", metavar="FILE")
     p.add_argument("--bag", metavar="DIR")
     p.add_argument("--storage", choices=("mcap", "sqlite3"), default="mcap")
-    p.add_argument("--namespace", default="/ehfls")
+    p.add_argument("--namespace", default=DEFAULT_NAMESPACE)
     p.add_argument("--processes", choices=("grouped", "per-node"), default="grouped")
     p.add_argument("--out", metavar="DIR", help="where logs, stats and the summary go")
     p.add_argument("--rt-priority", type=int, metavar="N",
@@ -339,20 +344,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("node", help="node name (in --namespace) or a fully qualified /ns/name")
     p.add_argument("name", nargs="?")
     p.add_argument("value", nargs="?")
-    p.add_argument("--namespace", default="/ehfls")
+    p.add_argument("--namespace", default=DEFAULT_NAMESPACE)
     p.set_defaults(func=cmd_param)
 
     p = sub.add_parser("topic", help="list topics, measure a rate, print messages")
     p.add_argument("action", choices=("list", "hz", "echo"))
     p.add_argument("topic", nargs="?")
-    p.add_argument("--namespace", default="/ehfls")
+    p.add_argument("--namespace", default=DEFAULT_NAMESPACE)
     p.add_argument("--window", type=_positive, default=3.0, help="seconds to listen")
     p.add_argument("--count", type=int, default=1, help="echo: messages to print")
     p.set_defaults(func=cmd_topic)
 
     p = sub.add_parser("rig", help="the rig's interlocks: reset a latched fault")
     p.add_argument("action", choices=("reset",))
-    p.add_argument("--namespace", default="/ehfls")
+    p.add_argument("--namespace", default=DEFAULT_NAMESPACE)
     p.set_defaults(func=cmd_rig)
 
     p = sub.add_parser("bag", help="inspect or recover a bag")

@@ -16,9 +16,9 @@ from .core.config import load_controllers, load_experiment, load_rig
 from .core.metrics import Metrics, compute_metrics
 from .core.paper import LABELS, PAPER_TABLES
 from .core.simulator import SimResult, simulate_replay
+from .interface import ALGORITHMS
+from .interface import PAPER_SCENARIOS as SCENARIOS
 
-ALGORITHMS = ("pid_vf", "backstepping", "abc", "nafbc")
-SCENARIOS = ("random", "step")
 
 @dataclass
 class BagEvaluation:
@@ -77,7 +77,7 @@ def resim_bag(path: Path, algorithm: str, preset: str | None = None) -> tuple[Si
     rig = load_rig(preset or str(sig.config.get("preset", "rig")))
     seed = int(sig.config.get("seed", 0))
     res = simulate_replay(algorithm, rig, load_controllers(), _settle_time(sig.config), seed,
-                          ref, true, sensed)  # type: ignore[arg-type]
+                          ref, true, sensed)
     return res, sig
 
 

@@ -6,18 +6,22 @@ import time
 from pathlib import Path
 
 import rclpy
+import rclpy.utilities
 from rclpy.duration import Duration
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 
-from .bag import BagError, _open_reader
-from .nodes.common import CLOCK_QOS, SIGNAL_QOS, STATUS_QOS, ns_to_stamp, use_middleware_profile
-from .tools import DISCOVERY_WAIT, message_class
+from .bag import BagError, open_reader
+from .ros.clock import ns_to_stamp
+from .ros.messages import message_class
+from .ros.qos import CLOCK_QOS, SIGNAL_QOS, STATUS_QOS
+from .ros.runner import use_middleware_profile
+from .tools import DISCOVERY_WAIT
 
 
 def play(path: Path, rate: float = 1.0, topics: list[str] | None = None, clock: bool = False,
          loop: bool = False) -> int:
-    reader = _open_reader(path)
+    reader = open_reader(path)
     try:
         conns = [c for c in reader.connections if not topics or c.topic in topics]
         if topics:
@@ -68,4 +72,4 @@ def play(path: Path, rate: float = 1.0, topics: list[str] | None = None, clock: 
         return 0
     finally:
         reader.close()
-        rclpy.try_shutdown()
+        rclpy.utilities.try_shutdown()

@@ -3,11 +3,12 @@
 
 from __future__ import annotations
 
-import importlib
 import time
+from collections.abc import Callable
 from typing import Any
 
 import rclpy
+import rclpy.utilities
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.msg import ParameterType, ParameterValue
 from rcl_interfaces.srv import GetParameters, ListParameters, SetParameters
@@ -15,23 +16,18 @@ from rclpy.node import Node
 
 from .core.errors import EhflsError
 from .core.schema import load_yaml_text
-from .nodes.common import (
-    DEFAULT_NAMESPACE,
-    RECORDER_QOS,
-    SIGNAL_QOS,
-    make_executor,
-    use_middleware_profile,
-)
+from .interface import qualify
+from .ros.messages import message_class
+from .ros.qos import RECORDER_QOS, SIGNAL_QOS
+from .ros.runner import make_executor, use_middleware_profile
+
+__all__ = ["GraphClient", "ToolError", "message_class", "parse_value", "qualify", "to_plain"]
 
 DISCOVERY_WAIT = 2.5  # s: the graph needs this long to be discovered here
 
 
 class ToolError(EhflsError):
     """A graph tool could not reach its node or topic."""
-
-
-def qualify(name: str, namespace: str = DEFAULT_NAMESPACE) -> str:
-    return name if name.startswith("/") else f"{namespace.rstrip('/')}/{name}"
 
 
 def _value_msg(value: Any) -> ParameterValue:
@@ -55,7 +51,7 @@ def _value_msg(value: Any) -> ParameterValue:
 
 def _from_value_msg(v: ParameterValue) -> Any:
     t = v.type
-    return {
+    readers: dict[int, Callable[[], Any]] = {
         ParameterType.PARAMETER_BOOL: lambda: v.bool_value,
         ParameterType.PARAMETER_INTEGER: lambda: v.integer_value,
         ParameterType.PARAMETER_DOUBLE: lambda: v.double_value,
@@ -65,14 +61,15 @@ def _from_value_msg(v: ParameterValue) -> Any:
         ParameterType.PARAMETER_STRING_ARRAY: lambda: list(v.string_array_value),
         ParameterType.PARAMETER_BOOL_ARRAY: lambda: list(v.bool_array_value),
         ParameterType.PARAMETER_NOT_SET: lambda: None,
-    }.get(t, lambda: None)()
+    }
+    return readers.get(t, lambda: None)()
 
 
 class GraphClient:
     """A short-lived node for one tool call (context manager)."""
 
     def __init__(self) -> None:
-        self._own = not rclpy.ok()
+        self._own = not rclpy.utilities.ok()
         if self._own:
             use_middleware_profile()  # the rig's transport and lease (config/fastdds.xml)
             rclpy.init(args=["ehfls-tool", "--ros-args", "--log-level", "warn"])
@@ -84,7 +81,7 @@ class GraphClient:
     def __exit__(self, *exc: object) -> None:
         self.node.destroy_node()
         if self._own:
-            rclpy.try_shutdown()
+            rclpy.utilities.try_shutdown()
 
     def call(self, srv_type: Any, name: str, request: Any, timeout: float = 5.0) -> Any:
         client = self.node.create_client(srv_type, name)
@@ -152,9 +149,11 @@ class GraphClient:
         # up at 1 kHz (this machine, the graph running beside it) must not report its own lag
         # as the topic's rate
         arrivals: dict[str, list[float]] = {t: [] for t in topics}
-        subs = [self.node.create_subscription(
-            self.topic_type(t), t, lambda _m, key=t: arrivals[key].append(time.monotonic()),
-            RECORDER_QOS, raw=True) for t in topics]
+        def arrived(key: str) -> Callable[[Any], None]:
+            return lambda _m: arrivals[key].append(time.monotonic())
+
+        subs = [self.node.create_subscription(self.topic_type(t), t, arrived(t), RECORDER_QOS,
+                                              raw=True) for t in topics]
         executor = make_executor()
         executor.add_node(self.node)
         try:
@@ -177,11 +176,6 @@ class GraphClient:
         while len(got) < count and time.monotonic() < end:
             rclpy.spin_once(self.node, timeout_sec=0.05)
         return got[:count]
-
-
-def message_class(type_name: str) -> Any:
-    pkg, kind, name = type_name.split("/")
-    return getattr(importlib.import_module(f"{pkg}.{kind}"), name)
 
 
 def to_plain(msg: Any) -> Any:

@@ -140,7 +140,7 @@ def test_a_bag_that_does_not_say_its_namespace_is_read_under_the_one_its_topics_
     """Recorded by another tool (or by the recorder before session 9, started by hand): no
     run configuration. It was read under /ehfls and `ehfls evaluate` found no topics."""
     from ehfls_ros.bag import BagWriter
-    from ehfls_ros.nodes.wire import JointsEncoder, WrenchEncoder
+    from ehfls_ros.ros.wire import JointsEncoder, WrenchEncoder
 
     path = tmp_path / "rig2"
     force, dist = WrenchEncoder("load_cell"), JointsEncoder(("disturbance_cylinder",))

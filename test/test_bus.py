@@ -11,8 +11,9 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from ehfls_ros.nodes.common import RECORDER_QOS, SIGNAL_QOS, ProcessBus
-from ehfls_ros.nodes.wire import WrenchEncoder, decode_wrench
+from ehfls_ros.ros.bus import ProcessBus
+from ehfls_ros.ros.qos import RECORDER_QOS, SIGNAL_QOS
+from ehfls_ros.ros.wire import WrenchEncoder, decode_wrench
 
 from .rosutil import ros_domain
 
@@ -202,18 +203,21 @@ def test_a_host_says_nothing_until_its_readers_have_matched_a_writer(nodes):
     sends before the reader's side has matched it never reaches that reader."""
     from sensor_msgs.msg import TimeReference
 
-    from ehfls_ros.nodes import common
+    from ehfls_ros.ros import bus
+    from ehfls_ros.ros.clock import stamp_to_ns
+    from ehfls_ros.ros.handshake import HostProgress
+    from ehfls_ros.ros.qos import PROGRESS_QOS
 
     host, external, listener = nodes
-    common.reset_process_bus()
+    bus.reset_process_bus()
     try:
-        common.process_bus().subscribe(host, WrenchStamped, "force", lambda d, t: None,
-                                       RECORDER_QOS, batch=True)
-        progress = common.HostProgress(host, enabled=True)
+        bus.process_bus().subscribe(host, WrenchStamped, "force", lambda d, t: None,
+                                    RECORDER_QOS, batch=True)
+        progress = HostProgress(host, enabled=True)
         heard: list[int] = []
         listener.create_subscription(TimeReference, "host_progress",
-                                     lambda m: heard.append(common.stamp_to_ns(m.time_ref)),
-                                     common.PROGRESS_QOS)
+                                     lambda m: heard.append(stamp_to_ns(m.time_ref)),
+                                     PROGRESS_QOS)
         assert not _spin([host, listener], lambda: bool(heard), timeout=0.5)  # no writer yet
         external.create_publisher(WrenchStamped, "force", SIGNAL_QOS)
         assert _spin([host, external, listener], lambda: bool(heard))
@@ -221,7 +225,7 @@ def test_a_host_says_nothing_until_its_readers_have_matched_a_writer(nodes):
         progress.taken(5_000_000)
         assert _spin([host, external, listener], lambda: heard[-1] == 5_000_000)
     finally:
-        common.reset_process_bus()
+        bus.reset_process_bus()
 
 
 def test_hosts_given_up_stay_given_up_when_a_queued_message_comes_late(nodes):
@@ -231,16 +235,18 @@ def test_hosts_given_up_stay_given_up_when_a_queued_message_comes_late(nodes):
     test with a killed recorder did not finish)."""
     from sensor_msgs.msg import TimeReference
 
-    from ehfls_ros.nodes import common
+    from ehfls_ros.ros.clock import ns_to_stamp
+    from ehfls_ros.ros.handshake import HostsHeard
+    from ehfls_ros.ros.qos import PROGRESS_QOS
 
     plant, host, _ = nodes
-    heard = common.HostsHeard(plant, expected=2, listen=True)
-    pub = host.create_publisher(TimeReference, "host_progress", common.PROGRESS_QOS)
+    heard = HostsHeard(plant, expected=2, listen=True)
+    pub = host.create_publisher(TimeReference, "host_progress", PROGRESS_QOS)
     msg = TimeReference(source="metrics")
-    msg.time_ref = common.ns_to_stamp(149_000_000)
+    msg.time_ref = ns_to_stamp(149_000_000)
     pub.publish(msg)
-    assert _spin([plant, host], lambda: heard.samples == {"metrics": 149_000_000})
-    assert heard.required == 2
+    assert _spin([plant, host], lambda: heard.table.samples == {"metrics": 149_000_000})
+    assert heard.table.required == 2
     heard.give_up()
-    heard._on_progress(msg)  # what the executor still had queued
-    assert heard.samples == {} and heard.required == 0
+    heard.on_progress(msg)  # what the executor still had queued
+    assert heard.table.samples == {} and heard.table.required == 0

@@ -206,7 +206,7 @@ def test_nodes_started_by_hand_stamp_on_one_grid(tmp_path):
     import yaml
 
     from ehfls_ros.bag import read_signals
-    from ehfls_ros.nodes.timing import CLOCK_OFFSET_ENV
+    from ehfls_ros.interface import CLOCK_OFFSET_ENV
 
     files = {n: tmp_path / f"{n}.json" for n in ("plant_sim", "controller", "metrics")}
     bag = tmp_path / "bag"

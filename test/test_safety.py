@@ -164,7 +164,7 @@ class _ControllerFeeder:
         from rclpy.node import Node
         from sensor_msgs.msg import FluidPressure, JointState
 
-        from ehfls_ros.nodes.common import SIGNAL_QOS, STATUS_QOS
+        from ehfls_ros.ros.qos import SIGNAL_QOS, STATUS_QOS
 
         env = dict(os.environ, PYTHONPATH=str(ROOT))
         self.proc = subprocess.Popen([sys.executable, "-m", "ehfls_ros", "run", "controller",
@@ -208,7 +208,7 @@ class _ControllerFeeder:
         """What the plant says with its last sample (its interlocks status)."""
         from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
-        from ehfls_ros.nodes.common import EXPERIMENT_FINISHED_KEY
+        from ehfls_ros.interface import EXPERIMENT_FINISHED_KEY
 
         arr = DiagnosticArray()
         arr.header.stamp.sec, arr.header.stamp.nanosec = divmod(end_ns, 1_000_000_000)

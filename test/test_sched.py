@@ -8,9 +8,9 @@ import sys
 
 import pytest
 
-from ehfls_ros.launch import GROUPED, PER_NODE, LaunchError, LaunchOptions, _priority, launch
+from ehfls_ros.launch import GROUPED, PER_NODE, LaunchError, LaunchOptions, launch, priority
 
-PROBE = ("from ehfls_ros.nodes.sched import apply_realtime_priority, realtime_priority; "
+PROBE = ("from ehfls_ros.ros.sched import apply_realtime_priority, realtime_priority; "
          "print(apply_realtime_priority(), realtime_priority())")
 
 
@@ -35,7 +35,7 @@ def test_a_node_process_runs_at_the_priority_it_is_given():
 
 @pytest.mark.skipif(not fifo_permitted(), reason="SCHED_FIFO is not permitted here")
 def test_a_rig_process_started_by_hand_takes_the_rig_priority_unless_told_otherwise():
-    probe = ("from ehfls_ros.nodes.sched import RIG_PRIORITY, apply_realtime_priority, "
+    probe = ("from ehfls_ros.ros.sched import RIG_PRIORITY, apply_realtime_priority, "
              "realtime_priority; print(apply_realtime_priority(RIG_PRIORITY), realtime_priority())")
     env = {k: v for k, v in os.environ.items() if k != "EHFLS_RT_PRIORITY"}
     for extra, expected in (({}, ["50", "50"]), ({"EHFLS_RT_PRIORITY": "0"}, ["0", "0"]),
@@ -54,15 +54,14 @@ def test_a_bad_priority_is_one_line_and_normal_scheduling(value):
 
 
 def test_the_rig_processes_get_the_priority_and_the_host_does_not():
-    realtime, lockstep = LaunchOptions(clock="realtime"), LaunchOptions(clock="lockstep")
     for groups in (GROUPED, PER_NODE):
         for g in groups:
             host = "metrics" in g
-            assert _priority(realtime, g) == (0 if host else 50)
-            assert _priority(lockstep, g) == (0 if host else 50)
-            assert _priority(LaunchOptions(clock="lockstep", rt_priority=0), g) == 0
-            assert _priority(LaunchOptions(clock="lockstep", rt_priority=20), g) == (0 if host else 20)
-    assert _priority(realtime, ["metrics", "bag_recorder"]) == 0
+            assert priority("realtime", list(g), None) == (0 if host else 50)
+            assert priority("lockstep", list(g), None) == (0 if host else 50)
+            assert priority("lockstep", list(g), 0) == 0
+            assert priority("lockstep", list(g), 20) == (0 if host else 20)
+    assert priority("realtime", ["metrics", "bag_recorder"], None) == 0
 
 
 def test_launch_rejects_a_priority_out_of_range(tmp_path):

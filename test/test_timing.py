@@ -7,7 +7,7 @@ import time
 
 import numpy as np
 
-from ehfls_ros.nodes.timing import Stats, TickTimer
+from ehfls_ros.protocol.timing import Stats, TickTimer
 
 
 def test_stats_keep_exact_totals_and_a_bounded_window():
@@ -49,7 +49,7 @@ class _SleepingExecutor:
 
 
 def test_nodes_of_a_process_share_one_grid_tick_called_in_order_never_early():
-    from ehfls_ros.nodes.timing import (
+    from ehfls_ros.ros.clock import (
         grid_now_ns,
         reset_shared_ticks,
         shared_grid_tick,
@@ -92,7 +92,7 @@ def test_the_graph_clock_is_the_monotonic_clock_at_the_launchers_offset():
     import subprocess
     import sys
 
-    probe = ("import time; from ehfls_ros.nodes.timing import grid_now_ns; "
+    probe = ("import time; from ehfls_ros.ros.clock import grid_now_ns; "
              "a = time.monotonic_ns(); g = grid_now_ns(); b = time.monotonic_ns(); "
              "print(g - a, g - b)")
     env = {**os.environ, "EHFLS_CLOCK_OFFSET_NS": "123456789"}
@@ -103,7 +103,7 @@ def test_the_graph_clock_is_the_monotonic_clock_at_the_launchers_offset():
 
 
 def test_the_monitor_counts_missing_stamps_between_samples_and_before_sample_0():
-    from ehfls_ros.nodes.metrics import _StampGaps
+    from ehfls_ros.protocol.monitor import StampGaps as _StampGaps
 
     ms = 1_000_000
     lockstep = _StampGaps(ms, first_ns=0)

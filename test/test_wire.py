@@ -14,7 +14,7 @@ from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import FluidPressure, JointState
 
-from ehfls_ros.nodes.wire import (
+from ehfls_ros.ros.wire import (
     JointsEncoder,
     PressureEncoder,
     TimeEncoder,

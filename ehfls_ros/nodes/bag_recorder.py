@@ -21,45 +21,42 @@ from pathlib import Path
 
 from rclpy.node import Node
 
-from ..bag import STORAGES, TOPIC_TYPES, BagError, BagWriter, QosInfo
+from ..bag import TOPIC_TYPES, BagError, BagWriter, QosInfo
 from ..core.errors import ConfigError
-from ..tools import message_class
-from .common import RECORDER_QOS, STATUS_QOS, HostProgress, declare, process_bus
-from .timing import grid_now_ns, write_json
-from .wire import WireError, stamp_of
+from ..parameters import RecorderParams
+from ..ros.bus import process_bus
+from ..ros.clock import grid_now_ns
+from ..ros.handshake import HostProgress
+from ..ros.messages import message_class
+from ..ros.params import declare_params
+from ..ros.qos import RECORDER_QOS, STATUS_QOS
+from ..ros.runner import logger, run_nodes, write_json
+from ..ros.wire import WireError, stamp_of
 
 
 class BagRecorderNode(Node):
     def __init__(self, args: list[str] | None = None):
         super().__init__("bag_recorder")
-        out = declare(self, "output", "", "the bag directory to create (required)")
-        storage = declare(self, "storage", "mcap", "rosbag2 storage", choices=STORAGES)
-        declare(self, "topics", list(TOPIC_TYPES), "topics to record, relative to the namespace")
-        declare(self, "run_config", "{}", "the run's configuration, JSON, kept as custom metadata")
-        declare(self, "flush_period", 1.0, "how often the written data is made durable", "s",
-                0.05, 60.0)
-        declare(self, "clock_mode", "realtime", "lockstep stamps are sim time", choices=(
-            "realtime", "lockstep"))
-        declare(self, "stats_file", "", "JSON file for statistics at shutdown")
-        if not out:
+        self.p = p = declare_params(self, RecorderParams)
+        if not p.output:
             raise ConfigError("bag_recorder: parameter output (the bag directory) is required")
         try:
-            run = json.loads(self.get_parameter("run_config").value)
+            run = json.loads(p.run_config)
         except json.JSONDecodeError as exc:
             raise ConfigError(f"bag_recorder: run_config is not JSON ({exc})") from None
         # what this recorder knows of the run, for a bag recorded without the launcher (its
         # readers look for the topics under this namespace)
         run.setdefault("namespace", self.get_namespace())
-        run.setdefault("clock", self.get_parameter("clock_mode").value)
-        self.writer = BagWriter(Path(out), storage, run)
+        run.setdefault("clock", p.clock_mode)
+        self.writer = BagWriter(Path(p.output), p.storage, run)
         self.finished = False
         self.topics: dict[str, str] = {}
-        for rel in self.get_parameter("topics").value:
+        for rel in p.topics:
             if rel not in TOPIC_TYPES:
                 raise ConfigError(f"bag_recorder: unknown topic {rel!r} (known: {', '.join(TOPIC_TYPES)})")
             full = self.resolve_topic_name(rel)
             self.topics[full] = TOPIC_TYPES[rel]
-        lockstep = self.get_parameter("clock_mode").value == "lockstep"
+        lockstep = p.clock_mode == "lockstep"
         # progress (lockstep: pacing; both modes: the plant ends when the hosts have its last
         # sample) by the force and the command when they are recorded, else by a per-sample
         # topic that is; a recorder of none is never behind (the plant would wait for ever)
@@ -108,7 +105,7 @@ class BagRecorderNode(Node):
             # shared with this process's other subscribers, in batches (ProcessBus)
             process_bus().subscribe(self, message_class(msgtype), topic, on_sample, RECORDER_QOS,
                                     batch=True)
-        self.create_timer(float(self.get_parameter("flush_period").value), self._flush)
+        self.create_timer(p.flush_period, self._flush)
         self.received = 0
         self.write_errors = 0
 
@@ -130,7 +127,7 @@ class BagRecorderNode(Node):
             self.received += 1
         except (BagError, OSError, ValueError) as exc:
             self.write_errors += 1
-            self.get_logger().error(f"bag_recorder: write failed ({exc})", throttle_duration_sec=5.0)
+            logger(self).error(f"bag_recorder: write failed ({exc})", throttle_duration_sec=5.0)
 
     def _flush(self) -> None:
         t0 = time.perf_counter()
@@ -139,12 +136,10 @@ class BagRecorderNode(Node):
 
     def close(self) -> None:
         self.writer.close()
-        write_json(self.get_parameter("stats_file").value, {
+        write_json(self.p.stats_file, {
             "node": self.get_fully_qualified_name(), "received": self.received,
             "write_errors": self.write_errors, "counts": self.writer.counts})
 
 
 def main(args: list[str] | None = None) -> int:
-    from .common import run_nodes
-
     return run_nodes([BagRecorderNode], args, rig_side=False)

@@ -15,48 +15,31 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Vector3Stamped, WrenchStamped
 from rclpy.node import Node
 
 from ..core.config import load_experiment, load_rig
 from ..core.metrics import RunningMetrics, compute_metrics
-from .common import CLOCK_MODES, RECORDER_QOS, STATUS_QOS, HostProgress, declare, subscribe_raw
-from .timing import Stats, write_json
-from .wire import Vector3, Wrench, decode_vector3, decode_wrench
-
-
-class _StampGaps:
-    """Samples missing from one per-sample topic: gaps between consecutive stamps (a reader
-    gets a writer's samples in order) and, when sample 0's stamp is known (lockstep: 0),
-    the samples before the first one received."""
-
-    def __init__(self, period_ns: int, first_ns: int | None):
-        self.period_ns = period_ns
-        self.last_ns = None if first_ns is None else first_ns - period_ns
-        self.missing = 0
-
-    def seen(self, ns: int) -> None:
-        if self.last_ns is not None and 2 * (ns - self.last_ns) > 3 * self.period_ns:
-            self.missing += round((ns - self.last_ns) / self.period_ns) - 1
-        if self.last_ns is None or ns > self.last_ns:
-            self.last_ns = ns
+from ..parameters import MetricsParams
+from ..protocol.monitor import StampGaps
+from ..protocol.timing import Stats
+from ..ros.bus import subscribe_raw
+from ..ros.handshake import HostProgress
+from ..ros.params import declare_params
+from ..ros.qos import RECORDER_QOS, STATUS_QOS
+from ..ros.runner import logger, run_nodes, write_json
+from ..ros.wire import Vector3, Wrench, decode_vector3, decode_wrench
 
 
 class MetricsNode(Node):
     def __init__(self, args: list[str] | None = None):
         super().__init__("metrics")
-        mode = declare(self, "clock_mode", "realtime", "latency is measured in realtime only",
-                       choices=CLOCK_MODES)
-        declare(self, "experiment_config", "", "experiment YAML (empty: config/experiment.yaml)")
-        declare(self, "publish_rate", 5.0, "rate of the metrics topic", "Hz", 0.1, 100.0)
-        declare(self, "summary_file", "", "JSON file for the end-of-run metrics")
-        declare(self, "record_file", "", ".npz file for the paired signals at shutdown")
-        declare(self, "settle_time", -1.0, "start of the evaluation window; < 0 takes "
-                "experiment.yaml's", "s", -1.0, 1e6)
-        self.lockstep = mode == "lockstep"
-        path = self.get_parameter("experiment_config").value
-        settle = float(self.get_parameter("settle_time").value)
+        self.p = declare_params(self, MetricsParams)
+        self.lockstep = self.p.clock_mode == "lockstep"
+        path = self.p.experiment_config
+        settle = self.p.settle_time
         if settle < 0:
             settle = load_experiment(Path(path) if path else None).settle_time
         self.settle_time = settle
@@ -86,13 +69,13 @@ class MetricsNode(Node):
         self.switches: list[tuple[float, str]] = []
         period_ns = round(self.dt * 1e9)
         first = 0 if self.lockstep else None
-        self.force_gaps, self.reference_gaps = _StampGaps(period_ns, first), _StampGaps(period_ns, first)
+        self.force_gaps, self.reference_gaps = StampGaps(period_ns, first), StampGaps(period_ns, first)
         self.force_count = 0
         self.latency = Stats()
         self._rate_mark = (time.monotonic(), 0)
         self.rate = 0.0
         self.finished = False
-        rate = float(self.get_parameter("publish_rate").value)
+        rate = self.p.publish_rate
         self.create_timer(1.0 / max(rate, 0.1), self._publish)
 
     def _on_ref(self, msg: Wrench, _received_ns: int) -> None:
@@ -118,7 +101,7 @@ class MetricsNode(Node):
         if algo != self.algorithm:
             t = (ns - (ns if self.origin_ns is None else self.origin_ns)) / 1e9
             if self.algorithm:
-                self.get_logger().info(f"metrics: algorithm {self.algorithm} -> {algo} at {t:.3f} s")
+                logger(self).info(f"metrics: algorithm {self.algorithm} -> {algo} at {t:.3f} s")
             self.switches.append((t, algo))
             self.algorithm = algo
         self.cmds[ns] = msg.x
@@ -175,13 +158,14 @@ class MetricsNode(Node):
                                "latency_s": self.latency.summary(), "settle_time": self.settle_time,
                                "running_rmse": self.running.rmse, "running_peak": self.running.peak}
         if len(self.t) > 2 and self.t[-1] >= self.settle_time:
-            m = compute_metrics(self.t, self.r, self.f, self.u, self.umax, self.settle_time)
+            m = compute_metrics(np.asarray(self.t), np.asarray(self.r), np.asarray(self.f),
+                                np.asarray(self.u), self.umax, self.settle_time)
             out["metrics"] = m.as_dict()
         return out
 
     def close(self) -> None:
-        write_json(self.get_parameter("summary_file").value, self.summary())
-        record = self.get_parameter("record_file").value
+        write_json(self.p.summary_file, self.summary())
+        record = self.p.record_file
         if record:
             import numpy as np
 
@@ -190,6 +174,4 @@ class MetricsNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    from .common import run_nodes
-
     return run_nodes([MetricsNode], args, rig_side=False)

@@ -6,6 +6,10 @@ import importlib
 from collections.abc import Callable
 from typing import Any
 
+from ..interface import HOST_NODES
+
+__all__ = ["HOST_NODES", "NODES", "node_factory"]
+
 NODES: dict[str, tuple[str, str]] = {
     "plant_sim": ("ehfls_ros.nodes.plant_sim", "PlantSim"),
     "disturbance_actuator": ("ehfls_ros.nodes.disturbance_actuator", "DisturbanceNode"),
@@ -14,7 +18,6 @@ NODES: dict[str, tuple[str, str]] = {
     "metrics": ("ehfls_ros.nodes.metrics", "MetricsNode"),
     "bag_recorder": ("ehfls_ros.nodes.bag_recorder", "BagRecorderNode"),
 }
-HOST_NODES = ("metrics", "bag_recorder")  # the host PC's side: normal scheduling
 
 
 def node_factory(name: str) -> Callable[[list[str] | None], Any]:

@@ -1,19 +1,24 @@
-"""Timer health: period deviation, overruns, and latencies, summarised for diagnostics."""
+"""The graph clock, stamps, and the process's tick on the sample grid.
+
+Every node stamps its samples on one grid of whole periods of :func:`grid_now_ns`; the ticks
+of a process are not rcl timers but a timed wait of its loop (:func:`spin_once_on_grid`).
+"""
 
 from __future__ import annotations
 
-import json
 import os
 import time
 from collections.abc import Callable
-from pathlib import Path
 from typing import Any
 
-import numpy as np
+from builtin_interfaces.msg import Time
+from rclpy.clock import Clock as RosClock
+from rclpy.clock_type import ClockType
+from rclpy.node import Node
 
+from ..interface import CLOCK_OFFSET_ENV
+from ..protocol.timing import TickTimer
 from .sched import realtime_priority
-
-CLOCK_OFFSET_ENV = "EHFLS_CLOCK_OFFSET_NS"
 
 
 def _clock_offset_ns() -> int:
@@ -32,10 +37,8 @@ def grid_now_ns() -> int:
     CLOCK_MONOTONIC (its offset in EHFLS_CLOCK_OFFSET_NS, set by ``ehfls launch`` for every
     process; without it, this process's own at start-up).
 
-    Not the wall clock itself: this machine's is stepped, 0.5 ms forward every 0.1 s when
-    measured (0.5 % fast against CLOCK_MONOTONIC and CLOCK_MONOTONIC_RAW), and once 16 s
-    forward in a run; every step moved the sample grid, so 1 % of the periods came 0.5 ms
-    short, and the 16 s step made the plant emulate 16 s in one burst (docs/timing.md).
+    Not the wall clock itself: a wall clock can be stepped (this machine's is, by 0.5 ms
+    every 0.1 s), and every step would move the sample grid (docs/decisions/001-graph-clock.md).
     CLOCK_MONOTONIC is one clock for every process of the machine, so the nodes agree on
     the sample instants however far apart they started. Stamps are sample instants in this
     frame; latencies are measured in it too."""
@@ -65,41 +68,6 @@ def sample_due(now_ns: int, origin_ns: int, period: float) -> int:
     periods missed in a stall, and the nodes must agree on which sample is due: catch up,
     never drift)."""
     return (now_ns - origin_ns) // round(period * 1e9)
-
-
-class Stats:
-    """Count, mean and maximum over the whole run; percentiles over the last ``size`` values.
-
-    The ring is preallocated: adding a value allocates nothing, however long the node runs
-    (2**17 values are 131 s at 1 kHz, more than a 60 s benchmark).
-    """
-
-    def __init__(self, size: int = 1 << 17):
-        self._buf = np.zeros(size)
-        self.total = 0
-        self._sum = 0.0
-        self.maximum = 0.0
-
-    def add(self, value: float) -> None:
-        self._buf[self.total % self._buf.size] = value
-        self.total += 1
-        self._sum += value
-        if value > self.maximum:
-            self.maximum = value
-
-    def _window(self) -> np.ndarray:
-        return self._buf[:min(self.total, self._buf.size)]
-
-    def percentile(self, q: float) -> float:
-        return float(np.percentile(self._window(), q)) if self.total else 0.0
-
-    def summary(self) -> dict[str, float]:
-        if not self.total:
-            return {"count": 0}
-        w = self._window()
-        return {"count": self.total, "mean": self._sum / self.total,
-                "p50": float(np.percentile(w, 50)), "p99": float(np.percentile(w, 99)),
-                "max": self.maximum, "percentiles_over_last": int(w.size)}
 
 
 # realtime priority only: the last stretch before a tick is waited out on the clock, since a
@@ -171,7 +139,7 @@ def spin_once_on_grid(executor: Any, timeout: float) -> None:
     The ticks are not rcl timers: an rcl timer on the EventsExecutor wakes its timer thread,
     which wakes the executor, and the tick came 130-150 us after its instant (median); a
     timed wait of the executor itself, then a busy wait of the last ``BUSY_WAIT_NS`` at
-    realtime priority, gives about 1 us, for less CPU (docs/timing.md). A tick is never
+    realtime priority, gives about 1 us, for less CPU (docs/decisions/002-grid-tick.md). A tick is never
     early, and it comes before events pending at its instant, as the A/D interrupt would.
     """
     grid = None
@@ -190,66 +158,22 @@ def spin_once_on_grid(executor: Any, timeout: float) -> None:
     grid.fire()
 
 
-class TickTimer:
-    """Measures a periodic callback: its period against the nominal one and, once
-    :meth:`on_grid` is given its grid, how late each tick is after its grid instant."""
-
-    STALL_PERIODS = 5
-    MAX_STALLS = 1000
-
-    def __init__(self, period: float):
-        self.period = period
-        self.deviation = Stats()  # |period - nominal|, s
-        self.lateness = Stats()  # tick time - the grid instant it belongs to, s
-        self.overruns = 0  # periods longer than 1.5 nominal
-        # the periods of STALL_PERIODS nominal periods or more, (graph-clock s it ended, length s):
-        # for telling a stall of the process from one of the whole machine (bench/graph.py)
-        self.stalls: list[tuple[float, float]] = []
-        self._period_ns = round(period * 1e9)
-        self._last: int | None = None  # ns, the graph's clock
-        self.first: int | None = None
-        self.ticks = 0
-        self._grid: tuple[int, int] | None = None
-
-    def on_grid(self, origin_ns: int) -> None:
-        self._grid = (origin_ns, self._period_ns)
-
-    def tick(self, now_ns: int) -> float:
-        """Record a tick at ``now_ns`` (the graph's clock, :func:`grid_now_ns`); return how
-        much longer than the nominal period it came after the last one (0 for the first):
-        time the process stood still."""
-        late = 0.0
-        if self._grid is not None:
-            origin_ns, period_ns = self._grid
-            self.lateness.add(((now_ns - origin_ns) % period_ns) / 1e9)
-        if self._last is not None:
-            p_ns = now_ns - self._last  # in integer ns: a stall of exactly 5 periods is one
-            p = p_ns / 1e9
-            self.deviation.add(abs(p - self.period))
-            if 2 * p_ns > 3 * self._period_ns:
-                self.overruns += 1
-                if p_ns >= self.STALL_PERIODS * self._period_ns and len(self.stalls) < self.MAX_STALLS:
-                    self.stalls.append((now_ns / 1e9, p))
-            late = max(0.0, p - self.period)
-        else:
-            self.first = now_ns
-        self._last = now_ns
-        self.ticks += 1
-        return late
-
-    def mean_rate(self) -> float:
-        if self.first is None or self._last is None or self.ticks < 2:
-            return 0.0
-        return (self.ticks - 1) * 1e9 / (self._last - self.first)
-
-    def summary(self) -> dict[str, Any]:
-        return {"ticks": self.ticks, "mean_rate_hz": self.mean_rate(), "overruns": self.overruns,
-                "period_deviation_s": self.deviation.summary(),
-                "lateness_s": self.lateness.summary(),
-                "stalls": [{"ended_at": t, "length_s": p} for t, p in self.stalls],  # graph clock
-                "grid_clock_offset_ns": _GRID_OFFSET_NS}
+def timer_summary(ticks: TickTimer) -> dict[str, Any]:
+    """A tick timer's summary with the graph clock's offset (its stamps' frame)."""
+    return {**ticks.summary(), "grid_clock_offset_ns": _GRID_OFFSET_NS}
 
 
-def write_json(path: str, data: dict[str, Any]) -> None:
-    if path:
-        Path(path).write_text(json.dumps(data, indent=1) + "\n")
+def ns_to_stamp(ns: int, out: Time | None = None) -> Time:
+    msg = out if out is not None else Time()
+    msg.sec, msg.nanosec = divmod(ns, 1_000_000_000)
+    return msg
+
+
+def stamp_to_ns(stamp: Time) -> int:
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def steady_timer(node: Node, period: float, callback: Callable[[], None]) -> Any:
+    """A timer on the steady clock. A use_sim_time node's own timers run on /clock, which in
+    lockstep stands still while the plant waits: the timers that let it go on must not."""
+    return node.create_timer(period, callback, clock=RosClock(clock_type=ClockType.STEADY_TIME))

@@ -1,0 +1,19 @@
+"""What the bag modules share: the subsystem's error, the run file, the type store."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from ..core.errors import EhflsError
+
+RUN_FILE = "ehfls_run.json"  # the run's configuration, also kept beside the storage file
+
+
+class BagError(EhflsError):
+    """A bag cannot be written, read or recovered; the message names the file and the problem."""
+
+
+def typestore() -> Any:
+    from rosbags.typesys import Stores, get_typestore
+
+    return get_typestore(Stores.ROS2_JAZZY)

@@ -1,0 +1,91 @@
+"""``ehfls launch``: the whole graph as separate processes, one experiment, clean stop.
+
+``topology`` says which nodes run in which process and how many readers each writer waits
+for; ``compose`` writes the params file from the nodes' parameter dataclasses (merged with
+the user's ``--params-file``); ``supervise`` starts, watches and stops the processes.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+from ..interface import CLOCK_MODES, CLOCK_OFFSET_ENV, DEFAULT_NAMESPACE, PLANT
+from ..ros.sched import RT_PRIORITY_ENV
+from .compose import node_params, params_document
+from .options import LaunchError, LaunchOptions, LaunchResult, normalized
+from .supervise import command, stop_all, tail, wait_plant
+from .topology import GROUPED, LAYOUTS, PER_NODE, groups, priority
+
+__all__ = ["GROUPED", "PER_NODE", "LaunchError", "LaunchOptions", "LaunchResult", "launch",
+           "priority"]
+
+STARTUP_MARGIN = 4.0  # s between launching and sample 0 in realtime (imports + discovery)
+
+
+def launch(options: LaunchOptions) -> LaunchResult:
+    o = normalized(options)
+    if o.clock not in CLOCK_MODES:
+        raise LaunchError(f"--clock must be lockstep or realtime, got {o.clock!r}")
+    if o.processes not in LAYOUTS:
+        raise LaunchError(f"--processes must be one of {', '.join(LAYOUTS)}, got {o.processes!r}")
+    if o.rt_priority is not None and not 0 <= o.rt_priority <= 99:
+        raise LaunchError(f"--rt-priority must be 0 (off) to 99, got {o.rt_priority}")
+    out = Path(o.out_dir) if o.out_dir else Path(tempfile.mkdtemp(prefix="ehfls-run-"))
+    out.mkdir(parents=True, exist_ok=True)
+    # the graph's clock (ros/clock.grid_now_ns): this wall-clock reading carried on by
+    # CLOCK_MONOTONIC in every process, so a step of the wall clock moves no sample
+    now_ns = time.time_ns()
+    clock_offset_ns = now_ns - time.monotonic_ns()
+    start_time = now_ns / 1e9 + STARTUP_MARGIN if o.clock == "realtime" else 0.0
+    layout = groups(o.processes, recorder=bool(o.bag))
+    params = node_params(o, out, start_time, layout)
+    params_path = out / "params.yaml"
+    params_path.write_text(params_document(params, o.namespace))
+    env = dict(os.environ)
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    root = str(Path(__file__).resolve().parents[2])
+    env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+    env["EHFLS_PARENT_PID"] = str(os.getpid())  # the nodes end when the launcher does
+    env[CLOCK_OFFSET_ENV] = str(clock_offset_ns)
+    clock_remap = o.clock == "lockstep" and o.namespace != DEFAULT_NAMESPACE
+    procs: dict[str, subprocess.Popen[bytes]] = {}
+    logs: dict[str, Any] = {}
+    t0 = time.monotonic()
+    try:
+        for g in layout:
+            name = "+".join(g)
+            logs[name] = open(out / f"{name}.log", "wb")  # noqa: SIM115 - closed in finally
+            procs[name] = subprocess.Popen(
+                command(g, params_path, o.namespace, clock_remap),
+                stdout=logs[name], stderr=subprocess.STDOUT,
+                env={**env, RT_PRIORITY_ENV: str(priority(o.clock, g, o.rt_priority))})
+        plant = next(n for n in procs if n.split("+")[0] == PLANT)
+        if o.clock == "lockstep":
+            limit = 60.0 + 20.0 * o.duration  # generous: the graph runs faster than real time
+        else:
+            limit = STARTUP_MARGIN + o.duration + 30.0
+        cpu = wait_plant(procs, plant, limit, o)
+        time.sleep(0.3)  # let the last messages reach the monitor and the recorder
+    finally:
+        codes, forced = stop_all(procs)
+        for f in logs.values():
+            f.close()
+    wall = time.monotonic() - t0
+    failed = {n: c for n, c in codes.items() if c not in (0, -signal.SIGINT, 130)}
+    tails = "; ".join(f"{n}: exit {c}: {tail(out / (n + '.log'))}" for n, c in failed.items())
+    summary_path = out / "metrics.summary.json"
+    if not summary_path.exists():
+        raise LaunchError(f"the metrics node wrote no summary ({tails or 'no process failed'}); "
+                          f"logs in {out}")
+    stats = {}
+    for p in out.glob("*.stats.json"):
+        stats[p.name.split(".")[0]] = json.loads(p.read_text())
+    return LaunchResult(json.loads(summary_path.read_text()), out, codes, wall, stats, cpu, failed,
+                        tails, forced, start_time, clock_offset_ns)

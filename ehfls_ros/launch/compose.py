@@ -1,0 +1,109 @@
+"""The params file of a launch: one ``ros__parameters`` section per node, built from the
+nodes' parameter dataclasses (``parameters.py``) and merged with the user's file."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from ..interface import PLANT_OUTPUTS, PUBLISHER, SOURCE_OUTPUTS
+from ..parameters import (
+    ControllerParams,
+    DisturbanceParams,
+    MetricsParams,
+    PlantParams,
+    RecorderParams,
+    ReferenceParams,
+    ros_values,
+)
+from .options import LaunchError, LaunchOptions
+from .topology import Groups, expected_readers, hosts
+
+
+def node_params(o: LaunchOptions, out: Path, start_time: float, groups: Groups
+                ) -> dict[str, dict[str, Any]]:
+    """Every node's parameters for options ``o`` (normalized), logs and statistics in
+    ``out``, realtime sample 0 at ``start_time``."""
+    start = start_time if o.clock == "realtime" else 0.0
+    sim_time = {"use_sim_time": o.clock == "lockstep"}
+    # the plant starts sample 0 once every subscriber is matched: its own topics' publisher
+    # counts readers and in-process subscribers, the sources' topics it sees in the graph
+    sensors = tuple(sum(expected_readers(t, groups)) for t in PLANT_OUTPUTS)
+    sources = tuple(expected_readers(t, groups)[0] for t in SOURCE_OUTPUTS)
+    # the other publishers hold their first samples until their own readers are matched
+    readers = {t: sum(expected_readers(t, groups)) for t in PUBLISHER}
+    n_hosts = hosts(groups)
+    try:
+        built: dict[str, tuple[Any, dict[str, Any]]] = {
+            # lockstep: paced by the host's readers so that their queues never overflow
+            "plant_sim": (PlantParams(
+                clock_mode=o.clock, preset=o.preset, seed=o.seed, duration=o.duration,
+                expected_subscribers=sensors, expected_source_subscribers=sources,
+                expected_hosts=n_hosts, stats_file=str(out / "plant_sim.stats.json"),
+                start_time=start), {}),
+            "disturbance_actuator": (DisturbanceParams(
+                clock_mode=o.clock, preset=o.preset, seed=o.seed, scenario=o.scenario,
+                duration=o.duration, expected_subscribers=readers["disturbance/displacement"],
+                expected_hosts=n_hosts, stats_file=str(out / "disturbance_actuator.stats.json"),
+                start_time=start), sim_time),
+            "reference_generator": (ReferenceParams(
+                clock_mode=o.clock, seed=o.seed, duration=o.duration,
+                expected_subscribers=readers["reference"], expected_hosts=n_hosts,
+                stats_file=str(out / "reference_generator.stats.json"), start_time=start),
+                sim_time),
+            "controller": (ControllerParams(
+                clock_mode=o.clock, algorithm=o.algorithm,
+                expected_subscribers=readers["valve_command"],
+                stats_file=str(out / "controller.stats.json")), sim_time),
+            "metrics": (MetricsParams(
+                clock_mode=o.clock, summary_file=str(out / "metrics.summary.json"),
+                record_file=str(out / "metrics.record.npz")), sim_time),
+        }
+        if o.bag:
+            built["bag_recorder"] = (RecorderParams(
+                output=o.bag, storage=o.storage, clock_mode=o.clock,
+                run_config=json.dumps(run_config(o)),
+                stats_file=str(out / "bag_recorder.stats.json")), {})
+    except Exception as exc:  # a ConfigError from a dataclass: a bad option
+        raise LaunchError(str(exc)) from None
+    params = {name: {**ros_values(value), **extra} for name, (value, extra) in built.items()}
+    if o.params_file:
+        _merge_user_file(params, Path(o.params_file))
+    for name, extra in o.extra.items():
+        params.setdefault(name, {}).update(extra)
+    return params
+
+
+def _merge_user_file(params: dict[str, dict[str, Any]], path: Path) -> None:
+    try:
+        user = yaml.safe_load(path.read_text()) or {}
+    except (OSError, yaml.YAMLError) as exc:
+        raise LaunchError(f"{path}: cannot read the params file ({exc})") from None
+    if not isinstance(user, dict):
+        raise LaunchError(f"{path}: expected node sections with ros__parameters")
+    for key, section in user.items():
+        name = str(key).rsplit("/", 1)[-1]
+        if not isinstance(section, dict) or "ros__parameters" not in section:
+            raise LaunchError(f"{path}: section {key!r} has no ros__parameters")
+        if name == "**":
+            for p in params.values():
+                p.update(section["ros__parameters"])
+        elif name in params:
+            params[name].update(section["ros__parameters"])
+        else:
+            raise LaunchError(f"{path}: unknown node {key!r} (known: {', '.join(params)})")
+
+
+def run_config(o: LaunchOptions) -> dict[str, Any]:
+    """What a bag records of its run (custom metadata)."""
+    return {"algorithm": o.algorithm, "scenario": o.scenario, "preset": o.preset, "seed": o.seed,
+            "duration": o.duration, "clock": o.clock, "namespace": o.namespace}
+
+
+def params_document(params: dict[str, dict[str, Any]], namespace: str) -> str:
+    ns = namespace.rstrip("/")
+    doc = {f"{ns}/{name}": {"ros__parameters": values} for name, values in params.items()}
+    return yaml.safe_dump(doc, sort_keys=False)

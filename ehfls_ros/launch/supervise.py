@@ -1,0 +1,92 @@
+"""Process supervision: start each group as ``python -m ehfls_ros run NODE[+NODE...]``,
+wait for the plant to finish, stop everything cleanly, measure each process's CPU."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from .options import LaunchError, LaunchOptions
+
+
+def command(nodes: list[str], params_path: Path, namespace: str, clock_remap: bool) -> list[str]:
+    cmd = [sys.executable, "-m", "ehfls_ros", "run", "+".join(nodes), "--ros-args",
+           "--params-file", str(params_path), "-r", f"__ns:={namespace}"]
+    if clock_remap:
+        cmd += ["-r", f"/clock:={namespace.rstrip('/')}/clock"]
+    return cmd
+
+
+def wait_plant(procs: dict[str, subprocess.Popen[bytes]], plant: str, limit: float,
+                o: LaunchOptions) -> dict[str, float]:
+    """Wait for the plant to finish; return each process's CPU use (cores) while it ran."""
+    end = time.monotonic() + limit
+    t0 = time.monotonic()
+    dead: set[str] = set()
+    start = {n: cpu_seconds(p.pid) for n, p in procs.items()}
+    last = dict(start)
+    t_last = t0
+    while time.monotonic() < end:
+        if procs[plant].poll() is not None:
+            span = max(t_last - t0, 1e-9)
+            return {n: (last[n] - start[n]) / span for n in procs}
+        now = {n: cpu_seconds(p.pid) for n, p in procs.items()}
+        for n, v in now.items():
+            if v > 0:
+                last[n] = v
+        t_last = time.monotonic()
+        for name, p in procs.items():
+            # a process that dies (a killed controller) is reported at the end; the rig goes
+            # on, as a real one does (its watchdog takes care of the valve)
+            if p.poll() is not None and p.returncode != 0 and name != plant and name not in dead:
+                dead.add(name)
+                if not o.quiet:
+                    print(f"ehfls launch: process {name} exited with {p.returncode}; the rig goes on",
+                          file=sys.stderr)
+        time.sleep(0.05)
+    raise LaunchError(f"the experiment did not finish within {limit:.0f} s")
+
+
+def stop_all(procs: dict[str, subprocess.Popen[bytes]]) -> tuple[dict[str, int], list[str]]:
+    """SIGINT, then SIGTERM after 10 s, then SIGKILL after 5 more; the exit codes, and the
+    processes that had to be forced (seen after a peer was SIGKILLed: a writer's teardown
+    waiting on the dead reader)."""
+    running = {n: p for n, p in procs.items() if p.poll() is None}
+    for p in running.values():
+        p.send_signal(signal.SIGINT)
+    codes = {n: p.returncode for n, p in procs.items() if n not in running}
+    forced = []
+    for name, p in running.items():
+        try:
+            codes[name] = p.wait(timeout=10.0)
+        except subprocess.TimeoutExpired:
+            forced.append(name)
+            p.terminate()
+            try:
+                p.wait(timeout=5.0)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+            codes[name] = 0
+    return codes, forced
+
+
+def cpu_seconds(pid: int) -> float:
+    """utime + stime of a process (0 once it is gone)."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return 0.0
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def tail(path: Path) -> str:
+    try:
+        lines = [ln for ln in path.read_text(errors="replace").splitlines() if ln.strip()]
+    except OSError:
+        return "no log"
+    return lines[-1][-300:] if lines else "empty log"

@@ -1,0 +1,67 @@
+"""Who runs where: the process groups of a layout, who publishes and subscribes what, and
+how many readers each writer is to wait for. Pure (no ROS, no processes)."""
+
+from __future__ import annotations
+
+from ..interface import (
+    CONTROLLER,
+    DISTURBANCE,
+    HOST_NODES,
+    MONITOR,
+    PLANT,
+    PUBLISHER,
+    RECORDER,
+    REFERENCE,
+    SUBSCRIBERS,
+)
+from ..ros.sched import RIG_PRIORITY
+
+LAYOUTS = ("grouped", "per-node")
+# Grouped as the real rig's boxes: the hardware (load side and disturbance cylinder), the
+# real-time target's software (controller and its reference generator), the host PC (monitor,
+# recorder). The plant and the controller are in separate processes (the rig's I/O boundary:
+# a crashed controller must not take the hardware down). docs/decisions/005-process-placement.md
+GROUPED = ((PLANT, DISTURBANCE), (CONTROLLER, REFERENCE), (MONITOR,))
+PER_NODE = ((PLANT,), (DISTURBANCE,), (REFERENCE,), (CONTROLLER,), (MONITOR,))
+# SCHED_FIFO of the rig's processes by clock mode: 50, as ros2_control's default, in both
+# (docs/decisions/006-priorities.md)
+DEFAULT_RT_PRIORITY = {"realtime": RIG_PRIORITY, "lockstep": RIG_PRIORITY}
+
+Groups = list[list[str]]
+
+
+def groups(layout: str, recorder: bool) -> Groups:
+    """The processes of a layout, each a list of node names; the recorder with the host's
+    monitor (grouped) or in a process of its own (per-node)."""
+    out = [list(g) for g in (PER_NODE if layout == "per-node" else GROUPED)]
+    if recorder:
+        if layout == "per-node":
+            out.append([RECORDER])
+        else:
+            out[-1].append(RECORDER)
+    return out
+
+
+def expected_readers(topic: str, groups: Groups) -> tuple[int, int]:
+    """(middleware readers, subscribers in the publisher's own process) of ``topic`` when
+    the nodes run in these process groups: one reader per other process with subscribers
+    (they share it, ProcessBus), none for the publisher's own process (delivered there
+    without the middleware)."""
+    home = next((g for g in groups if PUBLISHER[topic] in g), [])
+    subscribers = SUBSCRIBERS[topic]
+    remote = sum(1 for g in groups if g is not home and any(n in g for n in subscribers))
+    return remote, sum(1 for n in subscribers if n in home)
+
+
+def hosts(groups: Groups) -> int:
+    """The host nodes (monitor, recorder) that say their progress."""
+    return sum(1 for g in groups for n in g if n in HOST_NODES)
+
+
+def priority(clock: str, group: list[str], rt_priority: int | None) -> int:
+    """SCHED_FIFO priority of a process: the rig's processes (plant, disturbance actuator,
+    controller, reference generator) like the xPC target; the host's (monitor, recorder)
+    none."""
+    if any(n in HOST_NODES for n in group):
+        return 0
+    return DEFAULT_RT_PRIORITY[clock] if rt_priority is None else rt_priority

@@ -1,0 +1,312 @@
+"""The per-sample transport within one process (Outlet, ProcessBus).
+
+rclpy has no intra-process communication: two nodes in one process still pay the full
+middleware cost per message, and two nodes subscribing one topic pay it twice. The bus
+removes both (docs/decisions/003-process-bus.md has the measurements).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections import deque
+from collections.abc import Callable
+from typing import Any
+
+from rclpy.node import Node
+from rclpy.qos import QoSProfile
+
+from ..core.errors import ConfigError
+from .clock import grid_now_ns, steady_timer
+from .wire import WireError
+
+Deliver = Callable[[bytes, int], None]  # (serialized message, receive time in ns since epoch)
+
+
+class Outlet:
+    """A per-sample publisher: to the middleware (other processes, tools, bags) and, without
+    the middleware, to subscribers of the same topic in this process (see ProcessBus)."""
+
+    HOLD_CHECK_PERIOD = 0.01  # s
+
+    def __init__(self, bus: ProcessBus, publisher: Any):
+        self._bus = bus
+        self.publisher = publisher
+        self.local: list[Deliver] = []
+        self._held: list[bytes] | None = None
+        self._readers_needed = 0
+        self._hold_timer: Any = None
+        self._hold_deadline = 0.0
+        self._hold_node: Node | None = None
+        self._also: Callable[[], bool] | None = None
+
+    def publish(self, data: bytes) -> None:
+        if self._held is not None:
+            self._held.append(data)
+            return
+        self.publisher.publish(data)
+        if self.local:
+            self._bus.deliver(self.local, data)
+
+    def get_subscription_count(self) -> int:
+        return int(self.publisher.get_subscription_count()) + len(self.local)
+
+    def hold_until_matched(self, node: Node, readers: int, timeout: float,
+                           also: Callable[[], bool] | None = None) -> None:
+        """Keep what is published until ``readers`` subscribers are there (middleware readers
+        this publisher has matched, plus subscribers in this process), then send it in
+        order. A VOLATILE sample written before a reader is matched never reaches that
+        reader; seeing the reader in the graph is not enough, the match is per publisher.
+        After ``timeout`` seconds it is sent anyway: a reader that died before it was
+        matched (a killed recorder) must not freeze the rig. ``also``: a further condition
+        (lockstep: the hosts say their readers have matched their writers, HostProgress)."""
+        self._also = also
+        if (readers <= 0 or self.get_subscription_count() >= readers) and (
+                also is None or also()):
+            return
+        self._held, self._readers_needed = [], readers
+        self._hold_deadline = time.monotonic() + timeout
+        self._hold_node = node
+        # in lockstep this node's first sample is what /clock waits for
+        self._hold_timer = steady_timer(node, self.HOLD_CHECK_PERIOD, self._release_if_matched)
+
+    @property
+    def holding(self) -> bool:
+        return self._held is not None
+
+    def _release_if_matched(self) -> None:
+        if self._held is None:
+            return
+        have = self.get_subscription_count()
+        also = self._also is None or self._also()
+        if have < self._readers_needed or not also:
+            if time.monotonic() < self._hold_deadline:
+                return
+            assert self._hold_node is not None
+            self._hold_node.get_logger().error(
+                f"{self.publisher.topic_name}: {have} of {self._readers_needed} readers matched "
+                f"at the peer timeout; sending {len(self._held)} held samples anyway"
+                f"{'' if also else ' (the hosts had not said their readers were matched)'}")
+        held, self._held = self._held, None
+        self._hold_timer.cancel()
+        for data in held:
+            self.publish(data)
+
+
+
+@dataclasses.dataclass
+class _Wanted:
+    """What the subscribers in this process of a topic published elsewhere ask of their
+    shared reader: the deepest queue, batches only if all of them take batches."""
+
+    node: Node
+    msg_type: Any
+    qos: QoSProfile
+    batch: bool
+    callbacks: list[Deliver]
+
+
+class _SharedReader:
+    """One middleware reader of a topic for every subscriber of it in this process: called
+    per message by the executor, or, when every subscriber takes batches, drained by the
+    bus's timer (from a reader node the executor does not watch)."""
+
+    def __init__(self, bus: ProcessBus, node: Node, msg_type: Any, topic: str,
+                 qos: QoSProfile, batch: bool, callbacks: list[Deliver]):
+        self.msg_type, self.qos, self.batch = msg_type, qos, batch
+        self.callbacks = callbacks
+        self._owner = bus.batch_node(node) if batch else node
+        self.subscription = self._owner.create_subscription(msg_type, topic, self._on_data,
+                                                            qos, raw=True)
+
+    def _on_data(self, data: bytes) -> None:
+        now = grid_now_ns()
+        for cb in self.callbacks:
+            cb(data, now)
+
+    def take_all(self, into: list[tuple[int, list[Deliver], bytes]]) -> None:
+        handle = self.subscription.handle
+        # the middleware stamps receptions with the wall clock: into the graph's clock
+        # (exact unless the wall clock was stepped since; timing.grid_now_ns)
+        wall_to_grid = grid_now_ns() - time.time_ns()
+        while True:
+            with handle:
+                got = handle.take_message(self.msg_type, True)
+            if got is None:
+                return
+            data, info = got
+            received = info.get("received_timestamp")
+            into.append((int(received) + wall_to_grid if received else grid_now_ns(),
+                         self.callbacks, data))
+
+    def close(self) -> None:
+        self._owner.destroy_subscription(self.subscription)
+
+
+class ProcessBus:
+    """The per-sample topics between the nodes of one process.
+
+    rclpy has no intra-process communication: two nodes in one process still pay the full
+    middleware cost per message (about 45 us to receive, 20 us to send to each reader here),
+    and two nodes subscribing one topic pay it twice. The bus removes both: a message
+    published in this process reaches this process's subscribers of that topic by a function
+    call (the middleware still carries it to other processes), and the subscribers of a topic
+    published elsewhere share one middleware reader (with the deepest queue any of them asked
+    for). Subscribers that need no per-message wake-up (recorder, monitor) ask for batches:
+    their readers are drained every ``BATCH_PERIOD``, in receive-time order, which costs
+    about half as much per message as the executor's per-message dispatch.
+
+    Delivery is in publication order; a callback that publishes locally itself has its
+    message queued until the current delivery returns, so no callback runs inside another's
+    delivery of the same bus.
+
+    ``deferred`` (run_nodes): the middleware readers are created by :meth:`open`, once every
+    node of the process exists, so a topic that a later node of this process publishes never
+    gets one, and each topic gets one reader with the deepest queue, not one rebuilt for
+    every deeper subscriber. A reader created at once and closed when the publisher came
+    stays counted by the new writer as matched for a while, and its hold
+    (Outlet.hold_until_matched) would take it for a reader in another process.
+    """
+
+    BATCH_PERIOD = 0.02
+
+    def __init__(self, deferred: bool = False) -> None:
+        self.outlets: dict[str, Outlet] = {}
+        self.readers: dict[str, _SharedReader] = {}
+        self._wanted: dict[str, _Wanted] = {}  # by topic published elsewhere
+        self._open = not deferred
+        self._queue: deque[tuple[list[Deliver], bytes]] = deque()
+        self._delivering = False
+        self._batch_node: Node | None = None
+        self._drain_timer: Any = None
+
+    def batch_node(self, node: Node) -> Node:
+        """The node that owns the batch readers: not added to any executor, so their
+        messages wait in the middleware's queue until drained."""
+        if self._batch_node is None:
+            self._batch_node = Node(f"{node.get_name()}_batch_reader",
+                                    start_parameter_services=False, enable_rosout=False)
+            # in lockstep the plant may be waiting for what the drain delivers
+            self._drain_timer = steady_timer(node, self.BATCH_PERIOD, self.drain)
+        return self._batch_node
+
+    def publisher(self, node: Node, msg_type: Any, topic: str, qos: QoSProfile) -> Outlet:
+        name = node.resolve_topic_name(topic)
+        if name in self.outlets:
+            raise ConfigError(f"{node.get_name()}: a second publisher of {name} in one process")
+        outlet = self.outlets[name] = Outlet(self, node.create_publisher(msg_type, topic, qos))
+        wanted = self._wanted.pop(name, None)
+        if wanted is not None:  # subscribers created earlier now take it from here
+            outlet.local.extend(wanted.callbacks)
+            reader = self.readers.pop(name, None)
+            if reader is not None:
+                reader.close()
+        return outlet
+
+    def subscribe(self, node: Node, msg_type: Any, topic: str, callback: Deliver,
+                  qos: QoSProfile, batch: bool = False) -> None:
+        name = node.resolve_topic_name(topic)
+        if name in self.outlets:
+            self.outlets[name].local.append(callback)
+            return
+        wanted = self._wanted.get(name)
+        if wanted is None:
+            self._wanted[name] = _Wanted(node, msg_type, qos, batch, [callback])
+        else:
+            if qos.depth > wanted.qos.depth:
+                wanted.qos = qos
+            wanted.batch = wanted.batch and batch  # per-message if any subscriber is
+            wanted.callbacks.append(callback)
+        if self._open:
+            self._make_reader(name)
+
+    def _make_reader(self, name: str) -> None:
+        """The shared reader of ``name`` as its subscribers want it, rebuilt if it is not
+        (after open(): a subscriber that wants a deeper or a per-message one)."""
+        w = self._wanted[name]
+        reader = self.readers.get(name)
+        if reader is not None:
+            if reader.qos is w.qos and reader.batch == w.batch:
+                return
+            reader.close()
+        self.readers[name] = _SharedReader(self, w.node, w.msg_type, name, w.qos, w.batch,
+                                           w.callbacks)
+
+    def open(self) -> None:
+        """Create the middleware readers deferred so far; later subscriptions get theirs at
+        once."""
+        self._open = True
+        for name in self._wanted:
+            self._make_reader(name)
+
+    def deliver(self, callbacks: list[Deliver], data: bytes) -> None:
+        self._queue.append((callbacks, data))
+        if self._delivering:
+            return
+        self._delivering = True
+        try:
+            while self._queue:
+                cbs, payload = self._queue.popleft()
+                now = grid_now_ns()
+                for cb in cbs:
+                    cb(payload, now)
+        finally:
+            self._delivering = False
+
+    def drain(self) -> None:
+        taken: list[tuple[int, list[Deliver], bytes]] = []
+        for reader in self.readers.values():
+            if reader.batch:
+                reader.take_all(taken)
+        taken.sort(key=lambda item: item[0])
+        for received, cbs, data in taken:
+            for cb in cbs:
+                cb(data, received)
+
+    def close(self) -> None:
+        if self._batch_node is not None:
+            self.drain()  # what arrived since the last drain
+            self._batch_node.destroy_node()
+            self._batch_node = None
+
+
+
+_BUS = ProcessBus()
+
+
+def process_bus() -> ProcessBus:
+    return _BUS
+
+
+def reset_process_bus(deferred: bool = False) -> None:
+    """A fresh bus for the nodes run_nodes creates next (``deferred``: ProcessBus)."""
+    global _BUS
+    _BUS.close()
+    _BUS = ProcessBus(deferred)
+
+
+def subscribe_raw(node: Node, msg_type: Any, topic: str, decode: Callable[[bytes], Any],
+                  callback: Callable[[Any, int], None], qos: QoSProfile,
+                  batch: bool = False) -> None:
+    """Subscribe a per-sample topic through the process bus: ``callback(message, receive
+    time in ns)``, the message decoded from its serialized form by ``decode`` (ros/wire.py;
+    about 20 us less per message than rclpy's conversion). ``batch``: no per-message wake-up
+    is needed (ProcessBus). A message that does not decode is reported (throttled) and
+    dropped; the node goes on."""
+    def on_data(data: bytes, received_ns: int) -> None:
+        try:
+            msg = decode(data)
+        except WireError as exc:
+            node.get_logger().warn(f"{topic}: undecodable message ignored ({exc})",
+                                   throttle_duration_sec=5.0)
+            return
+        callback(msg, received_ns)
+
+    _BUS.subscribe(node, msg_type, topic, on_data, qos, batch)
+
+
+def publish_raw(node: Node, msg_type: Any, topic: str, qos: QoSProfile) -> Outlet:
+    """A per-sample publisher through the process bus; ``publish(bytes)`` (ros/wire.py)."""
+    return _BUS.publisher(node, msg_type, topic, qos)
+
+

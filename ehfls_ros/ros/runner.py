@@ -1,0 +1,151 @@
+"""A node process: start-up (priority, middleware profile, rclpy), the loop on the sample
+grid, and a clean stop that closes every node with rclpy still up."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import rclpy
+import rclpy.utilities
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
+
+from ..core.errors import EhflsError
+from ..interface import DEFAULT_NAMESPACE
+from .bus import process_bus, reset_process_bus
+from .clock import reset_shared_ticks, spin_once_on_grid
+from .sched import RIG_PRIORITY, apply_realtime_priority
+
+
+def logger(node: Node) -> Any:
+    """The node's rclpy logger (typed, for the nodes' subclasses of Node)."""
+    return node.get_logger()
+
+
+def write_json(path: str, data: dict[str, Any]) -> None:
+    """A node's statistics at shutdown (nothing when ``path`` is empty)."""
+    if path:
+        Path(path).write_text(json.dumps(data, indent=1) + "\n")
+
+
+def make_executor() -> Any:
+    """EventsExecutor (about 2.5x less CPU here); set EHFLS_EXECUTOR=single to fall back."""
+    choice = os.environ.get("EHFLS_EXECUTOR", "events")
+    if choice == "events":
+        try:
+            from rclpy.experimental.events_executor import EventsExecutor
+
+            return EventsExecutor()
+        except Exception as exc:
+            print(f"ehfls: EventsExecutor unavailable ({exc}); using SingleThreadedExecutor",
+                  file=sys.stderr)
+    from rclpy.executors import SingleThreadedExecutor
+
+    return SingleThreadedExecutor()
+
+
+def die_with_launcher() -> None:
+    """Started by ``ehfls launch``: end (SIGTERM) when the launcher ends, so no node outlives
+    it. Done here, after exec: a preexec_fn is unsafe when the launcher has threads."""
+    parent = os.environ.get("EHFLS_PARENT_PID")
+    if not parent:
+        return
+    try:
+        import ctypes
+
+        pr_set_pdeathsig = 1
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(pr_set_pdeathsig, signal.SIGTERM)
+    except OSError:
+        return
+    if os.getppid() != int(parent):  # the launcher is already gone
+        os.kill(os.getpid(), signal.SIGTERM)
+
+
+MIDDLEWARE_PROFILE_ENV = "FASTRTPS_DEFAULT_PROFILES_FILE"
+
+
+def use_middleware_profile() -> None:
+    """Load config/fastdds.xml (a shared-memory queue deep enough for a catch-up burst, a
+    1 s participant lease) unless a Fast DDS profile file is already set. Before rclpy.init,
+    in every process of the project that joins the graph (nodes, tools, player)."""
+    from ..core.params import config_dir
+
+    profile = config_dir() / "fastdds.xml"
+    if profile.is_file() and not os.environ.get(MIDDLEWARE_PROFILE_ENV):
+        os.environ[MIDDLEWARE_PROFILE_ENV] = str(profile)
+
+
+def run_nodes(factories: list[Callable[[list[str] | None], Node]], args: list[str] | None = None,
+              rig_side: bool = True) -> int:
+    """Create the nodes, spin them on one executor until shutdown (SIGINT), clean up.
+
+    A configuration error prints one line and returns 2 (no traceback). Without a namespace
+    remap the nodes run in the default namespace ``/ehfls``. ``rig_side``: a process with a
+    rig node (plant, sources, controller) runs at SCHED_FIFO RIG_PRIORITY unless
+    EHFLS_RT_PRIORITY says otherwise; the host's (monitor, recorder) at normal priority.
+    """
+    args = list(sys.argv if args is None else args)
+    if not any(a.startswith("__ns:=") for a in args):
+        args += ["--ros-args", "-r", f"__ns:={DEFAULT_NAMESPACE}"]
+    # before rclpy.init: the middleware's threads inherit it
+    apply_realtime_priority(RIG_PRIORITY if rig_side else 0)
+    use_middleware_profile()
+    # SIGINT and SIGTERM end the loop, and the nodes close with rclpy still up: rclpy's own
+    # SIGINT handler shuts the context down at once, and a timer already queued then fails
+    # on it
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+
+    stop = {"requested": False}
+
+    def _terminate(_sig: int, _frame: object) -> None:
+        stop["requested"] = True  # stats written, bag closed, as at the end of a run
+
+    signal.signal(signal.SIGINT, _terminate)
+    signal.signal(signal.SIGTERM, _terminate)
+    die_with_launcher()
+    nodes: list[Node] = []
+    executor = None
+    reset_process_bus(deferred=True)
+    reset_shared_ticks()
+    try:
+        for factory in factories:
+            nodes.append(factory(args))
+        process_bus().open()  # the readers of the topics no node of this process publishes
+        executor = make_executor()
+        for n in nodes:
+            executor.add_node(n)
+        while (rclpy.utilities.ok() and not stop["requested"]
+               and not all(getattr(n, "finished", False) for n in nodes)):
+            spin_once_on_grid(executor, 0.1)
+        return 0
+    except EhflsError as exc:
+        print(f"ehfls: {exc}", file=sys.stderr)
+        return 2
+    except (InvalidParameterValueException, InvalidParameterTypeException) as exc:
+        # a bad `-p` or params-file value, refused by the parameter's descriptor
+        print(f"ehfls: {' '.join(str(exc).split())}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 0
+    except Exception as exc:
+        if rclpy.utilities.ok():
+            raise
+        del exc
+        return 0
+    finally:
+        process_bus().close()  # drains the batch readers first: the recorder gets the last messages
+        for n in nodes:
+            close = getattr(n, "close", None)
+            if close is not None:
+                close()
+            n.destroy_node()
+        if executor is not None:
+            executor.shutdown()
+        rclpy.utilities.try_shutdown()

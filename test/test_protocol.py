@@ -1,0 +1,382 @@
+"""The rig's protocols without DDS (protocol/): exact decisions from given times and messages.
+
+Each fault that was first seen only in whole-graph runs has its test here: the host_progress
+history overwrite, the message delivered after stop_reading, the source that finished while
+holding samples, the future-stamped safe command, the plant that starts late and joins.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+
+import pytest
+
+from ehfls_ros import interface
+from ehfls_ros.protocol.hosts import HostTable, ProgressReport
+from ehfls_ros.protocol.monitor import StampGaps
+from ehfls_ros.protocol.pairing import InputWatch, SamplePairing
+from ehfls_ros.protocol.plant import (
+    Apply,
+    Clock,
+    Done,
+    LockstepStepper,
+    RealtimeStepper,
+    RunEnd,
+    Sample,
+    WaitHost,
+    timeout_decision,
+)
+from ehfls_ros.protocol.source import LOOKAHEAD, SourceSchedule
+
+DT = 1e-3
+MS = 1_000_000
+
+
+def drain(stepper):
+    out = []
+    while (a := stepper.next_action()) is not None:
+        out.append(a)
+    return out
+
+
+# -- hosts ---------------------------------------------------------------------------------
+def test_hosts_are_heard_waited_for_and_given_up():
+    t = HostTable(expected=2)
+    assert not t.all_heard and t.required == 2
+    assert t.heard("metrics", 5 * MS, 4 * MS)
+    assert not t.all_heard
+    assert t.heard("bag_recorder", 3 * MS, 3 * MS)
+    assert t.all_heard
+    assert t.have_all(3 * MS, 3 * MS) and not t.have_all(4 * MS, 3 * MS)
+    assert not t.have_all(3 * MS, 4 * MS)  # the last command not yet taken by one
+    t.give_up()
+    assert t.expected == 0 and t.required == 0 and not t.samples
+
+
+def test_a_message_delivered_after_stop_reading_counts_no_host_again():
+    """An executor can deliver a message it queued before the subscription went away; after
+    give_up it used to count a gone host again, and the plant waited at its end for ever."""
+    t = HostTable(expected=2)
+    t.heard("metrics", 149 * MS, 149 * MS)
+    t.give_up()
+    assert not t.heard("metrics", 150 * MS, 150 * MS)
+    assert t.samples == {} and t.required == 0
+
+
+def test_hosts_heard_but_not_expected_are_waited_for_at_the_end():
+    t = HostTable(expected=0)  # started by hand: nobody said how many
+    assert t.required == 0 and t.all_heard
+    t.heard("metrics", 10 * MS, 9 * MS)
+    assert t.required == 1
+    assert not t.have_all(10 * MS, 10 * MS) and t.have_all(10 * MS, 9 * MS)
+
+
+def test_pacing_keeps_the_plant_within_the_window_of_the_slowest_host():
+    t = HostTable(expected=2)
+    window = 150 * MS
+    assert not t.behind(0, window) and t.behind(window, window)  # the slowest is at -1
+    t.heard("metrics", 100 * MS, 100 * MS)
+    assert t.behind(window, window)  # one of two heard: still at -1
+    t.heard("bag_recorder", 50 * MS, 50 * MS)
+    assert not t.behind(200 * MS, window)
+    assert t.behind(200 * MS + 1, window)
+    assert not HostTable(expected=0).behind(10**12, window)  # no host: never paced
+
+
+def test_the_progress_history_holds_every_hosts_message():
+    """host_progress has no key: a reader keeps every host's messages in one KEEP_LAST
+    history. Two hosts sending at once into a history of the contract's depth, the plant
+    taking after both: it hears both. With depth 1 (the contract before) it heard one, and
+    waited for the other for ever."""
+    def plant_hears(depth):
+        history = deque(maxlen=depth)
+        for host, stamp in (("metrics", 7 * MS), ("bag_recorder", 7 * MS)):
+            history.append((host, stamp))
+        t = HostTable(expected=2)
+        for host, stamp in history:
+            t.heard(host, stamp, stamp)
+        return t.all_heard
+
+    assert plant_hears(interface.PROGRESS_QOS.depth)
+    assert not plant_hears(1)
+    assert interface.PROGRESS_QOS.depth > len(interface.HOST_NODES)
+
+
+def test_a_host_reports_its_newest_stamps_and_never_goes_back():
+    r = ProgressReport()
+    assert (r.newest_ns, r.newest_command_ns) == (-1, -1)
+    r.taken(5)
+    r.taken(3)
+    r.answered(4)
+    r.answered(2)
+    assert (r.newest_ns, r.newest_command_ns) == (5, 4)
+    r.unbounded()
+    assert r.newest_ns == r.newest_command_ns == ProgressReport.UNBOUNDED_NS
+
+
+# -- lockstep ------------------------------------------------------------------------------
+def test_lockstep_takes_a_sample_when_its_disturbance_is_in_and_steps_on_its_command():
+    s = LockstepStepper(DT, 3, HostTable(0), 150 * MS)
+    assert s.start() == Clock(0, 0, True)
+    assert drain(s) == []  # no disturbance yet
+    s.disturbance(0, "d0")
+    s.disturbance(MS, "d1")
+    assert drain(s) == [Sample(0, 0, "d0")]
+    s.command(MS, 0.5)  # the answer to sample 1 before that to sample 0: kept
+    assert drain(s) == []
+    s.command(0, 0.25)
+    assert drain(s) == [Apply(0, 0, 0.25), Clock(1, MS, False), Sample(1, MS, "d1"),
+                        Apply(1, MS, 0.5), Clock(2, 2 * MS, False)]
+    s.disturbance(2 * MS, "d2")
+    s.command(2 * MS, -1.0)
+    assert drain(s) == [Sample(2, 2 * MS, "d2"), Apply(2, 2 * MS, -1.0), Done(3)]
+    assert s.last_answered_ns == 2 * MS and s.done
+    s.disturbance(3 * MS, "d3")
+    assert drain(s) == []  # done: nothing more
+
+
+def test_lockstep_sends_the_clock_every_clock_every_samples():
+    s = LockstepStepper(DT, -1, HostTable(0), 150 * MS)
+    s.start()
+    sent = []
+    for k in range(25):
+        s.disturbance(k * MS, k)
+        s.command(k * MS, 0.0)
+        sent += [a.k for a in drain(s) if isinstance(a, Clock) and a.send]
+    assert sent == [10, 20]
+    assert interface.CLOCK_EVERY == 10
+
+
+def test_lockstep_goes_on_without_a_lost_controller_and_takes_it_back():
+    s = LockstepStepper(DT, -1, HostTable(0), 150 * MS)
+    s.start()
+    s.disturbance(0, "d0")
+    s.disturbance(MS, "d1")
+    assert drain(s) == [Sample(0, 0, "d0")]
+    s.lose_controller()
+    assert drain(s) == [Apply(0, 0, None), Clock(1, MS, False), Sample(1, MS, "d1"),
+                        Apply(1, MS, None), Clock(2, 2 * MS, False)]
+    s.disturbance(2 * MS, "d2")
+    s.command(2 * MS, 0.1)  # a command for the current sample brings it back
+    assert drain(s)[:2] == [Sample(2, 2 * MS, "d2"), Apply(2, 2 * MS, 0.1)]
+    assert not s.controller_lost and s.last_answered_ns == 2 * MS
+
+
+def test_lockstep_waits_for_a_slow_host_and_resumes_when_it_catches_up():
+    hosts = HostTable(expected=1)
+    hosts.heard("metrics", 0, 0)
+    s = LockstepStepper(DT, -1, hosts, 2 * MS)
+    s.start()
+    for k in range(5):
+        s.disturbance(k * MS, k)
+        s.command(k * MS, 0.0)
+    actions = []
+    while not isinstance(a := s.next_action(), WaitHost):  # the node stops at a WaitHost
+        actions.append(a)
+    assert a == WaitHost(3) and s.waiting_host and s.host_waits == 1
+    assert actions[-1] == Apply(2, 2 * MS, 0.0)
+    assert s.host_progress() is None  # nothing new from the host
+    # an input that comes while it waits is taken (the sources are at most their lookahead
+    # past the last /clock, so this stays bounded)
+    assert s.next_action() == Sample(3, 3 * MS, 3)
+    hosts.heard("metrics", 2 * MS, 2 * MS)
+    assert s.host_progress() == Clock(3, 3 * MS, False)
+    assert not s.waiting_host
+
+
+# -- realtime ------------------------------------------------------------------------------
+def test_realtime_integrates_each_sample_with_the_newest_command_and_catches_up():
+    r = RealtimeStepper(DT, 1000 * MS, -1)
+    r.start(now=0.0)
+    for k in range(4):
+        r.disturbance(1000 * MS + k * MS, k)
+    assert r.first_sample() == 0
+    assert r.due(1000 * MS) == 0
+    assert r.take_sample() == (1000 * MS, 0)
+    assert not r.published(1000 * MS, 0.0)
+    assert r.command(1000 * MS, 0.5, now=0.0005).accepted
+    # a tick 2 ms late: samples 1 and 2 in a burst
+    r.tick(blind=0.002)
+    assert r.due(1002 * MS + 100) == 2 and r.catch_up == 1
+    a = r.answer(now=0.003)
+    assert a.command == 0.5 and a.lag == 0.0
+    assert a.silent == pytest.approx(0.5)  # 2.5 ms since the command, 2 ms of it the plant's
+    r.take_sample()
+    r.published(1001 * MS, 0.003)
+    a = r.answer(now=0.003)
+    assert a.command is None  # no new command since the last sample
+    assert r.late_commands == 1  # the answer to sample 1 had not come
+
+
+def test_a_future_stamped_command_answers_no_sample_and_is_ignored():
+    """A controller whose inputs went stale sends its safe command stamped at the wall
+    clock, past the newest sample; taken as the newest it made the answers to the samples
+    before it look old, and the watchdog tripped on a live controller."""
+    r = RealtimeStepper(DT, 0, -1)
+    r.disturbance(0, 0)
+    r.take_sample()
+    r.published(0, 0.0)
+    assert r.command(5 * MS, 0.0, now=0.0) == (False, "future")
+    assert r.future_commands == 1 and r.latest_command_ns == -1
+    assert r.command(0, 0.2, now=0.0).accepted
+    assert r.command(0, 0.3, now=0.0) == (False, "older")
+
+
+def test_a_plant_that_starts_late_joins_the_running_experiment():
+    r = RealtimeStepper(DT, 0, -1, pending=50)
+    for k in range(300):  # a plant late by 300 samples has only the last 50
+        r.disturbance(k * MS, k)
+    assert len(r.dist) == 50
+    assert r.first_sample() == 250 and r.first_k == 250
+    assert r.take_sample() == (250 * MS, 250)
+    assert RealtimeStepper(DT, 0, -1).first_sample() is None  # nothing in yet
+
+
+def test_the_watchdog_does_not_count_the_plants_own_stall_against_the_controller():
+    r = RealtimeStepper(DT, 0, -1)
+    r.start(now=10.0)
+    r.disturbance(0, 0)
+    r.take_sample()
+    r.published(0, 10.0)
+    r.command(0, 0.1, now=10.0)
+    r.tick(blind=0.050)  # the plant stood still 50 ms
+    a = r.answer(now=10.052)
+    assert a.silent == pytest.approx(2.0)  # 52 ms - 50 ms, in periods
+    r.take_sample()
+    r.published(MS, 10.052)
+    r.tick(blind=0.0)
+    a = r.answer(now=10.060)
+    assert a.command is None
+    assert a.lag == pytest.approx(8.0)  # sample 1, published at 10.052, unanswered
+    assert a.silent == pytest.approx(10.0)
+
+
+def test_the_run_ends_after_its_last_sample():
+    r = RealtimeStepper(DT, 0, 2)
+    r.take_sample()
+    assert not r.published(0, 0.0)
+    r.take_sample()
+    assert r.published(MS, 0.0)
+
+
+# -- the end of a run and timeouts -----------------------------------------------------------
+def test_a_run_ends_at_once_without_hosts_and_drains_with_them():
+    end = RunEnd()
+    assert end.last_sample_out(HostTable(0), 9 * MS, 9 * MS) and end.finished
+    hosts = HostTable(expected=1)
+    end = RunEnd()
+    assert not end.last_sample_out(hosts, 9 * MS, 9 * MS)
+    assert end.over and end.draining and not end.finished
+    hosts.heard("metrics", 9 * MS, 8 * MS)
+    assert not end.host_progress(hosts, 9 * MS, 9 * MS)
+    hosts.heard("metrics", 9 * MS, 9 * MS)
+    assert end.host_progress(hosts, 9 * MS, 9 * MS) and end.finished and not end.draining
+
+
+def test_timeouts_keep_waiting_for_a_slow_host_and_give_up_a_gone_one():
+    kw = dict(limit=2.0, resend_period=0.1, lockstep=True)
+    assert timeout_decision(1.9, waiting_hosts=True, hosts_alive=0, hosts_required=2, **kw).hosts == ""
+    assert timeout_decision(2.1, waiting_hosts=True, hosts_alive=2, hosts_required=2, **kw).hosts == "slow"
+    assert timeout_decision(2.1, waiting_hosts=True, hosts_alive=1, hosts_required=2, **kw).hosts == "gone"
+    d = timeout_decision(0.05, waiting_hosts=False, hosts_alive=0, hosts_required=0, **kw)
+    assert not d.resend_clock and not d.input_timeout
+    d = timeout_decision(0.2, waiting_hosts=False, hosts_alive=0, hosts_required=0, **kw)
+    assert d.resend_clock and not d.input_timeout
+    d = timeout_decision(2.5, waiting_hosts=False, hosts_alive=0, hosts_required=0, **kw)
+    assert d.resend_clock and d.input_timeout
+    d = timeout_decision(2.5, 2.0, 0.1, False, 0, 0, lockstep=False)
+    assert not d.resend_clock and d.input_timeout
+
+
+# -- the controller ---------------------------------------------------------------------------
+def test_lockstep_pairs_all_five_inputs_of_one_stamp():
+    p = SamplePairing(lockstep=True)
+    assert p.force(0, 100.0) is None
+    assert p.displacement(0, 0.001, 0.0) is None
+    assert p.pressure(0, 1e6) is None
+    assert p.disturbance(0, (0.0, 0.0, 0.0)) is None
+    got = p.reference(0, (5.0, 1.0, 2.0, 3.0))
+    assert got is not None and got.stamp_ns == 0 and got.force == 100.0
+    assert got.reference == (5.0, 1.0, 2.0, 3.0) and p.inexact == 0
+    assert not p.force_ and not p.dist and not p.ref
+
+
+def test_realtime_answers_with_the_newest_source_samples_when_its_own_are_late():
+    p = SamplePairing(lockstep=False)
+    p.disturbance(0, (1.0, 0.0, 0.0))
+    p.reference(0, (1.0, 0.0, 0.0, 0.0))
+    p.force(MS, 1.0)
+    p.displacement(MS, 0.0, 0.0)
+    got = p.pressure(MS, 0.0)
+    assert got is not None and got.disturbance == (1.0, 0.0, 0.0) and p.inexact == 1
+    assert p.disturbance(2 * MS, (2.0, 0.0, 0.0)) is None  # realtime: sources never complete
+
+
+def test_unmatched_inputs_stay_bounded():
+    p = SamplePairing(lockstep=True, max_pending=5)
+    for k in range(20):
+        p.force(k, 0.0)
+    assert len(p.force_) <= 5 + 1
+    p.trim()
+    assert list(p.force_) == [15, 16, 17, 18, 19]
+
+
+def test_stale_inputs_are_reported_once_and_the_process_own_stall_excused():
+    w = InputWatch(check_period=0.005, now=0.0)
+    assert w.check(0.010, limit=0.02, samples=0) == ""  # no run under way yet
+    w.sample(0, 0.010)
+    verdicts = [w.check(0.010 + 0.005 * i, 0.02, samples=1) for i in range(1, 7)]
+    assert verdicts == ["", "", "", "", "stale", "still stale"] and w.stale_count == 1
+    assert w.sample(MS, 0.041)  # fresh again
+    # a check 100 ms late: this process stood still, not the plant
+    assert w.check(0.046, 0.02, samples=2) == ""
+    assert w.check(0.150, 0.02, samples=2) == ""
+
+
+def test_silence_after_the_plant_finished_is_no_fault_until_the_next_experiment():
+    w = InputWatch(check_period=0.005, now=0.0)
+    w.sample(5 * MS, 0.0)
+    assert w.plant_finished(6 * MS)
+    assert not w.plant_finished(6 * MS)  # said already
+    assert w.check(10.0, 0.02, samples=5) == ""
+    w.sample(6 * MS, 10.0)  # a new experiment
+    assert w.plant_finished_ns is None
+    assert not InputWatch(0.005, 0.0).plant_finished(-1)  # an earlier experiment's
+
+
+# -- the sources and the monitor --------------------------------------------------------------
+def test_a_source_runs_its_lookahead_ahead_of_the_clock_and_stops_after_its_last():
+    s = SourceSchedule(DT, LOOKAHEAD + interface.CLOCK_EVERY)
+    s.n_samples = 20
+    assert [k for k, _ in s.ahead_of_clock(0)] == list(range(13))
+    assert s.ahead_of_clock(0) == []  # a repeated clock
+    assert [k for k, _ in s.ahead_of_clock(10 * MS)] == list(range(13, 22))
+    assert s.emitted_all and s.ahead_of_clock(20 * MS) == []
+
+
+def test_a_realtime_source_starts_two_ahead_and_a_restarted_one_joins_the_present():
+    s = SourceSchedule(DT)
+    s.restart(1000 * MS)
+    assert s.at_tick(1000 * MS - 3 * MS, first_tick=True) is None
+    joined, out = s.at_tick(1000 * MS - 2 * MS, first_tick=True)
+    assert joined is None and out == [(0, 1000 * MS)]
+    r = SourceSchedule(DT)
+    r.restart(0)
+    joined, out = r.at_tick(500 * MS, first_tick=True)
+    assert joined == 500 and [k for k, _ in out] == [500, 501, 502]
+
+
+def test_a_source_that_holds_unsent_samples_has_not_finished():
+    s = SourceSchedule(DT)
+    s.n_samples = 1
+    s.ahead_of_clock(0)
+    assert s.emitted_all
+    assert not s.finished(holding=True)
+    assert s.finished(holding=False)
+
+
+def test_the_monitor_counts_the_gaps_and_the_samples_before_the_first():
+    g = StampGaps(MS, 0)
+    for ns in (2 * MS, 3 * MS, 6 * MS, 5 * MS):
+        g.seen(ns)
+    assert g.missing == 2 + 2
