@@ -30,7 +30,8 @@ import numpy as np
 
 from bench.timer_floor import run_floor
 from ehfls_ros.bag import SIGNAL_TOPICS, read_signals
-from ehfls_ros.launch import DEFAULT_RT_PRIORITY, LaunchOptions, LaunchResult, launch
+from ehfls_ros.launch import LaunchOptions, LaunchResult, launch
+from ehfls_ros.launch.topology import DEFAULT_RT_PRIORITY
 
 OUT = Path(__file__).parent / "results" / "graph.json"
 TARGETS = {"mean_rate_hz": "1000 +- 0.5", "period_deviation_p99_s": "<= 200e-6",
