@@ -169,8 +169,7 @@ class CommandVerdict(NamedTuple):
     reason: str  # "newest" | "future" (answers no sample yet) | "older" (a newer one is in)
 
 
-@dataclass(frozen=True)
-class Answer:
+class Answer(NamedTuple):
     """The command for the sample being integrated, with the watchdog's inputs in sample
     periods: ``silent``, since a new command last came, less the time the plant stood still
     since then; ``lag``, how long the oldest unanswered sample has waited, less the
