@@ -209,7 +209,7 @@ def realtime(duration: float, processes: str, rt_priority: int | None,
                           f"{e['value']:.6g}, limit {e['limit']:.6g})"
                           for e in plant.get("safety_events", [])],
         "vm_steal": steal.summary(sample0),
-        # a stepped wall clock (docs/timing.md): the graph's clock does not follow it
+        # a stepped wall clock (docs/decisions/001-graph-clock.md): the graph's clock does not follow it
         "wall_clock_fast_by_ppm": ((wall1 - wall0) - (raw1 - raw0)) / (raw1 - raw0) * 1e6,
         "stalls": witness.compare({name: res.stats[name]["timer"].get("stalls", [])
                                    for name in nodes}, offset_s, sample0),
@@ -256,7 +256,7 @@ def main() -> None:
                "realtime": rt,
                "lockstep": lockstep(args.lockstep_duration, args.processes, args.rt_priority,
                                     tmp),
-               # the rig at normal priority (the default before; docs/timing.md)
+               # the rig at normal priority (docs/decisions/006-priorities.md)
                "lockstep_normal_priority": lockstep(args.lockstep_duration, args.processes, 0,
                                                     tmp)}
     args.out.parent.mkdir(parents=True, exist_ok=True)

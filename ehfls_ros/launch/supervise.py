@@ -53,8 +53,8 @@ def wait_plant(procs: dict[str, subprocess.Popen[bytes]], plant: str, limit: flo
 
 def stop_all(procs: dict[str, subprocess.Popen[bytes]]) -> tuple[dict[str, int], list[str]]:
     """SIGINT, then SIGTERM after 10 s, then SIGKILL after 5 more; the exit codes, and the
-    processes that had to be forced (seen after a peer was SIGKILLed: a writer's teardown
-    waiting on the dead reader)."""
+    processes that had to be forced (after a peer was SIGKILLed, a writer's teardown can
+    wait on the dead reader)."""
     running = {n: p for n, p in procs.items() if p.poll() is None}
     for p in running.values():
         p.send_signal(signal.SIGINT)

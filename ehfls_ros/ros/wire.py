@@ -2,7 +2,7 @@
 
 rclpy converts every message between Python objects and C structures; at 1 kHz on this
 machine that costs about 20 us per received message and 10-20 us per publication, a fifth of
-the graph's CPU (docs/timing.md). The hot paths therefore publish serialized bytes
+the graph's CPU (docs/decisions/003-process-bus.md). The hot paths therefore publish serialized bytes
 (``Publisher.publish(bytes)``) and take serialized bytes (``raw=True`` subscriptions), and this
 module writes and reads them: plain CDR (XCDR1) as rmw_fastrtps_cpp uses for these types,
 checked field by field against rclpy's own serializer in test/test_wire.py.

@@ -1,0 +1,99 @@
+"""The package's architecture: one interface contract, generated docs, pure topology, no
+private names across modules, and docs that describe the product (no development journal).
+The import layering itself is import-linter's contract in pyproject.toml (scripts/test)."""
+
+from __future__ import annotations
+
+import ast
+import re
+from pathlib import Path
+
+import pytest
+
+from ehfls_ros import interface, parameters
+from ehfls_ros.launch.topology import GROUPED, PER_NODE, expected_readers, groups, hosts
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGE = ROOT / "ehfls_ros"
+
+
+def test_the_architecture_doc_has_the_interface_table_of_the_contract():
+    doc = (ROOT / "docs" / "architecture.md").read_text()
+    assert interface.markdown_table() in doc, (
+        "docs/architecture.md's topic table differs from interface.markdown_table()")
+
+
+def test_the_parameter_doc_is_generated_from_the_parameter_dataclasses():
+    doc = (ROOT / "docs" / "parameters.md").read_text()
+    assert doc == parameters.markdown(), "run: python -m ehfls_ros.parameters > docs/parameters.md"
+
+
+def test_every_node_has_a_parameter_schema_and_every_topic_a_known_node():
+    assert set(parameters.NODE_PARAMS) == set(interface.NODES)
+    for t in interface.TOPICS:
+        named = {n.strip() for n in t.publisher.split(",")} | set(t.subscribers)
+        assert named <= set(interface.NODES), t.name
+    assert set(interface.TOPIC_TYPES) == set(interface.RECORDED)
+
+
+@pytest.mark.parametrize("layout,recorder,want", [
+    ("grouped", True, {"force": (2, 0), "displacement": (2, 0), "pressure": (2, 0),
+                       "disturbance/displacement": (2, 1), "reference": (1, 1),
+                       "valve_command": (2, 0)}),
+    ("grouped", False, {"force": (2, 0), "displacement": (1, 0), "pressure": (1, 0),
+                        "disturbance/displacement": (1, 1), "reference": (1, 1),
+                        "valve_command": (2, 0)}),
+    ("per-node", True, {"force": (3, 0), "displacement": (2, 0), "pressure": (2, 0),
+                        "disturbance/displacement": (3, 0), "reference": (3, 0),
+                        "valve_command": (3, 0)}),
+])
+def test_the_topology_counts_one_reader_per_other_process(layout, recorder, want):
+    g = groups(layout, recorder)
+    assert {t: expected_readers(t, g) for t in interface.PUBLISHER} == want
+    assert hosts(g) == (2 if recorder else 1)
+
+
+def test_the_layouts_put_the_plant_and_the_controller_apart():
+    for layout in (GROUPED, PER_NODE):
+        for g in layout:
+            assert not (interface.PLANT in g and interface.CONTROLLER in g)
+
+
+def _modules() -> list[Path]:
+    return sorted(PACKAGE.rglob("*.py"))
+
+
+def test_no_private_name_is_imported_from_another_module():
+    offences = []
+    for path in _modules():
+        tree = ast.parse(path.read_text())
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom):
+                for alias in node.names:
+                    if alias.name.startswith("_") and not alias.name.startswith("__"):
+                        offences.append(f"{path.relative_to(ROOT)}: {node.module}.{alias.name}")
+    assert not offences, offences
+
+
+def test_the_default_namespace_is_written_once():
+    hits = [str(p.relative_to(ROOT)) for p in _modules() if '"/ehfls"' in p.read_text()]
+    assert hits == ["ehfls_ros/interface.py"], hits
+
+
+JOURNAL = re.compile(r"(?i:\bsessions?\b)|\b(?:[Rr]uns?) [A-Z]{1,2}\b|\b[A-Z]{1,2}-[A-Z]{1,2}\b"
+                     r"|\b20\d\d-\d\d-\d\d\b|(?i:\bCI run\b|\bwas tried\b)")
+
+
+def _prose() -> list[Path]:
+    files = [ROOT / "README.md", ROOT / "bench" / "README.md", *sorted((ROOT / "docs").rglob("*.md"))]
+    return files + _modules()
+
+
+def test_no_line_of_the_docs_or_the_code_tells_the_development_story():
+    offences = []
+    for path in _prose():
+        for i, line in enumerate(path.read_text().splitlines(), 1):
+            m = JOURNAL.search(line)
+            if m and not re.search(r"\bPID\b|\bRMSE\b", m.group(0)):
+                offences.append(f"{path.relative_to(ROOT)}:{i}: {m.group(0)!r}: {line.strip()[:90]}")
+    assert not offences, "\n".join(offences[:40])
