@@ -230,6 +230,53 @@ def false_trips(tmp: Path) -> list[dict[str, Any]]:
     return rows
 
 
+def second_controller(tmp: Path) -> dict[str, Any]:
+    """A second controller started by hand 9 s into a 20 s realtime run, ended 8 s later."""
+    bag = tmp / "sc_bag"
+    run = Run(LaunchOptions(clock="realtime", duration=20.0, algorithm="nafbc", bag=str(bag),
+                            out_dir=str(tmp / "sc"), quiet=True))
+    _wait_for_start(tmp / "sc" / "plant_sim+disturbance_actuator.log", 60.0)
+    time.sleep(9.0)
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    second = subprocess.Popen([sys.executable, "-m", "ehfls_ros", "run", "controller",
+                               "--ros-args", "-r", "__ns:=/ehfls", "-p", "algorithm:=pid_vf"],
+                              env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    time.sleep(8.0)
+    second.send_signal(signal.SIGINT)
+    second.wait(20)
+    res = run.join()
+    plant = res.stats["plant_sim"]
+    sig = read_signals(bag)
+    origin = sig.stamps["force"][0]
+    events = [e for e in plant["safety_events"] if e["source"] == "command_conflict"]
+    # the second controller's first command in the bag, against the conflict's sample
+    from ehfls_ros.bag import open_reader
+
+    first_other = None
+    reader = open_reader(bag)
+    try:
+        conns = [c for c in reader.connections if c.topic.endswith("/valve_command")]
+        for conn, _ts, raw in reader.messages(connections=conns):
+            msg = reader.deserialize(raw, conn.msgtype)
+            if msg.header.frame_id == "pid_vf":
+                first_other = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+                break
+    finally:
+        reader.close()
+    detected = (origin + events[0]["sample"] * 1_000_000 - first_other) / 1e6 \
+        if events and first_other is not None else None
+    peak = float(np.max(np.abs(sig.values["force"]["value"])))
+    actions = " then ".join(e["action"] for e in events)
+    return {"fault": "a second controller (pid_vf) started by hand for 8 s of a 20 s realtime "
+                     "NAFBC run",
+            "detected": bool(events), "after_ms": detected,
+            "action": f"command source conflict: {actions or 'none'}; "
+                      f"{plant['rejected_commands'].get('pid_vf', 0)} of its commands refused; "
+                      f"peak force {peak / 1e3:.1f} kN; monitor lost "
+                      f"{res.summary['lost_samples']}",
+            "graph_running": plant["samples"] == 20000, "bag_samples_lost": _lost(bag)}
+
+
 def _write(rows: list[dict[str, Any]]) -> None:
     OUT.mkdir(parents=True, exist_ok=True)
     (OUT / "faults.json").write_text(json.dumps(rows, indent=1) + "\n")
@@ -244,23 +291,37 @@ def _write(rows: list[dict[str, Any]]) -> None:
     print("\n".join(lines), flush=True)
 
 
+STEPS = (kill_controller, kill_plant, limit_trip, bad_parameter, kill_recorder, false_trips,
+         second_controller)
+
+
 def main() -> None:
+    import argparse
+
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--steps", nargs="*", choices=[s.__name__ for s in STEPS],
+                    help="run only these (their rows replace those in results/faults.json)")
+    args = ap.parse_args()
     base_domain = int(os.environ.get("ROS_DOMAIN_ID", "96"))
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     rows: list[dict[str, Any]] = []
+    kept: list[dict[str, Any]] = []
+    if args.steps and (OUT / "faults.json").exists():
+        kept = json.loads((OUT / "faults.json").read_text())
     with tempfile.TemporaryDirectory(prefix="ehfls-faults-") as d:
         tmp = Path(d)
-        for i, step in enumerate((kill_controller, kill_plant, limit_trip, bad_parameter,
-                                  kill_recorder, false_trips)):
+        for i, step in enumerate(STEPS):
+            if args.steps and step.__name__ not in args.steps:
+                continue
             # a domain of its own per step: its middleware ports are others than those of
-            # the processes the step before killed (a lockstep run right after the plant
-            # kill once hung; docs/timing.md)
+            # the processes the step before killed
             os.environ["ROS_DOMAIN_ID"] = str(base_domain + i)
             print(f"== {step.__name__}", flush=True)
             got = step(tmp)
             rows.extend(got if isinstance(got, list) else [got])
             subprocess.run(["pkill", "-f", f"ehfls_ros run .*{tmp}"], check=False)
-            _write(rows)
+            new = {r["fault"] for r in rows}
+            _write([r for r in kept if r["fault"] not in new] + rows)
 
 
 if __name__ == "__main__":

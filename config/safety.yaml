@@ -1,8 +1,7 @@
 # Interlocks evaluated every sample on the plant side (ehfls_ros/core/safety.py). SI units.
-# Missed valve commands (1 ms each) before the valve goes to null. The issue asks for 5 ms;
-# on this 2-core machine the realtime graph misses short windows while the controller is
-# alive (false trips in 20 s: 1 at 5 ms, 1 at 10 ms, 0-1 at 20 ms; since the watchdog counts
-# the controller's silence, one run gave 0 at each; bench/results/faults.md, docs/safety.md).
+# Missed valve commands (1 ms each) before the valve goes to null: 20 ms, since on this 2-core
+# machine a healthy realtime graph is silent now and then for longer than 5 or 10 ms
+# (docs/decisions/008-watchdog-window.md; false trips per window: python bench/faults.py).
 watchdog_samples: 20
 force:                       # N; the load cell's range is +-20 kN
   lower: -18000.0
@@ -20,3 +19,9 @@ disturbance_stroke:          # m
   lower: -0.045
   upper: 0.045
   action: stop
+# a second writer on valve_command (docs/interface.md, exclusive control): stop sends the
+# valve to null at once; hold freezes it at the last accepted command and stops after
+# command_conflict_stop_after. A frozen valve keeps its flow, and holding for 50 ms drove the
+# force from -2.1 to +18.3 kN (docs/decisions/009-command-conflict.md), so the default is stop
+command_conflict: stop
+command_conflict_stop_after: 0.05   # s (hold only)

@@ -3,14 +3,16 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from .core import laws
 from .core.errors import EhflsError
-from .core.paper import LABELS, PAPER_TABLES
+from .core.paper import PAPER_ALGORITHMS, PAPER_TABLES
 from .interface import DEFAULT_NAMESPACE
 
 if TYPE_CHECKING:
@@ -42,6 +44,16 @@ def _load(preset: str, rig_file: str | None, controllers_file: str | None,
     return rig, gains, experiment
 
 
+def _laws(names: Sequence[str]) -> list[str]:
+    """The named installed laws ("all": every one), or a one-line error naming a bad one."""
+
+    if list(names) == ["all"]:
+        return list(laws.names())
+    for name in names:
+        laws.law(name)
+    return list(names)
+
+
 def _add_config_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--preset", choices=("rig", "ideal"), default="rig")
     p.add_argument("--rig-config", metavar="FILE", help="rig YAML (default config/rig.yaml)")
@@ -65,7 +77,7 @@ def format_table(rows: list[dict[str, Any]]) -> str:
         for r in sel:
             paper = PAPER_TABLES[scenario].get(r["algorithm"], (float("nan"),) * 2)
             lines.append(
-                f"  {LABELS.get(r['algorithm'], r['algorithm']):<14}{r['peak_error']:>10.1f}"
+                f"  {laws.label(r['algorithm']):<14}{r['peak_error']:>10.1f}"
                 f"{r['rmse']:>10.1f}{paper[0]:>12.1f}{paper[1]:>12.1f}"
                 f"{100 * r['saturation_fraction']:>8.2f}{r['chattering']:>13.1f}")
         if sel:
@@ -80,16 +92,17 @@ def cmd_sim(args: argparse.Namespace) -> int:
     if args.duration is not None:
         experiment = experiment.with_duration(args.duration)
     if args.all:
-        runs = [(a, s) for s in ("random", "step") for a in LABELS]
+        runs = [(a, s) for s in ("random", "step") for a in _laws(args.algorithms)]
     else:
         if not args.algorithm:
-            raise CliError("sim: give --algorithm NAME or --all")
-        runs = [(args.algorithm, args.scenario)]
+            raise CliError("give --algorithm NAME or --all")
+        runs = [(_laws([args.algorithm])[0], args.scenario)]
     results = []
     for algorithm, scenario in runs:
         res = simulate(algorithm, scenario, rig, gains, experiment, args.seed)
         results.append(res)
     rows = [r.row() for r in results]
+    bad = [r for r in results if r.nonfinite_commands]
     if args.all:
         print(format_table(rows))
     else:
@@ -105,17 +118,22 @@ def cmd_sim(args: argparse.Namespace) -> int:
         from .plots import plot_tracking
 
         plot_tracking(results, Path(args.plot))
-    return 0
+    for r in bad:
+        print(f"ehfls sim: {r.algorithm} returned a non-finite command at "
+              f"{r.nonfinite_commands} samples ({r.scenario}); 0 V was applied instead",
+              file=sys.stderr)
+    return 1 if bad else 0
 
 
 def cmd_tune(args: argparse.Namespace) -> int:
     from .core.params import config_dir
     from .core.tuning import run_tuning
 
+    algorithms = _laws(args.algorithms)
     start = args.start or str(config_dir() / "controllers.start.yaml")
     rig, gains, experiment = _load("rig", args.rig_config, start, args.experiment)
     out = Path(args.out) if args.out else config_dir() / "controllers.yaml"
-    run_tuning(rig, gains, experiment, args.algorithms, args.budget, args.duration, out,
+    run_tuning(rig, gains, experiment, algorithms, args.budget, args.duration, out,
                Path(args.report), jobs=args.jobs)
     return 0
 
@@ -139,7 +157,8 @@ def cmd_launch(args: argparse.Namespace) -> int:
                       clock=args.clock, preset=args.preset, seed=args.seed,
                       namespace=args.namespace, processes=args.processes,
                       params_file=args.params_file, bag=args.bag, storage=args.storage,
-                      out_dir=args.out, rt_priority=args.rt_priority)
+                      out_dir=args.out, rt_priority=args.rt_priority,
+                      controller=args.controller)
     res = launch(o)
     if res.failed:
         print(f"ehfls launch: processes failed: {res.failure_log}", file=sys.stderr)
@@ -149,7 +168,8 @@ def cmd_launch(args: argparse.Namespace) -> int:
     m = s.get("metrics")
     if m is None:
         raise CliError(f"launch: the run produced no evaluation window (logs in {res.out_dir})")
-    print(f"{args.algorithm} / {args.scenario} / {args.clock} / preset {args.preset} / seed "
+    who = args.algorithm if args.controller == "builtin" else f"external ({s.get('algorithm')})"
+    print(f"{who} / {args.scenario} / {args.clock} / preset {args.preset} / seed "
           f"{args.seed}: RMSE {m['rmse']:.1f} N, peak error {m['peak_error']:.1f} N, "
           f"{m['samples']} samples in the window, {s['lost_samples']} lost, "
           f"wall {res.wall_time:.1f} s (logs: {res.out_dir})")
@@ -226,7 +246,10 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     rows = []
     for path in args.bags:
         ev = evaluate_bag(Path(path))
-        row = {"bag": str(path), "algorithm": ev.config.get("algorithm", "?"),
+        algorithm = str(ev.config.get("algorithm", "?"))
+        if ev.config.get("controller") == "external":  # what it called itself
+            algorithm = "external:" + "+".join(ev.controllers)
+        row = {"bag": str(path), "algorithm": algorithm, "controllers": ev.controllers,
                "scenario": ev.config.get("scenario", "?"), **ev.metrics.as_dict()}
         rows.append(row)
         if args.plot:
@@ -246,7 +269,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 def cmd_resim(args: argparse.Namespace) -> int:
     from .experiments import evaluate_bag, resim_bag
 
-    res, sig = resim_bag(Path(args.bag), args.algorithm)
+    res, sig = resim_bag(Path(args.bag), _laws([args.algorithm])[0])
     recorded = evaluate_bag(Path(args.bag)).metrics
     m = res.metrics
     print(f"recorded {sig.config.get('algorithm', '?')}: RMSE {recorded.rmse:.1f} N, peak "
@@ -263,10 +286,45 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     from .experiments import report_tables, reproduce
 
     result = reproduce(Path(args.out), args.clock, args.duration, args.seed,
-                       progress=lambda m: print(m, flush=True))
+                       progress=lambda m: print(m, flush=True),
+                       algorithms=_laws(args.algorithms))
     print()
     print(report_tables(result["runs"]))
     return 0
+
+
+def cmd_controllers(args: argparse.Namespace) -> int:
+    from .core import laws
+
+    found = laws.discover()
+    if not found:
+        raise CliError("no law installed in the entry-point group "
+                       f"{laws.ENTRY_POINT_GROUP} (is ehfls_ros installed? pip install -e .)")
+    width = max(len(n) for n in found)
+    for name, entry in found.items():
+        if entry.spec is None:
+            print(f"{name:<{width}}  {entry.package:<20}  BROKEN: {entry.error}")
+        else:
+            gains = len(dataclasses.fields(entry.spec.gains))
+            print(f"{name:<{width}}  {entry.package:<20}  {entry.spec.description} "
+                  f"({gains} gains)")
+    return 0
+
+
+def cmd_check_controller(args: argparse.Namespace) -> int:
+    from .conformance import check_controller
+
+    print(f"check-controller: running the rig ({args.clock}, {args.duration:g} s) against the "
+          f"controller in {args.namespace} ...", flush=True)
+    r = check_controller(args.duration, args.clock, args.namespace,
+                         Path(args.out) if args.out else None)
+    who = ", ".join(f"{name} ({n} commands)" for name, n in r.controllers.items()) or "none"
+    print(f"{r.samples} samples, {r.commands} commands from: {who}; bag {r.bag}")
+    for v in r.violations:
+        print(f"  VIOLATION {v.line(r.umax)}")
+    print("conforms to docs/interface.md" if r.ok else
+          f"{len(r.violations)} kind(s) of violation")
+    return 0 if r.ok else 1
 
 
 def cmd_play(args: argparse.Namespace) -> int:
@@ -293,9 +351,12 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("sim", help="run the closed loop offline (no ROS) and print its metrics")
-    p.add_argument("--algorithm", choices=tuple(LABELS))
+    p.add_argument("--algorithm", help="an installed law (`ehfls controllers`)")
     p.add_argument("--scenario", choices=("random", "step", "none"), default="random")
-    p.add_argument("--all", action="store_true", help="all four controllers, both scenarios")
+    p.add_argument("--all", action="store_true", help="the paper-style table: --algorithms "
+                   "(default the paper's four) on both scenarios")
+    p.add_argument("--algorithms", nargs="+", default=list(PAPER_ALGORITHMS), metavar="NAME",
+                   help="with --all: these laws ('all': every installed one)")
     p.add_argument("--duration", type=_positive, help="seconds (default: experiment config)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--plot", metavar="FILE.png")
@@ -304,7 +365,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_sim)
 
     p = sub.add_parser("tune", help="tune controllers by the common procedure (docs/tuning.md)")
-    p.add_argument("algorithms", nargs="*", default=list(LABELS))
+    p.add_argument("algorithms", nargs="*", default=list(PAPER_ALGORITHMS),
+                   help="installed laws to tune (default the paper's four; 'all')")
     p.add_argument("--budget", type=int, default=600, help="objective evaluations per controller")
     p.add_argument("--duration", type=_positive, default=2.0, help="seconds per tuning run")
     p.add_argument("--jobs", type=int, default=2)
@@ -323,7 +385,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("launch", help="run one experiment on the whole ROS graph")
     p.add_argument("--scenario", choices=("random", "step", "none"), default="random")
-    p.add_argument("--algorithm", choices=tuple(LABELS), default="nafbc")
+    p.add_argument("--algorithm", default="nafbc", help="an installed law (`ehfls controllers`)")
+    p.add_argument("--controller", choices=("builtin", "external"), default="builtin",
+                   help="external: run no controller node; wait for one that follows "
+                        "docs/interface.md")
     p.add_argument("--duration", type=_positive, default=5.0)
     p.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep")
     p.add_argument("--preset", choices=("rig", "ideal"), default="rig")
@@ -373,7 +438,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("resim", help="re-simulate a bag's conditions with another controller")
     p.add_argument("bag")
-    p.add_argument("--algorithm", choices=tuple(LABELS), required=True)
+    p.add_argument("--algorithm", required=True, help="an installed law (`ehfls controllers`)")
     p.add_argument("--json", metavar="FILE")
     p.set_defaults(func=cmd_resim)
 
@@ -390,7 +455,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep")
     p.add_argument("--duration", type=_positive, default=5.0)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--algorithms", nargs="+", default=list(PAPER_ALGORITHMS), metavar="NAME",
+                   help="laws to run (default the paper's four; 'all': every installed one)")
     p.set_defaults(func=cmd_reproduce)
+
+    p = sub.add_parser("controllers", help="the installed force control laws and their packages")
+    p.set_defaults(func=cmd_controllers)
+
+    p = sub.add_parser("check-controller", help="run the rig against the controller running in "
+                       "the namespace and report its violations of docs/interface.md")
+    p.add_argument("--duration", type=_positive, default=2.0)
+    p.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep")
+    p.add_argument("--namespace", default=DEFAULT_NAMESPACE)
+    p.add_argument("--out", metavar="DIR", help="where the run's logs and bag go")
+    p.set_defaults(func=cmd_check_controller)
     return parser
 
 

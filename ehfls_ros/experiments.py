@@ -12,11 +12,12 @@ from typing import Any
 import numpy as np
 
 from .bag import BagError, BagSignals, aligned, read_signals
+from .core import laws
 from .core.config import load_controllers, load_experiment, load_rig
 from .core.metrics import Metrics, compute_metrics
-from .core.paper import LABELS, PAPER_TABLES
+from .core.paper import PAPER_TABLES
 from .core.simulator import SimResult, simulate_replay
-from .interface import ALGORITHMS
+from .interface import PAPER_ALGORITHMS as ALGORITHMS
 from .interface import PAPER_SCENARIOS as SCENARIOS
 
 
@@ -29,6 +30,7 @@ class BagEvaluation:
     reference: np.ndarray
     force: np.ndarray
     command: np.ndarray
+    controllers: dict[str, int]  # valve_command's frame_ids: who answered, how often
 
 
 def _settle_time(config: dict[str, Any]) -> float:
@@ -55,7 +57,7 @@ def evaluate_bag(path: Path) -> BagEvaluation:
         raise BagError(f"{path}: the recording ({t[-1]:.3f} s) ends before the settle time "
                        f"{settle:g} s")
     m = compute_metrics(t, r, f, u, umax, settle)
-    return BagEvaluation(Path(path), sig.config, m, t, r, f, u)
+    return BagEvaluation(Path(path), sig.config, m, t, r, f, u, dict(sig.controllers))
 
 
 def resim_bag(path: Path, algorithm: str, preset: str | None = None) -> tuple[SimResult, BagSignals]:
@@ -90,7 +92,8 @@ def bag_info(path: Path) -> dict[str, Any]:
 
 # -- the paper reproduction ---------------------------------------------------------------
 def reproduce(out: Path, clock: str = "lockstep", duration: float = 5.0, seed: int = 0,
-              processes: str = "grouped", progress: Any = print) -> dict[str, Any]:
+              processes: str = "grouped", progress: Any = print,
+              algorithms: tuple[str, ...] | list[str] = ALGORITHMS) -> dict[str, Any]:
     from .launch import LaunchOptions, launch
     from .plots import tracking_figure
 
@@ -99,15 +102,15 @@ def reproduce(out: Path, clock: str = "lockstep", duration: float = 5.0, seed: i
     (out / "figures").mkdir(exist_ok=True)
     runs = []
     t0 = time.monotonic()
-    total = len(ALGORITHMS) * len(SCENARIOS)
+    total = len(algorithms) * len(SCENARIOS)
     for i, (scenario, algorithm) in enumerate(
-            (s, a) for s in SCENARIOS for a in ALGORITHMS):
+            (s, a) for s in SCENARIOS for a in algorithms):
         bag = out / "bags" / f"{algorithm}_{scenario}"
         if bag.exists():
             import shutil
 
             shutil.rmtree(bag)
-        progress(f"[{i + 1}/{total}] {LABELS[algorithm]}, {scenario} disturbance: running "
+        progress(f"[{i + 1}/{total}] {laws.label(algorithm)}, {scenario} disturbance: running "
                  f"{duration:g} s ({clock}) ... ({time.monotonic() - t0:.0f} s so far)")
         res = launch(LaunchOptions(scenario=scenario, algorithm=algorithm, duration=duration,
                                    clock=clock, seed=seed, bag=str(bag), processes=processes,
@@ -119,7 +122,7 @@ def reproduce(out: Path, clock: str = "lockstep", duration: float = 5.0, seed: i
         ev = evaluate_bag(bag)
         fig = out / "figures" / f"{algorithm}_{scenario}.png"
         tracking_figure(ev.t, ev.reference, ev.force,
-                        f"{LABELS[algorithm]}, {scenario} position disturbance", fig)
+                        f"{laws.label(algorithm)}, {scenario} position disturbance", fig)
         online = res.summary.get("metrics", {})
         runs.append({"algorithm": algorithm, "scenario": scenario, "rmse": ev.metrics.rmse,
                      "peak_error": ev.metrics.peak_error, "units": "N",
@@ -147,14 +150,14 @@ def report_tables(runs: list[dict[str, Any]]) -> str:
         lines += [f"**{table}: {scenario} position disturbance** (errors in N)", "",
                   "| controller | peak error | RMSE | paper peak | paper RMSE "
                   "| RMSE reduction vs PID+VF | paper's reduction |", "|---|---|---|---|---|---|---|"]
-        for a in ALGORITHMS:
-            if a not in sel:
-                continue
-            r, (ppk, prm) = sel[a], PAPER_TABLES[scenario][a]
+        order = [a for a in ALGORITHMS if a in sel] + [a for a in sel if a not in ALGORITHMS]
+        for a in order:
+            r = sel[a]
+            ppk, prm = PAPER_TABLES[scenario].get(a, (float("nan"), float("nan")))
             ours = f"{100 * (1 - r['rmse'] / base['rmse']):+.1f} %" if base and a != "pid_vf" else "-"
             theirs = (f"{100 * (1 - prm / PAPER_TABLES[scenario]['pid_vf'][1]):+.1f} %"
-                      if a != "pid_vf" else "-")
-            lines.append(f"| {LABELS[a]} | {r['peak_error']:.1f} | {r['rmse']:.1f} | {ppk:.1f} | "
+                      if a in PAPER_TABLES[scenario] and a != "pid_vf" else "-")
+            lines.append(f"| {laws.label(a)} | {r['peak_error']:.1f} | {r['rmse']:.1f} | {ppk:.1f} | "
                          f"{prm:.1f} | {ours} | {theirs} |")
         lines.append("")
     return "\n".join(lines)
@@ -162,7 +165,7 @@ def report_tables(runs: list[dict[str, Any]]) -> str:
 
 def report_markdown(result: dict[str, Any]) -> str:
     runs = result["runs"]
-    figs = "\n".join(f"- {LABELS[r['algorithm']]}, {r['scenario']}: ![]({r['figure']})"
+    figs = "\n".join(f"- {laws.label(r['algorithm'])}, {r['scenario']}: ![]({r['figure']})"
                      for r in runs)
     return f"""# Paper reproduction: force loading tracking, four controllers, two disturbances
 
@@ -173,7 +176,7 @@ Total time {result['total_time_s']:.0f} s.
 
 {report_tables(runs)}
 Chattering (total variation of the command, V/s): {', '.join(
-        f"{LABELS[r['algorithm']]}/{r['scenario']} {r['chattering']:.0f}" for r in runs)}.
+        f"{laws.label(r['algorithm'])}/{r['scenario']} {r['chattering']:.0f}" for r in runs)}.
 
 What this does and does not show: `docs/results.md` in the ehfls_ros repository.
 

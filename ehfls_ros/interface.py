@@ -11,11 +11,12 @@ from __future__ import annotations
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 
-from .core.controllers import ALGORITHMS
 from .core.disturbance import SCENARIOS
+from .core.paper import PAPER_ALGORITHMS
 from .core.params import PRESETS
 
-__all__ = ["ALGORITHMS", "PRESETS", "SCENARIOS"]
+__all__ = ["PAPER_ALGORITHMS", "PRESETS", "SCENARIOS"]
+# the force control laws are plugins: core.laws.names() lists the installed ones
 
 DEFAULT_NAMESPACE = "/ehfls"
 CLOCK_MODES = ("realtime", "lockstep")

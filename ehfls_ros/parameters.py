@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from .core.schema import ParamSpec, validate_fields
-from .interface import ALGORITHMS, CLOCK_MODES, PRESETS, RECORDED, SCENARIOS, STORAGES
+from .interface import CLOCK_MODES, PRESETS, RECORDED, SCENARIOS, STORAGES
 
 
 def op(default: Any, unit: str, description: str, low: float | None = None,
@@ -70,6 +70,8 @@ class PlantParams:
                              "plant's process ends (both modes; hosts heard from on "
                              "host_progress must have it too, such as one started by hand); "
                              "0: none", 0, 100)
+    command_source: str = op("", "", "the node (/namespace/name) whose valve_command has "
+                             "control of the valve; empty: the first writer seen")
     host_window: float = op(0.15, "s", "lockstep: how far the plant may run ahead of the "
                             "slowest host; below the writers' 200-sample history, so that "
                             "nothing is lost even when a host's middleware threads are "
@@ -117,7 +119,8 @@ class ReferenceParams(SourceParams):
 
 @dataclass(frozen=True)
 class ControllerParams:
-    algorithm: str = op("nafbc", "", "force control law", choices=ALGORITHMS, settable=True)
+    algorithm: str = op("nafbc", "", "force control law: one of the installed laws (`ehfls "
+                        "controllers`)", settable=True)
     clock_mode: str = op("realtime", "", "realtime or lockstep input pairing",
                          choices=CLOCK_MODES)
     controllers_config: str = op("", "", "gains YAML (empty: config/controllers.yaml)")
@@ -131,6 +134,10 @@ class ControllerParams:
                               "(realtime): publish the safe command", 1e-3, 10.0,
                               settable=True)
     peer_timeout: float = op(20.0, "s", PEER_TIMEOUT, 0.1, 3600.0)
+    exclusive_check: float = op(1.0, "s", "at start-up, look this long for another writer of "
+                                "valve_command in the namespace, and do not start if there is "
+                                "one (a second controller on one valve); 0: do not look (the "
+                                "launcher, which starts the only one)", 0.0, 60.0)
 
     def __post_init__(self) -> None:
         validate_fields(self)

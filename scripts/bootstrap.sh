@@ -17,7 +17,8 @@ if [[ -z "$PY" ]]; then
   exit 2
 fi
 STAMP="$VENV/.ehfls-requirements"
-WANT="$(cat "$ROOT/requirements.txt" "$ROOT/requirements-dev.txt" | sha256sum | cut -d' ' -f1)"
+WANT="$(cat "$ROOT/requirements.txt" "$ROOT/requirements-dev.txt" "$ROOT/setup.py" \
+  "$ROOT/examples/ehfls_smc/pyproject.toml" | sha256sum | cut -d' ' -f1)"
 if [[ ! -x "$VENV/bin/python" ]]; then
   echo "bootstrap: creating $VENV" >&2
   "$PY" -m venv "$VENV"
@@ -27,6 +28,12 @@ if [[ "$(cat "$STAMP" 2>/dev/null || true)" != "$WANT" ]]; then
   # this machine's global pip config lists local index directories that lack most packages,
   # and pip says so once per package: drop exactly that message, keep everything else
   "$VENV/bin/python" -m pip install --quiet --disable-pip-version-check -r "$ROOT/requirements-dev.txt" \
+    2> >(grep -v "is ignored: it is neither a file nor a directory" >&2)
+  # the package itself, editable, so that its entry points (the node executables, the
+  # controller laws of the group ehfls_ros.controllers) are registered; and the example
+  # plugin law the tests run (examples/ehfls_smc)
+  "$VENV/bin/python" -m pip install --quiet --disable-pip-version-check --no-deps \
+    --no-build-isolation -e "$ROOT" -e "$ROOT/examples/ehfls_smc" \
     2> >(grep -v "is ignored: it is neither a file nor a directory" >&2)
   echo "$WANT" > "$STAMP"
 fi

@@ -97,3 +97,16 @@ def test_no_line_of_the_docs_or_the_code_tells_the_development_story():
             if m and not re.search(r"\bPID\b|\bRMSE\b", m.group(0)):
                 offences.append(f"{path.relative_to(ROOT)}:{i}: {m.group(0)!r}: {line.strip()[:90]}")
     assert not offences, "\n".join(offences[:40])
+
+
+@pytest.mark.parametrize("layout", ["grouped", "per-node"])
+def test_an_external_controller_is_a_process_of_its_own_the_launcher_does_not_start(layout):
+    from ehfls_ros.launch.topology import started
+
+    g = groups(layout, recorder=True, external_controller=True)
+    assert g[-1] == ["controller"] and sum("controller" in p for p in g) == 1
+    host = next(p for p in g if "metrics" in p)
+    assert ("bag_recorder" in host) == (layout == "grouped")
+    assert ["controller"] not in started(g, external_controller=True)
+    # the external controller's process reads the plant's topics as the built-in one's does
+    assert expected_readers("force", g) == expected_readers("force", groups(layout, True))

@@ -22,7 +22,7 @@ def test_shipped_configs_load():
     assert load_rig("rig").effects.spool_dynamics
     assert not load_rig("ideal").effects.spool_dynamics
     assert load_experiment().reference.frequency == 15.0
-    assert load_controllers().pid_vf.kp > 0
+    assert load_controllers().gains("pid_vf").kp > 0
 
 
 def test_misspelled_key(tmp_path):

@@ -8,7 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from ehfls_ros.core.controllers import ALGORITHMS, Backstepping, ControlSample, PidVf, make_controller
+from ehfls_ros.core import laws
+from ehfls_ros.core.controllers import Backstepping, ControlSample, PidVf
 from ehfls_ros.core.errors import ControllerError
 from ehfls_ros.core.simulator import ClosedLoop, make_from_config, simulate
 
@@ -21,7 +22,7 @@ def _sample(**kw):
     return ControlSample(**base)
 
 
-@pytest.mark.parametrize("algorithm", ALGORITHMS)
+@pytest.mark.parametrize("algorithm", laws.names())
 def test_activation_continues_from_the_previous_command(ideal_rig, gains, algorithm):
     ctrl = make_from_config(algorithm, ideal_rig, gains)
     s = _sample()
@@ -35,7 +36,7 @@ def test_backstepping_blend_decays_to_the_new_law(ideal_rig, gains):
     s = _sample()
     ctrl.activate(s, previous_command=3.0)
     first = ctrl.update(s)
-    n = round(gains.backstepping.blend_time / ideal_rig.integration.sample_time)
+    n = round(gains.gains('backstepping').blend_time / ideal_rig.integration.sample_time)
     outs = [ctrl.update(s) for _ in range(n + 5)]
     fresh = make_from_config("backstepping", ideal_rig, gains)
     fresh.activate(None, 0.0)
@@ -45,7 +46,7 @@ def test_backstepping_blend_decays_to_the_new_law(ideal_rig, gains):
 
 
 def test_pid_anti_windup_stops_integrating_in_saturation(ideal_rig, gains):
-    pid = PidVf(ideal_rig, dataclasses.replace(gains.pid_vf, ki=1.0))
+    pid = PidVf(ideal_rig, dataclasses.replace(gains.gains('pid_vf'), ki=1.0))
     pid.activate(None, 0.0)
     for _ in range(2000):
         u = pid.update(_sample(force=0.0, ref=1e5, ref_d1=0.0, dist_velocity=0.0))
@@ -77,7 +78,7 @@ def test_estimates_and_weights_stay_in_their_bounds_with_a_saturated_valve(real_
 
 def test_unknown_algorithm_is_a_clear_error(ideal_rig, gains):
     with pytest.raises(ControllerError, match="unknown algorithm 'lqr'"):
-        make_controller("lqr", ideal_rig, gains.pid_vf, gains.backstepping)
+        laws.build("lqr", ideal_rig, gains.gains("pid_vf"))
 
 
 def test_closed_loop_never_applies_nan(ideal_rig, gains, experiment):

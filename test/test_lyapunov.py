@@ -13,7 +13,6 @@ robust terms z R >= 0, so V_dot <= -W(z) + |z3 k_f jerk| / (c2 c3).
 
 from __future__ import annotations
 
-import dataclasses
 import math
 
 import numpy as np
@@ -32,7 +31,7 @@ FAST = dict(gamma2=1e-8, gamma4=3e8, gamma5=3e-9, phi1=300.0, phi2=1e4, phi3=1e7
 
 def _vdot_check(rig, experiment, gains, algorithm):
     # the schema's start gains, not the tuned ones: the check must not depend on tuning
-    gains = dataclasses.replace(gains, **{algorithm: BacksteppingGains(**FAST)})
+    gains = gains.with_law_gains(algorithm, BacksteppingGains(**FAST))
     ctrl = make_from_config(algorithm, rig, gains)
     assert isinstance(ctrl, Backstepping)
     loop = ClosedLoop(rig, experiment, "random", 5, ctrl)

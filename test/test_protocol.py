@@ -380,3 +380,93 @@ def test_the_monitor_counts_the_gaps_and_the_samples_before_the_first():
     for ns in (2 * MS, 3 * MS, 6 * MS, 5 * MS):
         g.seen(ns)
     assert g.missing == 2 + 2
+
+
+# -- exclusive control of the valve ---------------------------------------------------------
+def test_the_first_writer_has_control_and_a_second_one_in_the_graph_is_a_conflict():
+    from ehfls_ros.protocol.arbiter import CommandArbiter
+
+    a = CommandArbiter(quiet_after=0.2)
+    assert not a.graph(["/ehfls/controller"], 0.0)
+    assert a.owner == "/ehfls/controller"
+    assert not a.command(0, 0.001) and not a.command(MS, 0.002)
+    # the same node name twice: a second controller started by hand in the namespace
+    assert a.graph(["/ehfls/controller", "/ehfls/controller"], 1.0)
+    assert a.conflict_since == 1.0 and a.conflicts == 1
+    assert not a.graph(["/ehfls/controller", "/ehfls/controller"], 1.01)  # goes on
+    assert not a.one_writer_left(1.5)
+    a.graph(["/ehfls/controller"], 2.0)
+    assert not a.one_writer_left(2.1)  # one writer, but not for quiet_after yet
+    assert a.one_writer_left(2.2) and a.conflict_since is None
+    assert a.owner == "/ehfls/controller"
+
+
+def test_a_second_answer_to_a_sample_is_a_conflict_before_the_graph_shows_it():
+    from ehfls_ros.protocol.arbiter import RECENT, CommandArbiter
+
+    a = CommandArbiter()
+    a.graph(["/ehfls/controller"], 0.0)
+    assert not a.command(5 * MS, 0.0)
+    assert a.command(5 * MS, 0.001) and a.duplicates == 1  # a second writer answers it too
+    assert not a.command(5 * MS, 0.002)  # the same conflict
+    b = CommandArbiter()
+    for k in range(RECENT + 1):
+        assert not b.command(k * MS, 0.0)
+    assert not b.command(0, 0.0)  # older than what it remembers: not seen as a second answer
+
+
+def test_a_named_controller_and_a_restarted_one():
+    from ehfls_ros.protocol.arbiter import CommandArbiter
+
+    a = CommandArbiter(named="/ehfls/mine")
+    assert a.graph(["/ehfls/theirs"], 0.0)  # a writer that is not the named one
+    b = CommandArbiter()
+    b.graph(["/ehfls/controller"], 0.0)
+    b.graph([], 1.0)  # killed: gone from the graph after its lease
+    assert not b.graph(["/ehfls/controller"], 3.0)  # started again: the same writer
+    c = CommandArbiter()
+    c.graph(["/a/one"], 0.0)
+    c.graph([], 1.0)
+    assert not c.graph(["/b/two"], 2.0) and c.owner == "/b/two"  # the one writer left
+
+
+def test_the_monitor_reports_a_swap_once_it_holds_and_counts_interleaving_writers():
+    from ehfls_ros.protocol.monitor import LawSwitches
+
+    s = LawSwitches(confirm=3)
+    assert s.command("nafbc", 0.0) == (0.0, "nafbc")
+    assert s.command("nafbc", 0.001) is None
+    assert [s.command("pid_vf", t) for t in (0.002, 0.003)] == [None, None]
+    assert s.command("pid_vf", 0.004) == (0.002, "pid_vf")  # dated at its first command
+    for k in range(100):  # two writers interleaving: no swap, every change counted
+        s.command("nafbc" if k % 2 else "abc", 0.01 + k * 1e-3)
+    assert s.switches == [(0.0, "nafbc"), (0.002, "pid_vf")] and s.flips >= 98
+
+
+def test_a_writer_not_yet_named_gets_control_only_provisionally():
+    from ehfls_ros.protocol.arbiter import UNKNOWN, CommandArbiter
+
+    a = CommandArbiter()
+    a.graph([UNKNOWN], 0.0)
+    assert a.graph(["/ehfls/controller"], 0.01) is False and a.owner == "/ehfls/controller"
+    assert a.others == {}
+
+
+def test_a_clock_passed_while_waiting_for_a_host_goes_out_when_the_plant_resumes():
+    """The plant takes the inputs that come while it waits for a host; when that carried it
+    past a multiple of CLOCK_EVERY, the /clock of that stretch was never sent, the sources
+    (ahead of the last /clock only) stopped, and the run waited at sample 163 for ever."""
+    hosts = HostTable(expected=1)
+    hosts.heard("metrics", 0, 0)
+    s = LockstepStepper(DT, -1, hosts, 8 * MS)
+    sent = [c.k for c in [s.start()] if c.send]
+    for k in range(13):  # what the sources sent ahead of /clock 0
+        s.disturbance(k * MS, k)
+        s.command(k * MS, 0.0)
+    while (a := s.next_action()) is not None:
+        if isinstance(a, Clock) and a.send:
+            sent.append(a.k)
+    assert s.waiting_host and s.k == 13 and sent == [0]  # went on from 9 to 12 while waiting
+    hosts.heard("metrics", 12 * MS, 12 * MS)
+    resumed = s.host_progress()
+    assert resumed is not None and resumed.send and resumed.k == 13

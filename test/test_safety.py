@@ -306,7 +306,7 @@ def test_killed_controller_trips_the_watchdog_and_a_restarted_one_resumes_after_
 
     bag = tmp_path / "bag"
     # only the watchdog may latch here: realtime start-up transients on this machine can
-    # cross the force limit (docs/timing.md), which would mask what this test is about
+    # cross the force limit (docs/architecture.md), which would mask what this test is about
     lenient = yaml.safe_load((config_dir() / "safety.yaml").read_text())
     for channel in ("force", "stroke", "pressure", "disturbance_stroke"):
         lenient[channel]["action"] = "indicate"
@@ -423,3 +423,31 @@ def test_a_bad_start_up_parameter_stops_a_node_with_one_line(node, arg, needle):
     lines = p.stderr.strip().splitlines()
     assert p.returncode == 2 and len(lines) == 1 and needle in lines[0], p.stderr
 
+
+
+def test_a_command_source_conflict_holds_the_last_command_then_stops_and_blocks_reset():
+    params = SafetyParams(command_conflict="hold", command_conflict_stop_after=0.5)
+    sup = SafetySupervisor(params)
+    u, _ = sup.step(0, 1.5, 0.0, None)
+    assert u == 1.5
+    (ev,) = sup.conflict(1, writers=2, lasted=0.0, applied_before=u)
+    assert ev.source == "command_conflict" and ev.action == "hold"
+    assert sup.step(1, 3.0, u, None)[0] == 1.5  # held: the controller with control's last
+    assert sup.conflict(2, 2, 0.2, 1.5) == ()
+    (stop,) = sup.conflict(600, 2, 0.5, 1.5)
+    assert stop.action == "stop" and sup.latched == stop
+    assert sup.step(601, 3.0, 1.5, None)[0] == 0.0
+    ok, why = sup.reset()
+    assert not ok and "second writer" in why
+    sup.conflict_over()
+    ok, why = sup.reset()
+    assert ok and "command_conflict" in why
+    assert sup.step(602, 2.0, 0.0, None)[0] == 2.0
+
+
+def test_a_conflict_that_only_indicates_lets_the_valve_follow_the_controller():
+    sup = SafetySupervisor(SafetyParams(command_conflict="indicate"))
+    (ev,) = sup.conflict(5, 2, 0.0, 0.0)
+    assert ev.action == "indicate" and sup.latched is None
+    assert sup.conflict(6, 2, 10.0, 0.0) == ()  # reported once per conflict
+    assert sup.step(6, 0.7, 0.0, None)[0] == 0.7

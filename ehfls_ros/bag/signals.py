@@ -32,6 +32,8 @@ class BagSignals:
     duration_ns: int = 0
     metrics_last: dict[str, str] = field(default_factory=dict)
     status: list[tuple[str, dict[str, str], str]] = field(default_factory=list)
+    # the controllers that answered (valve_command's frame_id) and how many commands each
+    controllers: dict[str, int] = field(default_factory=dict)
 
 
 def open_reader(path: Path) -> Any:
@@ -117,6 +119,9 @@ def read_signals(path: Path, namespace: str | None = None) -> BagSignals:
                     out.metrics_last = {kv.key: kv.value for kv in st.values}
                 continue
             stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+            if rel == "valve_command":
+                frame = str(msg.header.frame_id)
+                out.controllers[frame] = out.controllers.get(frame, 0) + 1
             rows[rel].append((stamp, _extract(rel, msg)))
         out.duration_ns = int(reader.duration)
     except BagError:

@@ -3,16 +3,18 @@
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from .controllers import ALGORITHMS, BacksteppingGains, Controller, PidVfGains, make_controller
+from . import laws
+from .controllers import Controller
 from .disturbance import DisturbanceProfileParams
 from .errors import ConfigError
 from .params import RigParams, config_dir, load_rig
 from .reference import ReferenceParams
-from .schema import from_mapping, param, read_yaml, validate_fields
+from .schema import from_mapping, param, read_yaml, to_mapping, validate_fields
 
 __all__ = [
     "ControllerConfig",
@@ -55,29 +57,39 @@ class ExperimentParams:
 
 @dataclass(frozen=True)
 class ControllerConfig:
-    pid_vf: PidVfGains = PidVfGains()
-    backstepping: BacksteppingGains = BacksteppingGains()
-    abc: BacksteppingGains = BacksteppingGains()
-    nafbc: BacksteppingGains = BacksteppingGains()
+    """The gains of every installed law (core/laws.py), by law name; a law without its own
+    gains here runs with its schema's defaults."""
 
-    def gains(self, algorithm: str) -> PidVfGains | BacksteppingGains:
-        if algorithm not in ALGORITHMS:
-            raise ConfigError(f"unknown algorithm {algorithm!r} (known: {', '.join(ALGORITHMS)})")
-        value: PidVfGains | BacksteppingGains = getattr(self, algorithm)
-        return value
+    by_law: Mapping[str, Any] = dataclasses.field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        for name, gains in self.by_law.items():
+            spec = laws.law(name)
+            if not isinstance(gains, spec.gains):
+                raise ConfigError(f"gains of {name} must be {spec.gains.__name__}, got "
+                                  f"{type(gains).__name__}")
+
+    def gains(self, algorithm: str) -> Any:
+        spec = laws.law(algorithm)
+        found = self.by_law.get(algorithm)
+        return found if found is not None else spec.default_gains()
 
     def build(self, algorithm: str, rig: RigParams) -> Controller:
-        """A fresh controller of ``algorithm`` with this configuration's gains."""
-        g = self.gains(algorithm)
-        if isinstance(g, PidVfGains):
-            return make_controller(algorithm, rig, g, self.backstepping)
-        return make_controller(algorithm, rig, self.pid_vf, g)
+        """A fresh, configured law ``algorithm`` with this configuration's gains."""
+        return laws.build(algorithm, rig, self.gains(algorithm))
 
     def with_gains(self, algorithm: str, **values: Any) -> ControllerConfig:
         """A copy with some of ``algorithm``'s gains replaced (validated by the schema)."""
         current: Any = self.gains(algorithm)
-        changes: dict[str, Any] = {algorithm: dataclasses.replace(current, **values)}
-        return dataclasses.replace(self, **changes)
+        return ControllerConfig({**self.by_law, algorithm: dataclasses.replace(current, **values)})
+
+    def with_law_gains(self, algorithm: str, gains: Any) -> ControllerConfig:
+        return ControllerConfig({**self.by_law, algorithm: gains})
+
+    def to_mapping(self) -> dict[str, Any]:
+        """The gains this configuration holds (not the defaults of the other installed
+        laws) as the YAML file holds them."""
+        return {name: to_mapping(gains) for name, gains in self.by_law.items()}
 
 
 def load_experiment(path: Path | None = None) -> ExperimentParams:
@@ -86,5 +98,17 @@ def load_experiment(path: Path | None = None) -> ExperimentParams:
 
 
 def load_controllers(path: Path | None = None) -> ControllerConfig:
+    """The gains YAML: a section per law (every gain given); an installed law without a
+    section takes its defaults, a section for a law that is not installed is an error."""
     path = path or config_dir() / "controllers.yaml"
-    return from_mapping(ControllerConfig, read_yaml(path), f"{path}:")
+    data = read_yaml(path)
+    installed = laws.installed()
+    gains: dict[str, Any] = {}
+    for name, section in data.items():
+        if name not in installed:
+            raise ConfigError(f"{path}:{name}: no such law installed (installed: "
+                              f"{', '.join(installed) or 'none'}; `ehfls controllers`)")
+        if not isinstance(section, Mapping):
+            raise ConfigError(f"{path}:{name}: expected a mapping of gains")
+        gains[name] = from_mapping(installed[name].gains, section, f"{path}:{name}")
+    return ControllerConfig(gains)

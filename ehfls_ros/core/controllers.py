@@ -15,12 +15,9 @@ import math
 from dataclasses import dataclass
 from typing import NamedTuple, Protocol
 
-from .errors import ControllerError
 from .params import RigParams
 from .schema import param, validate_fields
 from .valve import saturate, voltage_for_flow
-
-ALGORITHMS = ("pid_vf", "backstepping", "abc", "nafbc")
 
 
 class ControlSample(NamedTuple):
@@ -485,18 +482,3 @@ class Backstepping:
     @property
     def fuzzy_weights(self) -> list[Vec]:
         return [list(f.xi) for f in self._fuzzy]
-
-
-def make_controller(algorithm: str, rig: RigParams, pid: PidVfGains,
-                    bs: BacksteppingGains) -> Controller:
-    if algorithm == "pid_vf":
-        return PidVf(rig, pid)
-    if algorithm == "backstepping":
-        return Backstepping(rig, bs, adaptive=False, fuzzy=False, algorithm=algorithm)
-    if algorithm == "abc":
-        return Backstepping(rig, bs, adaptive=True, fuzzy=False, algorithm=algorithm)
-    if algorithm == "nafbc":
-        return Backstepping(rig, bs, adaptive=True, fuzzy=True, algorithm=algorithm)
-    raise ControllerError(
-        f"unknown algorithm {algorithm!r} (known: {', '.join(ALGORITHMS)})"
-    )

@@ -10,3 +10,4 @@ PAPER_TABLES: dict[str, dict[str, tuple[float, float]]] = {
              "abc": (2914.6, 957.904), "nafbc": (2610.5, 909.292)},
 }
 LABELS = {"pid_vf": "PID + VF", "backstepping": "Backstepping", "abc": "ABC", "nafbc": "NAFBC"}
+PAPER_ALGORITHMS = tuple(LABELS)  # the paper's four laws, in its order

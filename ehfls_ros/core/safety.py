@@ -8,6 +8,9 @@
   ``indicate`` (report only), ``hold`` (freeze the valve command, latch), ``stop`` (valve to
   null, latch). A latched fault stays until ``reset()``, which is refused while a limit is
   still violated.
+- Command source conflict: a second writer on the valve command (``conflict``), with its
+  action; a ``hold`` that lasts ``command_conflict_stop_after`` becomes a ``stop``. Reset is
+  refused while the conflict lasts.
 """
 
 from __future__ import annotations
@@ -48,6 +51,11 @@ class SafetyParams:
     stroke: LimitParams = LimitParams(-0.045, 0.045, "stop")
     pressure: LimitParams = LimitParams(-8.5e6, 8.5e6, "indicate")
     disturbance_stroke: LimitParams = LimitParams(-0.045, 0.045, "stop")
+    command_conflict: str = param("stop", "", "a second writer on valve_command: stop the valve "
+                                  "(null), hold the last accepted command, or indicate only",
+                                  choices=ACTIONS)
+    command_conflict_stop_after: float = param(0.05, "s", "a held conflict that lasts this long "
+                                               "stops the valve", 0.0, 3600.0)
 
     def __post_init__(self) -> None:
         validate_fields(self)
@@ -89,6 +97,7 @@ class SafetySupervisor:
     armed: bool = False  # armed once the controller has kept up for ARM_AFTER commands
     commands_kept_up: int = 0
     events: list[Event] = field(default_factory=list)
+    conflicting: bool = False  # a second writer on the valve command, now
     _violating: set[str] = field(default_factory=set)
 
     def __post_init__(self) -> None:
@@ -146,7 +155,39 @@ class SafetySupervisor:
         if self.latched is not None:
             return (self.hold_value if self.latched.action == "hold" else 0.0), tuple(new)
         return (command if command is not None else applied_before), tuple(new)
+    def conflict(self, k: int, writers: int, lasted: float, applied_before: float
+                 ) -> tuple[Event, ...]:
+        """A command source conflict at sample k: ``writers`` heard on the valve command,
+        the conflict ``lasted`` s so far; ``applied_before``: the valve's voltage (the last
+        accepted command of the controller with control). The new events: the conflict's
+        start (once per conflict), and a held conflict turning into a stop."""
+        if not self.conflicting:
+            self.conflicting = True
+            action = self.params.command_conflict
+            ev = Event(k, "command_conflict", float(writers), 1.0, action)
+            if action in ("hold", "stop") and self.latched is None:
+                self.latched = ev
+                self.hold_value = applied_before
+            self.events.append(ev)
+            return (ev,)
+        latched = self.latched
+        if (latched is not None and latched.source == "command_conflict"
+                and latched.action == "hold"
+                and lasted >= self.params.command_conflict_stop_after):
+            ev = Event(k, "command_conflict", lasted, self.params.command_conflict_stop_after,
+                       "stop")
+            self.latched = ev
+            self.events.append(ev)
+            return (ev,)
+        return NO_EVENTS
+
+    def conflict_over(self) -> None:
+        """One writer remains (the latched fault stays until reset)."""
+        self.conflicting = False
+
     def reset(self) -> tuple[bool, str]:
+        if self.conflicting:
+            return False, "cannot reset: a second writer is still on the valve command"
         if self.latched is None:
             return True, "no fault latched"
         still = sorted(n for n in self._violating

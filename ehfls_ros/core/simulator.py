@@ -5,7 +5,7 @@ sampled, the controller answers with u_k, and the D/A holds u_k over [t_k, t_(k+
 xPC target, which reads the A/D, computes and writes the D/A within one tick, the
 computation time (well under 1 ms) is neglected; the zero-order hold is the only delay
 (half a sample on average). In lockstep the plant waits for u_k before it integrates sample
-k; in realtime it integrates with the newest command that has arrived (docs/timing.md).
+k; in realtime it integrates with the newest command that has arrived (docs/architecture.md).
 """
 
 from __future__ import annotations
@@ -51,6 +51,7 @@ class SimResult:
     seed: int
     trace: Trace
     metrics: Metrics
+    nonfinite_commands: int = 0  # samples the law returned NaN or inf at (0 V applied)
 
     def row(self) -> dict[str, Any]:
         return {
@@ -86,6 +87,7 @@ class ClosedLoop:
         self.safety = SafetySupervisor(safety if safety is not None else load_safety())
         self._last: tuple[ControlSample, DisturbanceSample] | None = None
         self.k = 0
+        self.nonfinite = 0
         self.applied = 0.0
         self.true_force = 0.0
         self._fixed_ref = tuple(a.tolist() for a in reference) if reference is not None else None
@@ -133,8 +135,9 @@ def run_loop(loop: ClosedLoop, n: int) -> dict[str, np.ndarray]:
     for k in range(n):
         s, d = loop.sense()
         u = controller.update(s)
-        if not math.isfinite(u):
+        if not math.isfinite(u):  # as the controller node: 0 V, never NaN, to the valve
             u = 0.0
+            loop.nonfinite += 1
         applied = loop.actuate(u, d)
         values = (s.t, s.ref, s.force, loop.true_force, u, applied, s.position, s.velocity,
                   s.pressure, s.dist_position, s.dist_velocity, s.dist_acceleration,
@@ -168,7 +171,7 @@ def simulate(
     trace = Trace(out)
     metrics = compute_metrics(out["t"], out["reference"], out["force"], out["command"],
                               rig.valve.max_voltage, experiment.settle_time)
-    return SimResult(algorithm, scenario, rig.preset, seed, trace, metrics)
+    return SimResult(algorithm, scenario, rig.preset, seed, trace, metrics, loop.nonfinite)
 
 
 class _ReplayedDisturbance:
@@ -212,4 +215,4 @@ def simulate_replay(
     out = run_loop(loop, n)
     metrics = compute_metrics(out["t"], out["reference"], out["force"], out["command"],
                               rig.valve.max_voltage, settle_time)
-    return SimResult(algorithm, "replay", rig.preset, seed, Trace(out), metrics)
+    return SimResult(algorithm, "replay", rig.preset, seed, Trace(out), metrics, loop.nonfinite)

@@ -20,29 +20,22 @@ import numpy as np
 from scipy.optimize import minimize
 from scipy.stats import qmc
 
+from . import laws
 from .config import ControllerConfig, ExperimentParams
 from .errors import ConfigError
 from .params import RigParams
+from .schema import from_mapping, to_mapping
 from .simulator import simulate
 
 TUNING_SEED = 1000
 PENALTY = 3e4  # N: any run worse than this (unstable, saturated) counts as this
 
-_STRUCTURE = {
-    "k1": (10.0, 3000.0), "k2": (10.0, 3000.0), "k3": (10.0, 3000.0),
-    "c2": (1e-1, 1e7), "c3": (1e-1, 1e7),
-    "f1": (1.0, 1e6), "f2": (1e2, 1e9), "f3": (1e3, 1e12),
-}
-_ADAPTIVE = {"gamma2": (1e-14, 1e-6), "gamma4": (1e2, 1e10), "gamma5": (1e-15, 1e-7)}
-_FUZZY = {"phi1": (1e-4, 1e2), "phi2": (1e-1, 1e5), "phi3": (1e1, 1e8)}
-
-SPACES: dict[str, dict[str, tuple[float, float]]] = {
-    "pid_vf": {"kp": (1e-7, 1e-3), "ki": (1e-7, 1e-1), "kd": (1e-11, 1e-5),
-               "kvf": (0.1, 300.0), "krf": (1e-8, 1e-5)},
-    "backstepping": dict(_STRUCTURE),
-    "abc": {**_STRUCTURE, **_ADAPTIVE},
-    "nafbc": {**_STRUCTURE, **_ADAPTIVE, **_FUZZY},
-}
+def space_of(algorithm: str) -> dict[str, tuple[float, float]]:
+    """The gains ``algorithm`` is tuned over and their boxes (its LawSpec's tuning_space)."""
+    space = dict(laws.law(algorithm).tuning_space)
+    if not space:
+        raise ConfigError(f"algorithm {algorithm!r} declares no tuning_space: nothing to tune")
+    return space
 
 
 @dataclass
@@ -79,7 +72,7 @@ def objective_for(algorithm: str, rig: RigParams, base: ControllerConfig,
 def tune(algorithm: str, rig: RigParams, base: ControllerConfig, experiment: ExperimentParams,
          budget: int = 600, sobol_points: int = 128,
          progress: Callable[[str], None] | None = None) -> TuningResult:
-    space = SPACES[algorithm]
+    space = space_of(algorithm)
     names = list(space)
     lo = np.log10([space[n][0] for n in names])
     hi = np.log10([space[n][1] for n in names])
@@ -133,8 +126,21 @@ def tune(algorithm: str, rig: RigParams, base: ControllerConfig, experiment: Exp
     )
 
 
-def _tune_one(job: tuple[str, RigParams, ControllerConfig, ExperimentParams, int]) -> TuningResult:
-    algorithm, rig, base, experiment, budget = job
+Job = tuple[str, dict[str, Any], dict[str, Any], dict[str, Any], int]
+
+
+def _job(algorithm: str, rig: RigParams, base: ControllerConfig, experiment: ExperimentParams,
+         budget: int) -> Job:
+    """A tuning job as plain data: the compiled core's frozen dataclasses do not pickle."""
+    return (algorithm, to_mapping(rig), base.to_mapping(), to_mapping(experiment), budget)
+
+
+def _tune_one(job: Job) -> TuningResult:
+    algorithm, rig_map, gains_map, exp_map, budget = job
+    rig = from_mapping(RigParams, rig_map, "rig")
+    base = ControllerConfig({name: from_mapping(laws.law(name).gains, section, name)
+                             for name, section in gains_map.items()})
+    experiment = from_mapping(ExperimentParams, exp_map, "experiment")
     return tune(algorithm, rig, base, experiment, budget,
                 progress=lambda m: print(m, flush=True))
 
@@ -148,12 +154,11 @@ def run_tuning(rig: RigParams, base: ControllerConfig, experiment: ExperimentPar
 
     import yaml
 
-    from .schema import to_mapping
-
     exp = experiment.with_duration(duration)
-    work = [(a, rig, base, exp, budget) for a in algorithms]
-    # the slowest law first so the two workers finish together
-    work.sort(key=lambda w: ("nafbc", "abc", "backstepping", "pid_vf").index(w[0]))
+    work = [_job(a, rig, base, exp, budget) for a in algorithms]
+    # the largest search (most gains: the slowest laws here) first, so the workers finish
+    # together
+    work.sort(key=lambda w: -len(space_of(w[0])))
     with ProcessPoolExecutor(max_workers=max(1, jobs)) as pool:
         results = list(pool.map(_tune_one, work))
     cfg = base
@@ -165,7 +170,7 @@ def run_tuning(rig: RigParams, base: ControllerConfig, experiment: ExperimentPar
         f"# and budget ({budget} evaluations of {duration:g} s random + step runs on the rig preset,\n"
         f"# tuning seed {TUNING_SEED}). Table 2 mapping: docs/controllers.md.\n"
     )
-    out.write_text(header + yaml.safe_dump(to_mapping(cfg), sort_keys=False))
+    out.write_text(header + yaml.safe_dump(cfg.to_mapping(), sort_keys=False))
     report.write_text(json.dumps({
         "procedure": {"budget": budget, "duration": duration, "seed": TUNING_SEED,
                       "objective": "mean RMSE (N) of random and step on the rig preset",

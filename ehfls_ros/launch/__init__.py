@@ -16,12 +16,13 @@ import time
 from pathlib import Path
 from typing import Any
 
+from ..core import laws
 from ..interface import CLOCK_MODES, CLOCK_OFFSET_ENV, DEFAULT_NAMESPACE, PLANT
 from ..ros.sched import RT_PRIORITY_ENV
 from .compose import node_params, params_document
 from .options import LaunchError, LaunchOptions, LaunchResult, normalized
 from .supervise import command, stop_all, tail, wait_plant
-from .topology import GROUPED, LAYOUTS, PER_NODE, groups, priority
+from .topology import GROUPED, LAYOUTS, PER_NODE, groups, priority, started
 
 __all__ = ["GROUPED", "PER_NODE", "LaunchError", "LaunchOptions", "LaunchResult", "launch",
            "priority"]
@@ -37,6 +38,11 @@ def launch(options: LaunchOptions) -> LaunchResult:
         raise LaunchError(f"--processes must be one of {', '.join(LAYOUTS)}, got {o.processes!r}")
     if o.rt_priority is not None and not 0 <= o.rt_priority <= 99:
         raise LaunchError(f"--rt-priority must be 0 (off) to 99, got {o.rt_priority}")
+    if o.controller not in ("builtin", "external"):
+        raise LaunchError(f"--controller must be builtin or external, got {o.controller!r}")
+    external = o.controller == "external"
+    if not external:
+        laws.law(o.algorithm)  # an unknown or broken law: one line, before anything starts
     out = Path(o.out_dir) if o.out_dir else Path(tempfile.mkdtemp(prefix="ehfls-run-"))
     out.mkdir(parents=True, exist_ok=True)
     # the graph's clock (ros/clock.grid_now_ns): this wall-clock reading carried on by
@@ -44,7 +50,7 @@ def launch(options: LaunchOptions) -> LaunchResult:
     now_ns = time.time_ns()
     clock_offset_ns = now_ns - time.monotonic_ns()
     start_time = now_ns / 1e9 + STARTUP_MARGIN if o.clock == "realtime" else 0.0
-    layout = groups(o.processes, recorder=bool(o.bag))
+    layout = groups(o.processes, recorder=bool(o.bag), external_controller=external)
     params = node_params(o, out, start_time, layout)
     params_path = out / "params.yaml"
     params_path.write_text(params_document(params, o.namespace))
@@ -59,7 +65,7 @@ def launch(options: LaunchOptions) -> LaunchResult:
     logs: dict[str, Any] = {}
     t0 = time.monotonic()
     try:
-        for g in layout:
+        for g in started(layout, external):
             name = "+".join(g)
             logs[name] = open(out / f"{name}.log", "wb")  # noqa: SIM115 - closed in finally
             procs[name] = subprocess.Popen(

@@ -55,7 +55,7 @@ def node_params(o: LaunchOptions, out: Path, start_time: float, groups: Groups
                 stats_file=str(out / "reference_generator.stats.json"), start_time=start),
                 sim_time),
             "controller": (ControllerParams(
-                clock_mode=o.clock, algorithm=o.algorithm,
+                clock_mode=o.clock, algorithm=o.algorithm, exclusive_check=0.0,
                 expected_subscribers=readers["valve_command"],
                 stats_file=str(out / "controller.stats.json")), sim_time),
             "metrics": (MetricsParams(
@@ -99,8 +99,9 @@ def _merge_user_file(params: dict[str, dict[str, Any]], path: Path) -> None:
 
 def run_config(o: LaunchOptions) -> dict[str, Any]:
     """What a bag records of its run (custom metadata)."""
-    return {"algorithm": o.algorithm, "scenario": o.scenario, "preset": o.preset, "seed": o.seed,
-            "duration": o.duration, "clock": o.clock, "namespace": o.namespace}
+    return {"algorithm": o.algorithm if o.controller == "builtin" else "external",
+            "controller": o.controller, "scenario": o.scenario, "preset": o.preset,
+            "seed": o.seed, "duration": o.duration, "clock": o.clock, "namespace": o.namespace}
 
 
 def params_document(params: dict[str, dict[str, Any]], namespace: str) -> str:

@@ -32,6 +32,7 @@ class LaunchOptions:
     extra: dict[str, dict[str, Any]] = field(default_factory=dict)
     quiet: bool = False
     rt_priority: int | None = None  # SCHED_FIFO of the rig's processes; None: the default
+    controller: str = "builtin"  # "external": no controller node; one by docs/interface.md
 
 
 @dataclass

@@ -30,15 +30,19 @@ DEFAULT_RT_PRIORITY = {"realtime": RIG_PRIORITY, "lockstep": RIG_PRIORITY}
 Groups = list[list[str]]
 
 
-def groups(layout: str, recorder: bool) -> Groups:
+def groups(layout: str, recorder: bool, external_controller: bool = False) -> Groups:
     """The processes of a layout, each a list of node names; the recorder with the host's
-    monitor (grouped) or in a process of its own (per-node)."""
+    monitor (grouped) or in a process of its own (per-node). An external controller is a
+    process of its own (``[controller]``), counted as a reader but not started here."""
     out = [list(g) for g in (PER_NODE if layout == "per-node" else GROUPED)]
     if recorder:
         if layout == "per-node":
             out.append([RECORDER])
         else:
-            out[-1].append(RECORDER)
+            next(g for g in out if MONITOR in g).append(RECORDER)
+    if external_controller:
+        out = [[n for n in g if n != CONTROLLER] for g in out]
+        out = [g for g in out if g] + [[CONTROLLER]]
     return out
 
 
@@ -51,6 +55,11 @@ def expected_readers(topic: str, groups: Groups) -> tuple[int, int]:
     subscribers = SUBSCRIBERS[topic]
     remote = sum(1 for g in groups if g is not home and any(n in g for n in subscribers))
     return remote, sum(1 for n in subscribers if n in home)
+
+
+def started(groups: Groups, external_controller: bool) -> Groups:
+    """The groups the launcher starts (not the external controller's process)."""
+    return [g for g in groups if not (external_controller and g == [CONTROLLER])]
 
 
 def hosts(groups: Groups) -> int:

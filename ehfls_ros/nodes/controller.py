@@ -28,13 +28,14 @@ from typing import Any
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Vector3Stamped, WrenchStamped
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import FluidPressure, JointState
 
+from ..core import laws
 from ..core.config import ControllerConfig, load_controllers, load_rig
 from ..core.controllers import Controller, ControlSample
-from ..core.errors import ConfigError
-from ..core.schema import spec_of
-from ..interface import ALGORITHMS, DISTURBANCE_JOINT, EXPERIMENT_FINISHED_KEY, plant_status
+from ..core.errors import ConfigError, ControllerError
+from ..interface import DISTURBANCE_JOINT, EXPERIMENT_FINISHED_KEY, plant_status
 from ..parameters import ControllerParams
 from ..protocol.pairing import InputWatch, Paired, SamplePairing
 from ..protocol.timing import Stats
@@ -54,7 +55,6 @@ from ..ros.wire import (
     decode_wrench,
 )
 
-ALGORITHM_SPEC = spec_of(ControllerParams, "algorithm")
 STALE_CHECK_PERIOD = 0.005  # s: realtime, how often the inputs are checked for staleness
 
 
@@ -63,11 +63,14 @@ class ControllerNode(Node):
         super().__init__("controller")
         self.p = declare_params(self, ControllerParams)
         self.lockstep = self.p.clock_mode == "lockstep"
+        # every installed law (core/laws.py), its gains as parameters <law>.<gain>
+        self.laws = laws.names()
+        laws.law(self.p.algorithm)  # an unknown or broken one: a one-line error
         cpath = self.p.controllers_config
         self.config: ControllerConfig = load_controllers(Path(cpath) if cpath else None)
         gains: dict[str, Any] = {name: declare_dataclass(self, f"{name}.", self.config.gains(name))
-                                 for name in ALGORITHMS}
-        self.config = ControllerConfig(**gains)
+                                 for name in self.laws}
+        self.config = ControllerConfig(gains)
         rpath = self.p.rig_config
         # the controller's model is the nominal one: rig.yaml's values, not the preset's truth
         self.rig = load_rig("ideal", Path(rpath) if rpath else None)
@@ -109,6 +112,37 @@ class ControllerNode(Node):
         self.compute_time = Stats()
         self.finished = False
 
+    @staticmethod
+    def preflight(args: list[str]) -> None:
+        """Before the process takes its real-time priority (run_nodes): started by hand
+        beside a running controller, do not become a second writer on the valve (the plant
+        would raise a command source conflict, docs/interface.md). Looks with a node of the
+        same name in a context of its own, at normal priority, for ``exclusive_check``
+        seconds (the launcher, which starts the only controller, sets 0)."""
+        import rclpy
+        from rclpy.context import Context
+
+        ctx = Context()
+        rclpy.init(args=args, context=ctx, signal_handler_options=SignalHandlerOptions.NO)
+        node = Node("controller", context=ctx, start_parameter_services=False,
+                    enable_rosout=False)
+        try:
+            p = declare_params(node, ControllerParams)
+            topic = node.resolve_topic_name("valve_command")
+            deadline = time.monotonic() + p.exclusive_check
+            while time.monotonic() < deadline:  # discovery runs in the middleware's threads
+                writers = node.get_publishers_info_by_topic(topic)
+                if writers:
+                    raise ConfigError(
+                        f"controller: {topic} already has a writer "
+                        f"({_writer_names(node, topic, writers)}); a second controller on one "
+                        "valve is a command source conflict, so this one does not start "
+                        "(exclusive_check:=0.0 starts it anyway)")
+                time.sleep(0.05)
+        finally:
+            node.destroy_node()
+            ctx.try_shutdown()
+
     # -- parameters ----------------------------------------------------------------------------
     def _build(self, algorithm: str) -> Controller:
         return self.config.build(algorithm, self.rig)
@@ -116,10 +150,10 @@ class ControllerNode(Node):
     def _on_set(self, params: list[Any]) -> Any:
         for prm in params:
             if prm.name == "algorithm":
-                reason = check_parameter(ALGORITHM_SPEC, prm, "")
+                reason = self._cannot_run(prm.value)
                 if reason:
                     return result(f"{reason} (the running law {self.algorithm} goes on)")
-            elif "." in prm.name and prm.name.split(".", 1)[0] in ALGORITHMS:
+            elif "." in prm.name and prm.name.split(".", 1)[0] in self.laws:
                 algo, field = prm.name.split(".", 1)
                 gains = self.config.gains(algo)
                 if field not in {f.name for f in dataclasses.fields(gains)}:
@@ -136,13 +170,24 @@ class ControllerNode(Node):
                     return result(f"{reason} (gain unchanged)")
         return result(None)
 
+    def _cannot_run(self, value: Any) -> str | None:
+        """Why ``value`` is no law this node can swap to, or None (it builds)."""
+        if not isinstance(value, str) or value not in self.laws:
+            return (f"algorithm must be one of the installed laws {', '.join(self.laws)}, "
+                    f"got {value!r}")
+        try:
+            self._build(value)
+        except ControllerError as exc:
+            return str(exc)
+        return None
+
     def _after_set(self, params: list[Any]) -> None:
         self.p = updated(self.p, params)
         changed = False
         for prm in params:
             if prm.name == "algorithm":
                 self._pending = prm.value
-            elif "." in prm.name and prm.name.split(".", 1)[0] in ALGORITHMS:
+            elif "." in prm.name and prm.name.split(".", 1)[0] in self.laws:
                 algo, field = prm.name.split(".", 1)
                 self.config = self.config.with_gains(algo, **{field: prm.value})
                 changed = changed or algo == self.algorithm
@@ -200,7 +245,14 @@ class ControllerNode(Node):
             return
         if self._pending is not None:
             self._swap(self._pending, sample)
-        u = self.law.update(sample)
+        try:
+            u = float(self.law.update(sample))
+        except Exception as exc:  # a plugin's fault must not take the node down
+            logger(self).error(f"controller: law {self.algorithm} raised {type(exc).__name__}: "
+                               f"{exc}; safe command 0 V", throttle_duration_sec=1.0)
+            self._status(2, f"law {self.algorithm} failed: {type(exc).__name__}")
+            self._publish(ns, 0.0, safe=True)
+            return
         if not math.isfinite(u):  # NaN or inf never leaves this node
             logger(self).error("controller: the law returned a non-finite command; 0 V",
                                     throttle_duration_sec=1.0)
@@ -274,8 +326,13 @@ class ControllerNode(Node):
 
     def _swap(self, algorithm: str, sample: ControlSample) -> None:
         self._pending = None
-        new = self._build(algorithm)
-        new.activate(sample, self.last_command)
+        try:
+            new = self._build(algorithm)
+            new.activate(sample, self.last_command)
+        except Exception as exc:  # built fine when it was set: a plugin fault now
+            logger(self).error(f"controller: cannot swap to {algorithm} ({exc}); "
+                               f"{self.algorithm} goes on")
+            return
         previous, self.law, self.algorithm = self.algorithm, new, algorithm
         self.switches += 1
         logger(self).info(f"controller: {previous} -> {algorithm} at t = {sample.t:.3f} s "
@@ -290,6 +347,16 @@ class ControllerNode(Node):
             "bad_samples": self.bad_samples, "safe_outputs": self.safe_outputs,
             "plant_finished": self.inputs.plant_finished_ns is not None,
             "compute_time_s": self.compute_time.summary()})
+
+
+def _writer_names(node: Node, topic: str, writers: list[Any]) -> str:
+    """The writers' nodes, once discovery has told their names (within half a second)."""
+    deadline = time.monotonic() + 0.5
+    while any("_UNKNOWN_" in w.node_name for w in writers) and time.monotonic() < deadline:
+        time.sleep(0.05)
+        writers = node.get_publishers_info_by_topic(topic) or writers
+    return ", ".join("a node not yet named" if "_UNKNOWN_" in w.node_name else
+                     f"{w.node_namespace.rstrip('/')}/{w.node_name}" for w in writers)
 
 
 def main(args: list[str] | None = None) -> int:

@@ -23,7 +23,7 @@ from rclpy.node import Node
 from ..core.config import load_experiment, load_rig
 from ..core.metrics import RunningMetrics, compute_metrics
 from ..parameters import MetricsParams
-from ..protocol.monitor import StampGaps
+from ..protocol.monitor import LawSwitches, StampGaps
 from ..protocol.timing import Stats
 from ..ros.bus import subscribe_raw
 from ..ros.handshake import HostProgress
@@ -65,8 +65,7 @@ class MetricsNode(Node):
         self.r: list[float] = []
         self.f: list[float] = []
         self.u: list[float] = []
-        self.algorithm = ""
-        self.switches: list[tuple[float, str]] = []
+        self.laws = LawSwitches()
         period_ns = round(self.dt * 1e9)
         first = 0 if self.lockstep else None
         self.force_gaps, self.reference_gaps = StampGaps(period_ns, first), StampGaps(period_ns, first)
@@ -97,14 +96,12 @@ class MetricsNode(Node):
         self.progress.answered(ns)
         if not self.lockstep:
             self.latency.add((received_ns - ns) / 1e9)
-        algo = msg.frame_id
-        if algo != self.algorithm:
-            t = (ns - (ns if self.origin_ns is None else self.origin_ns)) / 1e9
-            if self.algorithm:
-                logger(self).info(f"metrics: algorithm {self.algorithm} -> {algo} at {t:.3f} s")
-            self.switches.append((t, algo))
-            self.algorithm = algo
-        self.cmds[ns] = msg.x
+        previous = self.laws.current
+        t = (ns - (ns if self.origin_ns is None else self.origin_ns)) / 1e9
+        swap = self.laws.command(msg.frame_id, t)
+        if swap is not None and previous:
+            logger(self).info(f"metrics: algorithm {previous} -> {swap[1]} at {swap[0]:.3f} s")
+        self.cmds.setdefault(ns, msg.x)  # a second answer to a sample: the first is kept
         self._pair(ns)
 
     def _pair(self, ns: int) -> None:
@@ -136,12 +133,13 @@ class MetricsNode(Node):
         arr.header.stamp = self.get_clock().now().to_msg()
         st = DiagnosticStatus(name=f"{self.get_namespace().rstrip('/')}/metrics", hardware_id="ehfls")
         st.level = DiagnosticStatus.OK if self.lost == 0 else DiagnosticStatus.WARN
-        st.message = f"{self.algorithm or 'waiting'}: RMSE {self.running.rmse:.1f} N"
+        st.message = f"{self.laws.current or 'waiting'}: RMSE {self.running.rmse:.1f} N"
         values: dict[str, Any] = {
             "rmse_N": f"{self.running.rmse:.6f}", "peak_error_N": f"{self.running.peak:.6f}",
             "samples": self.running.count, "paired_samples": len(self.t),
-            "algorithm": self.algorithm,
-            "switches": ";".join(f"{t:.3f}:{a}" for t, a in self.switches),
+            "algorithm": self.laws.current,
+            "switches": ";".join(f"{t:.3f}:{a}" for t, a in self.laws.switches[-20:]),
+            "law_flips": self.laws.flips,
             "force_rate_hz": f"{self.rate:.1f}", "lost_samples": self.lost,
             "latency_p50_s": f"{self.latency.percentile(50):.6f}",
             "latency_p99_s": f"{self.latency.percentile(99):.6f}",
@@ -154,7 +152,8 @@ class MetricsNode(Node):
         out: dict[str, Any] = {"samples": len(self.t), "lost_samples": self.lost,
                                "lost_force_samples": self.force_gaps.missing,
                                "lost_reference_samples": self.reference_gaps.missing,
-                               "switches": self.switches, "algorithm": self.algorithm,
+                               "switches": self.laws.switches, "algorithm": self.laws.current,
+                               "law_flips": self.laws.flips,
                                "latency_s": self.latency.summary(), "settle_time": self.settle_time,
                                "running_rmse": self.running.rmse, "running_peak": self.running.peak}
         if len(self.t) > 2 and self.t[-1] >= self.settle_time:

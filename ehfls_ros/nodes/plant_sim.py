@@ -30,10 +30,13 @@ from ..interface import (
     EXPERIMENT_FINISHED_KEY,
     FORCE_FRAME,
     LOAD_JOINT,
+    PLANT_OUTPUTS,
     SAMPLE_0_KEY,
+    SOURCE_OUTPUTS,
     sample_ns,
 )
 from ..parameters import PlantParams
+from ..protocol.arbiter import UNKNOWN, CommandArbiter
 from ..protocol.plant import (
     Apply,
     Clock,
@@ -52,6 +55,7 @@ from ..ros.clock import (
     ns_to_stamp,
     realtime_origin_ns,
     shared_grid_tick,
+    steady_timer,
     timer_summary,
 )
 from ..ros.handshake import HostsHeard
@@ -71,6 +75,8 @@ from ..ros.wire import (
 )
 
 CLOCK_RESEND_PERIOD = 0.1  # s: lockstep, repeat /clock while waiting this long
+WAITING_SAY_PERIOD = 2.0  # s: how often the plant says what it waits for at start-up
+WRITERS_CHECK_PERIOD = 0.01  # s: how often the writers of valve_command are looked at
 # started by hand (no start_time): sample 0 this long after the peers are there. The sources
 # start again from their sample 0 there once they hear it on status; a source whose process
 # has just started can hear it a few tenths of a second after it is said
@@ -99,6 +105,11 @@ class PlantSim(Node):
         self.pub_pres = publish_raw(self, FluidPressure, "pressure", SIGNAL_QOS)
         self.pub_clock = (self.create_publisher(ClockMsg, "/clock", CLOCK_QOS) if self.lockstep
                           else None)
+        # exclusive control of the valve: the writers in the graph (protocol/arbiter.py)
+        self.arbiter = CommandArbiter(self.p.command_source)
+        self._writers_count = 0
+        self._command_topic = self.resolve_topic_name("valve_command")
+        steady_timer(self, WRITERS_CHECK_PERIOD, self._watch_writers)
         subscribe_raw(self, Vector3Stamped, "valve_command", decode_vector3, self._on_command,
                       SIGNAL_QOS)
         subscribe_raw(self, JointState, "disturbance/displacement", decode_joints,
@@ -138,6 +149,7 @@ class PlantSim(Node):
         self.ticks = TickTimer(self.dt)
         self._wait_since = time.monotonic()
         self._peer_deadline = time.monotonic() + self.p.peer_timeout
+        self._waiting_said = time.monotonic()
         self._ready_timer = self.create_timer(0.05, self._check_peers)
         self._cancel_tick: Any = None
 
@@ -158,32 +170,47 @@ class PlantSim(Node):
         self.p = updated(self.p, params)
 
     # -- start-up ------------------------------------------------------------------------
-    def _peers_ready(self) -> bool:
-        need = list(self.p.expected_subscribers)
-        have = [self.pub_force.get_subscription_count(), self.pub_disp.get_subscription_count(),
-                self.pub_pres.get_subscription_count()]
-        have_ctrl = self.count_publishers(self.resolve_topic_name("valve_command")) > 0
-        have_dist = self.count_publishers(self.resolve_topic_name("disturbance/displacement")) > 0
-        # the controller answers no sample without a reference
-        have_ref = self.count_publishers(self.resolve_topic_name("reference")) > 0
-        src_need = list(self.p.expected_source_subscribers)
-        src_have = [self.count_subscribers(self.resolve_topic_name("reference")),
-                    self.count_subscribers(self.resolve_topic_name("disturbance/displacement"))]
-        ok = (all(h >= n for h, n in zip(have, need)) and have_ctrl and have_dist and have_ref
-              and all(h >= n for h, n in zip(src_have, src_need)))
-        if self.lockstep and self.pub_clock is not None:
-            ok = ok and self.pub_clock.get_subscription_count() >= 1
+    def _missing_peers(self) -> list[str]:
+        """What sample 0 still waits for (nothing: the peers are there)."""
+        missing = []
+        outlets = (self.pub_force, self.pub_disp, self.pub_pres)
+        for name, outlet, need in zip(PLANT_OUTPUTS, outlets, self.p.expected_subscribers):
+            if (have := outlet.get_subscription_count()) < need:
+                missing.append(f"{name}: {have} of {need} readers")
+        # a controller (the valve's), the sources (the controller answers no sample without
+        # a reference)
+        for topic, who in (("valve_command", "a controller publishing valve_command"),
+                           ("disturbance/displacement", "the disturbance actuator"),
+                           ("reference", "a reference generator")):
+            if self.count_publishers(self.resolve_topic_name(topic)) == 0:
+                missing.append(who)
+        for topic, need in zip(SOURCE_OUTPUTS, self.p.expected_source_subscribers):
+            if (have := self.count_subscribers(self.resolve_topic_name(topic))) < need:
+                missing.append(f"{topic}: {have} of {need} readers")
+        if self.lockstep and self.pub_clock is not None and \
+                self.pub_clock.get_subscription_count() < 1:
+            missing.append("a /clock reader")
         # lockstep: every host has said its readers have matched (HostProgress), or it would
         # lose what is sent before they have (realtime: the outlets hold until matched)
-        return ok and (not self.lockstep or self.hosts.table.all_heard)
+        if self.lockstep and not self.hosts.table.all_heard:
+            missing.append(f"host_progress from {self.hosts.table.expected} hosts "
+                           f"({len(self.hosts.table.samples)} heard)")
+        return missing
 
     def _check_peers(self) -> None:
         if self.started:
             return
-        if not self._peers_ready():
-            if time.monotonic() > self._peer_deadline:
-                logger(self).error("peers did not appear in time; starting anyway")
+        missing = self._missing_peers()
+        if missing:
+            now = time.monotonic()
+            if now > self._peer_deadline:
+                logger(self).error(f"peers did not appear in time ({'; '.join(missing)}); "
+                                   "starting anyway")
             else:
+                if now - self._waiting_said >= WAITING_SAY_PERIOD:
+                    self._waiting_said = now
+                    logger(self).info(f"waiting for {'; '.join(missing)} (sample 0 in at most "
+                                      f"{self._peer_deadline - now:.0f} s)")
                 return
         self._ready_timer.cancel()
         self.started = True
@@ -248,12 +275,53 @@ class PlantSim(Node):
         if not _finite(u):
             logger(self).warn("non-finite valve command ignored", throttle_duration_sec=5.0)
             return
+        if self.arbiter.command(msg.stamp_ns, time.monotonic()):
+            self._conflict_started(f"a second command for sample {msg.stamp_ns} "
+                                   f"({msg.frame_id!r})")
         if self.lockstep:
             self.lock.command(msg.stamp_ns, u)
             self._lockstep_progress()
             return
         if self.rt.command(msg.stamp_ns, u, time.monotonic()).accepted:
             self.latency.add((received_ns - msg.stamp_ns) / 1e9)
+
+    # -- exclusive control -------------------------------------------------------------------
+    def _conflict_started(self, why: str) -> None:
+        logger(self).error(f"command source conflict: a second writer on valve_command ({why}; "
+                           f"writers {', '.join(self.arbiter.writers) or 'none seen yet'}); "
+                           f"{self.arbiter.owner or 'none'} has control")
+        for ev in self.safety.conflict(self.k, max(len(self.arbiter.writers), 2), 0.0,
+                                       self.held):
+            self._report(ev)
+
+    def _watch_writers(self) -> None:
+        """The writers of valve_command in the graph; during a conflict, its escalation and
+        its end."""
+        now = time.monotonic()
+        count = self.count_publishers(self._command_topic)
+        conflict = self.arbiter.conflict_since is not None
+        if count != self._writers_count or conflict:
+            self._writers_count = count
+            names = [UNKNOWN if "_UNKNOWN_" in i.node_name else
+                     f"{i.node_namespace.rstrip('/')}/{i.node_name}"
+                     for i in self.get_publishers_info_by_topic(self._command_topic)]
+            if UNKNOWN in names:
+                self._writers_count = -1  # look again at the next check
+            if self.arbiter.graph(names, now):
+                self._conflict_started(f"{len(names)} writers in the graph")
+                return
+        if not conflict:
+            return
+        if self.arbiter.one_writer_left(now):
+            self.safety.conflict_over()
+            logger(self).warn(f"command source conflict over: one writer left "
+                              f"({', '.join(self.arbiter.writers) or 'none'}); `ehfls rig "
+                              "reset` clears the fault")
+            self._publish_status()
+            return
+        for ev in self.safety.conflict(self.k, len(self.arbiter.writers),
+                                       self.arbiter.conflict_lasted(now), self.held):
+            self._report(ev)
 
     # -- the sample ----------------------------------------------------------------------------
     def _measure_and_publish(self, stamp_ns: int, dist: DisturbanceMotion) -> None:
@@ -419,6 +487,9 @@ class PlantSim(Node):
             st.message = "ok"
         values = {"latched": latched.source if latched else "", "trips": len(self.safety.events),
                   "missed_commands": self.safety.missed, "sample": self.k,
+                  "command_source": self.arbiter.owner or "",
+                  "command_conflict": "true" if self.safety.conflicting else "false",
+                  "command_writers": ";".join(self.arbiter.writers),
                   # read by the controller: no sample after this is late, the run is over
                   EXPERIMENT_FINISHED_KEY: "true" if self.end.over else "false"}
         if self.started and not self.lockstep:
@@ -488,6 +559,9 @@ class PlantSim(Node):
             "lockstep_wait_command_s": self.wait_command.summary(),
             "lockstep_wall_s": self.lockstep_wall,
             "safety_events": [ev._asdict() for ev in self.safety.events],
+            "command_source": self.arbiter.owner, "command_conflicts": self.arbiter.conflicts,
+            "duplicate_commands": self.arbiter.duplicates,
+            "other_command_writers": sorted(self.arbiter.others),
         })
 
 

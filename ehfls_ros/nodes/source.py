@@ -17,7 +17,7 @@ from rclpy.duration import Duration
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 
-from ..interface import CLOCK_EVERY, plant_sample_0_ns
+from ..interface import CLOCK_EVERY, EXPERIMENT_FINISHED_KEY, plant_sample_0_ns, plant_status
 from ..parameters import SourceParams
 from ..protocol.source import LOOKAHEAD, SourceSchedule
 from ..protocol.timing import TickTimer
@@ -56,8 +56,10 @@ class ClockedSource(Node, Generic[P]):
         self._start_timer: Any = None
         self.plant_origin_ns: int | None = None  # by hand, realtime: the plant's sample 0
         self.restarts = 0  # by hand: times it started again on the plant's sample 0
-        if not self.lockstep and self.p.start_time <= 0:
-            self.create_subscription(DiagnosticArray, "status", self._on_status, STATUS_QOS)
+        # the plant's experiment is over: only then may this source's process end, or a
+        # reader in another process (a controller) could lose its last samples with it
+        self.plant_over = False
+        self.create_subscription(DiagnosticArray, "status", self._on_status, STATUS_QOS)
 
     @property
     def dt(self) -> float:
@@ -103,7 +105,8 @@ class ClockedSource(Node, Generic[P]):
 
     @property
     def finished(self) -> bool:
-        return self.schedule.finished(self.outlet is not None and self.outlet.holding)
+        return (self.schedule.finished(self.outlet is not None and self.outlet.holding)
+                and self.plant_over)
 
     def emit(self, k: int, stamp_ns: int) -> None:
         raise NotImplementedError
@@ -116,7 +119,13 @@ class ClockedSource(Node, Generic[P]):
             self.emit(k, stamp_ns)
 
     def _on_status(self, msg: DiagnosticArray) -> None:
-        origin = plant_sample_0_ns({kv.key: kv.value for kv in st.values} for st in msg.status)
+        statuses = [{kv.key: kv.value for kv in st.values} for st in msg.status]
+        plant = plant_status(statuses)
+        if plant is not None:  # the newest word: "false" again for a new experiment
+            self.plant_over = plant[EXPERIMENT_FINISHED_KEY] == "true"
+        if self.lockstep or self.p.start_time > 0:
+            return  # the sample 0 of a launched run is the launcher's
+        origin = plant_sample_0_ns(statuses)
         if origin is None or origin == self.plant_origin_ns:
             return
         self.plant_origin_ns = origin

@@ -88,6 +88,7 @@ class LockstepStepper(Generic[D]):
         self.dist: dict[int, D] = {}
         self.commands: dict[int, float] = {}
         self._stepped = False  # the last action was an Apply: the checks after it are due
+        self._next_clock = 0  # the sample at which /clock is due
 
     def start(self) -> Clock:
         self.started = True
@@ -96,8 +97,13 @@ class LockstepStepper(Generic[D]):
     def disturbance(self, stamp_ns: int, motion: D) -> None:
         self.dist[stamp_ns] = motion
 
-    def command(self, stamp_ns: int, u: float) -> None:
+    def command(self, stamp_ns: int, u: float) -> bool:
+        """A command; False when it is ignored: one for a sample already integrated, or a
+        second one for a stamp (the first for a sample is the one used)."""
+        if stamp_ns < sample_ns(self.k, self.dt) or stamp_ns in self.commands:
+            return False
         self.commands[stamp_ns] = u
+        return True
 
     def next_action(self) -> Sample[D] | Apply | Clock | WaitHost | Done | None:
         """The next thing to do, or None while an input is awaited (or the run is done).
@@ -153,7 +159,14 @@ class LockstepStepper(Generic[D]):
         self.controller_lost = True
 
     def _clock(self) -> Clock:
-        return Clock(self.k, sample_ns(self.k, self.dt), self.k % CLOCK_EVERY == 0)
+        """/clock goes out at the first sample of every CLOCK_EVERY, or at the first after it
+        when the plant went past it while it waited for a host (it takes the inputs that
+        come meanwhile): the sources run ahead of the last /clock only, and a skipped one
+        left them, and the run, waiting for ever."""
+        send = self.k >= self._next_clock
+        if send:
+            self._next_clock = (self.k // CLOCK_EVERY + 1) * CLOCK_EVERY
+        return Clock(self.k, sample_ns(self.k, self.dt), send)
 
 
 # -- realtime ------------------------------------------------------------------------------

@@ -21,7 +21,7 @@ from ..core.errors import EhflsError
 from ..interface import DEFAULT_NAMESPACE
 from .bus import process_bus, reset_process_bus
 from .clock import reset_shared_ticks, spin_once_on_grid
-from .sched import RIG_PRIORITY, apply_realtime_priority
+from .sched import RIG_PRIORITY, apply_realtime_priority, normal_priority
 
 
 def logger(node: Node) -> Any:
@@ -94,6 +94,15 @@ def run_nodes(factories: list[Callable[[list[str] | None], Node]], args: list[st
     args = list(sys.argv if args is None else args)
     if not any(a.startswith("__ns:=") for a in args):
         args += ["--ros-args", "-r", f"__ns:={DEFAULT_NAMESPACE}"]
+    if not os.environ.get("EHFLS_PARENT_PID"):  # started by hand: a node's own checks first
+        for factory in factories:
+            preflight = getattr(factory, "preflight", None)
+            if preflight is not None:
+                try:
+                    preflight(args)
+                except EhflsError as exc:
+                    print(f"ehfls: {exc}", file=sys.stderr)
+                    return 2
     # before rclpy.init: the middleware's threads inherit it
     apply_realtime_priority(RIG_PRIORITY if rig_side else 0)
     use_middleware_profile()
@@ -115,9 +124,10 @@ def run_nodes(factories: list[Callable[[list[str] | None], Node]], args: list[st
     reset_process_bus(deferred=True)
     reset_shared_ticks()
     try:
-        for factory in factories:
-            nodes.append(factory(args))
-        process_bus().open()  # the readers of the topics no node of this process publishes
+        with normal_priority():  # rclpy's threads are up, at the process's priority
+            for factory in factories:
+                nodes.append(factory(args))
+            process_bus().open()  # the readers of the topics no node of this process publishes
         executor = make_executor()
         for n in nodes:
             executor.add_node(n)

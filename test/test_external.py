@@ -1,0 +1,266 @@
+"""Your own controller node by contract (docs/interface.md), ehfls check-controller, and the
+plant's exclusive control of the valve; real processes over DDS, each test in its own domain."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from ehfls_ros.bag import read_signals
+from ehfls_ros.core.params import config_dir
+from ehfls_ros.launch import LaunchOptions
+
+from .rosutil import Background, ros_domain
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFORMANCE = ROOT / "test" / "conformance_controller.py"
+
+
+def _gains() -> list[str]:
+    """The PID+VF gains of config/controllers.yaml, for the conformance controller's PI."""
+    g = yaml.safe_load((config_dir() / "controllers.yaml").read_text())["pid_vf"]
+    return [f"--{k}={g[k]!r}" for k in ("kp", "ki", "kvf", "krf")]
+
+
+def _external(*args: str) -> subprocess.Popen[str]:
+    """The conformance controller: a separate process that imports nothing of ehfls_ros
+    (its output to a file: a pipe nobody reads would block it once full)."""
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    log = open(Path(os.environ.get("TMPDIR", "/tmp")) / f"conformance-{os.getpid()}-{time.monotonic_ns()}.log", "w")  # noqa: SIM115
+    p = subprocess.Popen([sys.executable, str(CONFORMANCE), *_gains(), *args], env=env, text=True,
+                         stdout=log, stderr=subprocess.STDOUT)
+    p.log = log  # type: ignore[attr-defined]
+    return p
+
+
+def _stop(p: subprocess.Popen[str]) -> str:
+    if p.poll() is None:
+        p.send_signal(signal.SIGINT)
+    try:
+        p.wait(timeout=10)
+    except subprocess.TimeoutExpired:
+        p.kill()
+        p.wait()
+    p.log.close()  # type: ignore[attr-defined]
+    return Path(p.log.name).read_text()  # type: ignore[attr-defined]
+
+
+def test_the_conformance_controller_imports_nothing_of_ehfls_ros():
+    source = CONFORMANCE.read_text()
+    assert "ehfls_ros" not in source.split('"""', 2)[2]
+
+
+def _lockstep_run(tmp: Path, domain: int) -> tuple[object, object]:
+    with ros_domain(domain):
+        ctrl = _external()
+        try:
+            res = Background(LaunchOptions(controller="external", clock="lockstep",
+                                           duration=1.5, scenario="step", seed=2,
+                                           bag=str(tmp / "bag"), out_dir=str(tmp / "run"))).join()
+        finally:
+            _stop(ctrl)
+    return res, read_signals(tmp / "bag")
+
+
+def test_an_external_controller_by_contract_closes_the_loop_in_lockstep_deterministically(tmp_path):
+    a, sig_a = _lockstep_run(tmp_path / "a", 181)
+    b, sig_b = _lockstep_run(tmp_path / "b", 182)
+    for res, sig in ((a, sig_a), (b, sig_b)):
+        plant = res.stats["plant_sim"]
+        assert plant["lockstep_timeouts"] == 0 and plant["samples"] == 1500
+        np.testing.assert_array_equal(sig.stamps["valve_command"], sig.stamps["force"])  # all answered
+        assert sig.config["controller"] == "external" and sig.controllers == {"conformance_pi": 1500}
+        assert "controller" not in res.stats  # no built-in controller ran
+        assert res.summary["algorithm"] == "conformance_pi"
+    np.testing.assert_array_equal(sig_a.values["force"]["value"], sig_b.values["force"]["value"])
+    np.testing.assert_array_equal(sig_a.values["valve_command"]["value"],
+                                  sig_b.values["valve_command"]["value"])
+    assert a.summary["metrics"]["rmse"] < 5000.0  # closed: a PI on a 5 kN reference
+
+
+def test_an_external_controller_closes_the_loop_in_realtime(tmp_path):
+    with ros_domain(183):
+        ctrl = _external()
+        try:
+            res = Background(LaunchOptions(controller="external", clock="realtime",
+                                           duration=3.0, scenario="step",
+                                           bag=str(tmp_path / "bag"),
+                                           out_dir=str(tmp_path / "run"))).join()
+        finally:
+            _stop(ctrl)
+    sig = read_signals(tmp_path / "bag")
+    answered = np.isin(sig.stamps["force"], sig.stamps["valve_command"]).mean()
+    assert answered > 0.95, answered
+    # plain rclpy message objects at normal priority answer later than the built-in nodes
+    # (about 0.35 ms of conversion a sample): looser tracking than in lockstep, but closed
+    assert np.isfinite(res.summary["metrics"]["rmse"]) and res.summary["metrics"]["rmse"] < 15000.0
+    assert not [e for e in res.stats["plant_sim"]["safety_events"] if e["source"] == "watchdog"]
+
+
+def test_the_launcher_waits_for_an_external_controller_and_says_so(tmp_path):
+    with ros_domain(184):
+        run = Background(LaunchOptions(controller="external", clock="lockstep", duration=0.5,
+                                       out_dir=str(tmp_path / "run")))
+        time.sleep(6.0)  # the rig is up and waits
+        log = (tmp_path / "run" / "plant_sim+disturbance_actuator.log").read_text()
+        assert "waiting for " in log and "a controller publishing valve_command" in log, log[-2000:]
+        ctrl = _external()
+        try:
+            res = run.join()
+        finally:
+            _stop(ctrl)
+    assert res.stats["plant_sim"]["samples"] == 500
+
+
+def _check(tmp: Path, domain: int, fault: str, clock: str = "lockstep") -> tuple[int, str]:
+    env = {**os.environ, "ROS_DOMAIN_ID": str(domain), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
+           "PYTHONPATH": str(ROOT)}
+    with ros_domain(domain):
+        ctrl = _external(*(["--fault", fault] if fault else []))
+        try:
+            p = subprocess.run([sys.executable, "-m", "ehfls_ros", "check-controller",
+                                "--duration", "1.0", "--clock", clock, "--out", str(tmp)],
+                               capture_output=True, text=True, env=env, timeout=240)
+        finally:
+            _stop(ctrl)
+    return p.returncode, p.stdout + p.stderr
+
+
+def test_check_controller_passes_a_conforming_controller(tmp_path):
+    code, out = _check(tmp_path, 185, "")
+    assert code == 0 and "conforms to docs/interface.md" in out, out
+
+
+@pytest.mark.parametrize("fault,kind,clock,domain", [
+    ("wrong_stamp", "wrong_stamp", "lockstep", 186),
+    ("skip", "unanswered", "lockstep", 187),
+    ("duplicate", "duplicate", "lockstep", 188),
+    ("nan", "nonfinite", "lockstep", 189),
+    ("out_of_range", "out_of_range", "lockstep", 190),
+    ("late", "late", "realtime", 191),
+])
+def test_check_controller_reports_each_kind_of_violation(tmp_path, fault, kind, clock, domain):
+    code, out = _check(tmp_path, domain, fault, clock)
+    assert code == 1, out
+    assert f"VIOLATION {kind}:" in out, out
+
+
+def _second_controller_run(tmp_path: Path, domain: int, *second_args: str,
+                           rt_priority: str = "") -> tuple[object, subprocess.CompletedProcess[str]]:
+    """A 20 s realtime NAFBC run; 9 s into it a second controller (pid_vf) is started by hand
+    in its namespace, and ended 8 s later (or when it ends by itself)."""
+    env = {**os.environ, "ROS_DOMAIN_ID": str(domain), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
+           "PYTHONPATH": str(ROOT)}
+    if rt_priority:
+        env["EHFLS_RT_PRIORITY"] = rt_priority
+    # the limits only indicate: a realtime start-up transient on this machine can cross the
+    # force limit in the first 0.1 s (docs/architecture.md), and a stop then would leave no
+    # controller to be in conflict with; nor may a false watchdog trip of this noisy
+    # machine (bench/faults.py measures those) latch the valve first
+    lenient = yaml.safe_load((config_dir() / "safety.yaml").read_text())
+    for channel in ("force", "stroke", "pressure", "disturbance_stroke"):
+        lenient[channel]["action"] = "indicate"
+    lenient["watchdog_samples"] = 1000
+    (tmp_path / "safety.yaml").write_text(yaml.safe_dump(lenient))
+    with ros_domain(domain):
+        run = Background(LaunchOptions(clock="realtime", duration=20.0, algorithm="nafbc",
+                                       bag=str(tmp_path / "bag"), out_dir=str(tmp_path / "run"),
+                                       extra={"plant_sim": {"safety_config":
+                                                            str(tmp_path / "safety.yaml")}}))
+        time.sleep(4.0 + 9.0)  # the launcher's start margin, then 9 s into the run
+        second = subprocess.Popen([sys.executable, "-m", "ehfls_ros", "run", "controller",
+                                   "--ros-args", "-r", "__ns:=/ehfls", "-p", "algorithm:=pid_vf",
+                                   *second_args], env=env, text=True,
+                                  stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+        try:
+            second.wait(timeout=8.0)
+        except subprocess.TimeoutExpired:
+            second.send_signal(signal.SIGINT)
+        out, err = second.communicate(timeout=20)
+        res = run.join()
+    return res, subprocess.CompletedProcess(second.args, second.returncode, out, err)
+
+
+def _whole(tmp_path: Path, res: object) -> object:
+    """Every force sample from the recorder's first to the run's last is in the bag, once
+    (a realtime recorder can match the plant's writer a few samples after sample 0 on this
+    machine: up to 10 are allowed to be missing at the start), and the monitor lost none."""
+    sig = read_signals(tmp_path / "bag")
+    force = sig.stamps["force"]
+    assert np.all(np.diff(force) == 1_000_000), "a gap in the bag's force samples"
+    assert 19990 <= force.size <= 20000, force.size
+    assert res.summary["lost_samples"] == 0, res.summary["lost_samples"]
+    return sig
+
+
+def test_a_second_controller_started_by_hand_does_not_start(tmp_path):
+    """It looks before it takes the rig's real-time priority, says why in one line, and
+    never writes on the valve; the run loses nothing."""
+    res, second = _second_controller_run(tmp_path, 192)
+    lines = second.stderr.strip().splitlines()
+    assert second.returncode == 2 and len(lines) == 1, second.stderr
+    assert "already has a writer" in lines[0] and "does not start" in lines[0], lines[0]
+    assert res.stats["plant_sim"]["command_conflicts"] == 0
+    _whole(tmp_path, res)
+    assert [a for _, a in res.summary["switches"]] == ["nafbc"]
+
+
+STRAY = """
+import sys, time, rclpy
+from geometry_msgs.msg import Vector3Stamped
+rclpy.init()
+node = rclpy.create_node("stray", namespace="/ehfls")
+pub = node.create_publisher(Vector3Stamped, "valve_command", 10)
+end = time.monotonic() + float(sys.argv[1])
+while time.monotonic() < end:
+    msg = Vector3Stamped()
+    msg.header.frame_id, msg.vector.x = "stray", 3.0
+    pub.publish(msg)
+    time.sleep(0.01)
+node.destroy_node()
+rclpy.try_shutdown()
+"""
+
+
+def test_a_second_writer_on_the_valve_is_a_command_source_conflict_and_loses_nothing(tmp_path):
+    """A stray writer on valve_command for 8 s of a 20 s realtime run (a node started by
+    mistake, 100 commands/s): the plant holds, then stops the valve, says so on status and
+    in the bag, and the run loses nothing. (Backstepping: realtime NAFBC on this machine can
+    be thrown into the force limit by the CPU a process starting beside it takes,
+    bench/README.md.)"""
+    env = {**os.environ, "ROS_DOMAIN_ID": "193", "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    env.pop("PYTHONPATH", None)
+    lenient = yaml.safe_load((config_dir() / "safety.yaml").read_text())
+    for channel in ("force", "stroke", "pressure", "disturbance_stroke"):
+        lenient[channel]["action"] = "indicate"  # see _second_controller_run
+    lenient["watchdog_samples"] = 1000
+    (tmp_path / "safety.yaml").write_text(yaml.safe_dump(lenient))
+    with ros_domain(193):
+        run = Background(LaunchOptions(clock="realtime", duration=20.0, algorithm="backstepping",
+                                       bag=str(tmp_path / "bag"), out_dir=str(tmp_path / "run"),
+                                       extra={"plant_sim": {"safety_config":
+                                                            str(tmp_path / "safety.yaml")}}))
+        time.sleep(4.0 + 9.0)
+        stray = subprocess.run([sys.executable, "-c", STRAY, "8.0"], env=env, timeout=60,
+                               capture_output=True, text=True)
+        res = run.join()
+    assert stray.returncode == 0, stray.stderr
+    plant = res.stats["plant_sim"]
+    assert plant["command_conflicts"] >= 1 and plant["command_source"] == "/ehfls/controller"
+    assert "/ehfls/stray" in plant["other_command_writers"], plant["other_command_writers"]
+    events = [e for e in plant["safety_events"] if e["source"] == "command_conflict"]
+    assert [e["action"] for e in events] == ["stop"], plant["safety_events"]
+    conflict_at = events[0]["sample"]
+    assert 8500 < conflict_at < 14000, conflict_at  # it came 9 s in
+    sig = _whole(tmp_path, res)
+    assert np.all(np.abs(sig.values["force"]["value"][conflict_at:]) < 18000.0)
+    assert any(values.get("event") == "command_conflict" for _, values, _ in sig.status)
+    assert sig.controllers.get("stray", 0) > 0  # the bag keeps what was sent, for the record
