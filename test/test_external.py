@@ -19,6 +19,7 @@ from ehfls_ros.core.params import config_dir
 from ehfls_ros.launch import LaunchOptions
 
 from .rosutil import Background, ros_domain
+from .test_sched import fifo_permitted
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFORMANCE = ROOT / "test" / "conformance_controller.py"
@@ -30,12 +31,16 @@ def _gains() -> list[str]:
     return [f"--{k}={g[k]!r}" for k in ("kp", "ki", "kvf", "krf")]
 
 
-def _external(*args: str) -> subprocess.Popen[str]:
+def _external(*args: str, realtime: bool = False) -> subprocess.Popen[str]:
     """The conformance controller: a separate process that imports nothing of ehfls_ros
-    (its output to a file: a pipe nobody reads would block it once full)."""
+    (its output to a file: a pipe nobody reads would block it once full). ``realtime``: at
+    SCHED_FIFO 50 as a controller on a real-time target runs (and the built-in one here),
+    where that is permitted."""
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    prefix = ["chrt", "-f", "50"] if realtime and fifo_permitted() else []
     log = open(Path(os.environ.get("TMPDIR", "/tmp")) / f"conformance-{os.getpid()}-{time.monotonic_ns()}.log", "w")  # noqa: SIM115
-    p = subprocess.Popen([sys.executable, str(CONFORMANCE), *_gains(), *args], env=env, text=True,
+    p = subprocess.Popen([*prefix, sys.executable, str(CONFORMANCE), *_gains(), *args], env=env,
+                         text=True,
                          stdout=log, stderr=subprocess.STDOUT)
     p.log = log  # type: ignore[attr-defined]
     return p
@@ -88,7 +93,7 @@ def test_an_external_controller_by_contract_closes_the_loop_in_lockstep_determin
 
 def test_an_external_controller_closes_the_loop_in_realtime(tmp_path):
     with ros_domain(183):
-        ctrl = _external()
+        ctrl = _external(realtime=True)
         try:
             res = Background(LaunchOptions(controller="external", clock="realtime",
                                            duration=3.0, scenario="step",
@@ -153,6 +158,18 @@ def test_check_controller_reports_each_kind_of_violation(tmp_path, fault, kind, 
     assert f"VIOLATION {kind}:" in out, out
 
 
+def _lenient_safety(tmp_path: Path) -> None:
+    """tmp_path/safety.yaml: the limits only indicate, since a realtime start-up transient on
+    this machine can cross the force limit in the first 0.1 s (docs/architecture.md) and a
+    stop then would leave no controller to be in conflict with; nor may a false watchdog
+    trip of this noisy machine (bench/faults.py measures those) latch the valve first."""
+    lenient = yaml.safe_load((config_dir() / "safety.yaml").read_text())
+    for channel in ("force", "stroke", "pressure", "disturbance_stroke"):
+        lenient[channel]["action"] = "indicate"
+    lenient["watchdog_samples"] = 1000
+    (tmp_path / "safety.yaml").write_text(yaml.safe_dump(lenient))
+
+
 def _second_controller_run(tmp_path: Path, domain: int, *second_args: str,
                            rt_priority: str = "") -> tuple[object, subprocess.CompletedProcess[str]]:
     """A 20 s realtime NAFBC run; 9 s into it a second controller (pid_vf) is started by hand
@@ -161,15 +178,7 @@ def _second_controller_run(tmp_path: Path, domain: int, *second_args: str,
            "PYTHONPATH": str(ROOT)}
     if rt_priority:
         env["EHFLS_RT_PRIORITY"] = rt_priority
-    # the limits only indicate: a realtime start-up transient on this machine can cross the
-    # force limit in the first 0.1 s (docs/architecture.md), and a stop then would leave no
-    # controller to be in conflict with; nor may a false watchdog trip of this noisy
-    # machine (bench/faults.py measures those) latch the valve first
-    lenient = yaml.safe_load((config_dir() / "safety.yaml").read_text())
-    for channel in ("force", "stroke", "pressure", "disturbance_stroke"):
-        lenient[channel]["action"] = "indicate"
-    lenient["watchdog_samples"] = 1000
-    (tmp_path / "safety.yaml").write_text(yaml.safe_dump(lenient))
+    _lenient_safety(tmp_path)
     with ros_domain(domain):
         run = Background(LaunchOptions(clock="realtime", duration=20.0, algorithm="nafbc",
                                        bag=str(tmp_path / "bag"), out_dir=str(tmp_path / "run"),
@@ -238,11 +247,7 @@ def test_a_second_writer_on_the_valve_is_a_command_source_conflict_and_loses_not
     bench/README.md.)"""
     env = {**os.environ, "ROS_DOMAIN_ID": "193", "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
     env.pop("PYTHONPATH", None)
-    lenient = yaml.safe_load((config_dir() / "safety.yaml").read_text())
-    for channel in ("force", "stroke", "pressure", "disturbance_stroke"):
-        lenient[channel]["action"] = "indicate"  # see _second_controller_run
-    lenient["watchdog_samples"] = 1000
-    (tmp_path / "safety.yaml").write_text(yaml.safe_dump(lenient))
+    _lenient_safety(tmp_path)
     with ros_domain(193):
         run = Background(LaunchOptions(clock="realtime", duration=20.0, algorithm="backstepping",
                                        bag=str(tmp_path / "bag"), out_dir=str(tmp_path / "run"),

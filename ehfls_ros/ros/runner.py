@@ -21,7 +21,7 @@ from ..core.errors import EhflsError
 from ..interface import DEFAULT_NAMESPACE
 from .bus import process_bus, reset_process_bus
 from .clock import reset_shared_ticks, spin_once_on_grid
-from .sched import RIG_PRIORITY, apply_realtime_priority, normal_priority
+from .sched import RIG_PRIORITY, apply_realtime_priority
 
 
 def logger(node: Node) -> Any:
@@ -124,10 +124,9 @@ def run_nodes(factories: list[Callable[[list[str] | None], Node]], args: list[st
     reset_process_bus(deferred=True)
     reset_shared_ticks()
     try:
-        with normal_priority():  # rclpy's threads are up, at the process's priority
-            for factory in factories:
-                nodes.append(factory(args))
-            process_bus().open()  # the readers of the topics no node of this process publishes
+        for factory in factories:
+            nodes.append(factory(args))
+        process_bus().open()  # the readers of the topics no node of this process publishes
         executor = make_executor()
         for n in nodes:
             executor.add_node(n)

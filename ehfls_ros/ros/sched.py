@@ -8,10 +8,8 @@ a rig node started by hand takes RIG_PRIORITY unless EHFLS_RT_PRIORITY says othe
 
 from __future__ import annotations
 
-import contextlib
 import os
 import sys
-from collections.abc import Iterator
 
 RT_PRIORITY_ENV = "EHFLS_RT_PRIORITY"
 # the rig's processes, as ros2_control's default: the launcher's default and that of a rig
@@ -49,19 +47,3 @@ def realtime_priority() -> int:
     """The SCHED_FIFO priority this process runs at (0: normal scheduling)."""
     return os.sched_getparam(0).sched_priority if os.sched_getscheduler(0) == os.SCHED_FIFO else 0
 
-
-@contextlib.contextmanager
-def normal_priority() -> Iterator[None]:
-    """Run the calling thread at normal priority for a while (a process at SCHED_FIFO
-    constructing its nodes: parameters, plugins, subscriptions). A SCHED_FIFO thread is not
-    time-sliced with others of its priority, so a rig process starting beside a running rig
-    would otherwise hold a core for the whole of its start-up, and the running controller
-    missed its watchdog window. Threads created meanwhile run at normal priority too."""
-    priority = realtime_priority()
-    if priority > 0:
-        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
-    try:
-        yield
-    finally:
-        if priority > 0:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
