@@ -230,51 +230,77 @@ def false_trips(tmp: Path) -> list[dict[str, Any]]:
     return rows
 
 
-def second_controller(tmp: Path) -> dict[str, Any]:
-    """A second controller started by hand 9 s into a 20 s realtime run, ended 8 s later."""
-    bag = tmp / "sc_bag"
+def _second_controller_run(tmp: Path, name: str, *args: str, priority: str = ""
+                           ) -> tuple[Any, subprocess.CompletedProcess[str], Path]:
+    """A 20 s realtime NAFBC run; 9 s into it a second controller (pid_vf) is started by hand
+    in its namespace and ended 8 s later (or when it ends by itself)."""
+    bag = tmp / f"{name}_bag"
     run = Run(LaunchOptions(clock="realtime", duration=20.0, algorithm="nafbc", bag=str(bag),
-                            out_dir=str(tmp / "sc"), quiet=True))
-    _wait_for_start(tmp / "sc" / "plant_sim+disturbance_actuator.log", 60.0)
+                            out_dir=str(tmp / name), quiet=True))
+    _wait_for_start(tmp / name / "plant_sim+disturbance_actuator.log", 60.0)
     time.sleep(9.0)
     env = dict(os.environ, PYTHONPATH=str(ROOT))
+    if priority:
+        env["EHFLS_RT_PRIORITY"] = priority
     second = subprocess.Popen([sys.executable, "-m", "ehfls_ros", "run", "controller",
-                               "--ros-args", "-r", "__ns:=/ehfls", "-p", "algorithm:=pid_vf"],
-                              env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    time.sleep(8.0)
-    second.send_signal(signal.SIGINT)
-    second.wait(20)
+                               "--ros-args", "-r", "__ns:=/ehfls", "-p", "algorithm:=pid_vf",
+                               *args], env=env, text=True, stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE)
+    try:
+        second.wait(8.0)
+    except subprocess.TimeoutExpired:
+        second.send_signal(signal.SIGINT)
+    out, err = second.communicate(timeout=20)
     res = run.join()
-    plant = res.stats["plant_sim"]
-    sig = read_signals(bag)
-    origin = sig.stamps["force"][0]
-    events = [e for e in plant["safety_events"] if e["source"] == "command_conflict"]
-    # the second controller's first command in the bag, against the conflict's sample
+    return res, subprocess.CompletedProcess(second.args, second.returncode, out, err), bag
+
+
+def _first_command_of(bag: Path, frame_id: str) -> int | None:
     from ehfls_ros.bag import open_reader
 
-    first_other = None
     reader = open_reader(bag)
     try:
         conns = [c for c in reader.connections if c.topic.endswith("/valve_command")]
         for conn, _ts, raw in reader.messages(connections=conns):
             msg = reader.deserialize(raw, conn.msgtype)
-            if msg.header.frame_id == "pid_vf":
-                first_other = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-                break
+            if msg.header.frame_id == frame_id:
+                return int(msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec)
     finally:
         reader.close()
-    detected = (origin + events[0]["sample"] * 1_000_000 - first_other) / 1e6 \
-        if events and first_other is not None else None
-    peak = float(np.max(np.abs(sig.values["force"]["value"])))
-    actions = " then ".join(e["action"] for e in events)
-    return {"fault": "a second controller (pid_vf) started by hand for 8 s of a 20 s realtime "
-                     "NAFBC run",
-            "detected": bool(events), "after_ms": detected,
-            "action": f"command source conflict: {actions or 'none'}; "
-                      f"{plant['rejected_commands'].get('pid_vf', 0)} of its commands refused; "
-                      f"peak force {peak / 1e3:.1f} kN; monitor lost "
-                      f"{res.summary['lost_samples']}",
-            "graph_running": plant["samples"] == 20000, "bag_samples_lost": _lost(bag)}
+    return None
+
+
+def second_controller(tmp: Path) -> list[dict[str, Any]]:
+    """A second controller started by hand for 8 s of a 20 s realtime run: as it starts by
+    default (it looks for another writer first), and made to start anyway at normal
+    priority (the plant's command source conflict)."""
+    res, second, bag = _second_controller_run(tmp, "sc1")
+    refused = second.returncode == 2 and "already has a writer" in second.stderr
+    rows = [{"fault": "a second controller (pid_vf) started by hand for 8 s of a 20 s realtime "
+                      "NAFBC run",
+             "detected": refused, "after_ms": None,
+             "action": ("it does not start: " + second.stderr.strip().split(";")[0]) if refused
+             else f"started (exit {second.returncode})",
+             "graph_running": res.stats["plant_sim"]["samples"] == 20000,
+             "bag_samples_lost": _lost(bag)}]
+    res, second, bag = _second_controller_run(tmp, "sc2", "-p", "exclusive_check:=0.0",
+                                              priority="0")
+    plant = res.stats["plant_sim"]
+    sig = read_signals(bag)
+    origin = sig.stamps["force"][0]
+    events = [e for e in plant["safety_events"] if e["source"] == "command_conflict"]
+    first = _first_command_of(bag, "pid_vf")
+    detected = ((origin + events[0]["sample"] * 1_000_000 - first) / 1e6
+                if events and first is not None else None)
+    at = events[0]["sample"] if events else 0
+    peak = float(np.max(np.abs(sig.values["force"]["value"][at:])))
+    rows.append({"fault": "the same, made to start anyway (exclusive_check 0, normal priority)",
+                 "detected": bool(events), "after_ms": detected,
+                 "action": f"command source conflict: {', '.join(e['action'] for e in events) or 'none'} "
+                           f"(valve to null, latched); peak force after it {peak / 1e3:.1f} kN; "
+                           f"monitor lost {res.summary['lost_samples']}",
+                 "graph_running": plant["samples"] == 20000, "bag_samples_lost": _lost(bag)})
+    return rows
 
 
 def _write(rows: list[dict[str, Any]]) -> None:

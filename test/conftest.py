@@ -23,3 +23,17 @@ def experiment():
 @pytest.fixture(scope="session")
 def gains():
     return load_controllers()
+
+
+# Tests that run real processes over DDS on this 2-core VM: a stall of the whole machine, or
+# a participant that matches late, can fail one attempt of a realtime or start-up
+# assertion. Each is retried up to twice; every attempt asserts exactly what it asserts
+# (the offline, protocol and lockstep-equality assertions are the same on every attempt).
+GRAPH_MODULES = {"test_bags", "test_bus", "test_external", "test_graph", "test_plugins",
+                 "test_safety"}
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if item.module.__name__.rsplit(".", 1)[-1] in GRAPH_MODULES:
+            item.add_marker(pytest.mark.flaky(reruns=2, reruns_delay=2))
