@@ -16,7 +16,7 @@ import yaml
 
 from ehfls_ros.bag import read_signals
 from ehfls_ros.core.params import config_dir
-from ehfls_ros.launch import LaunchOptions
+from ehfls_ros.launch import STARTUP_MARGIN, LaunchOptions
 
 from .rosutil import Background, ros_domain
 from .test_sched import fifo_permitted
@@ -184,7 +184,7 @@ def _second_controller_run(tmp_path: Path, domain: int, *second_args: str,
                                        bag=str(tmp_path / "bag"), out_dir=str(tmp_path / "run"),
                                        extra={"plant_sim": {"safety_config":
                                                             str(tmp_path / "safety.yaml")}}))
-        time.sleep(4.0 + 9.0)  # the launcher's start margin, then 9 s into the run
+        time.sleep(STARTUP_MARGIN + 9.0)  # the launcher's start margin, then 9 s into the run
         second = subprocess.Popen([sys.executable, "-m", "ehfls_ros", "run", "controller",
                                    "--ros-args", "-r", "__ns:=/ehfls", "-p", "algorithm:=pid_vf",
                                    *second_args], env=env, text=True,
@@ -253,7 +253,7 @@ def test_a_second_writer_on_the_valve_is_a_command_source_conflict_and_loses_not
                                        bag=str(tmp_path / "bag"), out_dir=str(tmp_path / "run"),
                                        extra={"plant_sim": {"safety_config":
                                                             str(tmp_path / "safety.yaml")}}))
-        time.sleep(4.0 + 9.0)
+        time.sleep(STARTUP_MARGIN + 9.0)
         stray = subprocess.run([sys.executable, "-c", STRAY, "8.0"], env=env, timeout=60,
                                capture_output=True, text=True)
         res = run.join()

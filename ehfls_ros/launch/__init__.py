@@ -24,10 +24,10 @@ from .options import LaunchError, LaunchOptions, LaunchResult, normalized
 from .supervise import command, stop_all, tail, wait_plant
 from .topology import GROUPED, LAYOUTS, PER_NODE, groups, priority, started
 
-__all__ = ["GROUPED", "PER_NODE", "LaunchError", "LaunchOptions", "LaunchResult", "launch",
-           "priority"]
+__all__ = ["GROUPED", "PER_NODE", "STARTUP_MARGIN", "LaunchError", "LaunchOptions",
+           "LaunchResult", "launch", "priority"]
 
-STARTUP_MARGIN = 4.0  # s between launching and sample 0 in realtime (imports + discovery)
+STARTUP_MARGIN = 6.0  # s between launching and sample 0 in realtime (imports + discovery)
 
 
 def launch(options: LaunchOptions) -> LaunchResult:
