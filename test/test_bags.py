@@ -137,8 +137,8 @@ def test_wrong_type_bag_is_rejected(tmp_path):
 
 
 def test_a_bag_that_does_not_say_its_namespace_is_read_under_the_one_its_topics_have(tmp_path):
-    """Recorded by another tool (or by the recorder before session 9, started by hand): no
-    run configuration. It was read under /ehfls and `ehfls evaluate` found no topics."""
+    """A bag recorded by another tool says no run configuration: it is read under the one
+    namespace its rig topics have."""
     from ehfls_ros.bag import BagWriter
     from ehfls_ros.ros.wire import JointsEncoder, WrenchEncoder
 
