@@ -169,10 +169,6 @@ PLANT_OUTPUTS = ("force", "displacement", "pressure")
 SOURCE_OUTPUTS = ("reference", "disturbance/displacement")
 
 
-def topic(name: str) -> Topic:
-    return _BY_NAME[name]
-
-
 def qualify(name: str, namespace: str = DEFAULT_NAMESPACE) -> str:
     """A topic or node name under ``namespace`` (an absolute name stays as it is)."""
     return name if name.startswith("/") else f"{namespace.rstrip('/')}/{name}"
