@@ -17,10 +17,11 @@ from pathlib import Path
 from typing import Any
 
 from ..core import laws
-from ..interface import CLOCK_MODES, CLOCK_OFFSET_ENV, DEFAULT_NAMESPACE, PLANT
+from ..core.errors import EhflsError
+from ..interface import CLOCK_OFFSET_ENV, DEFAULT_NAMESPACE, PLANT
 from ..ros.sched import RT_PRIORITY_ENV
 from .compose import node_params, params_document
-from .options import LaunchError, LaunchOptions, LaunchResult, normalized
+from .options import LaunchError, LaunchOptions, LaunchResult, check, normalized
 from .supervise import command, stop_all, tail, wait_plant
 from .topology import GROUPED, LAYOUTS, PER_NODE, groups, priority, started
 
@@ -32,17 +33,13 @@ STARTUP_MARGIN = 6.0  # s between launching and sample 0 in realtime (imports + 
 
 def launch(options: LaunchOptions) -> LaunchResult:
     o = normalized(options)
-    if o.clock not in CLOCK_MODES:
-        raise LaunchError(f"--clock must be lockstep or realtime, got {o.clock!r}")
-    if o.processes not in LAYOUTS:
-        raise LaunchError(f"--processes must be one of {', '.join(LAYOUTS)}, got {o.processes!r}")
-    if o.rt_priority is not None and not 0 <= o.rt_priority <= 99:
-        raise LaunchError(f"--rt-priority must be 0 (off) to 99, got {o.rt_priority}")
-    if o.controller not in ("builtin", "external"):
-        raise LaunchError(f"--controller must be builtin or external, got {o.controller!r}")
+    check(o, LAYOUTS)
     external = o.controller == "external"
     if not external:
-        laws.law(o.algorithm)  # an unknown or broken law: one line, before anything starts
+        try:  # an unknown or broken law: one line, before anything starts
+            laws.law(o.algorithm)
+        except EhflsError as exc:
+            raise LaunchError(f"--algorithm: {exc}") from None
     out = Path(o.out_dir) if o.out_dir else Path(tempfile.mkdtemp(prefix="ehfls-run-"))
     out.mkdir(parents=True, exist_ok=True)
     # the graph's clock (ros/clock.grid_now_ns): this wall-clock reading carried on by

@@ -3,14 +3,18 @@ nodes' parameter dataclasses (``parameters.py``) and merged with the user's file
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 from typing import Any
 
 import yaml
 
+from ..core.errors import ConfigError
+from ..core.schema import from_mapping
 from ..interface import PLANT_OUTPUTS, PUBLISHER, SOURCE_OUTPUTS
 from ..parameters import (
+    NODE_PARAMS,
     ControllerParams,
     DisturbanceParams,
     MetricsParams,
@@ -74,7 +78,25 @@ def node_params(o: LaunchOptions, out: Path, start_time: float, groups: Groups
         _merge_user_file(params, Path(o.params_file))
     for name, extra in o.extra.items():
         params.setdefault(name, {}).update(extra)
+    for name, values in params.items():
+        _check_node(name, values, o.params_file)
     return params
+
+
+def _check_node(name: str, values: dict[str, Any], params_file: str | None) -> None:
+    """A node's operating parameters after the user's file is merged, checked against its
+    schema (parameters.py) before any process starts; written back typed as the node
+    declares them (an integer given for a float becomes a float)."""
+    cls = NODE_PARAMS.get(name)
+    if cls is None:
+        return
+    names = [f.name for f in dataclasses.fields(cls)]
+    where = f"{params_file}: {name}" if params_file else name
+    try:
+        built: Any = from_mapping(cls, {n: values[n] for n in names if n in values}, where)
+    except ConfigError as exc:
+        raise LaunchError(str(exc)) from None
+    values.update(ros_values(built))
 
 
 def _merge_user_file(params: dict[str, dict[str, Any]], path: Path) -> None:

@@ -3,12 +3,16 @@
 from __future__ import annotations
 
 import dataclasses
+import math
+import os
+import re
+import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from ..core.errors import EhflsError
-from ..interface import DEFAULT_NAMESPACE
+from ..interface import CLOCK_MODES, DEFAULT_NAMESPACE, PRESETS, SCENARIOS, STORAGES
 
 
 class LaunchError(EhflsError):
@@ -49,6 +53,17 @@ class LaunchResult:
     start_time: float = 0.0  # realtime: wall time of sample 0 (s since epoch); lockstep 0
     clock_offset_ns: int = 0  # the graph's clock is CLOCK_MONOTONIC + this (EHFLS_CLOCK_OFFSET_NS)
 
+    @property
+    def overload(self) -> dict[str, Any] | None:
+        """The plant's overload report (protocol/overload.py) in realtime; None in lockstep."""
+        plant = self.stats.get("plant_sim") or {}
+        report = plant.get("overload")
+        return report if isinstance(report, dict) else None
+
+    @property
+    def overloaded(self) -> bool:
+        return bool(self.overload and self.overload.get("overloaded"))
+
     def on_graph_clock(self, monotonic_ns: int) -> int:
         """A ``time.monotonic_ns()`` reading on the graph's clock, that of the stamps."""
         return monotonic_ns + self.clock_offset_ns
@@ -62,3 +77,62 @@ def normalized(o: LaunchOptions) -> LaunchOptions:
     ns = o.namespace if o.namespace.startswith("/") else "/" + o.namespace
     return dataclasses.replace(o, duration=float(o.duration), namespace=ns,
                                extra={k: dict(v) for k, v in o.extra.items()})
+
+
+# a ROS namespace: absolute, tokens of letters, digits and underscores not starting with a
+# digit, no empty token (design.ros2.org, "Topic and Service name mapping to DDS")
+_NAMESPACE = re.compile(r"^(/[A-Za-z_][A-Za-z0-9_]*)+$|^/$")
+CONTROLLER_KINDS = ("builtin", "external")
+
+
+def check(o: LaunchOptions, layouts: tuple[str, ...]) -> None:
+    """Every option of a normalized launch checked before a process starts: a LaunchError
+    naming the first bad one, in one line."""
+    if o.clock not in CLOCK_MODES:
+        raise LaunchError(f"--clock must be lockstep or realtime, got {o.clock!r}")
+    if o.processes not in layouts:
+        raise LaunchError(f"--processes must be one of {', '.join(layouts)}, got {o.processes!r}")
+    if o.rt_priority is not None and not 0 <= o.rt_priority <= 99:
+        raise LaunchError(f"--rt-priority must be 0 (off) to 99, got {o.rt_priority}")
+    if o.controller not in CONTROLLER_KINDS:
+        raise LaunchError(f"--controller must be builtin or external, got {o.controller!r}")
+    if not _NAMESPACE.match(o.namespace) or o.namespace == "/":
+        raise LaunchError(f"--namespace {o.namespace!r} is not a ROS namespace (tokens of "
+                          "letters, digits and _, not starting with a digit, separated by "
+                          "single /)")
+    if not (math.isfinite(o.duration) and 0.0 < o.duration <= 1e6):
+        raise LaunchError(f"--duration must be a number of seconds in (0, 1e6], got "
+                          f"{o.duration!r}")
+    if o.scenario not in SCENARIOS:
+        raise LaunchError(f"--scenario must be one of {', '.join(SCENARIOS)}, got {o.scenario!r}")
+    if o.preset not in PRESETS:
+        raise LaunchError(f"--preset must be one of {', '.join(PRESETS)}, got {o.preset!r}")
+    if not 0 <= o.seed <= 2**31 - 1:
+        raise LaunchError(f"--seed must be 0 to 2147483647, got {o.seed}")
+    if o.storage not in STORAGES:
+        raise LaunchError(f"--storage must be one of {', '.join(STORAGES)}, got {o.storage!r}")
+    if o.params_file:
+        p = Path(o.params_file)
+        if not p.is_file() or not os.access(p, os.R_OK):
+            raise LaunchError(f"--params-file {p}: no such readable file")
+    if o.out_dir:
+        _writable_dir(Path(o.out_dir), f"--out {o.out_dir}")
+    if o.bag:
+        bag = Path(o.bag)
+        if bag.exists():
+            raise LaunchError(f"--bag {bag}: already exists (a bag is never overwritten)")
+        _writable_dir(bag.parent, f"--bag {bag}")
+
+
+def _writable_dir(d: Path, what: str) -> None:
+    """``d`` exists as a writable directory or can be made as one (``what``: the option)."""
+    existing = d
+    while not existing.exists():
+        existing = existing.parent
+    if not existing.is_dir():
+        raise LaunchError(f"{what}: {existing} is not a directory")
+    try:  # as root, os.access says yes to what the filesystem refuses (/proc, read-only)
+        with tempfile.TemporaryFile(dir=existing):
+            pass
+    except OSError as exc:
+        raise LaunchError(f"{what}: {existing} is not writable ({exc.strerror})") from None

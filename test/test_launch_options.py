@@ -1,0 +1,86 @@
+"""`ehfls launch` checks every option before a process starts: one line naming what is wrong."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from ehfls_ros.launch import LaunchError, LaunchOptions, launch
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _bad_params(tmp_path, text):
+    p = tmp_path / "p.yaml"
+    p.write_text(text)
+    return str(p)
+
+
+@pytest.mark.parametrize("change, match", [
+    ({"namespace": "bad//ns"}, r"--namespace '/bad//ns' is not a ROS namespace"),
+    ({"namespace": "/rig/2nd"}, "is not a ROS namespace"),
+    ({"duration": 0.0}, r"--duration must be a number of seconds in \(0, 1e6\], got 0.0"),
+    ({"duration": float("nan")}, "--duration must be"),
+    ({"scenario": "sine"}, "--scenario must be one of random, step, none, got 'sine'"),
+    ({"preset": "real"}, "--preset must be one of"),
+    ({"seed": -1}, "--seed must be 0 to 2147483647"),
+    ({"storage": "db3"}, "--storage must be one of mcap, sqlite3"),
+    ({"params_file": "/nonexistent/p.yaml"}, "--params-file /nonexistent/p.yaml: no such"),
+    ({"out_dir": "/proc/ehfls"}, "--out /proc/ehfls: /proc is not writable"),
+    ({"bag": "/proc/ehfls/bag"}, "--bag /proc/ehfls/bag: /proc is not writable"),
+    ({"algorithm": "lqr"}, "lqr"),
+])
+def test_a_bad_option_is_one_line_before_anything_starts(tmp_path, change, match):
+    out = tmp_path / "out"
+    options = {"out_dir": str(out), **change}
+    with pytest.raises(LaunchError, match=match) as info:
+        launch(LaunchOptions(**options))
+    assert "\n" not in str(info.value)
+    assert not out.exists() or not list(out.glob("*.log"))  # no process was started
+
+
+def test_an_existing_bag_is_refused_before_anything_starts(tmp_path):
+    (tmp_path / "bag").mkdir()
+    with pytest.raises(LaunchError, match="already exists"):
+        launch(LaunchOptions(out_dir=str(tmp_path / "out"), bag=str(tmp_path / "bag")))
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("text, match", [
+    ("/ehfls/plant_sim:\n  ros__parameters:\n    overload_action: stop\n",
+     r"p.yaml: plant_sim: PlantParams.overload_action must be one of continue, halt"),
+    ("/ehfls/controller:\n  ros__parameters:\n    stale_timeout: fast\n",
+     r"p.yaml: controller.stale_timeout: expected a number, got 'fast'"),
+    ("/ehfls/metrics:\n  ros__parameters:\n    publish_rate: 1000.0\n",
+     r"MetricsParams.publish_rate must be"),
+])
+def test_a_bad_value_in_the_params_file_is_refused_before_anything_starts(tmp_path, text, match):
+    with pytest.raises(LaunchError, match=match):
+        launch(LaunchOptions(out_dir=str(tmp_path / "out"), params_file=_bad_params(tmp_path, text)))
+    assert not list((tmp_path / "out").glob("*.log"))
+
+
+def test_an_integer_for_a_float_in_the_params_file_is_taken_as_the_float(tmp_path):
+    from ehfls_ros.launch.compose import node_params
+    from ehfls_ros.launch.topology import groups
+
+    o = LaunchOptions(params_file=_bad_params(
+        tmp_path, "/ehfls/plant_sim:\n  ros__parameters:\n    command_timeout: 3\n"))
+    params = node_params(o, tmp_path, 0.0, groups("grouped", recorder=False))
+    assert params["plant_sim"]["command_timeout"] == 3.0
+    assert isinstance(params["plant_sim"]["command_timeout"], float)
+
+
+def test_the_command_says_one_line_and_exits_non_zero(tmp_path):
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    r = subprocess.run([sys.executable, "-m", "ehfls_ros", "launch", "--namespace", "bad//ns",
+                        "--out", str(tmp_path / "out")], capture_output=True, text=True,
+                       env=env, timeout=120)
+    assert r.returncode != 0
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "is not a ROS namespace" in lines[0], r.stderr
+    assert not (tmp_path / "out").exists()
