@@ -152,6 +152,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 def cmd_launch(args: argparse.Namespace) -> int:
     from .launch import LaunchOptions, launch
+    from .protocol.overload import OverloadReport
 
     o = LaunchOptions(scenario=args.scenario, algorithm=args.algorithm, duration=args.duration,
                       clock=args.clock, preset=args.preset, seed=args.seed,
@@ -173,7 +174,10 @@ def cmd_launch(args: argparse.Namespace) -> int:
           f"{args.seed}: RMSE {m['rmse']:.1f} N, peak error {m['peak_error']:.1f} N, "
           f"{m['samples']} samples in the window, {s['lost_samples']} lost, "
           f"wall {res.wall_time:.1f} s (logs: {res.out_dir})")
-    return 1 if res.failed else 0
+    over = OverloadReport.from_dict(res.overload) if res.overload else None
+    if over and over.overloaded:
+        print(f"{over.describe()}; the figures above are not a realtime result")
+    return 1 if res.failed or (over and over.halted) else 0
 
 
 def cmd_param(args: argparse.Namespace) -> int:
@@ -250,17 +254,23 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         if ev.config.get("controller") == "external":  # what it called itself
             algorithm = "external:" + "+".join(ev.controllers)
         row = {"bag": str(path), "algorithm": algorithm, "controllers": ev.controllers,
-               "scenario": ev.config.get("scenario", "?"), **ev.metrics.as_dict()}
+               "scenario": ev.config.get("scenario", "?"), **ev.metrics.as_dict(),
+               "overload": ev.overload}
         rows.append(row)
         if args.plot:
             from .plots import tracking_figure
 
             tracking_figure(ev.t, ev.reference, ev.force, f"{row['algorithm']}, {row['scenario']}",
                             Path(args.plot) / f"{Path(path).name}.png")
-    print(f"{'bag':<40}{'algorithm':<14}{'scenario':<10}{'RMSE N':>10}{'peak N':>10}{'samples':>9}")
+    print(f"{'bag':<40}{'algorithm':<14}{'scenario':<10}{'RMSE N':>10}{'peak N':>10}{'samples':>9}"
+          "  realtime")
     for r in rows:
+        over = r["overload"]
+        flag = ("-" if over is None else
+                f"OVERLOADED (longest stall {over['longest_stall_s'] * 1e3:.1f} ms)"
+                if over.get("overloaded") else "ok")
         print(f"{r['bag']:<40}{r['algorithm']:<14}{r['scenario']:<10}{r['rmse']:>10.1f}"
-              f"{r['peak_error']:>10.1f}{r['samples']:>9}")
+              f"{r['peak_error']:>10.1f}{r['samples']:>9}  {flag}")
     if args.json:
         Path(args.json).write_text(json.dumps({"runs": rows}, indent=2) + "\n")
     return 0

@@ -31,6 +31,11 @@ class BagEvaluation:
     force: np.ndarray
     command: np.ndarray
     controllers: dict[str, int]  # valve_command's frame_ids: who answered, how often
+    overload: dict[str, Any] | None = None  # realtime: the plant's overload flag (bag.signals)
+
+    @property
+    def overloaded(self) -> bool:
+        return bool(self.overload and self.overload.get("overloaded"))
 
 
 def _settle_time(config: dict[str, Any]) -> float:
@@ -47,17 +52,23 @@ def evaluate_bag(path: Path) -> BagEvaluation:
     stamps, idx = aligned(sig, "reference", "force", "valve_command")
     if stamps.size < 3:
         raise BagError(f"{path}: fewer than 3 samples with reference, force and command")
-    t = (stamps - stamps[0]) / 1e9
+    ideal = load_rig("ideal")
+    dt = ideal.integration.sample_time
+    period_ns = round(dt * 1e9)
+    offsets = stamps - stamps[0]
+    # on the sample grid: k * dt, as the offline simulator and the monitor have it
+    t = (offsets // period_ns) * dt if np.all(offsets % period_ns == 0) else offsets / 1e9
     r = sig.values["reference"]["value"][idx["reference"]]
     f = sig.values["force"]["value"][idx["force"]]
     u = sig.values["valve_command"]["value"][idx["valve_command"]]
-    umax = load_rig("ideal").valve.max_voltage
+    umax = ideal.valve.max_voltage
     settle = _settle_time(sig.config)
     if t[-1] < settle:
         raise BagError(f"{path}: the recording ({t[-1]:.3f} s) ends before the settle time "
                        f"{settle:g} s")
     m = compute_metrics(t, r, f, u, umax, settle)
-    return BagEvaluation(Path(path), sig.config, m, t, r, f, u, dict(sig.controllers))
+    return BagEvaluation(Path(path), sig.config, m, t, r, f, u, dict(sig.controllers),
+                         sig.overload)
 
 
 def resim_bag(path: Path, algorithm: str, preset: str | None = None) -> tuple[SimResult, BagSignals]:

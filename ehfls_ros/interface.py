@@ -21,6 +21,7 @@ __all__ = ["PAPER_ALGORITHMS", "PRESETS", "SCENARIOS"]
 DEFAULT_NAMESPACE = "/ehfls"
 CLOCK_MODES = ("realtime", "lockstep")
 STORAGES = ("mcap", "sqlite3")  # rosbag2 storage plugins the recorder writes
+OVERLOAD_ACTIONS = ("continue", "halt")  # realtime: what a stall over the threshold does
 # the scenarios of the paper's Tables 3 and 4 (SCENARIOS also has "none")
 PAPER_SCENARIOS = ("random", "step")
 # lockstep: /clock goes out every this many samples, not every sample (each /clock costs
@@ -186,6 +187,10 @@ EXPERIMENT_FINISHED_KEY = "experiment_finished"
 # realtime: the stamp (graph-clock ns) of the plant's sample 0, on its status once it has
 # chosen it; the sources started by hand take it as theirs
 SAMPLE_0_KEY = "sample_0_stamp_ns"
+# realtime: "true" once a stall of the plant's ticks has exceeded its overload threshold
+# (protocol/overload.py), with the longest stall (s) beside it
+OVERLOADED_KEY = "overloaded"
+LONGEST_STALL_KEY = "longest_stall_s"
 
 
 def plant_status(statuses: Iterable[Mapping[str, str]]) -> Mapping[str, str] | None:

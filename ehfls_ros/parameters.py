@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from .core.schema import ParamSpec, validate_fields
-from .interface import CLOCK_MODES, PRESETS, RECORDED, SCENARIOS, STORAGES
+from .interface import CLOCK_MODES, OVERLOAD_ACTIONS, PRESETS, RECORDED, SCENARIOS, STORAGES
 
 
 def op(default: Any, unit: str, description: str, low: float | None = None,
@@ -76,6 +76,12 @@ class PlantParams:
                             "slowest host; below the writers' 200-sample history, so that "
                             "nothing is lost even when a host's middleware threads are "
                             "starved too", 0.03, 1.9)
+    overload_stall: float = op(0.010, "s", "realtime: a period between two of the plant's "
+                               "ticks longer than this is an overload of the rig's time base; "
+                               "the run is marked overloaded", 0.002, 10.0)
+    overload_action: str = op("continue", "", "realtime, at the first overload: continue "
+                              "(the run is marked) or halt (valve to null, the run ends with "
+                              "the reason, as xPC Target does)", choices=OVERLOAD_ACTIONS)
 
     def __post_init__(self) -> None:
         validate_fields(self)

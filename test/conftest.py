@@ -29,8 +29,8 @@ def gains():
 # a participant that matches late, can fail one attempt of a realtime or start-up
 # assertion. Each is retried up to twice; every attempt asserts exactly what it asserts
 # (the offline, protocol and lockstep-equality assertions are the same on every attempt).
-GRAPH_MODULES = {"test_bags", "test_bus", "test_external", "test_graph", "test_plugins",
-                 "test_safety"}
+GRAPH_MODULES = {"test_bags", "test_bus", "test_external", "test_graph", "test_overload",
+                 "test_plugins", "test_safety", "test_writers"}
 
 
 def pytest_collection_modifyitems(config, items):

@@ -272,4 +272,8 @@ def test_a_second_writer_on_the_valve_is_a_command_source_conflict_and_loses_not
                                          + conflict_at * 1_000_000]
     assert force.size and np.all(np.abs(force) < 18000.0)
     assert any(values.get("event") == "command_conflict" for _, values, _ in sig.status)
-    assert sig.controllers.get("stray", 0) > 0  # the bag keeps what was sent, for the record
+    # the bag's command stream is the controller's alone; the stray's commands are counted
+    # and its name said on status by the recorder (protocol/writers.py)
+    assert "stray" not in sig.controllers, sig.controllers
+    assert any(int(v.get("valve_command.rejected", "0")) > 0 and
+               "/ehfls/stray" in v.get("valve_command.writers", "") for _, v, _ in sig.status)

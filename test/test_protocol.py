@@ -273,11 +273,25 @@ def test_a_run_ends_at_once_without_hosts_and_drains_with_them():
     assert end.host_progress(hosts, 9 * MS, 9 * MS) and end.finished and not end.draining
 
 
+def test_the_host_table_counts_only_progress_that_moves():
+    hosts = HostTable(1)
+    assert hosts.heard("rec", -1, -1) and hosts.moves == 1
+    assert hosts.heard("rec", -1, -1) and hosts.moves == 1  # repeated every 20 ms: no move
+    hosts.heard("rec", 5 * MS, -1)
+    hosts.heard("rec", 5 * MS, 4 * MS)
+    assert hosts.moves == 3
+
+
 def test_timeouts_keep_waiting_for_a_slow_host_and_give_up_a_gone_one():
     kw = dict(limit=2.0, resend_period=0.1, lockstep=True)
     assert timeout_decision(1.9, waiting_hosts=True, hosts_alive=0, hosts_required=2, **kw).hosts == ""
     assert timeout_decision(2.1, waiting_hosts=True, hosts_alive=2, hosts_required=2, **kw).hosts == "slow"
     assert timeout_decision(2.1, waiting_hosts=True, hosts_alive=1, hosts_required=2, **kw).hosts == "gone"
+    # there, but its progress has not moved for more than five limits: hung, given up
+    assert timeout_decision(2.1, waiting_hosts=True, hosts_alive=2, hosts_required=2,
+                            hosts_still=10.0, **kw).hosts == "slow"
+    assert timeout_decision(2.1, waiting_hosts=True, hosts_alive=2, hosts_required=2,
+                            hosts_still=10.1, **kw).hosts == "gone"
     d = timeout_decision(0.05, waiting_hosts=False, hosts_alive=0, hosts_required=0, **kw)
     assert not d.resend_clock and not d.input_timeout
     d = timeout_decision(0.2, waiting_hosts=False, hosts_alive=0, hosts_required=0, **kw)
@@ -470,3 +484,71 @@ def test_a_clock_passed_while_waiting_for_a_host_goes_out_when_the_plant_resumes
     hosts.heard("metrics", 12 * MS, 12 * MS)
     resumed = s.host_progress()
     assert resumed is not None and resumed.send and resumed.k == 13
+
+
+# -- overload (protocol/overload.py) ---------------------------------------------------------
+def test_a_stall_over_the_threshold_marks_the_run_and_halt_halts_once():
+    from ehfls_ros.protocol.overload import OverloadReport, OverloadWatch
+
+    w = OverloadWatch(0.010, "continue")
+    assert not w.period(5, 0.010)  # at the threshold: no overload
+    assert not w.report().overloaded and w.report().describe() == ""
+    assert not w.period(9, 0.0105)
+    assert not w.period(30, 0.050)
+    r = w.report()
+    assert (r.overloaded, r.stalls_over, r.first_sample, r.longest_stall_s, r.halted) == (
+        True, 2, 9, 0.050, False)
+    assert r.describe() == ("OVERLOADED: 2 stalls of the plant's ticks over 10 ms, the longest "
+                            "50.0 ms, the first at sample 9")
+    assert OverloadReport.from_dict(r.as_dict()) == r
+    h = OverloadWatch(0.010, "halt")
+    assert not h.period(3, 0.002)
+    assert h.period(4, 0.011)  # the first: halt
+    assert not h.period(5, 0.020)  # said once
+    assert h.report().halted and h.report().describe().startswith("HALTED by overload: 2 stalls")
+
+
+@pytest.mark.parametrize("threshold, action", [(0.0, "continue"), (-1.0, "halt"),
+                                               (0.01, "stop")])
+def test_an_overload_watch_refuses_a_bad_threshold_or_action(threshold, action):
+    from ehfls_ros.protocol.overload import OverloadWatch
+
+    with pytest.raises(ValueError, match="overload"):
+        OverloadWatch(threshold, action)
+
+
+# -- one writer per per-sample topic (protocol/writers.py) -----------------------------------
+def test_a_second_writer_of_a_topic_is_rejected_by_stamp_and_reported():
+    from ehfls_ros.protocol.writers import SampleGuard
+
+    g = SampleGuard()
+    assert g.accept("force", 1 * MS) and g.accept("force", 2 * MS)
+    assert not g.accept("force", 2 * MS)  # a second writer's message of the current sample
+    assert not g.accept("force", 1 * MS)  # an older one
+    assert g.accept("force", 3 * MS) and g.accept("reference", 1 * MS)  # topics apart
+    assert not g.accept("reference", 2 * MS, finite=False)
+    assert g.conflicted == ["force"]
+    assert g.report() == {
+        "force": {"writers": [], "seen_writers": [], "rejected": 2, "nonfinite": 0,
+                  "conflicts": 0, "first_rejected_ns": 2 * MS},
+        "reference": {"writers": [], "seen_writers": [], "rejected": 0, "nonfinite": 1,
+                      "conflicts": 0, "first_rejected_ns": None}}
+    # the graph: a conflict starts when a second writer shows, once per episode
+    assert not g.graph("force", ["/ehfls/plant_sim"])
+    assert g.graph("force", ["/ehfls/plant_sim", "/stray"])
+    assert not g.graph("force", ["/stray", "/ehfls/plant_sim"])
+    assert g.topics["force"].writers == ("/ehfls/plant_sim", "/stray")
+    assert not g.graph("force", ["/ehfls/plant_sim"])
+    assert g.graph("force", ["/ehfls/plant_sim", "?"]) and g.topics["force"].conflicts == 2
+    assert g.report()["force"]["seen_writers"] == ["/ehfls/plant_sim", "/stray"]
+
+
+def test_a_guard_that_outlives_runs_takes_a_much_older_stamp_as_a_new_run():
+    from ehfls_ros.protocol.writers import SampleGuard
+
+    g = SampleGuard(restart_ns=100 * MS)
+    assert g.accept("force", 5000 * MS)
+    assert not g.accept("force", 4900 * MS)  # within 0.1 s: a second writer's
+    assert g.accept("force", 4899 * MS)  # older by more: a new run starts
+    assert g.accept("force", 4900 * MS) and not g.accept("force", 4900 * MS)
+    assert SampleGuard().accept("force", 0) and not SampleGuard(restart_ns=None).topics

@@ -7,6 +7,8 @@ from typing import Any
 from ..core.errors import EhflsError
 
 RUN_FILE = "ehfls_run.json"  # the run's configuration, also kept beside the storage file
+CONFIG_PREFIX = "ehfls."  # custom metadata: the run's configuration, known at its start
+RESULT_PREFIX = "ehfls_result."  # custom metadata: findings known at its end (overload)
 
 
 class BagError(EhflsError):

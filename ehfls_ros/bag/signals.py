@@ -14,9 +14,11 @@ from ..interface import (
     DEFAULT_NAMESPACE,
     DISTURBANCE_JOINT,
     DISTURBANCE_TRUE_JOINT,
+    LONGEST_STALL_KEY,
+    OVERLOADED_KEY,
     TOPIC_TYPES,
 )
-from .base import RUN_FILE, BagError, typestore
+from .base import CONFIG_PREFIX, RESULT_PREFIX, RUN_FILE, BagError, typestore
 
 
 @dataclass
@@ -34,6 +36,27 @@ class BagSignals:
     status: list[tuple[str, dict[str, str], str]] = field(default_factory=list)
     # the controllers that answered (valve_command's frame_id) and how many commands each
     controllers: dict[str, int] = field(default_factory=dict)
+    # per topic, messages of a stamp already read (a second writer's), left out of the
+    # arrays: one sample per stamp, the first recorded
+    duplicates: dict[str, int] = field(default_factory=dict)
+    # findings the recorder wrote at the end of the run (custom metadata ehfls_result.*)
+    result: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def overload(self) -> dict[str, Any] | None:
+        """Realtime: whether the plant was overloaded and its longest stall (s), by its last
+        status in the bag that says (a killed recording has no end-of-run metadata), else by
+        the metadata; None where neither says (lockstep, or an older bag)."""
+        for _topic, values, _message in reversed(self.status):
+            if OVERLOADED_KEY in values:
+                try:
+                    longest = float(values.get(LONGEST_STALL_KEY, "nan"))
+                except ValueError:
+                    longest = float("nan")
+                return {"overloaded": values[OVERLOADED_KEY] == "true",
+                        "longest_stall_s": longest}
+        found = self.result.get("overload")
+        return found if isinstance(found, dict) else None
 
 
 def open_reader(path: Path) -> Any:
@@ -78,11 +101,12 @@ def read_signals(path: Path, namespace: str | None = None) -> BagSignals:
     path = Path(path)
     reader = open_reader(path)
     try:
-        config = _config_from(path, custom_data(path))
+        custom = custom_data(path)
+        config = _config_from(path, custom)
         ns = namespace if namespace is not None else config.get(
             "namespace", _namespace_of(c.topic for c in reader.connections))
         prefix = ns.rstrip("/") + "/"
-        out = BagSignals(path=path, config=config)
+        out = BagSignals(path=path, config=config, result=_prefixed(custom, RESULT_PREFIX))
         wanted = {}
         for c in reader.connections:
             if not c.topic.startswith(prefix):
@@ -138,7 +162,11 @@ def read_signals(path: Path, namespace: str | None = None) -> BagSignals:
         if rel == "status":
             out.counts[rel] = len(out.status)
             continue
-        items.sort(key=lambda r: r[0])
+        items.sort(key=lambda r: r[0])  # stable: of one stamp, the first recorded first
+        kept = [r for i, r in enumerate(items) if i == 0 or r[0] != items[i - 1][0]]
+        if len(kept) < len(items):  # a second writer's, in a bag another recorder wrote
+            out.duplicates[rel] = len(items) - len(kept)
+            items = kept
         out.stamps[rel] = np.array([r[0] for r in items], dtype=np.int64)
         keys = items[0][1].keys() if items else []
         out.values[rel] = {k: np.array([r[1][k] for r in items]) for k in keys}
@@ -167,14 +195,20 @@ def _namespace_of(topics: Iterable[str]) -> str:
     return found.pop() if len(found) == 1 else DEFAULT_NAMESPACE
 
 
-def _config_from(path: Path, custom: dict[str, str]) -> dict[str, Any]:
-    config: dict[str, Any] = {}
+def _prefixed(custom: dict[str, str], prefix: str) -> dict[str, Any]:
+    """The custom metadata under ``prefix``, JSON decoded where it is JSON."""
+    out: dict[str, Any] = {}
     for key, value in custom.items():
-        if key.startswith("ehfls."):
+        if key.startswith(prefix):
             try:
-                config[key[6:]] = json.loads(value)
+                out[key[len(prefix):]] = json.loads(value)
             except json.JSONDecodeError:
-                config[key[6:]] = value
+                out[key[len(prefix):]] = value
+    return out
+
+
+def _config_from(path: Path, custom: dict[str, str]) -> dict[str, Any]:
+    config = _prefixed(custom, CONFIG_PREFIX)
     if not config and (path / RUN_FILE).exists():
         try:
             config = json.loads((path / RUN_FILE).read_text())

@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from ..interface import STORAGES
-from .base import RUN_FILE, BagError, typestore
+from .base import CONFIG_PREFIX, RESULT_PREFIX, RUN_FILE, BagError, typestore
 
 
 @dataclass
@@ -63,7 +63,7 @@ class BagWriter:
         self.counts: dict[str, int] = {}
         self.run_config = run_config or {}
         for key, value in self.run_config.items():
-            self._writer.set_custom_data(f"ehfls.{key}", value if isinstance(value, str)
+            self._writer.set_custom_data(f"{CONFIG_PREFIX}{key}", value if isinstance(value, str)
                                          else json.dumps(value))
         self._writer.open()
         (path / RUN_FILE).write_text(json.dumps(self.run_config, indent=1) + "\n")
@@ -96,6 +96,12 @@ class BagWriter:
             st.bio.flush()
         elif hasattr(st, "conn"):
             st.conn.commit()
+
+    def set_result(self, key: str, value: Any) -> None:
+        """A finding about the run, known only at its end (the plant's overload), into the
+        bag's custom metadata as ``ehfls_result.KEY`` (JSON) when the bag is closed."""
+        if self._writer is not None:
+            self._writer.set_custom_data(f"{RESULT_PREFIX}{key}", json.dumps(value))
 
     def close(self) -> None:
         if self._writer is not None:

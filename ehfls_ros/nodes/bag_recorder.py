@@ -19,11 +19,15 @@ import json
 import time
 from pathlib import Path
 
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
 
 from ..bag import TOPIC_TYPES, BagError, BagWriter, QosInfo
 from ..core.errors import ConfigError
+from ..interface import LONGEST_STALL_KEY, OVERLOADED_KEY, plant_status
 from ..parameters import RecorderParams
+from ..protocol.writers import SampleGuard
 from ..ros.bus import process_bus
 from ..ros.clock import grid_now_ns
 from ..ros.handshake import HostProgress
@@ -32,6 +36,7 @@ from ..ros.params import declare_params
 from ..ros.qos import RECORDER_QOS, STATUS_QOS
 from ..ros.runner import logger, run_nodes, write_json
 from ..ros.wire import WireError, stamp_of
+from ..ros.writers import WriterWatch
 
 
 class BagRecorderNode(Node):
@@ -51,12 +56,18 @@ class BagRecorderNode(Node):
         self.writer = BagWriter(Path(p.output), p.storage, run)
         self.finished = False
         self.topics: dict[str, str] = {}
+        self.relative: dict[str, str] = {}
         for rel in p.topics:
             if rel not in TOPIC_TYPES:
                 raise ConfigError(f"bag_recorder: unknown topic {rel!r} (known: {', '.join(TOPIC_TYPES)})")
             full = self.resolve_topic_name(rel)
             self.topics[full] = TOPIC_TYPES[rel]
+            self.relative[full] = rel
         lockstep = p.clock_mode == "lockstep"
+        self.guard = SampleGuard()
+        self.writers = WriterWatch(self, [self.relative[t] for t in self.topics
+                                          if not t.endswith(("/metrics", "/status"))],
+                                   self.guard)
         # progress (lockstep: pacing; both modes: the plant ends when the hosts have its last
         # sample) by the force and the command when they are recorded, else by a per-sample
         # topic that is; a recorder of none is never behind (the plant would wait for ever)
@@ -79,28 +90,30 @@ class BagRecorderNode(Node):
                     except WireError:
                         log_ns = grid_now_ns()
                     self._on_message(t, log_ns, data)
+                    if t.endswith("/status"):
+                        self._note_status(data)
 
                 self.create_subscription(message_class(msgtype), topic, on_status, STATUS_QOS,
                                          raw=True)
                 continue
 
-            # the sample stamp is read only where it is used: the log time in lockstep, the
-            # progress (by stamps, in either mode) on the force and the command
-            needs_stamp = lockstep or topic in (force_topic, command_topic)
-
+            # the sample stamp: one message per stamp in the signal streams (a second
+            # writer's are counted, not recorded: protocol/writers.py), the log time in
+            # lockstep, the progress (by stamps, in either mode) on the force and the command
             def on_sample(data: bytes, received_ns: int, t: str = topic,
-                          needs_stamp: bool = needs_stamp) -> None:
-                stamp: int | None = None
-                if needs_stamp:
-                    with contextlib.suppress(WireError):
-                        stamp = stamp_of(data)
-                self._on_message(t, stamp if lockstep and stamp is not None else received_ns,
-                                 data)
-                if stamp is not None:
-                    if t == force_topic:
-                        self.progress.taken(stamp)
-                    if t == command_topic:
-                        self.progress.answered(stamp)
+                          rel: str = self.relative[topic]) -> None:
+                try:
+                    stamp = stamp_of(data)
+                except WireError:
+                    self.undecodable += 1
+                    return
+                if not self.guard.accept(rel, stamp):
+                    return
+                self._on_message(t, stamp if lockstep else received_ns, data)
+                if t == force_topic:
+                    self.progress.taken(stamp)
+                if t == command_topic:
+                    self.progress.answered(stamp)
 
             # shared with this process's other subscribers, in batches (ProcessBus)
             process_bus().subscribe(self, message_class(msgtype), topic, on_sample, RECORDER_QOS,
@@ -108,6 +121,8 @@ class BagRecorderNode(Node):
         self.create_timer(p.flush_period, self._flush)
         self.received = 0
         self.write_errors = 0
+        self.undecodable = 0
+        self.overload: dict[str, object] | None = None  # the plant's last word on it
 
     def _offered(self, topic: str) -> list[QosInfo]:
         out = []
@@ -129,16 +144,33 @@ class BagRecorderNode(Node):
             self.write_errors += 1
             logger(self).error(f"bag_recorder: write failed ({exc})", throttle_duration_sec=5.0)
 
+    def _note_status(self, data: bytes) -> None:
+        """The plant's overload flag, for the bag's end-of-run metadata."""
+        try:
+            arr = deserialize_message(data, DiagnosticArray)
+        except Exception:
+            return
+        values = plant_status({kv.key: kv.value for kv in st.values} for st in arr.status)
+        if values is not None and OVERLOADED_KEY in values:
+            with contextlib.suppress(ValueError):
+                self.overload = {"overloaded": values[OVERLOADED_KEY] == "true",
+                                 "longest_stall_s": float(values.get(LONGEST_STALL_KEY, "nan"))}
+
     def _flush(self) -> None:
         t0 = time.perf_counter()
         self.writer.flush()
         self.flush_time = time.perf_counter() - t0
 
     def close(self) -> None:
+        if self.overload is not None:
+            self.writer.set_result("overload", self.overload)
+        if self.guard.report():
+            self.writer.set_result("writers", self.guard.report())
         self.writer.close()
         write_json(self.p.stats_file, {
             "node": self.get_fully_qualified_name(), "received": self.received,
-            "write_errors": self.write_errors, "counts": self.writer.counts})
+            "write_errors": self.write_errors, "undecodable": self.undecodable,
+            "counts": self.writer.counts, "writers": self.guard.report()})
 
 
 def main(args: list[str] | None = None) -> int:

@@ -39,6 +39,7 @@ from ..interface import DISTURBANCE_JOINT, EXPERIMENT_FINISHED_KEY, plant_status
 from ..parameters import ControllerParams
 from ..protocol.pairing import InputWatch, Paired, SamplePairing
 from ..protocol.timing import Stats
+from ..protocol.writers import SampleGuard
 from ..ros.bus import publish_raw, subscribe_raw
 from ..ros.clock import grid_now_ns, stamp_to_ns
 from ..ros.params import check_parameter, declare_dataclass, declare_params, result, updated
@@ -54,8 +55,10 @@ from ..ros.wire import (
     decode_pressure,
     decode_wrench,
 )
+from ..ros.writers import WriterWatch
 
 STALE_CHECK_PERIOD = 0.005  # s: realtime, how often the inputs are checked for staleness
+RESTART_NS = 100_000_000  # an input stamp this much older than the newest: a new run
 
 
 class ControllerNode(Node):
@@ -93,6 +96,11 @@ class ControllerNode(Node):
                       SIGNAL_QOS)
         subscribe_raw(self, WrenchStamped, "reference", decode_wrench, self._on_ref, SIGNAL_QOS)
         self.pairing = SamplePairing(self.lockstep)
+        # one writer per input topic (protocol/writers.py); the controller outlives the
+        # plant's runs: a stamp 0.1 s older than the newest is a new run's
+        self.guard = SampleGuard(restart_ns=RESTART_NS)
+        self.writers = WriterWatch(self, ["force", "displacement", "pressure",
+                                          "disturbance/displacement", "reference"], self.guard)
         self.inputs = InputWatch(STALE_CHECK_PERIOD, time.monotonic())
         self.last_command = 0.0
         self.last_sample: ControlSample | None = None
@@ -196,7 +204,8 @@ class ControllerNode(Node):
 
     # -- inputs ----------------------------------------------------------------------------------
     def _on_force(self, msg: Wrench, _received_ns: int) -> None:
-        self._step(self.pairing.force(msg.stamp_ns, msg.force_x))
+        if self.guard.accept("force", msg.stamp_ns):
+            self._step(self.pairing.force(msg.stamp_ns, msg.force_x))
 
     def _on_disp(self, msg: Joints, _received_ns: int) -> None:
         try:
@@ -205,10 +214,12 @@ class ControllerNode(Node):
             logger(self).warn("displacement without position/velocity ignored",
                                    throttle_duration_sec=5.0)
             return
-        self._step(self.pairing.displacement(msg.stamp_ns, pos, vel))
+        if self.guard.accept("displacement", msg.stamp_ns):
+            self._step(self.pairing.displacement(msg.stamp_ns, pos, vel))
 
     def _on_pressure(self, msg: Pressure, _received_ns: int) -> None:
-        self._step(self.pairing.pressure(msg.stamp_ns, msg.fluid_pressure))
+        if self.guard.accept("pressure", msg.stamp_ns):
+            self._step(self.pairing.pressure(msg.stamp_ns, msg.fluid_pressure))
 
     def _on_dist(self, msg: Joints, _received_ns: int) -> None:
         try:
@@ -218,11 +229,13 @@ class ControllerNode(Node):
             logger(self).warn("disturbance/displacement without disturbance_cylinder ignored",
                                    throttle_duration_sec=5.0)
             return
-        self._step(self.pairing.disturbance(msg.stamp_ns, value))
+        if self.guard.accept("disturbance/displacement", msg.stamp_ns):
+            self._step(self.pairing.disturbance(msg.stamp_ns, value))
 
     def _on_ref(self, msg: Wrench, _received_ns: int) -> None:
-        self._step(self.pairing.reference(
-            msg.stamp_ns, (msg.force_x, msg.torque_x, msg.torque_y, msg.torque_z)))
+        if self.guard.accept("reference", msg.stamp_ns):
+            self._step(self.pairing.reference(
+                msg.stamp_ns, (msg.force_x, msg.torque_x, msg.torque_y, msg.torque_z)))
 
     # -- the control step ------------------------------------------------------------------------
     def _step(self, paired: Paired | None) -> None:
@@ -346,7 +359,7 @@ class ControllerNode(Node):
             "inexact_inputs": self.pairing.inexact,
             "bad_samples": self.bad_samples, "safe_outputs": self.safe_outputs,
             "plant_finished": self.inputs.plant_finished_ns is not None,
-            "compute_time_s": self.compute_time.summary()})
+            "compute_time_s": self.compute_time.summary(), "writers": self.guard.report()})
 
 
 def _writer_names(node: Node, topic: str, writers: list[Any]) -> str:

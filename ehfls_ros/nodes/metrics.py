@@ -11,6 +11,7 @@ computed by the same function as the offline simulator, to ``summary_file``.
 
 from __future__ import annotations
 
+import math
 import time
 from pathlib import Path
 from typing import Any
@@ -25,12 +26,14 @@ from ..core.metrics import RunningMetrics, compute_metrics
 from ..parameters import MetricsParams
 from ..protocol.monitor import LawSwitches, StampGaps
 from ..protocol.timing import Stats
+from ..protocol.writers import SampleGuard
 from ..ros.bus import subscribe_raw
 from ..ros.handshake import HostProgress
 from ..ros.params import declare_params
 from ..ros.qos import RECORDER_QOS, STATUS_QOS
 from ..ros.runner import logger, run_nodes, write_json
 from ..ros.wire import Vector3, Wrench, decode_vector3, decode_wrench
+from ..ros.writers import WriterWatch
 
 
 class MetricsNode(Node):
@@ -57,6 +60,9 @@ class MetricsNode(Node):
                       batch=True)
         subscribe_raw(self, Vector3Stamped, "valve_command", decode_vector3, self._on_command,
                       RECORDER_QOS, batch=True)
+        # one writer per topic: a second writer's samples are rejected (protocol/writers.py)
+        self.guard = SampleGuard()
+        self.writers = WriterWatch(self, ["reference", "force", "valve_command"], self.guard)
         self.refs: dict[int, float] = {}
         self.forces: dict[int, float] = {}
         self.cmds: dict[int, float] = {}
@@ -66,7 +72,7 @@ class MetricsNode(Node):
         self.f: list[float] = []
         self.u: list[float] = []
         self.laws = LawSwitches()
-        period_ns = round(self.dt * 1e9)
+        period_ns = self.period_ns = round(self.dt * 1e9)
         first = 0 if self.lockstep else None
         self.force_gaps, self.reference_gaps = StampGaps(period_ns, first), StampGaps(period_ns, first)
         self.force_count = 0
@@ -79,12 +85,16 @@ class MetricsNode(Node):
 
     def _on_ref(self, msg: Wrench, _received_ns: int) -> None:
         ns = msg.stamp_ns
+        if not self.guard.accept("reference", ns, math.isfinite(msg.force_x)):
+            return
         self.reference_gaps.seen(ns)
         self.refs[ns] = msg.force_x
         self._pair(ns)
 
     def _on_force(self, msg: Wrench, _received_ns: int) -> None:
         ns = msg.stamp_ns
+        if not self.guard.accept("force", ns, math.isfinite(msg.force_x)):
+            return
         self.force_count += 1
         self.force_gaps.seen(ns)
         self.progress.taken(ns)
@@ -93,6 +103,8 @@ class MetricsNode(Node):
 
     def _on_command(self, msg: Vector3, received_ns: int) -> None:
         ns = msg.stamp_ns
+        if not self.guard.accept("valve_command", ns, math.isfinite(msg.x)):
+            return
         self.progress.answered(ns)
         if not self.lockstep:
             self.latency.add((received_ns - ns) / 1e9)
@@ -101,14 +113,16 @@ class MetricsNode(Node):
         swap = self.laws.command(msg.frame_id, t)
         if swap is not None and previous:
             logger(self).info(f"metrics: algorithm {previous} -> {swap[1]} at {swap[0]:.3f} s")
-        self.cmds.setdefault(ns, msg.x)  # a second answer to a sample: the first is kept
+        self.cmds[ns] = msg.x
         self._pair(ns)
 
     def _pair(self, ns: int) -> None:
         if ns in self.refs and ns in self.forces and ns in self.cmds:
             if self.origin_ns is None:
                 self.origin_ns = ns
-            t = (ns - self.origin_ns) / 1e9
+            # the sample's time as the offline simulator has it, k * dt (not ns / 1e9,
+            # which differs in the last bit for some k), so the metrics are the same figures
+            t = ((ns - self.origin_ns) // self.period_ns) * self.dt
             r, f, u = self.refs.pop(ns), self.forces.pop(ns), self.cmds.pop(ns)
             self.running.add(t, r, f)
             self.t.append(t)
@@ -155,7 +169,8 @@ class MetricsNode(Node):
                                "switches": self.laws.switches, "algorithm": self.laws.current,
                                "law_flips": self.laws.flips,
                                "latency_s": self.latency.summary(), "settle_time": self.settle_time,
-                               "running_rmse": self.running.rmse, "running_peak": self.running.peak}
+                               "running_rmse": self.running.rmse, "running_peak": self.running.peak,
+                               "writers": self.guard.report()}
         if len(self.t) > 2 and self.t[-1] >= self.settle_time:
             m = compute_metrics(np.asarray(self.t), np.asarray(self.r), np.asarray(self.f),
                                 np.asarray(self.u), self.umax, self.settle_time)

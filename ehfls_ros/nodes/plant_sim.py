@@ -30,6 +30,8 @@ from ..interface import (
     EXPERIMENT_FINISHED_KEY,
     FORCE_FRAME,
     LOAD_JOINT,
+    LONGEST_STALL_KEY,
+    OVERLOADED_KEY,
     PLANT_OUTPUTS,
     SAMPLE_0_KEY,
     SOURCE_OUTPUTS,
@@ -37,6 +39,7 @@ from ..interface import (
 )
 from ..parameters import PlantParams
 from ..protocol.arbiter import UNKNOWN, CommandArbiter
+from ..protocol.overload import OverloadWatch
 from ..protocol.plant import (
     Apply,
     Clock,
@@ -49,6 +52,7 @@ from ..protocol.plant import (
     timeout_decision,
 )
 from ..protocol.timing import Stats, TickTimer
+from ..protocol.writers import SampleGuard
 from ..ros.bus import publish_raw, subscribe_raw
 from ..ros.clock import (
     grid_now_ns,
@@ -73,6 +77,7 @@ from ..ros.wire import (
     decode_joints,
     decode_vector3,
 )
+from ..ros.writers import WriterWatch, writer_names
 
 CLOCK_RESEND_PERIOD = 0.1  # s: lockstep, repeat /clock while waiting this long
 WAITING_SAY_PERIOD = 2.0  # s: how often the plant says what it waits for at start-up
@@ -114,6 +119,9 @@ class PlantSim(Node):
                       SIGNAL_QOS)
         subscribe_raw(self, JointState, "disturbance/displacement", decode_joints,
                       self._on_disturbance, SIGNAL_QOS)
+        # one writer of the disturbance (valve_command's is the arbiter's)
+        self.guard = SampleGuard()
+        self.writers = WriterWatch(self, ["disturbance/displacement"], self.guard)
         # lockstep: paced by the hosts and ended when they have the last sample; realtime:
         # ended when they have it
         self.hosts = HostsHeard(self, self.p.expected_hosts, self._on_host_progress, listen=True)
@@ -147,7 +155,9 @@ class PlantSim(Node):
         self._lockstep_t0 = 0.0
         self.lockstep_wall = 0.0
         self.ticks = TickTimer(self.dt)
+        self.overload = OverloadWatch(self.p.overload_stall, self.p.overload_action)
         self._wait_since = time.monotonic()
+        self._host_moves, self._hosts_moved_at = 0, time.monotonic()  # hosts' last progress
         self._peer_deadline = time.monotonic() + self.p.peer_timeout
         self._waiting_said = time.monotonic()
         self._ready_timer = self.create_timer(0.05, self._check_peers)
@@ -264,6 +274,8 @@ class PlantSim(Node):
         if not all(map(_finite, motion)):
             logger(self).warn("non-finite disturbance motion ignored", throttle_duration_sec=5.0)
             return
+        if not self.guard.accept("disturbance/displacement", msg.stamp_ns):
+            return  # a second writer's (protocol/writers.py)
         if self.lockstep:
             self.lock.disturbance(msg.stamp_ns, motion)
             self._lockstep_progress()
@@ -302,9 +314,7 @@ class PlantSim(Node):
         conflict = self.arbiter.conflict_since is not None
         if count != self._writers_count or conflict:
             self._writers_count = count
-            names = [UNKNOWN if "_UNKNOWN_" in i.node_name else
-                     f"{i.node_namespace.rstrip('/')}/{i.node_name}"
-                     for i in self.get_publishers_info_by_topic(self._command_topic)]
+            names = writer_names(self, self._command_topic)
             if UNKNOWN in names:
                 self._writers_count = -1  # look again at the next check
             if self.arbiter.graph(names, now):
@@ -400,8 +410,12 @@ class PlantSim(Node):
         waiting_hosts = self.lock.waiting_host or self.end.draining
         alive = (self.count_publishers(self.resolve_topic_name("host_progress"))
                  if waiting_hosts and waited > limit else 0)
+        now = time.monotonic()
+        if self.hosts.table.moves != self._host_moves:
+            self._host_moves, self._hosts_moved_at = self.hosts.table.moves, now
         d = timeout_decision(waited, limit, CLOCK_RESEND_PERIOD, waiting_hosts, alive,
-                             self.hosts.table.required, self.lockstep)
+                             self.hosts.table.required, self.lockstep,
+                             now - self._hosts_moved_at)
         if d.hosts == "slow":
             self.host_stalls += 1
             self._wait_since = time.monotonic()
@@ -479,6 +493,9 @@ class PlantSim(Node):
         elif ev is not None:
             st.level = DiagnosticStatus.WARN
             st.message = f"{ev.source} limit indicated"
+        elif self.overload.halted:
+            st.level = DiagnosticStatus.ERROR
+            st.message = "halted: overload"
         elif self.end.over:
             st.level = DiagnosticStatus.OK
             st.message = "experiment finished"
@@ -494,6 +511,8 @@ class PlantSim(Node):
                   EXPERIMENT_FINISHED_KEY: "true" if self.end.over else "false"}
         if self.started and not self.lockstep:
             values[SAMPLE_0_KEY] = self.origin_ns
+            values[OVERLOADED_KEY] = "true" if self.overload.stalls_over else "false"
+            values[LONGEST_STALL_KEY] = f"{self.overload.longest_s:.6f}"
         if ev is not None:
             values.update({"event": ev.source, "event_sample": ev.sample,
                            "event_value": f"{ev.value:.9g}", "event_limit": f"{ev.limit:.9g}",
@@ -518,7 +537,12 @@ class PlantSim(Node):
         # how late this tick is, is time the plant itself was not running, which the
         # watchdog does not count against the controller
         now_ns = grid_now_ns()
-        self.rt.tick(self.ticks.tick(now_ns))
+        late = self.ticks.tick(now_ns)
+        self.rt.tick(late)
+        if late > 0.0 and self.rig_started:
+            self._check_overload(late + self.dt)
+            if self.end.over:
+                return
         if not self.rig_started:
             first = self.rt.first_sample()
             if first is None:
@@ -528,6 +552,27 @@ class PlantSim(Node):
         due = self.rt.due(now_ns)
         while self.rt.k <= due and not self.end.over:
             self._realtime_sample()
+
+    def _check_overload(self, period: float) -> None:
+        first = self.overload.stalls_over == 0
+        halt = self.overload.period(self.rt.k, period)
+        if not (first and self.overload.stalls_over):
+            return
+        what = self.overload.report().describe()
+        if halt:
+            logger(self).error(f"realtime: overload, a stall of {period * 1e3:.1f} ms (limit "
+                               f"{self.p.overload_stall * 1e3:.1f} ms) at sample {self.rt.k}; "
+                               "halting: valve to null, the run ends")
+            self.held = 0.0
+            if self._cancel_tick is not None:
+                self._cancel_tick()
+            self.last_answered_ns = self.rt.latest_command_ns
+            self._end_when_hosts_have_all()
+        else:
+            logger(self).warn(f"realtime: overload, a stall of {period * 1e3:.1f} ms (limit "
+                              f"{self.p.overload_stall * 1e3:.1f} ms) at sample {self.rt.k}; "
+                              f"the run goes on, marked overloaded ({what})")
+            self._publish_status()
 
     def _realtime_sample(self) -> None:
         if self.rig_started:
@@ -562,6 +607,12 @@ class PlantSim(Node):
             "command_source": self.arbiter.owner, "command_conflicts": self.arbiter.conflicts,
             "duplicate_commands": self.arbiter.duplicates,
             "other_command_writers": sorted(self.arbiter.others),
+            "overload": self.overload.report().as_dict() if not self.lockstep else None,
+            "writers": self.guard.report(),
+            "sample_0_stamp_ns": self.origin_ns if self.started and not self.lockstep else None,
+            # the newest sample each host said it had taken (graph-clock ns)
+            "hosts_taken_ns": dict(self.hosts.table.samples),
+            "valve_voltage_at_end": self.held,  # V, what the D/A held at the last sample
         })
 
 

@@ -28,11 +28,14 @@ class HostTable:
         self.reading = reading
         self.samples: dict[str, int] = {}
         self.commands: dict[str, int] = {}
+        self.moves = 0  # progress messages that changed what a host has taken
 
     def heard(self, host: str, sample_ns: int, command_ns: int) -> bool:
         """A host's progress message; False when it is ignored (no longer reading)."""
         if not self.reading:
             return False
+        if self.samples.get(host) != sample_ns or self.commands.get(host) != command_ns:
+            self.moves += 1
         self.samples[host] = sample_ns
         self.commands[host] = command_ns
         return True

@@ -346,18 +346,25 @@ class TimeoutDecision:
     input_timeout: bool = False
 
 
+STILL_LIMITS = 5  # hosts that have not moved for this many command timeouts are given up
+
+
 def timeout_decision(waited: float, limit: float, resend_period: float, waiting_hosts: bool,
-                     hosts_alive: int, hosts_required: int, lockstep: bool) -> TimeoutDecision:
+                     hosts_alive: int, hosts_required: int, lockstep: bool,
+                     hosts_still: float = 0.0) -> TimeoutDecision:
     """What the plant does after waiting ``waited`` s (``limit``: the command timeout).
 
     Waiting for hosts (pacing, or at the end): past the limit, a host whose writer is still
     in the graph is slow, not gone (starved of CPU, say), and waiting loses nothing; one
-    that is gone is given up so the rig does not freeze. Lockstep, waiting for an input: a
+    that is gone is given up so the rig does not freeze. So is one still in the graph whose
+    progress has not moved for ``hosts_still`` > STILL_LIMITS limits (hung, or never
+    matched its readers): the rig does not wait for ever. Lockstep, waiting for an input: a
     /clock reader matched after the clock was sent never saw it (VOLATILE), so it is said
     again after ``resend_period``; past the limit the input is late."""
     if waiting_hosts:
         if waited <= limit:
             return TimeoutDecision()
-        return TimeoutDecision(hosts="slow" if hosts_alive >= hosts_required else "gone")
+        slow = hosts_alive >= hosts_required and hosts_still <= STILL_LIMITS * limit
+        return TimeoutDecision(hosts="slow" if slow else "gone")
     return TimeoutDecision(resend_clock=lockstep and waited > resend_period,
                            input_timeout=waited > limit)

@@ -1,0 +1,127 @@
+"""A stray writer on a sensor topic (a small rclpy node started by mistake) publishes NaN on
+/ehfls/force with the stamps of the current samples: every reader keeps the plant's samples,
+reports the second writer on status, and the bag's force stream has one message per sample.
+Real processes over DDS, each test in its own domain."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ehfls_ros.bag import read_signals
+from ehfls_ros.core.config import load_controllers, load_experiment, load_rig
+from ehfls_ros.core.simulator import simulate
+
+from .rosutil import Background, opts, ros_domain, wait_for_recording
+from .test_sched import fifo_permitted
+
+ROOT = Path(__file__).resolve().parents[1]
+
+STRAY = """
+import math, sys, time, rclpy
+from geometry_msgs.msg import WrenchStamped
+rclpy.init()
+node = rclpy.create_node("stray", namespace="/ehfls")
+pub = node.create_publisher(WrenchStamped, "force", 200)
+sent = 0
+def echo(msg):
+    global sent
+    msg.wrench.force.x = math.nan
+    pub.publish(msg)
+    sent += 1
+sub = node.create_subscription(WrenchStamped, "force", echo, 200)
+deadline = time.monotonic() + 20.0  # matched first (a normal-priority process, starting)
+while sub.get_publisher_count() < 2 and time.monotonic() < deadline:  # itself and the plant
+    time.sleep(0.01)
+end = time.monotonic() + float(sys.argv[1])
+while time.monotonic() < end:
+    rclpy.spin_once(node, timeout_sec=0.01)
+print(sent)
+node.destroy_node()
+rclpy.try_shutdown()
+"""
+
+
+def _stray(domain: int, seconds: float, realtime: bool = False) -> int:
+    """The stray writer for ``seconds`` once matched; ``realtime``: at the rig's SCHED_FIFO
+    priority where permitted, or the rig's real-time processes on two cores leave a
+    normal-priority echo of 1 kHz too little CPU to write at all."""
+    env = {**os.environ, "ROS_DOMAIN_ID": str(domain), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    env.pop("PYTHONPATH", None)
+    prefix = ["chrt", "-f", "50"] if realtime and fifo_permitted() else []
+    out = subprocess.run([*prefix, sys.executable, "-c", STRAY, str(seconds)], env=env,
+                         timeout=120, capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    return int(out.stdout.split()[-1])
+
+
+def _writers_in_bag(sig) -> list[dict[str, str]]:
+    """The readers' <node>/writers diagnostics recorded in the bag (the recorder's own
+    among them) that report rejected force messages."""
+    return [values for _topic, values, _message in sig.status
+            if int(values.get("force.rejected", "0")) > 0]
+
+
+def test_a_stray_force_writer_in_lockstep_leaves_the_run_exactly_the_offline_one(tmp_path):
+    """Lockstep is deterministic: with the stray's messages rejected by every reader, the
+    run is the offline simulation, sample for sample."""
+    bag = tmp_path / "bag"
+    with ros_domain(194):
+        run = Background(opts(tmp_path, clock="lockstep", duration=6.0, algorithm="pid_vf",
+                              bag=str(bag), processes="per-node"))
+        wait_for_recording(bag, 60.0)
+        sent = _stray(194, 4.0)
+        res = run.join()
+    assert sent > 100, sent  # the stray did write
+    off = simulate("pid_vf", "random", load_rig("rig"), load_controllers(),
+                   load_experiment().with_duration(6.0), 0)
+    assert res.stats["plant_sim"]["lockstep_timeouts"] == 0
+    assert res.summary["metrics"] == off.metrics.as_dict()
+    record = np.load(res.out_dir / "metrics.record.npz")
+    np.testing.assert_array_equal(record["force"], off.trace["force"])
+    sig = read_signals(bag)
+    assert sig.stamps["force"].size == 6000 and sig.counts["force"] == 6000, sig.counts
+    assert np.all(np.isfinite(sig.values["force"]["value"]))
+    assert not sig.duplicates
+    reported = _writers_in_bag(sig)
+    assert reported and any("/ehfls/stray" in v.get("force.writers", "") for v in reported)
+    for who in ("metrics.summary.json", "controller.stats.json", "bag_recorder.stats.json"):
+        found = json.loads((res.out_dir / who).read_text())["writers"]
+        # rejected by stamp, or first as not finite (the monitor checks values first)
+        assert found["force"]["rejected"] + found["force"]["nonfinite"] > 0, (who, found)
+        assert "/ehfls/stray" in found["force"]["seen_writers"], (who, found)
+
+
+def test_a_stray_force_writer_in_realtime_is_reported_and_mixes_nothing_in(tmp_path):
+    """The issue's scenario, 4 s of a 16 s realtime run."""
+    bag = tmp_path / "bag"
+    with ros_domain(195):
+        run = Background(opts(tmp_path, clock="realtime", duration=16.0, algorithm="pid_vf",
+                              bag=str(bag)))
+        wait_for_recording(bag, 60.0)
+        sent = _stray(195, 4.0, realtime=True)
+        res = run.join()
+    assert sent > 100, sent
+    m = res.summary["metrics"]
+    assert np.isfinite(m["rmse"]) and np.isfinite(m["peak_error"]), m
+    sig = read_signals(bag)
+    stamps = sig.stamps["force"]
+    assert sig.counts["force"] == stamps.size == np.unique(stamps).size  # one per sample
+    assert np.all(np.isfinite(sig.values["force"]["value"]))
+    # the bag's own evaluation is the monitor's (nothing mixed in on either side)
+    from ehfls_ros.experiments import evaluate_bag
+
+    ev = evaluate_bag(bag)
+    assert np.isfinite(ev.metrics.rmse)
+    assert _writers_in_bag(sig), "no reader reported the second writer in the bag"
+    # the controller (at the rig's priority) saw every stray message; the host's readers,
+    # at normal priority, see what an overloaded machine leaves them time to take
+    found = json.loads((res.out_dir / "controller.stats.json").read_text())["writers"]
+    assert found["force"]["rejected"] + found["force"]["nonfinite"] > 0.5 * sent, (found, sent)
+    assert "/ehfls/stray" in found["force"]["seen_writers"]
