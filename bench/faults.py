@@ -303,6 +303,78 @@ def second_controller(tmp: Path) -> list[dict[str, Any]]:
     return rows
 
 
+def stray_sensor_writer(tmp: Path) -> list[dict[str, Any]]:
+    """A NaN echo on force with the current samples' stamps (test/test_writers.py's stray)
+    for 4 s of a 16 s realtime run, at the rig's priority, for two laws."""
+    from test.test_writers import STRAY
+
+    rows = []
+    for algorithm in ("pid_vf", "backstepping"):
+        bag = tmp / f"sw_{algorithm}"
+        lenient = {f"{c}.action": "indicate" for c in ("force", "stroke", "pressure", "disturbance_stroke")}
+        run = Run(LaunchOptions(clock="realtime", duration=16.0, algorithm=algorithm,
+                                bag=str(bag), out_dir=str(tmp / f"sw_{algorithm}_run"), quiet=True,
+                                extra={"plant_sim": {"safety_config": _safety(tmp, **lenient)}}))
+        wait_for_recording(bag, 60.0)
+        env = {**os.environ}
+        env.pop("PYTHONPATH", None)
+        out = subprocess.run(["chrt", "-f", "50", sys.executable, "-c", STRAY, "4.0"], env=env,
+                             capture_output=True, text=True, timeout=120)
+        sent = int(out.stdout.split()[-1]) if out.returncode == 0 else 0
+        res = run.join()
+        sig = read_signals(bag)
+        reported = {who: (json.loads((res.out_dir / f).read_text()).get("writers") or {}).get("force", {})
+                    for who, f in (("controller", "controller.stats.json"),
+                                   ("monitor", "metrics.summary.json"),
+                                   ("recorder", "bag_recorder.stats.json"))}
+        caught = {who: r.get("rejected", 0) + r.get("nonfinite", 0) for who, r in reported.items()}
+        st = sig.stamps["force"]
+        m = res.summary.get("metrics") or {}
+        rows.append({
+            "fault": f"a second writer on force (NaN, the current stamps; {sent} messages in 4 s "
+                     f"of 16 s realtime), {algorithm}",
+            "detected": any(caught.values()), "after_ms": None,
+            "action": f"rejected by stamp, reported on status: controller {caught['controller']}, "
+                      f"monitor {caught['monitor']}, recorder {caught['recorder']}; RMSE "
+                      f"{m.get('rmse', float('nan')):.0f} N (finite); bag force messages "
+                      f"{sig.counts['force']} for {np.unique(st).size} stamps"
+                      + ("; run OVERLOADED" if res.overloaded else ""),
+            "graph_running": res.stats["plant_sim"]["samples"] == 16000,
+            "bag_samples_lost": _lost(bag)})
+    return rows
+
+
+def plant_stall(tmp: Path) -> list[dict[str, Any]]:
+    """The plant's process stopped for 0.2 s (SIGSTOP): an overload, continue and halt."""
+    rows = []
+    for action in ("continue", "halt"):
+        bag = tmp / f"ps_{action}"
+        run = Run(LaunchOptions(clock="realtime", duration=6.0, algorithm="pid_vf",
+                                bag=str(bag), out_dir=str(tmp / f"ps_{action}_run"), quiet=True,
+                                processes="per-node",
+                                extra={"plant_sim": {"overload_action": action}}))
+        pid = pid_of(f"run plant_sim --ros-args --params-file {tmp / f'ps_{action}_run'}", 30.0)
+        wait_for_recording(bag, 40.0)
+        time.sleep(0.5)
+        os.kill(pid, signal.SIGSTOP)
+        time.sleep(0.2)
+        os.kill(pid, signal.SIGCONT)
+        res = run.join()
+        over = res.overload or {}
+        plant = res.stats["plant_sim"]
+        rows.append({
+            "fault": f"the plant's process stopped 0.2 s (SIGSTOP), realtime, overload_action {action}",
+            "detected": bool(over.get("overloaded")), "after_ms": None,
+            "action": (f"marked overloaded: {over.get('stalls_over')} stall(s) over 10 ms, the "
+                       f"longest {over.get('longest_stall_s', 0) * 1e3:.0f} ms"
+                       + (f"; halted at sample {plant['samples']}, valve "
+                          f"{plant['valve_voltage_at_end']:.1f} V" if over.get("halted") else
+                          "; the run went on to its end")),
+            "graph_running": action == "continue" and plant["samples"] == 6000,
+            "bag_samples_lost": _lost(bag)})
+    return rows
+
+
 def _write(rows: list[dict[str, Any]]) -> None:
     OUT.mkdir(parents=True, exist_ok=True)
     (OUT / "faults.json").write_text(json.dumps(rows, indent=1) + "\n")
@@ -318,7 +390,7 @@ def _write(rows: list[dict[str, Any]]) -> None:
 
 
 STEPS = (kill_controller, kill_plant, limit_trip, bad_parameter, kill_recorder, false_trips,
-         second_controller)
+         second_controller, stray_sensor_writer, plant_stall)
 
 
 def main() -> None:

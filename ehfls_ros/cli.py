@@ -177,7 +177,10 @@ def cmd_launch(args: argparse.Namespace) -> int:
     over = OverloadReport.from_dict(res.overload) if res.overload else None
     if over and over.overloaded:
         print(f"{over.describe()}; the figures above are not a realtime result")
-    return 1 if res.failed or (over and over.halted) else 0
+    if res.recording_error:
+        print(f"ehfls launch: the recording stopped: {res.recording_error}; the rig went on",
+              file=sys.stderr)
+    return 1 if res.failed or res.recording_error or (over and over.halted) else 0
 
 
 def cmd_param(args: argparse.Namespace) -> int:

@@ -373,3 +373,41 @@ def _assert_open_loop_sources_match_the_offline_ones(sig, scenario: str, n: int)
     got = np.column_stack([dist["position"], dist["true_position"], dist["true_acceleration"]])
     np.testing.assert_array_equal(got[:n], np.array(expected_dist))
     np.testing.assert_array_equal(sig.values["reference"]["value"][:n], np.array(expected_ref))
+
+
+@pytest.mark.skipif(os.geteuid() != 0, reason="mounting a small tmpfs needs root")
+def test_a_disk_that_fills_ends_the_recording_with_a_clear_error_and_the_rig_goes_on(tmp_path):
+    """The bag on a 1 MiB tmpfs (a lockstep run writes about 0.6 MB per emulated second):
+    the recorder says why it stopped on status and in the launcher's output, the run ends as
+    it would have, and what was flushed before is a bag once copied where there is room."""
+    import shutil
+
+    disk = tmp_path / "disk"
+    disk.mkdir()
+    subprocess.run(["mount", "-t", "tmpfs", "-o", "size=1m", "tmpfs", str(disk)], check=True)
+    try:
+        env = {**os.environ, "PYTHONPATH": str(ROOT), "ROS_DOMAIN_ID": "143",
+               "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+        r = subprocess.run([sys.executable, "-m", "ehfls_ros", "launch", "--algorithm", "pid_vf",
+                            "--duration", "6", "--bag", str(disk / "bag"), "--out",
+                            str(tmp_path / "run")], capture_output=True, text=True, env=env,
+                           timeout=300)
+        shutil.copytree(disk / "bag", tmp_path / "bag")
+    finally:
+        subprocess.run(["umount", str(disk)], check=False)
+    assert r.returncode == 1, (r.stdout, r.stderr)
+    assert "ehfls launch: the recording stopped:" in r.stderr and "No space left" in r.stderr, \
+        r.stderr
+    assert "RMSE" in r.stdout  # the experiment ran to its end and was evaluated
+    recorder = json.loads((tmp_path / "run" / "bag_recorder.stats.json").read_text())
+    assert "No space left on device" in recorder["storage_error"] and recorder["dropped"] > 0
+    plant = json.loads((tmp_path / "run" / "plant_sim.stats.json").read_text())
+    assert plant["samples"] == 6000 and plant["hosts_given_up"] == 0
+    bag = tmp_path / "bag"
+    try:
+        sig = read_signals(bag)
+    except BagError:
+        recover(bag)
+        sig = read_signals(bag)
+    stamps = sig.stamps["force"]
+    assert stamps.size > 500 and np.all(np.diff(stamps) == 1_000_000)  # up to the stop, whole

@@ -65,8 +65,11 @@ class BagWriter:
         for key, value in self.run_config.items():
             self._writer.set_custom_data(f"{CONFIG_PREFIX}{key}", value if isinstance(value, str)
                                          else json.dumps(value))
-        self._writer.open()
-        (path / RUN_FILE).write_text(json.dumps(self.run_config, indent=1) + "\n")
+        try:
+            self._writer.open()
+            (path / RUN_FILE).write_text(json.dumps(self.run_config, indent=1) + "\n")
+        except OSError as exc:
+            raise BagError(f"{path}: cannot be written ({exc.strerror or exc})") from None
 
     def __enter__(self) -> BagWriter:
         return self

@@ -61,6 +61,11 @@ class LaunchResult:
         return report if isinstance(report, dict) else None
 
     @property
+    def recording_error(self) -> str:
+        """Why the recorder stopped recording during the run ('' if it did not)."""
+        return str((self.stats.get("bag_recorder") or {}).get("storage_error") or "")
+
+    @property
     def overloaded(self) -> bool:
         return bool(self.overload and self.overload.get("overloaded"))
 

@@ -16,10 +16,11 @@ from __future__ import annotations
 
 import contextlib
 import json
+import sqlite3
 import time
 from pathlib import Path
 
-from diagnostic_msgs.msg import DiagnosticArray
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 
@@ -37,6 +38,10 @@ from ..ros.qos import RECORDER_QOS, STATUS_QOS
 from ..ros.runner import logger, run_nodes, write_json
 from ..ros.wire import WireError, stamp_of
 from ..ros.writers import WriterWatch
+
+# what a storage that cannot take more raises (a full disk: ENOSPC; sqlite3: "database or
+# disk is full")
+STORAGE_ERRORS = (OSError, sqlite3.Error)
 
 
 class BagRecorderNode(Node):
@@ -122,6 +127,9 @@ class BagRecorderNode(Node):
         self.received = 0
         self.write_errors = 0
         self.undecodable = 0
+        self.storage_error = ""  # set when the storage refused a write: the recording ended
+        self.dropped = 0  # messages not written since
+        self.pub_status = self.create_publisher(DiagnosticArray, "status", STATUS_QOS)
         self.overload: dict[str, object] | None = None  # the plant's last word on it
 
     def _offered(self, topic: str) -> list[QosInfo]:
@@ -134,15 +142,38 @@ class BagRecorderNode(Node):
         return out
 
     def _on_message(self, topic: str, log_ns: int, data: bytes) -> None:
-        # the connection, with the QoS its publishers offer, is added at the first message
-        if topic not in self.writer.counts:
-            self.writer.add_topic(topic, self.topics[topic], self._offered(topic) or [QosInfo()])
+        if self.storage_error:
+            self.dropped += 1
+            return
         try:
+            # the connection, with the QoS its publishers offer, is added at the first message
+            if topic not in self.writer.counts:
+                self.writer.add_topic(topic, self.topics[topic],
+                                      self._offered(topic) or [QosInfo()])
             self.writer.write(topic, log_ns, data)
             self.received += 1
-        except (BagError, OSError, ValueError) as exc:
+        except STORAGE_ERRORS as exc:
+            self._storage_failed(exc)
+        except (BagError, ValueError) as exc:
             self.write_errors += 1
             logger(self).error(f"bag_recorder: write failed ({exc})", throttle_duration_sec=5.0)
+
+    def _storage_failed(self, exc: Exception) -> None:
+        """The storage refused a write (a full disk, say): the recording ends here, said on
+        status and in the stats (the launcher prints it); what was flushed stays, and the
+        recorder no longer holds the plant back (the rig goes on)."""
+        self.storage_error = f"{self.p.output}: {getattr(exc, 'strerror', None) or exc}"
+        self.dropped += 1
+        logger(self).error(f"bag_recorder: the recording stopped: {self.storage_error}; the "
+                           "bag holds what was flushed before (`ehfls bag recover` completes "
+                           "it where there is room)")
+        self.progress.unbounded()
+        st = DiagnosticStatus(name=f"{self.get_fully_qualified_name()}/recording",
+                              hardware_id="ehfls", level=DiagnosticStatus.ERROR,
+                              message=f"recording stopped: {self.storage_error}")
+        arr = DiagnosticArray(status=[st])
+        arr.header.stamp = self.get_clock().now().to_msg()
+        self.pub_status.publish(arr)
 
     def _note_status(self, data: bytes) -> None:
         """The plant's overload flag, for the bag's end-of-run metadata."""
@@ -157,8 +188,13 @@ class BagRecorderNode(Node):
                                  "longest_stall_s": float(values.get(LONGEST_STALL_KEY, "nan"))}
 
     def _flush(self) -> None:
+        if self.storage_error:
+            return
         t0 = time.perf_counter()
-        self.writer.flush()
+        try:
+            self.writer.flush()
+        except STORAGE_ERRORS as exc:
+            self._storage_failed(exc)
         self.flush_time = time.perf_counter() - t0
 
     def close(self) -> None:
@@ -166,10 +202,15 @@ class BagRecorderNode(Node):
             self.writer.set_result("overload", self.overload)
         if self.guard.report():
             self.writer.set_result("writers", self.guard.report())
-        self.writer.close()
+        try:
+            self.writer.close()
+        except STORAGE_ERRORS as exc:  # the metadata could not be written: recover completes it
+            if not self.storage_error:
+                self._storage_failed(exc)
         write_json(self.p.stats_file, {
             "node": self.get_fully_qualified_name(), "received": self.received,
             "write_errors": self.write_errors, "undecodable": self.undecodable,
+            "storage_error": self.storage_error, "dropped": self.dropped,
             "counts": self.writer.counts, "writers": self.guard.report()})
 
 
