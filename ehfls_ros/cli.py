@@ -159,7 +159,7 @@ def cmd_launch(args: argparse.Namespace) -> int:
                       namespace=args.namespace, processes=args.processes,
                       params_file=args.params_file, bag=args.bag, storage=args.storage,
                       out_dir=args.out, rt_priority=args.rt_priority,
-                      controller=args.controller)
+                      controller=args.controller, faults_file=args.faults)
     res = launch(o)
     if res.failed:
         print(f"ehfls launch: processes failed: {res.failure_log}", file=sys.stderr)
@@ -181,6 +181,50 @@ def cmd_launch(args: argparse.Namespace) -> int:
         print(f"ehfls launch: the recording stopped: {res.recording_error}; the rig went on",
               file=sys.stderr)
     return 1 if res.failed or res.recording_error or (over and over.halted) else 0
+
+
+def cmd_fault(args: argparse.Namespace) -> int:
+    from .core import faults as fl
+    from .parameters import parse_faults
+    from .tools import GraphClient, qualify
+
+    if args.action == "kinds":
+        for target, kinds in fl.KINDS.items():
+            for k in kinds:
+                print(f"{target:<13}{k:<17}value: {fl.VALUE_MEANING[k]}")
+        return 0
+    node = qualify("plant_sim", args.namespace)
+    with GraphClient() as g:
+        current = parse_faults(str(g.param_get(node, "faults")))
+        if args.action == "list":
+            for f in current:
+                print(_fault_line(f))
+            if not current:
+                print("no faults")
+            return 0
+        if args.action == "inject":
+            if not args.target or not args.kind:
+                raise CliError("fault inject: give TARGET KIND (`ehfls fault kinds`)")
+            new = fl.Fault(args.target, args.kind, args.value, args.start, args.duration)
+            faults = (*current, new)
+        else:
+            faults = tuple(f for f in current if args.target not in (None, f.target) or
+                           args.kind not in (None, f.kind))
+        ok, reason = g.param_set(node, "faults", json.dumps([f.as_dict() for f in faults]))
+        if not ok:
+            print(f"ehfls fault {args.action}: rejected: {reason}", file=sys.stderr)
+            return 1
+        for f in faults:
+            print(_fault_line(f))
+        if not faults:
+            print("no faults")
+    return 0
+
+
+def _fault_line(f: Any) -> str:
+    if f.start >= 0:
+        return str(f.describe())
+    return str(f.describe()).replace(f"from {f.start:g} s", "from when it was injected")
 
 
 def cmd_param(args: argparse.Namespace) -> int:
@@ -415,7 +459,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rt-priority", type=int, metavar="N",
                    help="SCHED_FIFO priority of the rig's processes (plant, disturbance, "
                         "controller, reference), 0 = off; default 50")
+    p.add_argument("--faults", metavar="FILE",
+                   help="faults to inject: a YAML list of {target, kind, value, start, "
+                        "duration} (docs/safety.md)")
     p.set_defaults(func=cmd_launch)
+
+    p = sub.add_parser("fault", help="list, inject or clear faults on the running plant")
+    p.add_argument("action", choices=("list", "inject", "clear", "kinds"))
+    p.add_argument("target", nargs="?", help="force, displacement, pressure, valve, cylinder")
+    p.add_argument("kind", nargs="?", help="`ehfls fault kinds` lists them")
+    p.add_argument("--value", type=float, default=0.0, help="the kind's value (SI unit)")
+    p.add_argument("--start", type=float, default=-1.0,
+                   help="s of the experiment; < 0 (default): at once")
+    p.add_argument("--duration", type=float, default=float("inf"), help="s; default: until cleared")
+    p.add_argument("--namespace", default=DEFAULT_NAMESPACE)
+    p.set_defaults(func=cmd_fault)
 
     p = sub.add_parser("param", help="list, get or set a running node's parameters")
     p.add_argument("action", choices=("list", "get", "set"))

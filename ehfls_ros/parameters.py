@@ -13,10 +13,13 @@ dataclasses of the core (``core/controllers.py``, ``core/reference.py``,
 from __future__ import annotations
 
 import dataclasses
+import json
 import sys
 from dataclasses import dataclass, field
 from typing import Any
 
+from .core.errors import ConfigError
+from .core.faults import Fault, faults_from
 from .core.schema import ParamSpec, validate_fields
 from .interface import CLOCK_MODES, OVERLOAD_ACTIONS, PRESETS, RECORDED, SCENARIOS, STORAGES
 
@@ -82,9 +85,22 @@ class PlantParams:
     overload_action: str = op("continue", "", "realtime, at the first overload: continue "
                               "(the run is marked) or halt (valve to null, the run ends with "
                               "the reason, as xPC Target does)", choices=OVERLOAD_ACTIONS)
+    faults: str = op("[]", "", "injected faults: a JSON list of {target, kind, value, start "
+                     "[s], duration [s]} (docs/safety.md, fault injection); start < 0: at "
+                     "once; `ehfls fault` sets it", settable=True)
 
     def __post_init__(self) -> None:
         validate_fields(self)
+        parse_faults(self.faults)
+
+
+def parse_faults(text: str) -> tuple[Fault, ...]:
+    """The ``faults`` parameter's JSON as faults; a ConfigError naming what is wrong."""
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ConfigError(f"faults: not JSON ({exc})") from None
+    return faults_from(data)
 
 
 @dataclass(frozen=True)

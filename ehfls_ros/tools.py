@@ -189,6 +189,12 @@ def to_plain(msg: Any) -> Any:
 
 
 def parse_value(text: str) -> Any:
-    """A parameter value as `ros2 param set` reads it (YAML: 1e3 is a float, true a bool)."""
-    value = load_yaml_text(text)
+    """A parameter value as `ros2 param set` reads it (YAML: 1e3 is a float, true a bool);
+    text that is not YAML (``[{``) is the string itself, for the node to judge."""
+    import yaml
+
+    try:
+        value = load_yaml_text(text)
+    except yaml.YAMLError:
+        return text
     return text if value is None else value

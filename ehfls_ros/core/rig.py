@@ -167,6 +167,7 @@ class LoadRig:
         self.t = 0.0
         self.x = self.v = self.p = self.s = self.sd = 0.0
         self._x_ex = 0.0
+        self.leak_factor = 1.0  # an injected leak (core/faults.py) multiplies C_t
 
     # -- parameters the controllers do not know -------------------------------------------
     def true_damping(self, t: float) -> float:
@@ -226,7 +227,7 @@ class LoadRig:
     def advance(self, u: float, dist: DisturbanceMotion) -> None:
         """Integrate one sample with valve voltage ``u`` held (after the D/A)."""
         b = self.true_damping(self.t) + self._b_extra
-        ct = self.true_leakage(self.t)
+        ct = self.true_leakage(self.t) * self.leak_factor
         xe0, ve0, ae0 = dist.position, dist.velocity, dist.acceleration
         kf, area, mass, ps, kq, chyd = self._kf, self._area, self._mass, self._ps, self._kq, self._c_hyd
         gap, fc, vs = self._half_gap, self._fc, self._vs

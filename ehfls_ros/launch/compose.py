@@ -23,7 +23,7 @@ from ..parameters import (
     ReferenceParams,
     ros_values,
 )
-from .options import LaunchError, LaunchOptions
+from .options import LaunchError, LaunchOptions, read_faults
 from .topology import Groups, expected_readers, hosts
 
 
@@ -47,7 +47,9 @@ def node_params(o: LaunchOptions, out: Path, start_time: float, groups: Groups
                 clock_mode=o.clock, preset=o.preset, seed=o.seed, duration=o.duration,
                 expected_subscribers=sensors, expected_source_subscribers=sources,
                 expected_hosts=n_hosts, stats_file=str(out / "plant_sim.stats.json"),
-                start_time=start), {}),
+                start_time=start, faults=json.dumps(
+                    [f.as_dict() for f in read_faults(o.faults_file)] if o.faults_file
+                    else [])), {}),
             "disturbance_actuator": (DisturbanceParams(
                 clock_mode=o.clock, preset=o.preset, seed=o.seed, scenario=o.scenario,
                 duration=o.duration, expected_subscribers=readers["disturbance/displacement"],

@@ -12,6 +12,8 @@ from pathlib import Path
 from typing import Any
 
 from ..core.errors import EhflsError
+from ..core.faults import Fault, faults_from
+from ..core.schema import load_yaml_text
 from ..interface import CLOCK_MODES, DEFAULT_NAMESPACE, PRESETS, SCENARIOS, STORAGES
 
 
@@ -37,6 +39,7 @@ class LaunchOptions:
     quiet: bool = False
     rt_priority: int | None = None  # SCHED_FIFO of the rig's processes; None: the default
     controller: str = "builtin"  # "external": no controller node; one by docs/interface.md
+    faults_file: str | None = None  # YAML list of faults for the plant (core/faults.py)
 
 
 @dataclass
@@ -120,6 +123,8 @@ def check(o: LaunchOptions, layouts: tuple[str, ...]) -> None:
         p = Path(o.params_file)
         if not p.is_file() or not os.access(p, os.R_OK):
             raise LaunchError(f"--params-file {p}: no such readable file")
+    if o.faults_file:
+        read_faults(o.faults_file)
     if o.out_dir:
         _writable_dir(Path(o.out_dir), f"--out {o.out_dir}")
     if o.bag:
@@ -141,3 +146,15 @@ def _writable_dir(d: Path, what: str) -> None:
             pass
     except OSError as exc:
         raise LaunchError(f"{what}: {existing} is not writable ({exc.strerror})") from None
+
+
+def read_faults(path: str) -> tuple[Fault, ...]:
+    """The faults of a ``--faults`` YAML file; a LaunchError naming the file and the entry."""
+    p = Path(path)
+    try:
+        data = load_yaml_text(p.read_text())
+        return faults_from(data, f"--faults {p}")
+    except OSError as exc:
+        raise LaunchError(f"--faults {p}: cannot be read ({exc.strerror})") from None
+    except EhflsError as exc:
+        raise LaunchError(str(exc)) from None

@@ -11,6 +11,7 @@ are ``protocol/plant.py``'s; this module is their wiring (docs/architecture.md).
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from pathlib import Path
 from typing import Any
@@ -23,7 +24,9 @@ from sensor_msgs.msg import FluidPressure, JointState
 from std_srvs.srv import Trigger
 
 from ..core.config import load_rig
-from ..core.rig import DisturbanceMotion, LoadRig, dac_output
+from ..core.errors import ConfigError
+from ..core.faults import Fault, FaultSet
+from ..core.rig import DisturbanceMotion, LoadMeasurement, LoadRig, dac_output
 from ..core.safety import Event, Readings, SafetySupervisor, load_safety
 from ..interface import (
     DISTURBANCE_TRUE_JOINT,
@@ -37,7 +40,7 @@ from ..interface import (
     SOURCE_OUTPUTS,
     sample_ns,
 )
-from ..parameters import PlantParams
+from ..parameters import PlantParams, parse_faults
 from ..protocol.arbiter import UNKNOWN, CommandArbiter
 from ..protocol.overload import OverloadWatch
 from ..protocol.plant import (
@@ -63,7 +66,7 @@ from ..ros.clock import (
     timer_summary,
 )
 from ..ros.handshake import HostsHeard
-from ..ros.params import declare_params, updated
+from ..ros.params import declare_params, result, updated
 from ..ros.qos import CLOCK_QOS, SIGNAL_QOS, STATUS_QOS
 from ..ros.runner import logger, run_nodes, write_json
 from ..ros.sched import realtime_priority
@@ -92,12 +95,18 @@ class PlantSim(Node):
     def __init__(self, args: list[str] | None = None, name: str = "plant_sim"):
         super().__init__(name)
         self.p = declare_params(self, PlantParams)
+        self.add_on_set_parameters_callback(self._on_set)
         self.add_post_set_parameters_callback(self._after_set)
         self.lockstep = self.p.clock_mode == "lockstep"
         self.rig_params = load_rig(self.p.preset, Path(self.p.rig_config) if self.p.rig_config
                                    else None)
         self.dt = self.rig_params.integration.sample_time
+        self._period_ns = round(self.dt * 1e9)
         self.rig = LoadRig(self.rig_params, self.p.seed)
+        # injected faults (core/faults.py): on the readings, the valve and the cylinder
+        self.faults = FaultSet(seed=self.p.seed)
+        self._faults_said: tuple[str, ...] = ()
+        self._at_once: dict[Fault, float] = {}
         self.n_samples = round(self.p.duration / self.dt) if self.p.duration > 0 else -1
         spath = self.p.safety_config
         self.safety = SafetySupervisor(load_safety(Path(spath) if spath else None))
@@ -162,6 +171,8 @@ class PlantSim(Node):
         self._waiting_said = time.monotonic()
         self._ready_timer = self.create_timer(0.05, self._check_peers)
         self._cancel_tick: Any = None
+        if self.p.faults != "[]":
+            self._set_faults(parse_faults(self.p.faults))
 
     @property
     def k(self) -> int:
@@ -176,8 +187,53 @@ class PlantSim(Node):
     def clock_mode(self) -> str:
         return self.p.clock_mode
 
+    def _on_set(self, params: list[Any]) -> Any:
+        for p in params:
+            if p.name == "faults":
+                try:
+                    parse_faults(str(p.value))
+                except ConfigError as exc:
+                    return result(str(exc))
+        return result(None)
+
     def _after_set(self, params: list[Any]) -> None:
+        old = self.p.faults
         self.p = updated(self.p, params)
+        if self.p.faults != old:
+            self._set_faults(parse_faults(self.p.faults))
+
+    # -- faults ------------------------------------------------------------------------------
+    def _set_faults(self, faults: tuple[Fault, ...]) -> None:
+        """A new list of injected faults; one whose start is < 0 starts at the current sample."""
+        now = self.k * self.dt
+        # a fault given "at once" keeps the moment it was first given, while it stays listed
+        self._at_once = {f: self._at_once.get(f, now) for f in faults if f.start < 0}
+        faults = tuple(dataclasses.replace(f, start=self._at_once[f]) if f.start < 0 else f
+                       for f in faults)
+        self.faults.replace(faults)
+        logger(self).warn("faults: " + ("; ".join(f.describe() for f in faults) or "none"))
+        self._faults_changed(now)
+
+    def _faults_changed(self, t: float) -> None:
+        """Say on status which faults are active when that changes (the bag records it)."""
+        active = tuple(f.describe() for f in self.faults.active(t))
+        if active != self._faults_said:
+            started = [a for a in active if a not in self._faults_said]
+            ended = [a for a in self._faults_said if a not in active]
+            self._faults_said = active
+            if hasattr(self, "pub_status"):
+                self._publish_status(fault_change="; ".join(
+                    [f"started: {a}" for a in started] + [f"ended: {a}" for a in ended]))
+
+    def _advance(self, k: int) -> None:
+        """Integrate sample k with the held voltage, through the valve's and the cylinder's
+        injected faults."""
+        u = self.held
+        if self.faults.faults:
+            t = k * self.dt
+            u = self.faults.valve(t, u)
+            self.rig.leak_factor = self.faults.leak_factor(t)
+        self.rig.advance(u, self.last_dist)
 
     # -- start-up ------------------------------------------------------------------------
     def _missing_peers(self) -> list[str]:
@@ -340,10 +396,31 @@ class PlantSim(Node):
             self.rig_started = True
         self.rig.set_disturbance_position(dist.position)
         m = self.rig.measure()
-        self.last_measurement = m
-        self.pub_force.publish(self.enc_force.encode(stamp_ns, m.force))
-        self.pub_disp.publish(self.enc_disp.encode(stamp_ns, (m.position,), (m.velocity,), ()))
-        self.pub_pres.publish(self.enc_pres.encode(stamp_ns, m.pressure))
+        if not self.faults.faults:
+            self.last_measurement = m
+            self.pub_force.publish(self.enc_force.encode(stamp_ns, m.force))
+            self.pub_disp.publish(self.enc_disp.encode(stamp_ns, (m.position,), (m.velocity,),
+                                                       ()))
+            self.pub_pres.publish(self.enc_pres.encode(stamp_ns, m.pressure))
+            return
+        # the readings as the faulty transducers give them, to the controller and to the
+        # interlocks alike (a dropped one: no message, the interlocks keep the last)
+        t = ((stamp_ns - self.origin_ns) // self._period_ns) * self.dt
+        self._faults_changed(t)
+        last = self.last_measurement or m
+        force = self.faults.sensor("force", t, m.force)
+        pos = self.faults.sensor("displacement", t, m.position)
+        vel = self.faults.velocity(t, m.velocity)
+        pres = self.faults.sensor("pressure", t, m.pressure)
+        self.last_measurement = LoadMeasurement(
+            last.force if force is None else force, last.position if pos is None else pos,
+            last.velocity if pos is None else vel, last.pressure if pres is None else pres)
+        if force is not None:
+            self.pub_force.publish(self.enc_force.encode(stamp_ns, force))
+        if pos is not None:
+            self.pub_disp.publish(self.enc_disp.encode(stamp_ns, (pos,), (vel,), ()))
+        if pres is not None:
+            self.pub_pres.publish(self.enc_pres.encode(stamp_ns, pres))
 
     def _do_clock(self, c: Clock) -> None:
         assert self.pub_clock is not None
@@ -365,7 +442,7 @@ class PlantSim(Node):
                 if action.command is not None:
                     self.wait_command.add(time.perf_counter() - self._sample_sent)
                 self._apply(action.k, action.command)
-                self.rig.advance(self.held, self.last_dist)
+                self._advance(action.k)
             elif isinstance(action, Done):
                 self.lockstep_wall = time.perf_counter() - self._lockstep_t0
                 speed = action.samples * self.dt / self.lockstep_wall
@@ -481,7 +558,7 @@ class PlantSim(Node):
             logger(self).error(text)
         self._publish_status(ev)
 
-    def _publish_status(self, ev: Event | None = None) -> None:
+    def _publish_status(self, ev: Event | None = None, fault_change: str = "") -> None:
         arr = DiagnosticArray()
         arr.header.stamp = ns_to_stamp(sample_ns(self.k, self.dt, self.origin_ns))
         st = DiagnosticStatus(name=f"{self.get_fully_qualified_name()}/interlocks",
@@ -513,6 +590,9 @@ class PlantSim(Node):
             values[SAMPLE_0_KEY] = self.origin_ns
             values[OVERLOADED_KEY] = "true" if self.overload.stalls_over else "false"
             values[LONGEST_STALL_KEY] = f"{self.overload.longest_s:.6f}"
+        values["faults_active"] = "; ".join(self._faults_said)
+        if fault_change:
+            values["fault_change"] = fault_change
         if ev is not None:
             values.update({"event": ev.source, "event_sample": ev.sample,
                            "event_value": f"{ev.value:.9g}", "event_limit": f"{ev.limit:.9g}",
@@ -578,7 +658,7 @@ class PlantSim(Node):
         if self.rig_started:
             a = self.rt.answer(time.monotonic())
             self._apply(self.rt.k - 1, a.command, a.silent, a.lag)
-            self.rig.advance(self.held, self.last_dist)
+            self._advance(self.rt.k - 1)
         stamp, dist = self.rt.take_sample()
         if dist is not None:
             self.last_dist = dist

@@ -1,0 +1,226 @@
+"""Faults a real rig has, as data and as functions of the emulated time (no ROS).
+
+A :class:`Fault` is one injection: what it acts on (a sensor, the servo-valve, the load
+cylinder), its kind, a value whose unit the kind says, and when (start and duration in
+seconds of the experiment, t = k * dt). A :class:`FaultSet` applies the active ones, sample
+by sample, where the hardware would have them:
+
+- **sensors** (force [N], displacement [m], pressure [Pa], disturbance [m]) act on the
+  reading the A/D delivers, never on the plant's state: ``offset`` (+value), ``gain``
+  (x value), ``drift`` (+value per second since the start), ``stuck`` (the reading at the
+  start, held), ``dropout`` (no message), ``noise`` (+ Gaussian noise of std value),
+  ``saturation`` (clipped to +-value); the displacement's velocity channel follows a gain
+  and is 0 while the sensor is stuck;
+- **valve** acts on the voltage the D/A holds: ``stuck_spool`` (the voltage at the start,
+  held), ``dead_band`` (|u| <= value gives no flow, beyond it u - value), ``flow_loss``
+  (the flow gain times 1 - value: the valve's flow is proportional to the spool), and
+  ``command_ignored`` (the null, 0 V: the amplifier lost the command);
+- **cylinder** ``leak``: the leakage coefficient C_t times value.
+
+Noise is drawn from a generator seeded by the rig's seed and the fault's index, so a
+lockstep run with faults is the same run after run.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .errors import ConfigError
+
+SENSORS = ("force", "displacement", "pressure", "disturbance")
+SENSOR_KINDS = ("offset", "gain", "drift", "stuck", "dropout", "noise", "saturation")
+VALVE_KINDS = ("stuck_spool", "dead_band", "flow_loss", "command_ignored")
+CYLINDER_KINDS = ("leak",)
+KINDS: dict[str, tuple[str, ...]] = {**dict.fromkeys(SENSORS, SENSOR_KINDS),
+                                     "valve": VALVE_KINDS, "cylinder": CYLINDER_KINDS}
+SENSOR_UNITS = {"force": "N", "displacement": "m", "pressure": "Pa", "disturbance": "m"}
+# the value each kind needs, and what it means (for docs and the CLI's help)
+VALUE_MEANING = {
+    "offset": "added to the reading [sensor unit]", "gain": "factor on the reading [1]",
+    "drift": "added per second since the start [sensor unit/s]", "stuck": "unused",
+    "dropout": "unused", "noise": "standard deviation [sensor unit]",
+    "saturation": "the reading clipped to +-value [sensor unit]", "stuck_spool": "unused",
+    "dead_band": "half-width [V]", "flow_loss": "fraction of the flow gain lost, 0-1 [1]",
+    "command_ignored": "unused", "leak": "factor on the leakage coefficient C_t [1]",
+}
+NEEDS_VALUE = ("offset", "gain", "drift", "noise", "saturation", "dead_band", "flow_loss", "leak")
+AT_ONCE = -1.0  # a start < 0: the moment the fault is injected (the node fills it in)
+
+
+@dataclass(frozen=True)
+class Fault:
+    target: str
+    kind: str
+    value: float = 0.0
+    start: float = 0.0  # s of the experiment; < 0: at once
+    duration: float = math.inf  # s; inf: until cleared
+
+    def __post_init__(self) -> None:
+        if self.target not in KINDS:
+            raise ConfigError(f"fault target must be one of {', '.join(KINDS)}, got "
+                              f"{self.target!r}")
+        if self.kind not in KINDS[self.target]:
+            raise ConfigError(f"fault kind for {self.target} must be one of "
+                              f"{', '.join(KINDS[self.target])}, got {self.kind!r}")
+        if not math.isfinite(self.value):
+            raise ConfigError(f"fault {self.target} {self.kind}: value must be finite, got "
+                              f"{self.value!r}")
+        if self.kind == "flow_loss" and not 0.0 <= self.value <= 1.0:
+            raise ConfigError(f"fault valve flow_loss: value is the fraction lost, 0 to 1, got "
+                              f"{self.value!r}")
+        if self.kind in ("saturation", "dead_band", "noise", "leak") and self.value < 0.0:
+            raise ConfigError(f"fault {self.target} {self.kind}: value must be >= 0, got "
+                              f"{self.value!r}")
+        if not (math.isfinite(self.start) and self.duration > 0.0):
+            raise ConfigError(f"fault {self.target} {self.kind}: start must be finite and "
+                              f"duration > 0, got {self.start!r}, {self.duration!r}")
+
+    def active(self, t: float) -> bool:
+        return self.start <= t < self.start + self.duration
+
+    def describe(self) -> str:
+        unit = (SENSOR_UNITS.get(self.target, "") if self.kind in
+                ("offset", "noise", "saturation") else
+                SENSOR_UNITS.get(self.target, "") + "/s" if self.kind == "drift" else
+                "V" if self.kind == "dead_band" else "")
+        value = f" {self.value:g}{(' ' + unit) if unit else ''}" if self.kind in NEEDS_VALUE else ""
+        until = "" if math.isinf(self.duration) else f" for {self.duration:g} s"
+        return f"{self.target} {self.kind}{value} from {self.start:g} s{until}"
+
+    def as_dict(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"target": self.target, "kind": self.kind, "value": self.value,
+                               "start": self.start}
+        if not math.isinf(self.duration):
+            out["duration"] = self.duration
+        return out
+
+
+def fault_from(data: Mapping[str, Any], where: str = "fault") -> Fault:
+    """A Fault from a mapping (YAML, JSON), every key checked; a ConfigError naming it."""
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"{where}: expected a mapping with target and kind, got {data!r}")
+    known = ("target", "kind", "value", "start", "duration")
+    unknown = sorted(set(data) - set(known))
+    if unknown:
+        raise ConfigError(f"{where}.{unknown[0]}: unknown key (known: {', '.join(known)})")
+    for key in ("target", "kind"):
+        if not isinstance(data.get(key), str):
+            raise ConfigError(f"{where}.{key}: expected a string, got {data.get(key)!r}")
+    numbers = {}
+    for key, default in (("value", 0.0), ("start", 0.0), ("duration", math.inf)):
+        v = data.get(key, default)
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise ConfigError(f"{where}.{key}: expected a number, got {v!r}")
+        numbers[key] = float(v)
+    try:
+        return Fault(str(data["target"]), str(data["kind"]), **numbers)
+    except ConfigError as exc:
+        raise ConfigError(f"{where}: {exc}") from None
+
+
+def faults_from(items: Any, where: str = "faults") -> tuple[Fault, ...]:
+    """A list of fault mappings (the ``faults`` parameter's JSON, a ``--faults`` YAML file)."""
+    if items is None:
+        return ()
+    if isinstance(items, Mapping) and "faults" in items:
+        items = items["faults"]
+    if not isinstance(items, list):
+        raise ConfigError(f"{where}: expected a list of faults, got {type(items).__name__}")
+    return tuple(fault_from(f, f"{where}[{i}]") for i, f in enumerate(items))
+
+
+@dataclass
+class FaultSet:
+    """The faults of a run, applied sample by sample (``t``: the sample's time, s)."""
+
+    faults: tuple[Fault, ...] = ()
+    seed: int = 0
+    _held: dict[int, float] = field(default_factory=dict)
+    _rngs: dict[int, np.random.Generator] = field(default_factory=dict)
+
+    def replace(self, faults: Iterable[Fault]) -> None:
+        """A new list (a fault's state, its held reading, is kept while it stays in it)."""
+        new = tuple(faults)
+        kept = {i: self._held[j] for i, f in enumerate(new) for j, g in enumerate(self.faults)
+                if f == g and j in self._held}
+        self.faults, self._held = new, kept
+        self._rngs = {}
+
+    def active(self, t: float) -> list[Fault]:
+        return [f for f in self.faults if f.active(t)]
+
+    def _noise(self, i: int) -> float:
+        rng = self._rngs.get(i)
+        if rng is None:
+            rng = self._rngs[i] = np.random.default_rng([self.seed, 500 + i])
+        return float(rng.standard_normal())
+
+    def sensor(self, target: str, t: float, value: float) -> float | None:
+        """The reading of sensor ``target`` at ``t`` with its active faults; None: dropout."""
+        out: float | None = value
+        for i, f in enumerate(self.faults):
+            if f.target != target:
+                continue
+            if not f.active(t):
+                self._held.pop(i, None)
+                continue
+            if out is None:
+                break
+            k = f.kind
+            if k == "offset":
+                out += f.value
+            elif k == "gain":
+                out *= f.value
+            elif k == "drift":
+                out += f.value * (t - f.start)
+            elif k == "stuck":
+                out = self._held.setdefault(i, out)
+            elif k == "dropout":
+                out = None
+            elif k == "noise":
+                out += f.value * self._noise(i)
+            elif k == "saturation":
+                out = max(-f.value, min(f.value, out))
+        return out
+
+    def velocity(self, t: float, v: float) -> float:
+        """The displacement sensor's velocity channel (derived from the position): a gain
+        scales it and a stuck sensor gives 0; the other kinds act on the position only."""
+        for f in self.faults:
+            if f.target == "displacement" and f.active(t):
+                if f.kind == "gain":
+                    v *= f.value
+                elif f.kind == "stuck":
+                    v = 0.0
+        return v
+
+    def valve(self, t: float, u: float) -> float:
+        """The voltage on the valve at ``t`` (after the D/A) with the valve's active faults."""
+        for i, f in enumerate(self.faults):
+            if f.target != "valve":
+                continue
+            if not f.active(t):
+                self._held.pop(i, None)
+                continue
+            k = f.kind
+            if k == "stuck_spool":
+                u = self._held.setdefault(i, u)
+            elif k == "dead_band":
+                u = 0.0 if abs(u) <= f.value else u - math.copysign(f.value, u)
+            elif k == "flow_loss":
+                u *= 1.0 - f.value
+            elif k == "command_ignored":
+                u = 0.0
+        return u
+
+    def leak_factor(self, t: float) -> float:
+        factor = 1.0
+        for f in self.faults:
+            if f.target == "cylinder" and f.kind == "leak" and f.active(t):
+                factor *= f.value
+        return factor

@@ -1,0 +1,177 @@
+"""Fault injection, the model (core/faults.py): exact values sample by sample, and the specs
+refused with a reason."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from ehfls_ros.core.errors import ConfigError
+from ehfls_ros.core.faults import Fault, FaultSet, faults_from
+from ehfls_ros.parameters import PlantParams, parse_faults
+
+
+def _set(*faults: Fault) -> FaultSet:
+    return FaultSet(tuple(faults), seed=3)
+
+
+def test_sensor_faults_act_on_the_reading_in_their_window_only():
+    fs = _set(Fault("force", "offset", 500.0, 1.0, 0.5), Fault("pressure", "gain", 0.5, 0.0),
+              Fault("displacement", "drift", 1e-3, 2.0, 1.0))
+    assert fs.sensor("force", 0.999, 100.0) == 100.0
+    assert fs.sensor("force", 1.0, 100.0) == 600.0
+    assert fs.sensor("force", 1.499, 100.0) == 600.0
+    assert fs.sensor("force", 1.5, 100.0) == 100.0  # [start, start + duration)
+    assert fs.sensor("pressure", 7.0, 2e6) == 1e6  # until cleared
+    assert fs.sensor("displacement", 2.5, 0.01) == pytest.approx(0.0105, abs=1e-15)
+    assert fs.sensor("displacement", 3.0, 0.01) == 0.01
+
+
+def test_a_stuck_sensor_holds_its_reading_at_the_start_and_lets_go_after():
+    fs = _set(Fault("force", "stuck", 0.0, 1.0, 0.002))
+    assert fs.sensor("force", 1.0, 42.0) == 42.0
+    assert fs.sensor("force", 1.001, 50.0) == 42.0
+    assert fs.sensor("force", 1.002, 60.0) == 60.0
+    assert fs.sensor("force", 1.003, 70.0) == 70.0
+
+
+def test_dropout_saturation_and_noise():
+    fs = _set(Fault("force", "dropout", 0.0, 1.0, 1.0), Fault("pressure", "saturation", 5e6),
+              Fault("displacement", "noise", 1e-4))
+    assert fs.sensor("force", 1.5, 1.0) is None and fs.sensor("force", 2.0, 1.0) == 1.0
+    assert fs.sensor("pressure", 0.0, 9e6) == 5e6 and fs.sensor("pressure", 0.0, -9e6) == -5e6
+    a = [fs.sensor("displacement", 0.0, 0.0) for _ in range(3)]
+    b = [_set(*fs.faults).sensor("displacement", 0.0, 0.0) for _ in range(1)]
+    assert a[0] == b[0] and len(set(a)) == 3  # seeded: the same draws run after run
+    assert all(abs(x) < 1e-3 for x in a)
+
+
+def test_valve_faults_act_on_the_held_voltage():
+    assert _set(Fault("valve", "dead_band", 0.5)).valve(0.0, 0.4) == 0.0
+    assert _set(Fault("valve", "dead_band", 0.5)).valve(0.0, -2.0) == -1.5
+    assert _set(Fault("valve", "flow_loss", 0.25)).valve(0.0, 4.0) == 3.0
+    assert _set(Fault("valve", "command_ignored")).valve(0.0, 4.0) == 0.0
+    fs = _set(Fault("valve", "stuck_spool", 0.0, 1.0, 1.0))
+    assert [fs.valve(t, u) for t, u in ((0.5, 1.0), (1.0, 2.0), (1.5, -3.0), (2.0, -4.0))] == [
+        1.0, 2.0, 2.0, -4.0]
+    leak = _set(Fault("cylinder", "leak", 3.0, 1.0))
+    assert leak.leak_factor(0.9) == 1.0 and leak.leak_factor(1.0) == 3.0
+    # velocity channel of the displacement sensor: gain and stuck act on it
+    assert _set(Fault("displacement", "gain", 2.0)).velocity(0.0, 0.1) == 0.2
+    assert _set(Fault("displacement", "stuck")).velocity(0.0, 0.1) == 0.0
+    assert _set(Fault("displacement", "offset", 1.0)).velocity(0.0, 0.1) == 0.1
+
+
+def test_replacing_the_list_keeps_a_stuck_faults_held_reading():
+    stuck = Fault("force", "stuck")
+    fs = _set(stuck)
+    assert fs.sensor("force", 0.0, 5.0) == 5.0
+    fs.replace((Fault("valve", "flow_loss", 0.5), stuck))
+    assert fs.sensor("force", 0.1, 9.0) == 5.0
+
+
+@pytest.mark.parametrize("spec, match", [
+    ({"target": "lvdt", "kind": "offset"}, "target must be one of force, displacement"),
+    ({"target": "valve", "kind": "offset"}, "kind for valve must be one of stuck_spool"),
+    ({"target": "valve", "kind": "flow_loss", "value": 1.5}, "fraction lost, 0 to 1"),
+    ({"target": "force", "kind": "noise", "value": -1}, "value must be >= 0"),
+    ({"target": "force", "kind": "offset", "value": "big"}, r"faults\[0\].value: expected a number"),
+    ({"target": "force", "kind": "offset", "duration": 0}, "duration > 0"),
+    ({"target": "force", "kind": "offset", "when": 1}, r"faults\[0\].when: unknown key"),
+])
+def test_a_bad_fault_is_refused_with_a_reason(spec, match):
+    with pytest.raises(ConfigError, match=match):
+        faults_from([spec])
+
+
+def test_the_plants_faults_parameter_is_checked_as_json():
+    assert parse_faults('[{"target": "cylinder", "kind": "leak", "value": 3}]') == (
+        Fault("cylinder", "leak", 3.0),)
+    with pytest.raises(ConfigError, match="faults: not JSON"):
+        PlantParams(faults="[{")
+    with pytest.raises(ConfigError, match="expected a list of faults"):
+        PlantParams(faults='{"target": "force"}')
+    f = Fault("force", "offset", 100.0, 2.0, 0.5)
+    assert faults_from([f.as_dict()]) == (f,) and math.isinf(Fault("force", "stuck").duration)
+    assert f.describe() == "force offset 100 N from 2 s for 0.5 s"
+
+
+# -- through the graph: real processes over DDS, each test in its own domain ----------------
+def test_faults_from_a_file_act_in_their_windows_of_a_lockstep_run_and_are_in_the_bag(tmp_path):
+    import numpy as np
+    import yaml
+
+    from ehfls_ros.bag import read_signals
+    from ehfls_ros.core.config import load_controllers, load_experiment, load_rig
+    from ehfls_ros.core.simulator import simulate
+
+    from .rosutil import Background, opts, ros_domain
+
+    faults = tmp_path / "faults.yaml"
+    faults.write_text(yaml.safe_dump([
+        {"target": "force", "kind": "stuck", "start": 1.0, "duration": 0.5},
+        {"target": "valve", "kind": "flow_loss", "value": 0.5, "start": 2.0}]))
+    bag = tmp_path / "bag"
+    with ros_domain(144):
+        res = Background(opts(tmp_path, clock="lockstep", duration=3.0, algorithm="pid_vf",
+                              bag=str(bag), faults_file=str(faults))).join()
+    assert res.stats["plant_sim"]["lockstep_timeouts"] == 0
+    off = simulate("pid_vf", "random", load_rig("rig"), load_controllers(),
+                   load_experiment().with_duration(3.0), 0)
+    sig = read_signals(bag)
+    force = sig.values["force"]["value"]
+    assert force.size == 3000
+    np.testing.assert_array_equal(force[:1000], off.trace["force"][:1000])  # before: exact
+    assert np.all(force[1000:1500] == force[1000]) and force[1000] == off.trace["force"][1000]
+    assert not np.array_equal(force[1500:], off.trace["force"][1500:])  # the loop answered
+    changes = [v["fault_change"] for _t, v, _m in sig.status if v.get("fault_change")]
+    assert changes == ["started: force stuck from 1 s for 0.5 s",
+                       "ended: force stuck from 1 s for 0.5 s",
+                       "started: valve flow_loss 0.5 from 2 s"], changes
+
+
+def test_faults_injected_and_cleared_at_run_time_and_bad_ones_refused(tmp_path):
+    import json
+    import os
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    from .rosutil import Background, opts, ros_domain, wait_for_recording
+
+    root = Path(__file__).resolve().parents[1]
+    bag = tmp_path / "bag"
+
+    def ehfls(*args):
+        env = {**os.environ, "PYTHONPATH": str(root)}
+        return subprocess.run([sys.executable, "-m", "ehfls_ros", *args], capture_output=True,
+                              text=True, env=env, timeout=120)
+
+    with ros_domain(145):
+        run = Background(opts(tmp_path, clock="lockstep", duration=20.0, algorithm="pid_vf",
+                              bag=str(bag)))
+        wait_for_recording(bag, 60.0)
+        injected = ehfls("fault", "inject", "force", "offset", "--value", "2000")
+        listed = ehfls("fault", "list")
+        bad = ehfls("fault", "inject", "valve", "offset")
+        bad_json = ehfls("param", "set", "plant_sim", "faults", "[{")
+        time.sleep(0.5)
+        cleared = ehfls("fault", "clear")
+        res = run.join()
+    assert injected.returncode == 0 and "force offset 2000 N from when it was injected" in \
+        injected.stdout, (injected.stdout, injected.stderr)
+    assert "force offset 2000 N" in listed.stdout, listed.stdout
+    assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1, bad.stderr
+    assert "kind for valve must be one of stuck_spool" in bad.stderr
+    assert bad_json.returncode == 1 and "faults: not JSON" in bad_json.stderr, bad_json.stderr
+    assert cleared.returncode == 0 and "no faults" in cleared.stdout
+    plant = json.loads((res.out_dir / "plant_sim.stats.json").read_text())
+    assert plant["samples"] == 20000  # the rig ran on through all of it
+    from ehfls_ros.bag import read_signals
+
+    changes = [v["fault_change"] for _t, v, _m in read_signals(bag).status
+               if v.get("fault_change")]
+    assert len(changes) == 2 and changes[0].startswith("started: force offset 2000 N from "), changes
+    assert changes[1].startswith("ended: force offset 2000 N"), changes
