@@ -5,8 +5,8 @@ cylinder), its kind, a value whose unit the kind says, and when (start and durat
 seconds of the experiment, t = k * dt). A :class:`FaultSet` applies the active ones, sample
 by sample, where the hardware would have them:
 
-- **sensors** (force [N], displacement [m], pressure [Pa], disturbance [m]) act on the
-  reading the A/D delivers, never on the plant's state: ``offset`` (+value), ``gain``
+- **sensors** (force [N], displacement [m], pressure [Pa]: the plant's transducers) act on
+  the reading the A/D delivers, never on the plant's state: ``offset`` (+value), ``gain``
   (x value), ``drift`` (+value per second since the start), ``stuck`` (the reading at the
   start, held), ``dropout`` (no message), ``noise`` (+ Gaussian noise of std value),
   ``saturation`` (clipped to +-value); the displacement's velocity channel follows a gain
@@ -32,13 +32,13 @@ import numpy as np
 
 from .errors import ConfigError
 
-SENSORS = ("force", "displacement", "pressure", "disturbance")
+SENSORS = ("force", "displacement", "pressure")
 SENSOR_KINDS = ("offset", "gain", "drift", "stuck", "dropout", "noise", "saturation")
 VALVE_KINDS = ("stuck_spool", "dead_band", "flow_loss", "command_ignored")
 CYLINDER_KINDS = ("leak",)
 KINDS: dict[str, tuple[str, ...]] = {**dict.fromkeys(SENSORS, SENSOR_KINDS),
                                      "valve": VALVE_KINDS, "cylinder": CYLINDER_KINDS}
-SENSOR_UNITS = {"force": "N", "displacement": "m", "pressure": "Pa", "disturbance": "m"}
+SENSOR_UNITS = {"force": "N", "displacement": "m", "pressure": "Pa"}
 # the value each kind needs, and what it means (for docs and the CLI's help)
 VALUE_MEANING = {
     "offset": "added to the reading [sensor unit]", "gain": "factor on the reading [1]",
