@@ -23,6 +23,7 @@ import numpy as np
 import yaml
 
 from ehfls_ros.bag import BagError, read_signals, recover
+from ehfls_ros.core.faults import Fault
 from ehfls_ros.core.params import config_dir
 from ehfls_ros.launch import LaunchOptions, launch
 from test.rosutil import Background as Run  # the tests' helpers: one pgrep loop, one launch thread
@@ -375,22 +376,79 @@ def plant_stall(tmp: Path) -> list[dict[str, Any]]:
     return rows
 
 
+# (target, kind, value): each injected 1 s into a 3 s lockstep run, for 1 s
+INJECTED = (
+    ("force", "offset", 3000.0), ("force", "gain", -1.0), ("force", "drift", 4000.0),
+    ("force", "stuck", 0.0), ("force", "dropout", 0.0), ("force", "noise", 500.0),
+    ("force", "saturation", 1000.0),
+    ("displacement", "offset", 0.005), ("displacement", "stuck", 0.0),
+    ("displacement", "dropout", 0.0),
+    ("pressure", "gain", -1.0), ("pressure", "stuck", 0.0), ("pressure", "dropout", 0.0),
+    ("valve", "stuck_spool", 0.0), ("valve", "dead_band", 1.0), ("valve", "flow_loss", 0.5),
+    ("valve", "command_ignored", 0.0), ("cylinder", "leak", 3.0),
+)
+INJECTED_LAWS = ("pid_vf", "nafbc")
+
+
+def injected_faults(tmp: Path) -> list[dict[str, Any]]:
+    """Every fault kind of core/faults.py through the lockstep graph, for two laws: what
+    detects it (an interlock or plausibility event on the plant, the controller's input
+    checks, the lockstep protocol), after how long, and what the specimen took."""
+    rows = []
+    for target, kind, value in INJECTED:
+        for algorithm in INJECTED_LAWS:
+            name = f"{target}_{kind}_{algorithm}"
+            spec = tmp / f"{name}.yaml"
+            spec.write_text(yaml.safe_dump([{"target": target, "kind": kind, "value": value,
+                                             "start": 1.0, "duration": 1.0}]))
+            bag = tmp / f"{name}_bag"
+            res = launch(LaunchOptions(clock="lockstep", duration=3.0, algorithm=algorithm,
+                                       bag=str(bag), out_dir=str(tmp / name), quiet=True,
+                                       faults_file=str(spec)))
+            plant, ctl = res.stats["plant_sim"], res.stats["controller"]
+            events = [e for e in plant["safety_events"] if e["sample"] >= 1000]
+            by = []
+            after = None
+            if events:
+                first = events[0]
+                by.append(f"plant: {first['source']} ({first['action']})")
+                after = float(first["sample"] - 1000)
+            if ctl["bad_samples"]:
+                by.append(f"controller: {ctl['bad_samples']} readings out of range, safe 0 V")
+            if plant["lockstep_timeouts"]:
+                by.append(f"lockstep: {plant['lockstep_timeouts']} command timeout(s)")
+            fault = {"target": target, "kind": kind, "value": value}
+            label = Fault(target, kind, value, 1.0, 1.0).describe()
+            rows.append({
+                "fault": f"{label}, {algorithm}, lockstep", "spec": fault, "law": algorithm,
+                "detected": bool(by), "after_ms": after,
+                "action": "; ".join(by) if by else "nothing detects it",
+                "peak_true_force_kN": plant["peak_true_force_N"] / 1e3,
+                "graph_running": plant["samples"] == 3000,
+                "bag_samples_lost": _lost(bag, "reference")})
+            print(f"  {rows[-1]['fault']}: {rows[-1]['action']}; peak "
+                  f"{rows[-1]['peak_true_force_kN']:.1f} kN", flush=True)
+    return rows
+
+
 def _write(rows: list[dict[str, Any]]) -> None:
     OUT.mkdir(parents=True, exist_ok=True)
     (OUT / "faults.json").write_text(json.dumps(rows, indent=1) + "\n")
-    lines = ["| fault injected | detected | after (ms) | action taken | graph still running "
-             "| samples lost in the bag |", "|---|---|---|---|---|---|"]
+    lines = ["| fault injected | detected | after (ms) | action taken | peak force (kN) | "
+             "graph still running | samples lost in the bag |", "|---|---|---|---|---|---|---|"]
     for r in rows:
         after = "-" if r["after_ms"] is None else f"{r['after_ms']:.1f}"
         lost = "-" if r["bag_samples_lost"] is None else str(r["bag_samples_lost"])
-        lines.append(f"| {r['fault']} | {'yes' if r['detected'] else 'no'} | {after} | {r['action']} "
-                     f"| {'yes' if r['graph_running'] else 'no'} | {lost} |")
+        peak = r.get("peak_true_force_kN")
+        lines.append(f"| {r['fault']} | {'yes' if r['detected'] else '**no**'} | {after} | "
+                     f"{r['action']} | {'-' if peak is None else f'{peak:.1f}'} | "
+                     f"{'yes' if r['graph_running'] else 'no'} | {lost} |")
     (OUT / "faults.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines), flush=True)
 
 
 STEPS = (kill_controller, kill_plant, limit_trip, bad_parameter, kill_recorder, false_trips,
-         second_controller, stray_sensor_writer, plant_stall)
+         second_controller, stray_sensor_writer, plant_stall, injected_faults)
 
 
 def main() -> None:

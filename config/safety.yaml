@@ -25,3 +25,13 @@ disturbance_stroke:          # m
 # force from -2.1 to +18.3 kN (docs/decisions/009-command-conflict.md), so the default is stop
 command_conflict: stop
 command_conflict_stop_after: 0.05   # s (hold only)
+# plausibility of the readings (docs/safety.md): a reading bit-identical for stuck_samples
+# samples is a stuck transducer; the load cell's force and A P_L with opposite signs, both
+# above sign_min_force, for sign_samples samples disagree. Indicate: reported, the valve
+# untouched (python bench/faults.py measures what each detects and after how long)
+plausibility:
+  stuck_samples: 50
+  stuck_action: indicate
+  sign_min_force: 2000.0     # N
+  sign_samples: 20
+  sign_action: indicate

@@ -97,6 +97,61 @@ def test_the_plants_faults_parameter_is_checked_as_json():
     assert f.describe() == "force offset 100 N from 2 s for 0.5 s"
 
 
+# -- plausibility checks (core/safety.py) ------------------------------------------------------
+def _supervisor(**plaus):
+    import dataclasses
+
+    from ehfls_ros.core.safety import PlausibilityParams, SafetyParams, SafetySupervisor
+
+    params = dataclasses.replace(SafetyParams(watchdog_samples=1000),
+                                 plausibility=PlausibilityParams(**plaus))
+    return SafetySupervisor(params, piston_area=2e-3)
+
+
+def test_a_reading_identical_for_stuck_samples_is_reported_once_per_episode():
+    from ehfls_ros.core.safety import Readings
+
+    sup = _supervisor(stuck_samples=4, stuck_action="indicate")
+    events = []
+    for k, force in enumerate([1.0, 2.0, 2.0, 2.0, 2.0, 2.0, 3.0, 3.0, 3.0, 3.0]):
+        _u, ev = sup.step(k, 0.0, 0.0, Readings(force, 1e-3 * k, 1e5 * k, 0.0))
+        events += [(e.sample, e.source, e.action) for e in ev]
+    # four identical readings (samples 1-4), then again 6-9
+    assert events == [(4, "force_stuck", "indicate"), (9, "force_stuck", "indicate")]
+
+
+def test_a_load_cell_force_against_the_cylinders_is_reported_after_sign_samples():
+    from ehfls_ros.core.safety import Readings
+
+    sup = _supervisor(stuck_samples=0, sign_min_force=1000.0, sign_samples=3,
+                      sign_action="stop")
+    out = []
+    # A P_L = 2e-3 m^2 x 1e6 Pa = 2 kN; the load cell says -1.5 kN from sample 2 on
+    for k, force in enumerate([1500.0, 1500.0, -1500.0, -1500.0, -1500.0, -1500.0]):
+        u, ev = sup.step(k, 1.0, 1.0, Readings(force, 0.0, 1e6 + k, 0.0))
+        out.append((u, [(e.sample, e.source, e.value, e.limit) for e in ev]))
+    assert [u for u, _ in out] == [1.0, 1.0, 1.0, 1.0, 0.0, 0.0]  # stop: valve to null, latched
+    assert out[4][1] == [(4, "force_pressure_sign", -1500.0, 2e-3 * (1e6 + 4))]
+    small = _supervisor(stuck_samples=0, sign_min_force=1000.0, sign_samples=1)
+    assert small.step(0, 1.0, 1.0, Readings(-900.0, 0.0, 1e6, 0.0))[1] == ()  # below the floor
+
+
+def test_healthy_offline_runs_raise_no_plausibility_event():
+    from ehfls_ros.core.config import load_controllers, load_experiment, load_rig
+    from ehfls_ros.core.simulator import ClosedLoop, make_from_config, run_loop
+
+    exp, gains = load_experiment().with_duration(3.0), load_controllers()
+    for preset in ("rig", "ideal"):
+        rig = load_rig(preset)
+        for algorithm in ("pid_vf", "nafbc"):
+            for scenario in ("random", "step", "none"):
+                loop = ClosedLoop(rig, exp, scenario, 0, make_from_config(algorithm, rig, gains))
+                run_loop(loop, 3000)
+                found = [e for e in loop.safety.events
+                         if e.source.endswith("_stuck") or e.source == "force_pressure_sign"]
+                assert not found, (preset, algorithm, scenario, found[:3])
+
+
 # -- through the graph: real processes over DDS, each test in its own domain ----------------
 def test_faults_from_a_file_act_in_their_windows_of_a_lockstep_run_and_are_in_the_bag(tmp_path):
     import numpy as np

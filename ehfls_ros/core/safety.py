@@ -11,6 +11,12 @@
 - Command source conflict: a second writer on the valve command (``conflict``), with its
   action; a ``hold`` that lasts ``command_conflict_stop_after`` becomes a ``stop``. Reset is
   refused while the conflict lasts.
+- Plausibility of the readings, as a rig's controller checks its transducers: a reading of
+  force, stroke or pressure that stays bit-identical for ``stuck_samples`` samples (a live
+  transducer's noise and the A/D never give that; a stuck or frozen one does:
+  ``<channel>_stuck``), and a load-cell force whose sign disagrees with the cylinder's
+  force A P_L while both exceed ``sign_min_force`` for ``sign_samples`` samples (inertia and
+  friction are far below that here: ``force_pressure_sign``), each with its action.
 """
 
 from __future__ import annotations
@@ -45,6 +51,21 @@ class LimitParams:
 
 
 @dataclass(frozen=True)
+class PlausibilityParams:
+    stuck_samples: int = param(50, "samples", "a reading bit-identical this long is a stuck "
+                               "transducer (0: not checked)", 0, 100000)
+    stuck_action: str = param("indicate", "", "what a stuck reading does", choices=ACTIONS)
+    sign_min_force: float = param(2000.0, "N", "the load cell's force and A P_L both above this "
+                                  "with opposite signs disagree", 0.0, 1e7)
+    sign_samples: int = param(20, "samples", "for this long before it is reported (0: not "
+                              "checked)", 0, 100000)
+    sign_action: str = param("indicate", "", "what a disagreement does", choices=ACTIONS)
+
+    def __post_init__(self) -> None:
+        validate_fields(self)
+
+
+@dataclass(frozen=True)
 class SafetyParams:
     watchdog_samples: int = param(5, "samples", "missed commands before the watchdog trips", 1, 10000)
     force: LimitParams = LimitParams(-18000.0, 18000.0, "stop")
@@ -56,6 +77,7 @@ class SafetyParams:
                                   choices=ACTIONS)
     command_conflict_stop_after: float = param(0.05, "s", "a held conflict that lasts this long "
                                                "stops the valve", 0.0, 3600.0)
+    plausibility: PlausibilityParams = PlausibilityParams()
 
     def __post_init__(self) -> None:
         validate_fields(self)
@@ -98,10 +120,39 @@ class SafetySupervisor:
     commands_kept_up: int = 0
     events: list[Event] = field(default_factory=list)
     conflicting: bool = False  # a second writer on the valve command, now
+    piston_area: float | None = None  # m^2, for the force-pressure check (None: not checked)
     _violating: set[str] = field(default_factory=set)
 
     def __post_init__(self) -> None:
         self._limits = [(name, getattr(self.params, name)) for name in CHANNELS]
+        self._last: Readings | None = None
+        self._same = [0, 0, 0]  # force, stroke, pressure: samples equal to the one before
+        self._disagree = 0
+
+    def _plausibility(self, k: int, r: Readings) -> list[Event]:
+        pp = self.params.plausibility
+        out: list[Event] = []
+        last = self._last
+        self._last = r
+        if pp.stuck_samples and last is not None:
+            for i, name in enumerate(("force", "stroke", "pressure")):
+                if r[i] == last[i]:
+                    self._same[i] += 1
+                    if self._same[i] + 1 == pp.stuck_samples:
+                        out.append(Event(k, f"{name}_stuck", r[i], float(pp.stuck_samples),
+                                         pp.stuck_action))
+                else:
+                    self._same[i] = 0
+        if pp.sign_samples and self.piston_area is not None:
+            cyl = self.piston_area * r.pressure
+            m = pp.sign_min_force
+            if (r.force > m and cyl < -m) or (r.force < -m and cyl > m):
+                self._disagree += 1
+                if self._disagree == pp.sign_samples:
+                    out.append(Event(k, "force_pressure_sign", r.force, cyl, pp.sign_action))
+            else:
+                self._disagree = 0
+        return out
 
     def step(self, k: int, command: float | None, applied_before: float,
              readings: Readings | None, silent: float | None = None,
@@ -143,6 +194,9 @@ class SafetySupervisor:
                         new = (new or []) + [Event(k, name, v, bound, lim.action)]
                 elif self._violating:
                     self._violating.discard(name)
+            found = self._plausibility(k, readings)
+            if found:
+                new = (new or []) + found
         if new is None:
             if self.latched is not None:
                 return (self.hold_value if self.latched.action == "hold" else 0.0), NO_EVENTS

@@ -84,7 +84,8 @@ class ClosedLoop:
         self.plant = LoadRig(rig, seed)
         self.controller = controller
         self.controller.activate(None, 0.0)
-        self.safety = SafetySupervisor(safety if safety is not None else load_safety())
+        self.safety = SafetySupervisor(safety if safety is not None else load_safety(),
+                                       piston_area=rig.load_cylinder.piston_area)
         self._last: tuple[ControlSample, DisturbanceSample] | None = None
         self.k = 0
         self.nonfinite = 0

@@ -107,9 +107,11 @@ class PlantSim(Node):
         self.faults = FaultSet(seed=self.p.seed)
         self._faults_said: tuple[str, ...] = ()
         self._at_once: dict[Fault, float] = {}
+        self.peak_true_force = 0.0  # N, with faults: what the specimen took (not the reading)
         self.n_samples = round(self.p.duration / self.dt) if self.p.duration > 0 else -1
         spath = self.p.safety_config
-        self.safety = SafetySupervisor(load_safety(Path(spath) if spath else None))
+        self.safety = SafetySupervisor(load_safety(Path(spath) if spath else None),
+                                       piston_area=self.rig_params.load_cylinder.piston_area)
         self.pub_status = self.create_publisher(DiagnosticArray, "status", STATUS_QOS)
         self.create_service(Trigger, "~/reset_faults", self._on_reset)
         self.create_timer(0.5, self._publish_status)
@@ -407,6 +409,7 @@ class PlantSim(Node):
         # interlocks alike (a dropped one: no message, the interlocks keep the last)
         t = ((stamp_ns - self.origin_ns) // self._period_ns) * self.dt
         self._faults_changed(t)
+        self.peak_true_force = max(self.peak_true_force, abs(self.rig.true_force()))
         last = self.last_measurement or m
         force = self.faults.sensor("force", t, m.force)
         pos = self.faults.sensor("displacement", t, m.position)
@@ -693,6 +696,7 @@ class PlantSim(Node):
             # the newest sample each host said it had taken (graph-clock ns)
             "hosts_taken_ns": dict(self.hosts.table.samples),
             "valve_voltage_at_end": self.held,  # V, what the D/A held at the last sample
+            "peak_true_force_N": self.peak_true_force if self.faults.faults else None,
         })
 
 
