@@ -25,3 +25,63 @@ def test_every_node_is_an_executable_for_ros2_run():
         assert scripts.get(name) == f"{module}:main", name
     assert "install_scripts=$base/lib/ehfls_ros" in (ROOT / "setup.cfg").read_text()
     assert (ROOT / "resource" / "ehfls_ros").exists()
+
+
+# the third-party top-level modules the package imports, by the names package.xml (rosdep
+# keys and ROS packages) and setup.py (PyPI) declare them under
+DECLARED_AS = {
+    "rclpy": ("rclpy", None), "std_msgs": ("std_msgs", None), "std_srvs": ("std_srvs", None),
+    "geometry_msgs": ("geometry_msgs", None), "sensor_msgs": ("sensor_msgs", None),
+    "diagnostic_msgs": ("diagnostic_msgs", None), "rosgraph_msgs": ("rosgraph_msgs", None),
+    "rcl_interfaces": ("rcl_interfaces", None), "builtin_interfaces": ("builtin_interfaces", None),
+    "ament_index_python": ("ament_index_python", None),
+    "numpy": ("python3-numpy", "numpy"), "scipy": ("python3-scipy", "scipy"),
+    "yaml": ("python3-yaml", "PyYAML"), "matplotlib": ("python3-matplotlib", "matplotlib"),
+    "rosbags": ("python3-rosbags-pip", "rosbags"), "mcap": ("python3-mcap-pip", "mcap"),
+    "setuptools": (None, "setuptools"),
+}
+# imported only by the build step of the compiled core or by type checking, not at run time
+BUILD_ONLY = {"mypy", "mypyc"}
+
+
+def _imports() -> set[str]:
+    import ast
+    import sys
+
+    found: set[str] = set()
+    for path in (ROOT / "ehfls_ros").rglob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Import):
+                found.update(a.name.split(".")[0] for a in node.names)
+            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                found.add(node.module.split(".")[0])
+    return {m for m in found if m not in sys.stdlib_module_names and m != "ehfls_ros"}
+
+
+def test_every_import_is_a_declared_dependency():
+    import xml.etree.ElementTree as ET
+
+    xml = ET.parse(ROOT / "package.xml").getroot()
+    ros_deps = {e.text for tag in ("depend", "exec_depend") for e in xml.iter(tag)}
+    setup = (ROOT / "setup.py").read_text()
+    pypi = set(re.findall(r'"([A-Za-z0-9_.-]+)"',
+                          setup.split("install_requires=[")[1].split("]")[0]))
+    imported = _imports() - BUILD_ONLY
+    unknown = imported - set(DECLARED_AS)
+    assert not unknown, f"imported but not in DECLARED_AS (add it and declare it): {unknown}"
+    for module in sorted(imported):
+        ros, pip = DECLARED_AS[module]
+        assert ros is None or ros in ros_deps, f"{module}: package.xml lacks {ros}"
+        assert pip is None or pip in pypi, f"{module}: setup.py install_requires lacks {pip}"
+    # and nothing declared that the package does not import
+    unused = {DECLARED_AS[m][0] for m in DECLARED_AS if m not in imported} & ros_deps
+    assert not unused, f"declared in package.xml but not imported: {unused}"
+
+
+def test_the_package_has_a_license_and_a_changelog_of_its_version():
+    import xml.etree.ElementTree as ET
+
+    version = ET.parse(ROOT / "package.xml").getroot().findtext("version")
+    assert f'version="{version}"' in (ROOT / "setup.py").read_text()
+    assert f"\n{version} (" in (ROOT / "CHANGELOG.rst").read_text()
+    assert "Apache License" in (ROOT / "LICENSE").read_text()
