@@ -207,6 +207,27 @@ def ros_values(value: Any) -> dict[str, Any]:
             for f in dataclasses.fields(value)}
 
 
+def describe(node: str) -> str:
+    """A node's parameters as plain text, for its ``--help``."""
+    lines = [f"{node}: an ehfls_ros node. Parameters (--ros-args -p NAME:=VALUE, or "
+             "--params-file FILE):"]
+    for f in dataclasses.fields(NODE_PARAMS[node]):
+        spec: ParamSpec = f.metadata["spec"]
+        default = list(f.default) if isinstance(f.default, tuple) else f.default
+        unit = f" [{spec.unit}]" if spec.unit else ""
+        rng = (f" one of {', '.join(spec.choices)};" if spec.choices else
+               f" {spec.low:g} to {spec.high:g};" if spec.low is not None
+               and spec.high is not None else "")
+        settable_ = ", settable" if f.metadata.get("settable") else ""
+        lines.append(f"  {f.name} (default {default!r}{unit}{settable_}):{rng} "
+                     f"{spec.description}")
+    if node == "controller":
+        lines.append("  <law>.<gain>: each installed law's gains (`ehfls controllers`, "
+                     "docs/controllers.md)")
+    lines.append("docs/parameters.md has them all; the topics are docs/architecture.md's.")
+    return "\n".join(lines)
+
+
 def markdown() -> str:
     """docs/parameters.md: one table per node."""
     out = ["# Node parameters", "",

@@ -85,3 +85,23 @@ def test_the_package_has_a_license_and_a_changelog_of_its_version():
     assert f'version="{version}"' in (ROOT / "setup.py").read_text()
     assert f"\n{version} (" in (ROOT / "CHANGELOG.rst").read_text()
     assert "Apache License" in (ROOT / "LICENSE").read_text()
+
+
+def test_every_node_executable_answers_help_with_its_parameters_and_exits():
+    import os
+    import subprocess
+    import sys
+
+    from ehfls_ros.parameters import NODE_PARAMS
+
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    for name, (module, _cls) in NODES.items():
+        r = subprocess.run([sys.executable, "-c", f"import sys; from {module} import main; "
+                            "sys.argv = [sys.argv[0], '--help']; raise SystemExit(main())"],
+                           capture_output=True, text=True, env=env, timeout=60)
+        assert r.returncode == 0, (name, r.stderr)
+        assert r.stdout.startswith(f"{name}: an ehfls_ros node."), r.stdout[:200]
+        import dataclasses
+
+        for f in dataclasses.fields(NODE_PARAMS[name]):
+            assert f"\n  {f.name} (default " in r.stdout, (name, f.name)

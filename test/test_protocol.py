@@ -280,6 +280,8 @@ def test_the_host_table_counts_only_progress_that_moves():
     hosts.heard("rec", 5 * MS, -1)
     hosts.heard("rec", 5 * MS, 4 * MS)
     assert hosts.moves == 3
+    hosts.give_up()  # waits for no one; what each said last stays known (the plant's stats)
+    assert hosts.samples == {} and hosts.last_taken == {"rec": 5 * MS}
 
 
 def test_timeouts_keep_waiting_for_a_slow_host_and_give_up_a_gone_one():

@@ -35,7 +35,7 @@ from ..ros.handshake import HostProgress
 from ..ros.messages import message_class
 from ..ros.params import declare_params
 from ..ros.qos import RECORDER_QOS, STATUS_QOS
-from ..ros.runner import logger, run_nodes, write_json
+from ..ros.runner import logger, node_help, run_nodes, write_json
 from ..ros.wire import WireError, stamp_of
 from ..ros.writers import WriterWatch
 
@@ -215,4 +215,6 @@ class BagRecorderNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
+    if node_help("bag_recorder", args):
+        return 0
     return run_nodes([BagRecorderNode], args, rig_side=False)

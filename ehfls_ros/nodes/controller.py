@@ -44,7 +44,7 @@ from ..ros.bus import publish_raw, subscribe_raw
 from ..ros.clock import grid_now_ns, stamp_to_ns
 from ..ros.params import check_parameter, declare_dataclass, declare_params, result, updated
 from ..ros.qos import SIGNAL_QOS, STATUS_QOS
-from ..ros.runner import logger, run_nodes, write_json
+from ..ros.runner import logger, node_help, run_nodes, write_json
 from ..ros.sched import realtime_priority
 from ..ros.wire import (
     Joints,
@@ -373,4 +373,6 @@ def _writer_names(node: Node, topic: str, writers: list[Any]) -> str:
 
 
 def main(args: list[str] | None = None) -> int:
+    if node_help("controller", args):
+        return 0
     return run_nodes([ControllerNode], args)

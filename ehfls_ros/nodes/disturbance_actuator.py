@@ -22,7 +22,7 @@ from ..parameters import DisturbanceParams
 from ..ros.bus import publish_raw
 from ..ros.params import declare_dataclass
 from ..ros.qos import SIGNAL_QOS
-from ..ros.runner import run_nodes
+from ..ros.runner import node_help, run_nodes
 from ..ros.wire import JointsEncoder
 from .source import ClockedSource
 
@@ -59,4 +59,6 @@ class DisturbanceNode(ClockedSource[DisturbanceParams]):
 
 
 def main(args: list[str] | None = None) -> int:
+    if node_help("disturbance_actuator", args):
+        return 0
     return run_nodes([DisturbanceNode], args)

@@ -31,7 +31,7 @@ from ..ros.bus import subscribe_raw
 from ..ros.handshake import HostProgress
 from ..ros.params import declare_params
 from ..ros.qos import RECORDER_QOS, STATUS_QOS
-from ..ros.runner import logger, run_nodes, write_json
+from ..ros.runner import logger, node_help, run_nodes, write_json
 from ..ros.wire import Vector3, Wrench, decode_vector3, decode_wrench
 from ..ros.writers import WriterWatch
 
@@ -188,4 +188,6 @@ class MetricsNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
+    if node_help("metrics", args):
+        return 0
     return run_nodes([MetricsNode], args, rig_side=False)

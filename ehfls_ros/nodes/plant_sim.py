@@ -68,7 +68,7 @@ from ..ros.clock import (
 from ..ros.handshake import HostsHeard
 from ..ros.params import declare_params, result, updated
 from ..ros.qos import CLOCK_QOS, SIGNAL_QOS, STATUS_QOS
-from ..ros.runner import logger, run_nodes, write_json
+from ..ros.runner import logger, node_help, run_nodes, write_json
 from ..ros.sched import realtime_priority
 from ..ros.wire import (
     Joints,
@@ -694,7 +694,7 @@ class PlantSim(Node):
             "writers": self.guard.report(),
             "sample_0_stamp_ns": self.origin_ns if self.started and not self.lockstep else None,
             # the newest sample each host said it had taken (graph-clock ns)
-            "hosts_taken_ns": dict(self.hosts.table.samples),
+            "hosts_taken_ns": dict(self.hosts.table.last_taken),
             "valve_voltage_at_end": self.held,  # V, what the D/A held at the last sample
             "peak_true_force_N": self.peak_true_force if self.faults.faults else None,
         })
@@ -705,4 +705,6 @@ def _finite(x: float) -> bool:
 
 
 def main(args: list[str] | None = None) -> int:
+    if node_help("plant_sim", args):
+        return 0
     return run_nodes([lambda a: PlantSim(a)], args)

@@ -19,7 +19,7 @@ from ..parameters import ReferenceParams
 from ..ros.bus import publish_raw
 from ..ros.params import declare_dataclass
 from ..ros.qos import SIGNAL_QOS
-from ..ros.runner import run_nodes
+from ..ros.runner import node_help, run_nodes
 from ..ros.wire import WrenchEncoder
 from .source import ClockedSource
 
@@ -42,4 +42,6 @@ class ReferenceNode(ClockedSource[ReferenceParams]):
 
 
 def main(args: list[str] | None = None) -> int:
+    if node_help("reference_generator", args):
+        return 0
     return run_nodes([ReferenceNode], args)

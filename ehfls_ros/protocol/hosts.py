@@ -29,6 +29,7 @@ class HostTable:
         self.samples: dict[str, int] = {}
         self.commands: dict[str, int] = {}
         self.moves = 0  # progress messages that changed what a host has taken
+        self.last_taken: dict[str, int] = {}  # the newest sample each host said, kept after give_up
 
     def heard(self, host: str, sample_ns: int, command_ns: int) -> bool:
         """A host's progress message; False when it is ignored (no longer reading)."""
@@ -36,7 +37,7 @@ class HostTable:
             return False
         if self.samples.get(host) != sample_ns or self.commands.get(host) != command_ns:
             self.moves += 1
-        self.samples[host] = sample_ns
+        self.samples[host] = self.last_taken[host] = sample_ns
         self.commands[host] = command_ns
         return True
 

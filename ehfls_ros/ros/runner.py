@@ -19,6 +19,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from ..core.errors import EhflsError
 from ..interface import DEFAULT_NAMESPACE
+from ..parameters import describe
 from .bus import process_bus, reset_process_bus
 from .clock import reset_shared_ticks, spin_once_on_grid
 from .sched import RIG_PRIORITY, apply_realtime_priority
@@ -80,6 +81,16 @@ def use_middleware_profile() -> None:
     profile = config_dir() / "fastdds.xml"
     if profile.is_file() and not os.environ.get(MIDDLEWARE_PROFILE_ENV):
         os.environ[MIDDLEWARE_PROFILE_ENV] = str(profile)
+
+
+def node_help(node: str, args: list[str] | None = None) -> bool:
+    """``--help`` or ``-h`` before any ``--ros-args``: print the node's parameters, True."""
+    argv = list(sys.argv[1:] if args is None else args)
+    own = argv[:argv.index("--ros-args")] if "--ros-args" in argv else argv
+    if "--help" in own or "-h" in own:
+        print(describe(node))
+        return True
+    return False
 
 
 def run_nodes(factories: list[Callable[[list[str] | None], Node]], args: list[str] | None = None,
