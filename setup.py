@@ -14,7 +14,8 @@ setup(
         (f"share/{PACKAGE}/config", glob("config/*.yaml") + glob("config/*.xml")),
     ],
     package_data={PACKAGE: ["py.typed"]},
-    install_requires=["setuptools", "numpy", "scipy", "PyYAML", "rosbags", "matplotlib", "mcap"],
+    install_requires=["setuptools", "numpy", "scipy", "PyYAML", "rosbags", "matplotlib", "mcap",
+                      "foxglove-sdk"],
     zip_safe=True,
     maintainer="ehfls developers",
     maintainer_email="dev@ehfls.local",
@@ -25,6 +26,7 @@ setup(
             "ehfls = ehfls_ros.cli:main",
             # the nodes, for `ros2 run ehfls_ros NODE` (installed into lib/ehfls_ros)
             "plant_sim = ehfls_ros.nodes.plant_sim:main",
+            "view = ehfls_ros.nodes.view:main",
             "disturbance_actuator = ehfls_ros.nodes.disturbance_actuator:main",
             "reference_generator = ehfls_ros.nodes.reference_generator:main",
             "controller = ehfls_ros.nodes.controller:main",

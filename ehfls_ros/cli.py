@@ -139,6 +139,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
+    from .interface import VIEWER
     from .nodes.registry import HOST_NODES, NODES, node_factory
     from .ros.runner import run_nodes
 
@@ -147,7 +148,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         if n not in NODES:
             raise CliError(f"run: unknown node {n!r} (known: {', '.join(NODES)})")
     return run_nodes([node_factory(n) for n in names], ["ehfls", *args.ros_args],
-                     rig_side=any(n not in HOST_NODES for n in names))
+                     rig_side=any(n not in (*HOST_NODES, VIEWER) for n in names))
 
 
 def cmd_launch(args: argparse.Namespace) -> int:
@@ -159,7 +160,8 @@ def cmd_launch(args: argparse.Namespace) -> int:
                       namespace=args.namespace, processes=args.processes,
                       params_file=args.params_file, bag=args.bag, storage=args.storage,
                       out_dir=args.out, rt_priority=args.rt_priority,
-                      controller=args.controller, faults_file=args.faults)
+                      controller=args.controller, faults_file=args.faults,
+                      view=args.view, view_port=args.view_port)
     res = launch(o)
     if res.failed:
         print(f"ehfls launch: processes failed: {res.failure_log}", file=sys.stderr)
@@ -181,6 +183,24 @@ def cmd_launch(args: argparse.Namespace) -> int:
         print(f"ehfls launch: the recording stopped: {res.recording_error}; the rig went on",
               file=sys.stderr)
     return 1 if res.failed or res.recording_error or (over and over.halted) else 0
+
+
+def cmd_view(args: argparse.Namespace) -> int:
+    if not 1 <= args.port <= 65535:
+        raise CliError(f"view: --port must be 1 to 65535, got {args.port}")
+    if not 1 <= args.decimation <= 1000:
+        raise CliError(f"view: --decimation must be 1 to 1000, got {args.decimation}")
+    if args.bag:
+        from .nodes.view import serve_bag
+
+        return serve_bag(Path(args.bag), args.host, args.port, args.rate, args.decimation,
+                         args.wait, args.loop)
+    from .nodes.view import main as view_main
+
+    ns = args.namespace if args.namespace.startswith("/") else "/" + args.namespace
+    return view_main(["ehfls-view", "--ros-args", "-r", f"__ns:={ns}", "-p",
+                      f"host:={args.host}", "-p", f"port:={args.port}", "-p",
+                      f"decimation:={args.decimation}"])
 
 
 def cmd_fault(args: argparse.Namespace) -> int:
@@ -459,10 +479,27 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rt-priority", type=int, metavar="N",
                    help="SCHED_FIFO priority of the rig's processes (plant, disturbance, "
                         "controller, reference), 0 = off; default 50")
+    p.add_argument("--view", action="store_true",
+                   help="serve the topics live to Foxglove (ehfls view) during the run")
+    p.add_argument("--view-port", type=int, default=8765, metavar="PORT")
     p.add_argument("--faults", metavar="FILE",
                    help="faults to inject: a YAML list of {target, kind, value, start, "
                         "duration} (docs/safety.md)")
     p.set_defaults(func=cmd_launch)
+
+    p = sub.add_parser("view", help="serve the live graph's topics, or a bag's, to Foxglove "
+                       "over its WebSocket protocol")
+    p.add_argument("bag", nargs="?", help="a recorded bag to serve (default: the live graph)")
+    p.add_argument("--namespace", default=DEFAULT_NAMESPACE)
+    p.add_argument("--host", default="127.0.0.1")
+    p.add_argument("--port", type=int, default=8765)
+    p.add_argument("--decimation", type=int, default=1,
+                   help="per-sample topics: every n-th message")
+    p.add_argument("--rate", type=_positive, default=1.0, help="a bag: times its recorded pace")
+    p.add_argument("--wait", type=float, default=0.0, metavar="S",
+                   help="a bag: hold the start up to S s until a client subscribes")
+    p.add_argument("--loop", action="store_true", help="a bag: play it again and again")
+    p.set_defaults(func=cmd_view)
 
     p = sub.add_parser("fault", help="list, inject or clear faults on the running plant")
     p.add_argument("action", choices=("list", "inject", "clear", "kinds"))

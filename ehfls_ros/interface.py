@@ -44,6 +44,7 @@ PLANT, DISTURBANCE, REFERENCE, CONTROLLER, MONITOR, RECORDER = (
     "bag_recorder")
 NODES = (PLANT, DISTURBANCE, REFERENCE, CONTROLLER, MONITOR, RECORDER)
 HOST_NODES = (MONITOR, RECORDER)
+VIEWER = "view"  # host-side too, at normal priority, but no host_progress: it paces nothing
 
 
 @dataclass(frozen=True)

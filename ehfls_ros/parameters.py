@@ -194,10 +194,23 @@ class RecorderParams:
         validate_fields(self)
 
 
+@dataclass(frozen=True)
+class ViewParams:
+    host: str = op("127.0.0.1", "", "address the Foxglove WebSocket server listens on "
+                   "(0.0.0.0: every interface)")
+    port: int = op(8765, "", "its TCP port", 1, 65535)
+    decimation: int = op(1, "", "per-sample topics: every n-th message (status and metrics: "
+                         "all)", 1, 1000)
+    topics: tuple[str, ...] = op(RECORDED, "", "topics to serve, relative to the namespace")
+
+    def __post_init__(self) -> None:
+        validate_fields(self)
+
+
 NODE_PARAMS: dict[str, type] = {
     "plant_sim": PlantParams, "disturbance_actuator": DisturbanceParams,
     "reference_generator": ReferenceParams, "controller": ControllerParams,
-    "metrics": MetricsParams, "bag_recorder": RecorderParams,
+    "metrics": MetricsParams, "bag_recorder": RecorderParams, "view": ViewParams,
 }
 
 

@@ -38,6 +38,7 @@ DECLARED_AS = {
     "numpy": ("python3-numpy", "numpy"), "scipy": ("python3-scipy", "scipy"),
     "yaml": ("python3-yaml", "PyYAML"), "matplotlib": ("python3-matplotlib", "matplotlib"),
     "rosbags": ("python3-rosbags-pip", "rosbags"), "mcap": ("python3-mcap-pip", "mcap"),
+    "foxglove": ("python3-foxglove-sdk-pip", "foxglove-sdk"),
     "setuptools": (None, "setuptools"),
 }
 # imported only by the build step of the compiled core or by type checking, not at run time

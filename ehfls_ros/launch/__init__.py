@@ -18,7 +18,7 @@ from typing import Any
 
 from ..core import laws
 from ..core.errors import EhflsError
-from ..interface import CLOCK_OFFSET_ENV, DEFAULT_NAMESPACE, PLANT
+from ..interface import CLOCK_OFFSET_ENV, DEFAULT_NAMESPACE, PLANT, VIEWER
 from ..ros.sched import RT_PRIORITY_ENV
 from .compose import node_params, params_document
 from .options import LaunchError, LaunchOptions, LaunchResult, check, normalized
@@ -69,6 +69,11 @@ def launch(options: LaunchOptions) -> LaunchResult:
                 command(g, params_path, o.namespace, clock_remap),
                 stdout=logs[name], stderr=subprocess.STDOUT,
                 env={**env, RT_PRIORITY_ENV: str(priority(o.clock, g, o.rt_priority))})
+        if o.view:  # beside the graph, at normal priority; it paces nothing
+            logs[VIEWER] = open(out / f"{VIEWER}.log", "wb")  # noqa: SIM115 - closed in finally
+            procs[VIEWER] = subprocess.Popen(
+                command([VIEWER], params_path, o.namespace, clock_remap),
+                stdout=logs[VIEWER], stderr=subprocess.STDOUT, env={**env, RT_PRIORITY_ENV: "0"})
         plant = next(n for n in procs if n.split("+")[0] == PLANT)
         if o.clock == "lockstep":
             limit = 60.0 + 20.0 * o.duration  # generous: the graph runs faster than real time

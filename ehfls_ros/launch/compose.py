@@ -21,6 +21,7 @@ from ..parameters import (
     PlantParams,
     RecorderParams,
     ReferenceParams,
+    ViewParams,
     ros_values,
 )
 from .options import LaunchError, LaunchOptions, read_faults
@@ -68,6 +69,8 @@ def node_params(o: LaunchOptions, out: Path, start_time: float, groups: Groups
                 clock_mode=o.clock, summary_file=str(out / "metrics.summary.json"),
                 record_file=str(out / "metrics.record.npz")), sim_time),
         }
+        if o.view:
+            built["view"] = (ViewParams(port=o.view_port), {})
         if o.bag:
             built["bag_recorder"] = (RecorderParams(
                 output=o.bag, storage=o.storage, clock_mode=o.clock,

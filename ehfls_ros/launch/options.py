@@ -40,6 +40,8 @@ class LaunchOptions:
     rt_priority: int | None = None  # SCHED_FIFO of the rig's processes; None: the default
     controller: str = "builtin"  # "external": no controller node; one by docs/interface.md
     faults_file: str | None = None  # YAML list of faults for the plant (core/faults.py)
+    view: bool = False  # serve the topics to Foxglove during the run (nodes/view.py)
+    view_port: int = 8765
 
 
 @dataclass
@@ -125,6 +127,8 @@ def check(o: LaunchOptions, layouts: tuple[str, ...]) -> None:
             raise LaunchError(f"--params-file {p}: no such readable file")
     if o.faults_file:
         read_faults(o.faults_file)
+    if o.view and not 1 <= o.view_port <= 65535:
+        raise LaunchError(f"--view-port must be 1 to 65535, got {o.view_port}")
     if o.out_dir:
         _writable_dir(Path(o.out_dir), f"--out {o.out_dir}")
     if o.bag:

@@ -17,6 +17,7 @@ NODES: dict[str, tuple[str, str]] = {
     "controller": ("ehfls_ros.nodes.controller", "ControllerNode"),
     "metrics": ("ehfls_ros.nodes.metrics", "MetricsNode"),
     "bag_recorder": ("ehfls_ros.nodes.bag_recorder", "BagRecorderNode"),
+    "view": ("ehfls_ros.nodes.view", "ViewNode"),
 }
 
 
