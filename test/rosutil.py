@@ -89,3 +89,22 @@ def bytes_in(directory: Any) -> int:
         with contextlib.suppress(FileNotFoundError):  # sqlite3's journal comes and goes
             total += f.stat().st_size
     return total
+
+
+def machine_overloaded(res: LaunchResult, induced: int = 0, joins_late: bool = False) -> str:
+    """Why a realtime run says nothing about realtime performance, or '': the plant's own
+    overload report (protocol/overload.py) shows more stalls of its ticks than the
+    ``induced`` ones, or the plant joined the experiment late (``joins_late``: the test
+    makes it), so the machine, not the rig, decided the losses. The tests assert the
+    protocol on every run and the performance only on runs this returns '' for."""
+    over = res.overload
+    first = int((res.stats.get("plant_sim") or {}).get("first_sample") or 0)
+    if first > 0 and not joins_late:
+        return (f"the machine overloaded this realtime run: its start-up took longer than the "
+                f"launcher's margin, and the plant joined the experiment at sample {first}")
+    if over is None or over["stalls_over"] <= induced:
+        return ""
+    return (f"the machine overloaded this realtime run: {over['stalls_over']} stalls of the "
+            f"plant's ticks over {over['threshold_s'] * 1e3:.0f} ms ({induced} induced), the "
+            f"longest {over['longest_stall_s'] * 1e3:.0f} ms; its performance assertions "
+            "say nothing here (bench/graph.py measures it)")

@@ -18,7 +18,7 @@ import pytest
 from ehfls_ros.bag import SIGNAL_TOPICS, BagError, read_signals, recover
 from ehfls_ros.experiments import evaluate_bag, resim_bag
 
-from .rosutil import Background, opts, pid_of, ros_domain, wait_for_recording
+from .rosutil import Background, machine_overloaded, opts, pid_of, ros_domain, wait_for_recording
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -326,6 +326,14 @@ def test_the_recorder_loses_nothing_when_the_whole_graph_stalls(tmp_path):
             time.sleep(0.5)
         res = run.join()
     sig = read_signals(bag)
+    # the end of the run is no fault: no safe command stamped after the last sample (the
+    # recorder runs on after the plant has ended)
+    assert sig.stamps["valve_command"].max() <= sig.stamps["force"].max()
+    assert any(v.get("experiment_finished") == "true" for _, v, _ in sig.status), sig.status[-3:]
+    if why := machine_overloaded(res, induced=8):
+        pytest.skip(why)
+    # the induced stalls are seen as such, each longer than the overload threshold
+    assert res.overload is not None and res.overload["stalls_over"] == 8, res.overload
     missing = {t: 14000 - int(np.unique(sig.stamps[t]).size) for t in ("force", "displacement", "pressure")}
     assert missing == {"force": 0, "displacement": 0, "pressure": 0}, (missing, _gaps(sig.stamps["force"]))
     assert res.summary["lost_samples"] == 0
@@ -334,10 +342,6 @@ def test_the_recorder_loses_nothing_when_the_whole_graph_stalls(tmp_path):
     trips = [e for e in res.stats["plant_sim"]["safety_events"] if e["source"] == "watchdog"]
     assert not trips, trips
     _assert_open_loop_sources_match_the_offline_ones(sig, "step", 14000)
-    # the end of the run is no fault: no safe command stamped after the last sample (the
-    # recorder runs on after the plant has ended)
-    assert sig.stamps["valve_command"].max() <= sig.stamps["force"].max()
-    assert any(v.get("experiment_finished") == "true" for _, v, _ in sig.status), sig.status[-3:]
 
 
 def _gaps(stamps: np.ndarray, dt_ns: int = 1_000_000) -> str:

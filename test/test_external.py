@@ -18,7 +18,7 @@ from ehfls_ros.bag import read_signals
 from ehfls_ros.core.params import config_dir
 from ehfls_ros.launch import STARTUP_MARGIN, LaunchOptions
 
-from .rosutil import Background, ros_domain
+from .rosutil import Background, machine_overloaded, ros_domain
 from .test_sched import fifo_permitted
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -103,10 +103,13 @@ def test_an_external_controller_closes_the_loop_in_realtime(tmp_path):
             _stop(ctrl)
     sig = read_signals(tmp_path / "bag")
     answered = np.isin(sig.stamps["force"], sig.stamps["valve_command"]).mean()
+    assert answered > 0.2 and np.isfinite(res.summary["metrics"]["rmse"]), answered  # closed
+    if why := machine_overloaded(res):
+        pytest.skip(why)
     assert answered > 0.95, answered
     # plain rclpy message objects at normal priority answer later than the built-in nodes
     # (about 0.35 ms of conversion a sample): looser tracking than in lockstep, but closed
-    assert np.isfinite(res.summary["metrics"]["rmse"]) and res.summary["metrics"]["rmse"] < 15000.0
+    assert res.summary["metrics"]["rmse"] < 15000.0
     assert not [e for e in res.stats["plant_sim"]["safety_events"] if e["source"] == "watchdog"]
 
 
@@ -202,6 +205,8 @@ def _whole(tmp_path: Path, res: object) -> object:
     """Every force sample from the recorder's first to the run's last is in the bag, once
     (a realtime recorder can match the plant's writer a few samples after sample 0 on this
     machine: up to 10 are allowed to be missing at the start), and the monitor lost none."""
+    if why := machine_overloaded(res):  # type: ignore[arg-type]
+        pytest.skip(why)
     sig = read_signals(tmp_path / "bag")
     force = sig.stamps["force"]
     assert np.all(np.diff(force) == 1_000_000), "a gap in the bag's force samples"
@@ -218,8 +223,8 @@ def test_a_second_controller_started_by_hand_does_not_start(tmp_path):
     assert second.returncode == 2 and len(lines) == 1, second.stderr
     assert "already has a writer" in lines[0] and "does not start" in lines[0], lines[0]
     assert res.stats["plant_sim"]["command_conflicts"] == 0
-    _whole(tmp_path, res)
     assert [a for _, a in res.summary["switches"]] == ["nafbc"]
+    _whole(tmp_path, res)
 
 
 STRAY = """

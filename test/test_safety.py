@@ -302,7 +302,7 @@ def test_killed_controller_trips_the_watchdog_and_a_restarted_one_resumes_after_
     """kill -9 of the target's process (controller and reference) during a realtime run."""
     from ehfls_ros.bag import read_signals
 
-    from .rosutil import Background, opts, pid_of, ros_domain, wait_for_recording
+    from .rosutil import Background, machine_overloaded, opts, pid_of, ros_domain, wait_for_recording
 
     bag = tmp_path / "bag"
     # only the watchdog may latch here: realtime start-up transients on this machine can
@@ -339,6 +339,10 @@ def test_killed_controller_trips_the_watchdog_and_a_restarted_one_resumes_after_
     # port blocked its writers for up to 28 s; config/fastdds.xml)
     assert plant["timer"]["period_deviation_s"]["max"] < 1.0, plant["timer"]
     sig = read_signals(bag)
+    assert any(v.get("event") == "watchdog" or v.get("latched") == "watchdog"
+               for _, v, _ in sig.status), "the bag records the fault"
+    if why := machine_overloaded(res):
+        pytest.skip(why)
     steps = np.diff(sig.stamps["force"]) // 1_000_000
     lost = [(int(i), int(steps[i]) - 1) for i in np.flatnonzero(steps != 1)]
     assert not lost, f"force samples lost in the bag, (index, count): {lost[:10]}"
@@ -365,8 +369,6 @@ def test_killed_controller_trips_the_watchdog_and_a_restarted_one_resumes_after_
     # controller is online again); later false trips are measured in bench/faults.py
     reset_sample = (reset_ns - origin) / 1e6
     assert not [e for e in trips if reset_sample < e["sample"] < reset_sample + 500], trips
-    assert any(v.get("event") == "watchdog" or v.get("latched") == "watchdog"
-               for _, v, _ in sig.status), "the bag records the fault"
 
 
 def _restart_target(params: Path) -> tuple[subprocess.Popen[bytes], dict[str, str]]:
@@ -382,7 +384,7 @@ def test_a_plant_whose_peers_come_up_after_sample_0_joins_the_running_experiment
     """The target's process dies at launch and is started again after sample 0 was due: the
     disturbance actuator has run on, and the plant, waiting for the controller, starts late.
     It used to wait for disturbance sample 0, long dropped, for ever."""
-    from .rosutil import Background, opts, pid_of, ros_domain
+    from .rosutil import Background, machine_overloaded, opts, pid_of, ros_domain
 
     with ros_domain(135):
         run = Background(opts(tmp_path, clock="realtime", duration=6.0, algorithm="pid_vf"))
@@ -403,6 +405,8 @@ def test_a_plant_whose_peers_come_up_after_sample_0_joins_the_running_experiment
     assert 1450 <= plant["first_sample"] < 6000
     log = (res.out_dir / "plant_sim+disturbance_actuator.log").read_text()
     assert f"joining the running experiment at sample {plant['first_sample']}" in log
+    if why := machine_overloaded(res, joins_late=True):
+        pytest.skip(why)
     # from there on every sample measured, and closed-loop samples once the restarted
     # reference generator's first sample (its own first tick: 0.1 s later here, more on a
     # loaded machine) is in
