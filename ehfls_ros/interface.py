@@ -42,9 +42,9 @@ FORCE_FRAME = "load_cell"
 PLANT, DISTURBANCE, REFERENCE, CONTROLLER, MONITOR, RECORDER = (
     "plant_sim", "disturbance_actuator", "reference_generator", "controller", "metrics",
     "bag_recorder")
-NODES = (PLANT, DISTURBANCE, REFERENCE, CONTROLLER, MONITOR, RECORDER)
-HOST_NODES = (MONITOR, RECORDER)
 VIEWER = "view"  # host-side too, at normal priority, but no host_progress: it paces nothing
+NODES = (PLANT, DISTURBANCE, REFERENCE, CONTROLLER, MONITOR, RECORDER, VIEWER)
+HOST_NODES = (MONITOR, RECORDER)
 
 
 @dataclass(frozen=True)
