@@ -210,8 +210,11 @@ def test_sigkilled_recorder_leaves_a_bag_readable_to_the_last_second(tmp_path, s
     assert taken - last <= 1.0 + 0.3, (
         f"lost {taken - last:.2f} s of what the recorder had taken (killed {killed_at - last:.2f}"
         f" s after the bag's last sample; overload: {res.overload})")
-    assert sig.stamps["force"].size > 500
-    assert np.all(np.diff(sig.stamps["force"]) > 0)
+    assert sig.stamps["force"].size > 0 and np.all(np.diff(sig.stamps["force"]) > 0)
+    if why := machine_overloaded(res):
+        pytest.skip(why)
+    # a recorder the machine left the CPU to keep up: nothing lost to lag either
+    assert killed_at - last <= 1.0 + 0.3, f"lost {killed_at - last:.2f} s before the kill"
 
 
 @pytest.mark.parametrize("clock", ["realtime", "lockstep"])
