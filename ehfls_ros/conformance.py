@@ -76,9 +76,15 @@ def analyse(bag: Path, plant_stats: dict[str, Any], clock: str, umax: float) -> 
     answered = np.isin(samples, commands)
     if (~answered).any():
         out.append(Violation("unanswered", int((~answered).sum()), _t(int(samples[~answered][0]))))
+    # the recorder keeps one command per stamp (protocol/writers.py): the others are the
+    # plant's count of second answers, and in a bag another recorder wrote, its repeats
     uniq, counts = np.unique(commands, return_counts=True)
-    if (counts > 1).any():
-        out.append(Violation("duplicate", int((counts - 1).sum()), _t(int(uniq[counts > 1][0]))))
+    repeats = int((counts - 1).sum()) + int(sig.duplicates.get("valve_command", 0))
+    dropped = int(plant_stats.get("duplicate_commands", 0))
+    if repeats or dropped:
+        first = (_t(int(uniq[counts > 1][0])) if (counts > 1).any() else
+                 "counted by the plant; the bag keeps the first of each")
+        out.append(Violation("duplicate", max(repeats, dropped), first))
     if clock == "realtime":
         if plant_stats.get("late_commands", 0):
             out.append(Violation("late", int(plant_stats["late_commands"])))
