@@ -199,21 +199,26 @@ def test_faults_injected_and_cleared_at_run_time_and_bad_ones_refused(tmp_path):
     root = Path(__file__).resolve().parents[1]
     bag = tmp_path / "bag"
 
-    def ehfls(*args):
+    def start(*args):
         env = {**os.environ, "PYTHONPATH": str(root)}
-        return subprocess.run([sys.executable, "-m", "ehfls_ros", *args], capture_output=True,
-                              text=True, env=env, timeout=120)
+        return subprocess.Popen([sys.executable, "-m", "ehfls_ros", *args], env=env, text=True,
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+
+    def done(p):
+        out, err = p.communicate(timeout=120)
+        return subprocess.CompletedProcess(p.args, p.returncode, out, err)
 
     with ros_domain(145):
-        run = Background(opts(tmp_path, clock="lockstep", duration=20.0, algorithm="pid_vf",
+        run = Background(opts(tmp_path, clock="lockstep", duration=40.0, algorithm="pid_vf",
                               bag=str(bag)))
         wait_for_recording(bag, 60.0)
-        injected = ehfls("fault", "inject", "force", "offset", "--value", "2000")
-        listed = ehfls("fault", "list")
-        bad = ehfls("fault", "inject", "valve", "offset")
-        bad_json = ehfls("param", "set", "plant_sim", "faults", "[{")
+        injected = done(start("fault", "inject", "force", "offset", "--value", "2000"))
+        # the rest side by side (each command's start-up is seconds on a loaded machine)
+        listed, bad, bad_json = (done(p) for p in [
+            start("fault", "list"), start("fault", "inject", "valve", "offset"),
+            start("param", "set", "plant_sim", "faults", "[{")])
         time.sleep(0.5)
-        cleared = ehfls("fault", "clear")
+        cleared = done(start("fault", "clear"))
         res = run.join()
     assert injected.returncode == 0 and "force offset 2000 N from when it was injected" in \
         injected.stdout, (injected.stdout, injected.stderr)
@@ -223,7 +228,7 @@ def test_faults_injected_and_cleared_at_run_time_and_bad_ones_refused(tmp_path):
     assert bad_json.returncode == 1 and "faults: not JSON" in bad_json.stderr, bad_json.stderr
     assert cleared.returncode == 0 and "no faults" in cleared.stdout
     plant = json.loads((res.out_dir / "plant_sim.stats.json").read_text())
-    assert plant["samples"] == 20000  # the rig ran on through all of it
+    assert plant["samples"] == 40000  # the rig ran on through all of it
     from ehfls_ros.bag import read_signals
 
     changes = [v["fault_change"] for _t, v, _m in read_signals(bag).status
