@@ -322,7 +322,10 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
             algorithm = "external:" + "+".join(ev.controllers)
         row = {"bag": str(path), "algorithm": algorithm, "controllers": ev.controllers,
                "scenario": ev.config.get("scenario", "?"), **ev.metrics.as_dict(),
-               "overload": ev.overload}
+               "overload": ev.overload, "nonfinite_samples": ev.nonfinite}
+        if ev.nonfinite:
+            print(f"ehfls evaluate: {path}: {ev.nonfinite} samples with a non-finite value "
+                  "left out (a second writer's? see its status in the bag)", file=sys.stderr)
         rows.append(row)
         if args.plot:
             from .plots import tracking_figure

@@ -32,6 +32,7 @@ class BagEvaluation:
     command: np.ndarray
     controllers: dict[str, int]  # valve_command's frame_ids: who answered, how often
     overload: dict[str, Any] | None = None  # realtime: the plant's overload flag (bag.signals)
+    nonfinite: int = 0  # paired samples left out for a NaN or infinite value
 
     @property
     def overloaded(self) -> bool:
@@ -50,6 +51,14 @@ def evaluate_bag(path: Path) -> BagEvaluation:
         if sig.counts.get(need, 0) == 0:
             raise BagError(f"{path}: no {need} messages, cannot evaluate")
     stamps, idx = aligned(sig, "reference", "force", "valve_command")
+    r = sig.values["reference"]["value"][idx["reference"]]
+    f = sig.values["force"]["value"][idx["force"]]
+    u = sig.values["valve_command"]["value"][idx["valve_command"]]
+    # a non-finite sample is no measurement (the rig never publishes one; a second writer's
+    # can reach a bag when it arrives first): left out, and counted
+    finite = np.isfinite(r) & np.isfinite(f) & np.isfinite(u)
+    nonfinite = int((~finite).sum())
+    stamps, r, f, u = stamps[finite], r[finite], f[finite], u[finite]
     if stamps.size < 3:
         raise BagError(f"{path}: fewer than 3 samples with reference, force and command")
     ideal = load_rig("ideal")
@@ -58,9 +67,6 @@ def evaluate_bag(path: Path) -> BagEvaluation:
     offsets = stamps - stamps[0]
     # on the sample grid: k * dt, as the offline simulator and the monitor have it
     t = (offsets // period_ns) * dt if np.all(offsets % period_ns == 0) else offsets / 1e9
-    r = sig.values["reference"]["value"][idx["reference"]]
-    f = sig.values["force"]["value"][idx["force"]]
-    u = sig.values["valve_command"]["value"][idx["valve_command"]]
     umax = ideal.valve.max_voltage
     settle = _settle_time(sig.config)
     if t[-1] < settle:
@@ -68,7 +74,7 @@ def evaluate_bag(path: Path) -> BagEvaluation:
                        f"{settle:g} s")
     m = compute_metrics(t, r, f, u, umax, settle)
     return BagEvaluation(Path(path), sig.config, m, t, r, f, u, dict(sig.controllers),
-                         sig.overload)
+                         sig.overload, nonfinite)
 
 
 def resim_bag(path: Path, algorithm: str, preset: str | None = None) -> tuple[SimResult, BagSignals]:

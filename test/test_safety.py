@@ -20,6 +20,7 @@ from ehfls_ros.core.params import config_dir
 from ehfls_ros.core.safety import (
     ARM_AFTER,
     LimitParams,
+    PlausibilityParams,
     Readings,
     SafetyParams,
     SafetySupervisor,
@@ -28,10 +29,12 @@ from ehfls_ros.core.safety import (
 
 ROOT = Path(__file__).resolve().parents[1]
 OK = Readings(0.0, 0.0, 0.0, 0.0)
+# these tests hold the readings constant: the stuck-transducer check (test_faults.py) is off
+QUIET = PlausibilityParams(stuck_samples=0, sign_samples=0)
 
 
 def test_watchdog_trips_after_exactly_n_missed_commands_and_latches():
-    sup = SafetySupervisor(SafetyParams(watchdog_samples=5))
+    sup = SafetySupervisor(SafetyParams(plausibility=QUIET, watchdog_samples=5))
     for k in range(20):  # not armed before the controller is online
         assert sup.step(k, None, 0.0, OK) == (0.0, ())
     for k in range(ARM_AFTER):
@@ -50,7 +53,7 @@ def test_watchdog_trips_after_exactly_n_missed_commands_and_latches():
 
 
 def test_a_controller_answering_a_backlog_does_not_arm_the_watchdog_until_it_keeps_up():
-    sup = SafetySupervisor(SafetyParams(watchdog_samples=20))
+    sup = SafetySupervisor(SafetyParams(plausibility=QUIET, watchdog_samples=20))
     k = 0
     for lag in range(189, 19, -1):  # a restarted controller catching up from 189 samples behind
         u, events = sup.step(k, 1.0, 0.0, OK, silent=0.3, lag=float(lag))
@@ -74,7 +77,7 @@ def test_a_controller_answering_a_backlog_does_not_arm_the_watchdog_until_it_kee
 def test_an_armed_watchdog_is_not_tripped_by_a_backlog_that_keeps_answering():
     """After a stall the controller answers the samples it missed, late but one after the
     other: it is alive. Silence, not the age of the oldest unanswered sample, trips."""
-    sup = SafetySupervisor(SafetyParams(watchdog_samples=20))
+    sup = SafetySupervisor(SafetyParams(plausibility=QUIET, watchdog_samples=20))
     for k in range(ARM_AFTER):
         sup.step(k, 1.0, 1.0, OK, silent=0.5, lag=0.5)
     assert sup.armed
@@ -86,7 +89,7 @@ def test_an_armed_watchdog_is_not_tripped_by_a_backlog_that_keeps_answering():
 
 @pytest.mark.parametrize("action,expected", [("indicate", 1.5), ("hold", 0.7), ("stop", 0.0)])
 def test_each_limit_action(action, expected):
-    params = SafetyParams(force=LimitParams(-1000.0, 1000.0, action))
+    params = SafetyParams(plausibility=QUIET, force=LimitParams(-1000.0, 1000.0, action))
     sup = SafetySupervisor(params)
     sup.step(0, 0.7, 0.0, OK)
     u, events = sup.step(1, 1.5, 0.7, OK._replace(force=1200.0))
@@ -430,7 +433,7 @@ def test_a_bad_start_up_parameter_stops_a_node_with_one_line(node, arg, needle):
 
 
 def test_a_command_source_conflict_holds_the_last_command_then_stops_and_blocks_reset():
-    params = SafetyParams(command_conflict="hold", command_conflict_stop_after=0.5)
+    params = SafetyParams(plausibility=QUIET, command_conflict="hold", command_conflict_stop_after=0.5)
     sup = SafetySupervisor(params)
     u, _ = sup.step(0, 1.5, 0.0, None)
     assert u == 1.5
@@ -450,7 +453,7 @@ def test_a_command_source_conflict_holds_the_last_command_then_stops_and_blocks_
 
 
 def test_a_conflict_that_only_indicates_lets_the_valve_follow_the_controller():
-    sup = SafetySupervisor(SafetyParams(command_conflict="indicate"))
+    sup = SafetySupervisor(SafetyParams(plausibility=QUIET, command_conflict="indicate"))
     (ev,) = sup.conflict(5, 2, 0.0, 0.0)
     assert ev.action == "indicate" and sup.latched is None
     assert sup.conflict(6, 2, 10.0, 0.0) == ()  # reported once per conflict

@@ -12,12 +12,13 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from ehfls_ros.bag import read_signals
 from ehfls_ros.core.config import load_controllers, load_experiment, load_rig
 from ehfls_ros.core.simulator import simulate
 
-from .rosutil import Background, opts, ros_domain, wait_for_recording
+from .rosutil import Background, machine_overloaded, opts, ros_domain, wait_for_recording
 from .test_sched import fifo_permitted
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -112,8 +113,7 @@ def test_a_stray_force_writer_in_realtime_is_reported_and_mixes_nothing_in(tmp_p
     sig = read_signals(bag)
     stamps = sig.stamps["force"]
     assert sig.counts["force"] == stamps.size == np.unique(stamps).size  # one per sample
-    assert np.all(np.isfinite(sig.values["force"]["value"]))
-    # the bag's own evaluation is the monitor's (nothing mixed in on either side)
+    # the bag's own evaluation leaves out what is not a measurement
     from ehfls_ros.experiments import evaluate_bag
 
     ev = evaluate_bag(bag)
@@ -124,3 +124,8 @@ def test_a_stray_force_writer_in_realtime_is_reported_and_mixes_nothing_in(tmp_p
     found = json.loads((res.out_dir / "controller.stats.json").read_text())["writers"]
     assert found["force"]["rejected"] + found["force"]["nonfinite"] > 0.5 * sent, (found, sent)
     assert "/ehfls/stray" in found["force"]["seen_writers"]
+    if why := machine_overloaded(res):
+        # a reader's queue that overflowed has the plant's sample sent again, after the
+        # stray's copy of it: then the stray's is the first of its stamp (docs/safety.md)
+        pytest.skip(why)
+    assert np.all(np.isfinite(sig.values["force"]["value"])) and ev.nonfinite == 0

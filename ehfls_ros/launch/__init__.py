@@ -90,8 +90,9 @@ def launch(options: LaunchOptions) -> LaunchResult:
     tails = "; ".join(f"{n}: exit {c}: {tail(out / (n + '.log'))}" for n, c in failed.items())
     summary_path = out / "metrics.summary.json"
     if not summary_path.exists():
-        raise LaunchError(f"the metrics node wrote no summary ({tails or 'no process failed'}); "
-                          f"logs in {out}")
+        why = tails or (f"{', '.join(forced)} ignored SIGINT for 10 s and had to be killed"
+                        if forced else "no process failed")
+        raise LaunchError(f"the metrics node wrote no summary ({why}); logs in {out}")
     stats = {}
     for p in out.glob("*.stats.json"):
         stats[p.name.split(".")[0]] = json.loads(p.read_text())
