@@ -213,30 +213,39 @@ def cmd_fault(args: argparse.Namespace) -> int:
             for k in kinds:
                 print(f"{target:<13}{k:<17}value: {fl.VALUE_MEANING[k]}")
         return 0
-    node = qualify("plant_sim", args.namespace)
+    # each node applies the faults of its own sensors
+    nodes = {qualify("plant_sim", args.namespace): fl.PLANT_TARGETS,
+             qualify("disturbance_actuator", args.namespace): fl.DISTURBANCE_TARGETS}
     with GraphClient() as g:
-        current = parse_faults(str(g.param_get(node, "faults")))
+        current = {n: parse_faults(str(g.param_get(n, "faults")), t) for n, t in nodes.items()}
         if args.action == "list":
-            for f in current:
+            found = [f for fs in current.values() for f in fs]
+            for f in found:
                 print(_fault_line(f))
-            if not current:
+            if not found:
                 print("no faults")
             return 0
         if args.action == "inject":
             if not args.target or not args.kind:
                 raise CliError("fault inject: give TARGET KIND (`ehfls fault kinds`)")
             new = fl.Fault(args.target, args.kind, args.value, args.start, args.duration)
-            faults = (*current, new)
+            node = next(n for n, t in nodes.items() if new.target in t)
+            wanted = {node: (*current[node], new)}
         else:
-            faults = tuple(f for f in current if args.target not in (None, f.target) or
-                           args.kind not in (None, f.kind))
-        ok, reason = g.param_set(node, "faults", json.dumps([f.as_dict() for f in faults]))
-        if not ok:
-            print(f"ehfls fault {args.action}: rejected: {reason}", file=sys.stderr)
-            return 1
-        for f in faults:
+            wanted = {n: tuple(f for f in fs if args.target not in (None, f.target) or
+                               args.kind not in (None, f.kind)) for n, fs in current.items()}
+        for node, faults in wanted.items():
+            if faults == current[node]:
+                continue
+            ok, reason = g.param_set(node, "faults", json.dumps([f.as_dict() for f in faults]))
+            if not ok:
+                print(f"ehfls fault {args.action}: rejected: {reason}", file=sys.stderr)
+                return 1
+            current[node] = faults
+        found = [f for fs in current.values() for f in fs]
+        for f in found:
             print(_fault_line(f))
-        if not faults:
+        if not found:
             print("no faults")
     return 0
 

@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from .core.errors import ConfigError
-from .core.faults import Fault, faults_from
+from .core.faults import DISTURBANCE_TARGETS, PLANT_TARGETS, Fault, faults_from
 from .core.schema import ParamSpec, validate_fields
 from .interface import CLOCK_MODES, OVERLOAD_ACTIONS, PRESETS, RECORDED, SCENARIOS, STORAGES
 
@@ -37,6 +37,8 @@ def settable(cls: type, name: str) -> bool:
     return bool(next(f for f in dataclasses.fields(cls) if f.name == name).metadata.get("settable"))
 
 
+FAULTS = ("injected faults: a JSON list of {target, kind, value, start [s], duration [s]} "
+          "(docs/safety.md, fault injection); start < 0: at once; `ehfls fault` sets it")
 PEER_TIMEOUT = "how long to wait for peers at start-up before going on without them"
 STATS_FILE = "JSON file for statistics at shutdown (empty: none)"
 SUBSCRIBERS = ("subscribers of the output to wait for before the first sample is sent "
@@ -85,22 +87,22 @@ class PlantParams:
     overload_action: str = op("continue", "", "realtime, at the first overload: continue "
                               "(the run is marked) or halt (valve to null, the run ends with "
                               "the reason, as xPC Target does)", choices=OVERLOAD_ACTIONS)
-    faults: str = op("[]", "", "injected faults: a JSON list of {target, kind, value, start "
-                     "[s], duration [s]} (docs/safety.md, fault injection); start < 0: at "
-                     "once; `ehfls fault` sets it", settable=True)
+    faults: str = op("[]", "", FAULTS + " (targets force, displacement, pressure, valve, "
+                     "cylinder)", settable=True)
 
     def __post_init__(self) -> None:
         validate_fields(self)
-        parse_faults(self.faults)
+        parse_faults(self.faults, PLANT_TARGETS)
 
 
-def parse_faults(text: str) -> tuple[Fault, ...]:
-    """The ``faults`` parameter's JSON as faults; a ConfigError naming what is wrong."""
+def parse_faults(text: str, targets: tuple[str, ...] | None = None) -> tuple[Fault, ...]:
+    """The ``faults`` parameter's JSON as faults of ``targets``; a ConfigError naming what is
+    wrong."""
     try:
         data = json.loads(text)
     except json.JSONDecodeError as exc:
         raise ConfigError(f"faults: not JSON ({exc})") from None
-    return faults_from(data)
+    return faults_from(data, targets=targets)
 
 
 @dataclass(frozen=True)
@@ -131,6 +133,12 @@ class DisturbanceParams(SourceParams):
     rig_config: str = op("", "", "rig YAML file (empty: config/rig.yaml)")
     experiment_config: str = op("", "", "experiment YAML (empty: config/experiment.yaml)")
     scenario: str = op("random", "", "disturbance position profile", choices=SCENARIOS)
+    faults: str = op("[]", "", FAULTS + " (target disturbance: its position sensor)",
+                     settable=True)
+
+    def __post_init__(self) -> None:
+        validate_fields(self)
+        parse_faults(self.faults, DISTURBANCE_TARGETS)
 
 
 @dataclass(frozen=True)

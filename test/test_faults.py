@@ -166,7 +166,9 @@ def test_faults_from_a_file_act_in_their_windows_of_a_lockstep_run_and_are_in_th
     faults = tmp_path / "faults.yaml"
     faults.write_text(yaml.safe_dump([
         {"target": "force", "kind": "stuck", "start": 1.0, "duration": 0.5},
-        {"target": "valve", "kind": "flow_loss", "value": 0.5, "start": 2.0}]))
+        {"target": "valve", "kind": "flow_loss", "value": 0.5, "start": 2.0},
+        {"target": "disturbance", "kind": "offset", "value": 0.002, "start": 2.5,
+         "duration": 0.2}]))
     bag = tmp_path / "bag"
     with ros_domain(144):
         res = Background(opts(tmp_path, clock="lockstep", duration=3.0, algorithm="pid_vf",
@@ -180,10 +182,19 @@ def test_faults_from_a_file_act_in_their_windows_of_a_lockstep_run_and_are_in_th
     np.testing.assert_array_equal(force[:1000], off.trace["force"][:1000])  # before: exact
     assert np.all(force[1000:1500] == force[1000]) and force[1000] == off.trace["force"][1000]
     assert not np.array_equal(force[1500:], off.trace["force"][1500:])  # the loop answered
+    # the disturbance cylinder's LVDT, open loop: the offline reading plus the offset in
+    # [2.5, 2.7) s, the offline reading elsewhere; its true motion untouched
+    sensed = sig.values["disturbance/displacement"]["position"][:3000]
+    window = np.zeros(3000, dtype=bool)
+    window[2500:2700] = True
+    np.testing.assert_array_equal(sensed[window], off.trace["dist_position"][window] + 0.002)
+    np.testing.assert_array_equal(sensed[~window], off.trace["dist_position"][~window])
     changes = [v["fault_change"] for _t, v, _m in sig.status if v.get("fault_change")]
     assert changes == ["started: force stuck from 1 s for 0.5 s",
                        "ended: force stuck from 1 s for 0.5 s",
-                       "started: valve flow_loss 0.5 from 2 s"], changes
+                       "started: valve flow_loss 0.5 from 2 s",
+                       "started: disturbance offset 0.002 m from 2.5 s for 0.2 s",
+                       "ended: disturbance offset 0.002 m from 2.5 s for 0.2 s"], changes
 
 
 def test_faults_injected_and_cleared_at_run_time_and_bad_ones_refused(tmp_path):
@@ -235,3 +246,15 @@ def test_faults_injected_and_cleared_at_run_time_and_bad_ones_refused(tmp_path):
                if v.get("fault_change")]
     assert len(changes) == 2 and changes[0].startswith("started: force offset 2000 N from "), changes
     assert changes[1].startswith("ended: force offset 2000 N"), changes
+
+
+def test_each_node_takes_only_the_faults_of_its_own_hardware():
+    from ehfls_ros.core.faults import DISTURBANCE_TARGETS, PLANT_TARGETS
+    from ehfls_ros.parameters import DisturbanceParams
+
+    with pytest.raises(ConfigError, match="target disturbance is not this node's"):
+        faults_from([{"target": "disturbance", "kind": "stuck"}], targets=PLANT_TARGETS)
+    with pytest.raises(ConfigError, match="target valve is not this node's"):
+        DisturbanceParams(faults='[{"target": "valve", "kind": "command_ignored"}]')
+    assert faults_from([{"target": "disturbance", "kind": "dropout"}],
+                       targets=DISTURBANCE_TARGETS)[0].kind == "dropout"

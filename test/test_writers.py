@@ -32,6 +32,8 @@ pub = node.create_publisher(WrenchStamped, "force", 200)
 sent = 0
 def echo(msg):
     global sent
+    if math.isnan(msg.wrench.force.x):
+        return  # its own echo
     msg.wrench.force.x = math.nan
     pub.publish(msg)
     sent += 1

@@ -5,8 +5,9 @@ cylinder), its kind, a value whose unit the kind says, and when (start and durat
 seconds of the experiment, t = k * dt). A :class:`FaultSet` applies the active ones, sample
 by sample, where the hardware would have them:
 
-- **sensors** (force [N], displacement [m], pressure [Pa]: the plant's transducers) act on
-  the reading the A/D delivers, never on the plant's state: ``offset`` (+value), ``gain``
+- **sensors** (force [N], displacement [m], pressure [Pa]: the plant's transducers;
+  disturbance [m]: the disturbance cylinder's LVDT, applied by the disturbance actuator) act
+  on the reading the A/D delivers, never on the plant's state: ``offset`` (+value), ``gain``
   (x value), ``drift`` (+value per second since the start), ``stuck`` (the reading at the
   start, held), ``dropout`` (no message), ``noise`` (+ Gaussian noise of std value),
   ``saturation`` (clipped to +-value); the displacement's velocity channel follows a gain
@@ -32,13 +33,15 @@ import numpy as np
 
 from .errors import ConfigError
 
-SENSORS = ("force", "displacement", "pressure")
+SENSORS = ("force", "displacement", "pressure", "disturbance")
+PLANT_TARGETS = ("force", "displacement", "pressure", "valve", "cylinder")  # plant_sim's
+DISTURBANCE_TARGETS = ("disturbance",)  # the disturbance actuator's sensor (its LVDT)
 SENSOR_KINDS = ("offset", "gain", "drift", "stuck", "dropout", "noise", "saturation")
 VALVE_KINDS = ("stuck_spool", "dead_band", "flow_loss", "command_ignored")
 CYLINDER_KINDS = ("leak",)
 KINDS: dict[str, tuple[str, ...]] = {**dict.fromkeys(SENSORS, SENSOR_KINDS),
                                      "valve": VALVE_KINDS, "cylinder": CYLINDER_KINDS}
-SENSOR_UNITS = {"force": "N", "displacement": "m", "pressure": "Pa"}
+SENSOR_UNITS = {"force": "N", "displacement": "m", "pressure": "Pa", "disturbance": "m"}
 # the value each kind needs, and what it means (for docs and the CLI's help)
 VALUE_MEANING = {
     "offset": "added to the reading [sensor unit]", "gain": "factor on the reading [1]",
@@ -123,15 +126,23 @@ def fault_from(data: Mapping[str, Any], where: str = "fault") -> Fault:
         raise ConfigError(f"{where}: {exc}") from None
 
 
-def faults_from(items: Any, where: str = "faults") -> tuple[Fault, ...]:
-    """A list of fault mappings (the ``faults`` parameter's JSON, a ``--faults`` YAML file)."""
+def faults_from(items: Any, where: str = "faults",
+                targets: tuple[str, ...] | None = None) -> tuple[Fault, ...]:
+    """A list of fault mappings (the ``faults`` parameter's JSON, a ``--faults`` YAML file);
+    ``targets``: the ones the node that applies them has."""
     if items is None:
         return ()
     if isinstance(items, Mapping) and "faults" in items:
         items = items["faults"]
     if not isinstance(items, list):
         raise ConfigError(f"{where}: expected a list of faults, got {type(items).__name__}")
-    return tuple(fault_from(f, f"{where}[{i}]") for i, f in enumerate(items))
+    faults = tuple(fault_from(f, f"{where}[{i}]") for i, f in enumerate(items))
+    for i, f in enumerate(faults):
+        if targets is not None and f.target not in targets:
+            raise ConfigError(f"{where}[{i}]: target {f.target} is not this node's (its "
+                              f"targets: {', '.join(targets)}; disturbance faults go to "
+                              "disturbance_actuator, the others to plant_sim)")
+    return faults
 
 
 @dataclass
@@ -188,11 +199,11 @@ class FaultSet:
                 out = max(-f.value, min(f.value, out))
         return out
 
-    def velocity(self, t: float, v: float) -> float:
-        """The displacement sensor's velocity channel (derived from the position): a gain
-        scales it and a stuck sensor gives 0; the other kinds act on the position only."""
+    def velocity(self, t: float, v: float, target: str = "displacement") -> float:
+        """A position sensor's velocity channel (derived from the position): a gain scales
+        it and a stuck sensor gives 0; the other kinds act on the position only."""
         for f in self.faults:
-            if f.target == "displacement" and f.active(t):
+            if f.target == target and f.active(t):
                 if f.kind == "gain":
                     v *= f.value
                 elif f.kind == "stuck":

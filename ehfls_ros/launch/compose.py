@@ -11,6 +11,7 @@ from typing import Any
 import yaml
 
 from ..core.errors import ConfigError
+from ..core.faults import DISTURBANCE_TARGETS, PLANT_TARGETS
 from ..core.schema import from_mapping
 from ..interface import PLANT_OUTPUTS, PUBLISHER, SOURCE_OUTPUTS
 from ..parameters import (
@@ -48,14 +49,12 @@ def node_params(o: LaunchOptions, out: Path, start_time: float, groups: Groups
                 clock_mode=o.clock, preset=o.preset, seed=o.seed, duration=o.duration,
                 expected_subscribers=sensors, expected_source_subscribers=sources,
                 expected_hosts=n_hosts, stats_file=str(out / "plant_sim.stats.json"),
-                start_time=start, faults=json.dumps(
-                    [f.as_dict() for f in read_faults(o.faults_file)] if o.faults_file
-                    else [])), {}),
+                start_time=start, faults=_faults(o, PLANT_TARGETS)), {}),
             "disturbance_actuator": (DisturbanceParams(
                 clock_mode=o.clock, preset=o.preset, seed=o.seed, scenario=o.scenario,
                 duration=o.duration, expected_subscribers=readers["disturbance/displacement"],
                 expected_hosts=n_hosts, stats_file=str(out / "disturbance_actuator.stats.json"),
-                start_time=start), sim_time),
+                start_time=start, faults=_faults(o, DISTURBANCE_TARGETS)), sim_time),
             "reference_generator": (ReferenceParams(
                 clock_mode=o.clock, seed=o.seed, duration=o.duration,
                 expected_subscribers=readers["reference"], expected_hosts=n_hosts,
@@ -102,6 +101,12 @@ def _check_node(name: str, values: dict[str, Any], params_file: str | None) -> N
     except ConfigError as exc:
         raise LaunchError(str(exc)) from None
     values.update(ros_values(built))
+
+
+def _faults(o: LaunchOptions, targets: tuple[str, ...]) -> str:
+    """The ``--faults`` file's faults of ``targets`` (one node's), as its parameter's JSON."""
+    faults = read_faults(o.faults_file) if o.faults_file else ()
+    return json.dumps([f.as_dict() for f in faults if f.target in targets])
 
 
 def _merge_user_file(params: dict[str, dict[str, Any]], path: Path) -> None:

@@ -11,18 +11,25 @@ use the first entry.
 
 from __future__ import annotations
 
+import dataclasses
+import math
 from pathlib import Path
+from typing import Any
 
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from sensor_msgs.msg import JointState
 
 from ..core.config import load_experiment, load_rig
 from ..core.disturbance import DisturbanceActuator, PositionProfile
+from ..core.errors import ConfigError
+from ..core.faults import DISTURBANCE_TARGETS, Fault, FaultSet
 from ..interface import DISTURBANCE_JOINT, DISTURBANCE_TRUE_JOINT
-from ..parameters import DisturbanceParams
+from ..parameters import DisturbanceParams, parse_faults
 from ..ros.bus import publish_raw
-from ..ros.params import declare_dataclass
-from ..ros.qos import SIGNAL_QOS
-from ..ros.runner import node_help, run_nodes
+from ..ros.clock import ns_to_stamp
+from ..ros.params import declare_dataclass, result
+from ..ros.qos import SIGNAL_QOS, STATUS_QOS
+from ..ros.runner import logger, node_help, run_nodes
 from ..ros.wire import JointsEncoder
 from .source import ClockedSource
 
@@ -42,7 +49,38 @@ class DisturbanceNode(ClockedSource[DisturbanceParams]):
         self.restart_signal()
         self.pub = publish_raw(self, JointState, "disturbance/displacement", SIGNAL_QOS)
         self.encoder = JointsEncoder((DISTURBANCE_JOINT, DISTURBANCE_TRUE_JOINT), DISTURBANCE_JOINT)
+        # injected faults of its position sensor (core/faults.py); the true entry is untouched
+        self.faults = FaultSet(seed=p.seed)
+        self._faults_text = p.faults
+        self.faults.replace(parse_faults(p.faults, DISTURBANCE_TARGETS))
+        self._at_once: dict[Fault, float] = {}
+        self._k = 0
+        self._said: tuple[str, ...] = ()
+        self.pub_status = self.create_publisher(DiagnosticArray, "status", STATUS_QOS)
+        self.add_on_set_parameters_callback(self._on_set)
+        self.add_post_set_parameters_callback(self._after_set)
         self.start(self.pub)
+
+    def _on_set(self, params: list[Any]) -> Any:
+        for q in params:
+            if q.name == "faults":
+                try:
+                    parse_faults(str(q.value), DISTURBANCE_TARGETS)
+                except ConfigError as exc:
+                    return result(str(exc))
+        return result(None)
+
+    def _after_set(self, params: list[Any]) -> None:
+        for q in params:
+            if q.name == "faults" and str(q.value) != self._faults_text:
+                self._faults_text = str(q.value)
+                now = self._k * self.dt
+                faults = parse_faults(self._faults_text, DISTURBANCE_TARGETS)
+                self._at_once = {f: self._at_once.get(f, now) for f in faults if f.start < 0}
+                self.faults.replace(dataclasses.replace(f, start=self._at_once[f])
+                                    if f.start < 0 else f for f in faults)
+                logger(self).warn("faults: " + ("; ".join(f.describe() for f in
+                                                          self.faults.faults) or "none"))
 
     def restart_signal(self) -> None:
         """The cylinder back at rest and its profile at t = 0 (a fresh servo loop)."""
@@ -50,11 +88,40 @@ class DisturbanceNode(ClockedSource[DisturbanceParams]):
         self.actuator: DisturbanceActuator = DisturbanceActuator(
             rig, PositionProfile(profile, seed), seed)
 
+    def _say(self, active: tuple[str, ...], stamp_ns: int) -> None:
+        """A fault's start or end on status, as the plant says its own (the bag has it)."""
+        change = ([f"started: {a}" for a in active if a not in self._said] +
+                  [f"ended: {a}" for a in self._said if a not in active])
+        self._said = active
+        st = DiagnosticStatus(name=f"{self.get_fully_qualified_name()}/faults",
+                              hardware_id="ehfls",
+                              level=DiagnosticStatus.WARN if active else DiagnosticStatus.OK,
+                              message="; ".join(active) or "no faults")
+        st.values = [KeyValue(key="faults_active", value="; ".join(active)),
+                     KeyValue(key="fault_change", value="; ".join(change))]
+        arr = DiagnosticArray(status=[st])
+        arr.header.stamp = ns_to_stamp(stamp_ns)
+        self.pub_status.publish(arr)
+
     def emit(self, k: int, stamp_ns: int) -> None:
         s = self.actuator.sample()
+        self._k = k
+        pos, vel, acc = s.position, s.velocity, s.acceleration
+        if self.faults.faults:
+            # the sensed entry as the faulty LVDT gives it; a dropped signal reads NaN (the
+            # message carries the true motion the plant needs, so it is sent)
+            t = k * self.dt
+            active = tuple(f.describe() for f in self.faults.active(t))
+            if active != self._said:
+                self._say(active, stamp_ns)
+            got = self.faults.sensor("disturbance", t, pos)
+            if got is None:
+                pos = vel = acc = math.nan
+            else:
+                pos, vel = got, self.faults.velocity(t, vel, "disturbance")
         self.pub.publish(self.encoder.encode(
-            stamp_ns, (s.position, s.true.position), (s.velocity, s.true.velocity),
-            (s.acceleration, s.true.acceleration)))
+            stamp_ns, (pos, s.true.position), (vel, s.true.velocity),
+            (acc, s.true.acceleration)))
         self.actuator.advance()
 
 

@@ -25,7 +25,7 @@ from std_srvs.srv import Trigger
 
 from ..core.config import load_rig
 from ..core.errors import ConfigError
-from ..core.faults import Fault, FaultSet
+from ..core.faults import PLANT_TARGETS, Fault, FaultSet
 from ..core.rig import DisturbanceMotion, LoadMeasurement, LoadRig, dac_output
 from ..core.safety import Event, Readings, SafetySupervisor, load_safety
 from ..interface import (
@@ -174,7 +174,7 @@ class PlantSim(Node):
         self._ready_timer = self.create_timer(0.05, self._check_peers)
         self._cancel_tick: Any = None
         if self.p.faults != "[]":
-            self._set_faults(parse_faults(self.p.faults))
+            self._set_faults(parse_faults(self.p.faults, PLANT_TARGETS))
 
     @property
     def k(self) -> int:
@@ -193,7 +193,7 @@ class PlantSim(Node):
         for p in params:
             if p.name == "faults":
                 try:
-                    parse_faults(str(p.value))
+                    parse_faults(str(p.value), PLANT_TARGETS)
                 except ConfigError as exc:
                     return result(str(exc))
         return result(None)
@@ -202,7 +202,7 @@ class PlantSim(Node):
         old = self.p.faults
         self.p = updated(self.p, params)
         if self.p.faults != old:
-            self._set_faults(parse_faults(self.p.faults))
+            self._set_faults(parse_faults(self.p.faults, PLANT_TARGETS))
 
     # -- faults ------------------------------------------------------------------------------
     def _set_faults(self, faults: tuple[Fault, ...]) -> None:
