@@ -27,7 +27,7 @@ from ehfls_ros.core.faults import Fault
 from ehfls_ros.core.params import config_dir
 from ehfls_ros.launch import LaunchOptions, launch
 from test.rosutil import Background as Run  # the tests' helpers: one pgrep loop, one launch thread
-from test.rosutil import pid_of, wait_for_recording
+from test.rosutil import pid_of, wait_for_recording, wait_for_sample_0
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = Path(__file__).parent / "results"
@@ -54,20 +54,6 @@ def _lost(bag: Path, topic: str = "force") -> int:
         sig = read_signals(bag)
     st = sig.stamps[topic]
     return int(np.sum(np.diff(st) // 1_000_000 - 1))
-
-
-def _wait_for_start(log: Path, within: float) -> None:
-    """Wait until the plant has logged when its sample 0 is due, then until that instant."""
-    deadline = time.monotonic() + within
-    while time.monotonic() < deadline:
-        text = log.read_text(errors="replace") if log.exists() else ""
-        if "realtime: sample 0 in " in text:
-            time.sleep(float(text.split("realtime: sample 0 in ")[1].split()[0]))
-            return
-        if "realtime: starting " in text:  # sample 0 was due already
-            return
-        time.sleep(0.1)
-    raise SystemExit(f"faults: the plant did not start within {within} s ({log})")
 
 
 def kill_controller(tmp: Path) -> dict[str, Any]:
@@ -125,7 +111,7 @@ def kill_plant(tmp: Path) -> dict[str, Any]:
     run = Run(LaunchOptions(clock="realtime", duration=10.0, algorithm="backstepping",
                             out_dir=str(tmp / "kp"), quiet=True))
     pid = pid_of(f"run plant_sim.disturbance_actuator --ros-args --params-file {tmp / 'kp'}", 30.0)
-    _wait_for_start(tmp / "kp" / "plant_sim+disturbance_actuator.log", 40.0)
+    wait_for_sample_0(tmp / "kp" / "plant_sim+disturbance_actuator.log", 40.0)
     time.sleep(2.0)
     os.kill(pid, signal.SIGKILL)
     killed = time.time()
@@ -238,7 +224,7 @@ def _second_controller_run(tmp: Path, name: str, *args: str, priority: str = ""
     bag = tmp / f"{name}_bag"
     run = Run(LaunchOptions(clock="realtime", duration=20.0, algorithm="nafbc", bag=str(bag),
                             out_dir=str(tmp / name), quiet=True))
-    _wait_for_start(tmp / name / "plant_sim+disturbance_actuator.log", 60.0)
+    wait_for_sample_0(tmp / name / "plant_sim+disturbance_actuator.log", 60.0)
     time.sleep(9.0)
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     if priority:
@@ -355,8 +341,8 @@ def plant_stall(tmp: Path) -> list[dict[str, Any]]:
                                 processes="per-node",
                                 extra={"plant_sim": {"overload_action": action}}))
         pid = pid_of(f"run plant_sim --ros-args --params-file {tmp / f'ps_{action}_run'}", 30.0)
-        wait_for_recording(bag, 40.0)
-        time.sleep(0.5)
+        wait_for_sample_0(tmp / f"ps_{action}_run" / "plant_sim.log", 60.0)
+        time.sleep(1.0)
         os.kill(pid, signal.SIGSTOP)
         time.sleep(0.2)
         os.kill(pid, signal.SIGCONT)
@@ -388,14 +374,18 @@ INJECTED = (
     ("valve", "command_ignored", 0.0), ("cylinder", "leak", 3.0),
 )
 INJECTED_LAWS = ("pid_vf", "nafbc")
+# the disturbance cylinder's LVDT (the disturbance actuator applies these)
+INJECTED_DISTURBANCE = (("disturbance", "offset", 0.005), ("disturbance", "stuck", 0.0),
+                        ("disturbance", "dropout", 0.0))
 
 
-def injected_faults(tmp: Path) -> list[dict[str, Any]]:
+def injected_faults(tmp: Path, entries: tuple[tuple[str, str, float], ...] = INJECTED
+                    ) -> list[dict[str, Any]]:
     """Every fault kind of core/faults.py through the lockstep graph, for two laws: what
     detects it (an interlock or plausibility event on the plant, the controller's input
     checks, the lockstep protocol), after how long, and what the specimen took."""
     rows = []
-    for target, kind, value in INJECTED:
+    for target, kind, value in entries:
         for algorithm in INJECTED_LAWS:
             name = f"{target}_{kind}_{algorithm}"
             spec = tmp / f"{name}.yaml"
@@ -431,6 +421,10 @@ def injected_faults(tmp: Path) -> list[dict[str, Any]]:
     return rows
 
 
+def injected_disturbance_faults(tmp: Path) -> list[dict[str, Any]]:
+    return injected_faults(tmp, INJECTED_DISTURBANCE)
+
+
 def _write(rows: list[dict[str, Any]]) -> None:
     OUT.mkdir(parents=True, exist_ok=True)
     (OUT / "faults.json").write_text(json.dumps(rows, indent=1) + "\n")
@@ -448,7 +442,8 @@ def _write(rows: list[dict[str, Any]]) -> None:
 
 
 STEPS = (kill_controller, kill_plant, limit_trip, bad_parameter, kill_recorder, false_trips,
-         second_controller, stray_sensor_writer, plant_stall, injected_faults)
+         second_controller, stray_sensor_writer, plant_stall, injected_faults,
+         injected_disturbance_faults)
 
 
 def main() -> None:

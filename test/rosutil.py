@@ -108,3 +108,21 @@ def machine_overloaded(res: LaunchResult, induced: int = 0, joins_late: bool = F
             f"plant's ticks over {over['threshold_s'] * 1e3:.0f} ms ({induced} induced), the "
             f"longest {over['longest_stall_s'] * 1e3:.0f} ms; its performance assertions "
             "say nothing here (bench/graph.py measures it)")
+
+
+def wait_for_sample_0(log: Any, within: float) -> None:
+    """Wait until the plant has logged when its sample 0 is due (realtime), then until that
+    instant: the experiment is under way whatever the recorder's pace."""
+    from pathlib import Path
+
+    log = Path(log)
+    deadline = time.monotonic() + within
+    while time.monotonic() < deadline:
+        text = log.read_text(errors="replace") if log.exists() else ""
+        if "realtime: sample 0 in " in text:
+            time.sleep(float(text.split("realtime: sample 0 in ")[1].split()[0]))
+            return
+        if "realtime: starting " in text:  # sample 0 was due already
+            return
+        time.sleep(0.1)
+    raise AssertionError(f"the plant did not start within {within} s ({log})")

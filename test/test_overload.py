@@ -15,16 +15,17 @@ from pathlib import Path
 
 from ehfls_ros.bag import custom_data, read_signals
 
-from .rosutil import Background, opts, pid_of, ros_domain, wait_for_recording
+from .rosutil import Background, opts, pid_of, ros_domain, wait_for_sample_0
 
 ROOT = Path(__file__).resolve().parents[1]
 STOP_S = 0.2
 
 
-def _stall(pattern: str, bag: Path) -> None:
+def _stall(pattern: str, run_dir: Path) -> None:
+    """The plant's process stopped STOP_S, 1 s into its experiment."""
     pid = pid_of(pattern, 40.0)
-    wait_for_recording(bag, 40.0)
-    time.sleep(0.5)
+    wait_for_sample_0(run_dir / "plant_sim.log", 60.0)
+    time.sleep(1.0)
     os.kill(pid, signal.SIGSTOP)
     time.sleep(STOP_S)
     os.kill(pid, signal.SIGCONT)
@@ -35,7 +36,7 @@ def test_a_stalled_run_is_marked_overloaded_in_its_result_bag_and_evaluation(tmp
     with ros_domain(141):
         run = Background(opts(tmp_path, clock="realtime", duration=4.0, algorithm="pid_vf",
                               bag=str(bag), processes="per-node"))
-        _stall(f"run plant_sim --ros-args --params-file {tmp_path}", bag)
+        _stall(f"run plant_sim --ros-args --params-file {tmp_path}", tmp_path / "run")
         res = run.join()
     assert not res.failed, res.failure_log
     over = res.overload
@@ -69,7 +70,7 @@ def test_overload_action_halt_ends_the_run_with_the_valve_at_null(tmp_path):
              "--processes", "per-node", "--out", str(tmp_path / "run")],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
         try:
-            _stall(f"run plant_sim --ros-args --params-file {tmp_path}", bag)
+            _stall(f"run plant_sim --ros-args --params-file {tmp_path}", tmp_path / "run")
             stdout, stderr = proc.communicate(timeout=120)
         finally:
             proc.kill()
@@ -78,8 +79,8 @@ def test_overload_action_halt_ends_the_run_with_the_valve_at_null(tmp_path):
     sig = read_signals(bag)
     last = sig.stamps["force"]
     assert 0 < last.size < 6000  # it ended at the stall, not at its duration
-    messages = [m for _t, _v, m in sig.status]
-    assert "halted: overload" in messages, messages[-5:]
+    # said on status (its message, unless a latched interlock's takes precedence)
+    assert any(v.get("overload_halted") == "true" for _t, v, _m in sig.status), sig.status[-3:]
     assert sig.overload is not None and sig.overload["overloaded"]
     plant = json.loads((tmp_path / "run" / "plant_sim.stats.json").read_text())
     assert plant["overload"]["halted"] and plant["valve_voltage_at_end"] == 0.0, plant["overload"]

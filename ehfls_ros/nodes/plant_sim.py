@@ -593,6 +593,7 @@ class PlantSim(Node):
             values[SAMPLE_0_KEY] = self.origin_ns
             values[OVERLOADED_KEY] = "true" if self.overload.stalls_over else "false"
             values[LONGEST_STALL_KEY] = f"{self.overload.longest_s:.6f}"
+            values["overload_halted"] = "true" if self.overload.halted else "false"
         values["faults_active"] = "; ".join(self._faults_said)
         if fault_change:
             values["fault_change"] = fault_change
