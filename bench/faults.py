@@ -318,10 +318,11 @@ def stray_sensor_writer(tmp: Path) -> list[dict[str, Any]]:
         st = sig.stamps["force"]
         m = res.summary.get("metrics") or {}
         rows.append({
-            "fault": f"a second writer on force (NaN, the current stamps; {sent} messages in 4 s "
-                     f"of 16 s realtime), {algorithm}",
+            "fault": f"a second writer on force (NaN, the current stamps, 4 s of 16 s "
+                     f"realtime), {algorithm}",
             "detected": any(caught.values()), "after_ms": None,
-            "action": f"rejected by stamp, reported on status: controller {caught['controller']}, "
+            "action": f"{sent} stray messages; rejected by stamp, reported on status: "
+                      f"controller {caught['controller']}, "
                       f"monitor {caught['monitor']}, recorder {caught['recorder']}; RMSE "
                       f"{m.get('rmse', float('nan')):.0f} N (finite); bag force messages "
                       f"{sig.counts['force']} for {np.unique(st).size} stamps"
@@ -413,7 +414,11 @@ def injected_faults(tmp: Path, entries: tuple[tuple[str, str, float], ...] = INJ
                 "fault": f"{label}, {algorithm}, lockstep", "spec": fault, "law": algorithm,
                 "detected": bool(by), "after_ms": after,
                 "action": "; ".join(by) if by else "nothing detects it",
-                "peak_true_force_kN": plant["peak_true_force_N"] / 1e3,
+                # the plant's own faults: what the specimen took; the disturbance sensor's
+                # (the plant's transducers healthy): the load cell's readings in the bag
+                "peak_true_force_kN": (plant["peak_true_force_N"] if plant["peak_true_force_N"]
+                                       is not None else float(np.max(np.abs(read_signals(
+                                           bag).values["force"]["value"])))) / 1e3,
                 "graph_running": plant["samples"] == 3000,
                 "bag_samples_lost": _lost(bag, "reference")})
             print(f"  {rows[-1]['fault']}: {rows[-1]['action']}; peak "
@@ -434,7 +439,8 @@ def _write(rows: list[dict[str, Any]]) -> None:
         after = "-" if r["after_ms"] is None else f"{r['after_ms']:.1f}"
         lost = "-" if r["bag_samples_lost"] is None else str(r["bag_samples_lost"])
         peak = r.get("peak_true_force_kN")
-        lines.append(f"| {r['fault']} | {'yes' if r['detected'] else '**no**'} | {after} | "
+        missed = "**no**" if "spec" in r else "no"  # an injected fault nothing detected
+        lines.append(f"| {r['fault']} | {'yes' if r['detected'] else missed} | {after} | "
                      f"{r['action']} | {'-' if peak is None else f'{peak:.1f}'} | "
                      f"{'yes' if r['graph_running'] else 'no'} | {lost} |")
     (OUT / "faults.md").write_text("\n".join(lines) + "\n")
