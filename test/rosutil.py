@@ -91,6 +91,10 @@ def bytes_in(directory: Any) -> int:
     return total
 
 
+HOST_DRAIN_LIMIT = 0.5  # s: hosts this far behind at the end were starved
+HOST_LAG_LIMIT = 0.2  # s: the per-sample writers' history (interface.SIGNAL_QOS, 200 samples)
+
+
 def machine_overloaded(res: LaunchResult, induced: int = 0, joins_late: bool = False) -> str:
     """Why a realtime run says nothing about realtime performance, or '': the plant's own
     overload report (protocol/overload.py) shows more stalls of its ticks than the
@@ -98,10 +102,22 @@ def machine_overloaded(res: LaunchResult, induced: int = 0, joins_late: bool = F
     makes it), so the machine, not the rig, decided the losses. The tests assert the
     protocol on every run and the performance only on runs this returns '' for."""
     over = res.overload
-    first = int((res.stats.get("plant_sim") or {}).get("first_sample") or 0)
+    plant = res.stats.get("plant_sim") or {}
+    first = int(plant.get("first_sample") or 0)
     if first > 0 and not joins_late:
         return (f"the machine overloaded this realtime run: its start-up took longer than the "
                 f"launcher's margin, and the plant joined the experiment at sample {first}")
+    lag = float(plant.get("hosts_max_lag_s") or 0.0)
+    if lag > HOST_LAG_LIMIT:
+        return (f"the machine overloaded this realtime run: the host's readers (monitor, "
+                f"recorder, at normal priority beside the rig's real-time processes) fell "
+                f"{lag:.2f} s behind the plant, beyond the writers' {HOST_LAG_LIMIT} s history")
+    drain = plant.get("hosts_drain_s")
+    if drain is not None and drain > HOST_DRAIN_LIMIT:
+        return (f"the machine overloaded this realtime run: the host's readers (monitor, "
+                f"recorder, at normal priority beside the rig's real-time processes) took "
+                f"{drain:.2f} s after the last sample to have it (a few hundredths where "
+                "they get the CPU)")
     if over is None or over["stalls_over"] <= induced:
         return ""
     return (f"the machine overloaded this realtime run: {over['stalls_over']} stalls of the "

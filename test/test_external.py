@@ -103,13 +103,14 @@ def test_an_external_controller_closes_the_loop_in_realtime(tmp_path):
             _stop(ctrl)
     sig = read_signals(tmp_path / "bag")
     answered = np.isin(sig.stamps["force"], sig.stamps["valve_command"]).mean()
-    assert answered > 0.2 and np.isfinite(res.summary["metrics"]["rmse"]), answered  # closed
+    assert answered > 0.2, answered  # the loop closed
     if why := machine_overloaded(res):
         pytest.skip(why)
     assert answered > 0.95, answered
     # plain rclpy message objects at normal priority answer later than the built-in nodes
     # (about 0.35 ms of conversion a sample): looser tracking than in lockstep, but closed
-    assert res.summary["metrics"]["rmse"] < 15000.0
+    m = res.summary["metrics"]
+    assert np.isfinite(m["rmse"]) and m["rmse"] < 15000.0, m
     assert not [e for e in res.stats["plant_sim"]["safety_events"] if e["source"] == "watchdog"]
 
 

@@ -108,6 +108,10 @@ class PlantSim(Node):
         self._faults_said: tuple[str, ...] = ()
         self._at_once: dict[Fault, float] = {}
         self.peak_true_force = 0.0  # N, with faults: what the specimen took (not the reading)
+        self._last_out_at = 0.0
+        # s from the last sample out to the hosts' having it (None: not, or given up)
+        self.hosts_drain_s: float | None = None
+        self.hosts_max_lag_s = 0.0  # realtime: the hosts' readers' largest lag behind it, s
         self.n_samples = round(self.p.duration / self.dt) if self.p.duration > 0 else -1
         spath = self.p.safety_config
         self.safety = SafetySupervisor(load_safety(Path(spath) if spath else None),
@@ -463,18 +467,29 @@ class PlantSim(Node):
         return sample_ns(self.k - 1, self.dt, self.origin_ns)
 
     def _on_host_progress(self) -> None:
+        if not self.lockstep and self.rig_started and not self.end.over:
+            # how far the hosts' readers are behind the newest sample (beyond the writers'
+            # history they lose samples: starved of CPU)
+            taken = [v for v in self.hosts.table.samples.values() if v >= 0]
+            if taken:
+                lag = (self._last_sample_ns() - min(taken)) / 1e9
+                if lag > self.hosts_max_lag_s:
+                    self.hosts_max_lag_s = lag
         if self.lockstep and (clock := self.lock.host_progress()) is not None:
             self._do_clock(clock)
             self._lockstep_progress()
         elif self.end.host_progress(self.hosts.table, self._last_sample_ns(),
                                     self.last_answered_ns):
+            self.hosts_drain_s = time.monotonic() - self._last_out_at
             logger(self).info(f"{self.clock_mode}: the hosts had taken the last sample "
-                                   f"{time.monotonic() - self._wait_since:.3f} s after it")
+                                   f"{self.hosts_drain_s:.3f} s after it")
 
     def _end_when_hosts_have_all(self) -> None:
         """The last sample is out: say so (the controller expects no more), and end when the
         hosts have taken it and the last command (the process's writers must outlive that)."""
         self.end.over = True
+        self._last_out_at = time.monotonic()
+        self.hosts_drain_s = 0.0 if not self.hosts.table.required else None
         self._publish_status()
         if not self.end.last_sample_out(self.hosts.table, self._last_sample_ns(),
                                         self.last_answered_ns):
@@ -697,6 +712,7 @@ class PlantSim(Node):
             # the newest sample each host said it had taken (graph-clock ns)
             "hosts_taken_ns": dict(self.hosts.table.last_taken),
             "valve_voltage_at_end": self.held,  # V, what the D/A held at the last sample
+            "hosts_drain_s": self.hosts_drain_s, "hosts_max_lag_s": self.hosts_max_lag_s,
             "peak_true_force_N": self.peak_true_force if self.faults.faults else None,
         })
 
