@@ -1,12 +1,12 @@
-"""What `ehfls view` costs: the view process's CPU per message it passes on, and at 1 kHz.
+"""What `ehfls view` costs: the view process's CPU at the graph's rate, and at 1 kHz.
 
 A lockstep run of the graph with ``--view`` (the view node at normal priority beside it), a
 Foxglove WebSocket client (``websockets``) subscribed to every channel; the view's CPU time
-(/proc/PID/stat) over a window of the run against the messages the client received in it.
-Lockstep runs the graph as fast as it can, so the window holds more samples than wall
-seconds; the cost at 1 kHz is the per-message cost times the messages a realtime second has
-(the six per-sample topics at 1 kHz divided by the decimation). Written to
-bench/results/view_cost.json.
+(/proc/PID/stat) over a window of the run. Lockstep runs the graph as fast as it can (its
+speed in x real time from the plant's statistics), so the view takes in 6000 x speed
+messages a second (six per-sample topics); its cost at 1 kHz is its cores divided by the
+speed. The client's received rate is said too (a slow client is dropped messages by the
+server's backlog, not the graph). Written to bench/results/view_cost.json.
 
     python bench/view_cost.py
 """
@@ -44,7 +44,6 @@ def _client(port: int, stop: threading.Event, counts: list[int]) -> None:
         else:
             return
         async with ws:
-            subscribed = False
             while not stop.is_set():
                 try:
                     frame = await asyncio.wait_for(ws.recv(), timeout=0.5)
@@ -52,10 +51,9 @@ def _client(port: int, stop: threading.Event, counts: list[int]) -> None:
                     continue
                 if isinstance(frame, str):
                     msg = json.loads(frame)
-                    if msg.get("op") == "advertise" and not subscribed:
-                        subs = [{"id": i, "channelId": c["id"]} for i, c in enumerate(msg["channels"])]
+                    if msg.get("op") == "advertise":  # the server advertises channels as they come
+                        subs = [{"id": c["id"], "channelId": c["id"]} for c in msg["channels"]]
                         await ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
-                        subscribed = True
                 elif frame[0] == 0x01:
                     struct.unpack_from("<IQ", frame, 1)
                     counts[0] += 1
@@ -80,14 +78,16 @@ def measure(tmp: Path, decimation: int, port: int) -> dict[str, Any]:
     c1, n1, t1 = cpu_seconds(pid), counts[0], time.monotonic()
     stop.set()
     res = run.join()
-    per_message = (c1 - c0) / max(n1 - n0, 1)
-    realtime_rate = PER_SAMPLE_TOPICS * 1000 / decimation
-    return {"decimation": decimation, "messages": n1 - n0, "wall_s": t1 - t0,
-            "view_cpu_s": c1 - c0, "messages_per_s": (n1 - n0) / (t1 - t0),
-            "cpu_per_message_us": per_message * 1e6,
-            "cores_at_1khz": per_message * realtime_rate,
-            "lockstep_speed": res.stats["plant_sim"]["samples"] / 1000 / max(
-                res.stats["plant_sim"]["lockstep_wall_s"], 1e-9)}
+    speed = res.stats["plant_sim"]["samples"] / 1000 / max(
+        res.stats["plant_sim"]["lockstep_wall_s"], 1e-9)  # x real time
+    cores = (c1 - c0) / (t1 - t0)
+    taken = PER_SAMPLE_TOPICS * 1000 * speed  # messages per s the view takes in
+    return {"decimation": decimation, "lockstep_speed": speed, "wall_s": t1 - t0,
+            "view_cpu_s": c1 - c0, "view_cores": cores,
+            "cpu_per_message_taken_us": cores / taken * 1e6,
+            # the graph at 1 kHz: the same work per message at 6000 messages a second
+            "cores_at_1khz": cores / speed,
+            "client_messages_per_s": (n1 - n0) / (t1 - t0)}
 
 
 def main() -> None:
@@ -100,9 +100,11 @@ def main() -> None:
         for i, decimation in enumerate((1, 10)):
             row = measure(Path(d), decimation, 18900 + i)
             rows.append(row)
-            print(f"decimation {decimation}: {row['messages']} messages in {row['wall_s']:.1f} s, "
-                  f"{row['cpu_per_message_us']:.1f} us of CPU each: "
-                  f"{row['cores_at_1khz']:.3f} cores at 1 kHz", flush=True)
+            print(f"decimation {decimation}: the view {row['view_cores']:.3f} cores with the "
+                  f"graph at {row['lockstep_speed']:.2f}x real time, "
+                  f"{row['cpu_per_message_taken_us']:.1f} us a message taken in: "
+                  f"{row['cores_at_1khz']:.3f} cores at 1 kHz; the client received "
+                  f"{row['client_messages_per_s']:.0f} messages/s", flush=True)
     OUT.mkdir(parents=True, exist_ok=True)
     (OUT / "view_cost.json").write_text(json.dumps(rows, indent=1) + "\n")
 
