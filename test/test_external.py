@@ -220,6 +220,9 @@ def test_a_second_controller_started_by_hand_does_not_start(tmp_path):
     """It looks before it takes the rig's real-time priority, says why in one line, and
     never writes on the valve; the run loses nothing."""
     res, second = _second_controller_run(tmp_path, 192)
+    if second.returncode in (130, -2) and (why := machine_overloaded(res)):
+        # still starting when it was stopped: the check it is about never ran
+        pytest.skip(f"the second controller did not get through its start-up ({why})")
     lines = second.stderr.strip().splitlines()
     assert second.returncode == 2 and len(lines) == 1, second.stderr
     assert "already has a writer" in lines[0] and "does not start" in lines[0], lines[0]

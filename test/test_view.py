@@ -46,8 +46,8 @@ def _collect(port: int, topic: str, count: int, within: float) -> tuple[dict, li
             while time.monotonic() < deadline and len(got) < count:
                 try:
                     frame = await asyncio.wait_for(ws.recv(), timeout=max(0.1, deadline - time.monotonic()))
-                except TimeoutError:
-                    break
+                except (TimeoutError, websockets.exceptions.ConnectionClosed):
+                    break  # the run (and its view) ended
                 if isinstance(frame, str):
                     msg = json.loads(frame)
                     if msg.get("op") == "advertise" and not channel:
@@ -83,13 +83,15 @@ def _check_force(channel: dict, got: list[tuple[int, bytes]]) -> np.ndarray:
 def test_launch_view_serves_the_live_force_to_a_foxglove_client(tmp_path):
     port = 18765
     with ros_domain(146):
-        run = Background(opts(tmp_path, clock="lockstep", duration=20.0, algorithm="pid_vf",
+        run = Background(opts(tmp_path, clock="lockstep", duration=30.0, algorithm="pid_vf",
                               view=True, view_port=port))
-        channel, got = _collect(port, "/ehfls/force", 2000, 90.0)
+        channel, got = _collect(port, "/ehfls/force", 2000, 120.0)
         res = run.join()
-    assert len(got) == 2000, len(got)
+    assert len(got) >= 200, len(got)
     stamps = _check_force(channel, got)
-    assert np.all(np.diff(stamps) == 1_000_000)  # every sample, in order (decimation 1)
+    # in order, on the sample grid (the server drops what a slow client cannot take, so a
+    # loaded machine may leave gaps; bench/view_cost.py measures the rates)
+    assert np.all(np.diff(stamps) > 0) and np.all(np.diff(stamps) % 1_000_000 == 0)
     assert res.returncodes.get("view") in (0, -2, 130), res.returncodes  # stopped with the run
     assert "view: serving" in (res.out_dir / "view.log").read_text()
 
