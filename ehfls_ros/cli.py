@@ -219,11 +219,7 @@ def cmd_fault(args: argparse.Namespace) -> int:
     with GraphClient() as g:
         current = {n: parse_faults(str(g.param_get(n, "faults")), t) for n, t in nodes.items()}
         if args.action == "list":
-            found = [f for fs in current.values() for f in fs]
-            for f in found:
-                print(_fault_line(f))
-            if not found:
-                print("no faults")
+            _print_faults(current)
             return 0
         if args.action == "inject":
             if not args.target or not args.kind:
@@ -242,18 +238,18 @@ def cmd_fault(args: argparse.Namespace) -> int:
                 print(f"ehfls fault {args.action}: rejected: {reason}", file=sys.stderr)
                 return 1
             current[node] = faults
-        found = [f for fs in current.values() for f in fs]
-        for f in found:
-            print(_fault_line(f))
-        if not found:
-            print("no faults")
+        _print_faults(current)
     return 0
 
 
-def _fault_line(f: Any) -> str:
-    if f.start >= 0:
-        return str(f.describe())
-    return str(f.describe()).replace(f"from {f.start:g} s", "from when it was injected")
+def _print_faults(by_node: dict[str, Any]) -> None:
+    found = [f for faults in by_node.values() for f in faults]
+    for f in found:
+        text = str(f.describe())
+        print(text if f.start >= 0 else
+              text.replace(f"from {f.start:g} s", "from when it was injected"))
+    if not found:
+        print("no faults")
 
 
 def cmd_param(args: argparse.Namespace) -> int:

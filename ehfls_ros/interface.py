@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
+from typing import Any
 
 from .core.disturbance import SCENARIOS
 from .core.paper import PAPER_ALGORITHMS
@@ -181,6 +182,13 @@ def sample_ns(k: int, sample_time: float, origin_ns: int = 0) -> int:
     return origin_ns + k * round(sample_time * 1e9)
 
 
+def sample_index(stamp_ns: int, sample_time: float, origin_ns: int = 0) -> int:
+    """The sample a stamp on the grid belongs to (sample_ns's inverse); its time is
+    ``k * sample_time``, as the offline simulator has it (not ns / 1e9, which differs in the
+    last bit for some k)."""
+    return (stamp_ns - origin_ns) // round(sample_time * 1e9)
+
+
 # -- the plant's status -------------------------------------------------------------------
 # the key of the plant's interlocks status that says its experiment is over ("true"), sent
 # with its last sample: the controller then goes quiet instead of alarming at the silence
@@ -201,6 +209,18 @@ def plant_status(statuses: Iterable[Mapping[str, str]]) -> Mapping[str, str] | N
         if EXPERIMENT_FINISHED_KEY in values:
             return values
     return None
+
+
+def plant_overload(values: Mapping[str, str]) -> dict[str, Any] | None:
+    """From the plant's status key-values (realtime): whether it was overloaded and its
+    longest stall (s); None where they do not say (lockstep, another node's status)."""
+    if OVERLOADED_KEY not in values:
+        return None
+    try:
+        longest = float(values.get(LONGEST_STALL_KEY, "nan"))
+    except ValueError:
+        longest = float("nan")
+    return {"overloaded": values[OVERLOADED_KEY] == "true", "longest_stall_s": longest}
 
 
 def plant_sample_0_ns(statuses: Iterable[Mapping[str, str]]) -> int | None:

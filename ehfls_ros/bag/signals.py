@@ -14,9 +14,8 @@ from ..interface import (
     DEFAULT_NAMESPACE,
     DISTURBANCE_JOINT,
     DISTURBANCE_TRUE_JOINT,
-    LONGEST_STALL_KEY,
-    OVERLOADED_KEY,
     TOPIC_TYPES,
+    plant_overload,
 )
 from .base import CONFIG_PREFIX, RESULT_PREFIX, RUN_FILE, BagError, typestore
 
@@ -48,13 +47,8 @@ class BagSignals:
         status in the bag that says (a killed recording has no end-of-run metadata), else by
         the metadata; None where neither says (lockstep, or an older bag)."""
         for _topic, values, _message in reversed(self.status):
-            if OVERLOADED_KEY in values:
-                try:
-                    longest = float(values.get(LONGEST_STALL_KEY, "nan"))
-                except ValueError:
-                    longest = float("nan")
-                return {"overloaded": values[OVERLOADED_KEY] == "true",
-                        "longest_stall_s": longest}
+            if (found := plant_overload(values)) is not None:
+                return found
         found = self.result.get("overload")
         return found if isinstance(found, dict) else None
 

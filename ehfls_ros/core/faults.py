@@ -24,6 +24,7 @@ lockstep run with faults is the same run after run.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
@@ -52,7 +53,13 @@ VALUE_MEANING = {
     "command_ignored": "unused", "leak": "factor on the leakage coefficient C_t [1]",
 }
 NEEDS_VALUE = ("offset", "gain", "drift", "noise", "saturation", "dead_band", "flow_loss", "leak")
-AT_ONCE = -1.0  # a start < 0: the moment the fault is injected (the node fills it in)
+AT_ONCE = -1.0  # a start < 0: the moment the fault is injected (FaultSet.replace fills it in)
+
+
+def change_text(started: Iterable[Fault], ended: Iterable[Fault]) -> str:
+    """A fault change as the nodes say it on status (``fault_change``)."""
+    return "; ".join([f"started: {f.describe()}" for f in started] +
+                     [f"ended: {f.describe()}" for f in ended])
 
 
 @dataclass(frozen=True)
@@ -153,10 +160,17 @@ class FaultSet:
     seed: int = 0
     _held: dict[int, float] = field(default_factory=dict)
     _rngs: dict[int, np.random.Generator] = field(default_factory=dict)
+    _at_once: dict[Fault, float] = field(default_factory=dict)
+    _active: tuple[Fault, ...] = ()
 
-    def replace(self, faults: Iterable[Fault]) -> None:
-        """A new list (a fault's state, its held reading, is kept while it stays in it)."""
-        new = tuple(faults)
+    def replace(self, faults: Iterable[Fault], now: float = 0.0) -> None:
+        """A new list at experiment time ``now``: a fault given at once (start < 0) starts
+        at ``now`` the first time it is listed and keeps that start while it stays listed;
+        a fault's state (its held reading) is kept while it stays in the list."""
+        given = tuple(faults)
+        self._at_once = {f: self._at_once.get(f, now) for f in given if f.start < 0}
+        new = tuple(dataclasses.replace(f, start=self._at_once[f]) if f.start < 0 else f
+                    for f in given)
         kept = {i: self._held[j] for i, f in enumerate(new) for j, g in enumerate(self.faults)
                 if f == g and j in self._held}
         self.faults, self._held = new, kept
@@ -164,6 +178,22 @@ class FaultSet:
 
     def active(self, t: float) -> list[Fault]:
         return [f for f in self.faults if f.active(t)]
+
+    def changes(self, t: float) -> tuple[list[Fault], list[Fault]] | None:
+        """The faults that started and ended since the last call, or None if none did (for
+        saying so on status; per sample it compares, it formats nothing)."""
+        active = tuple(f for f in self.faults if f.active(t))
+        if active == self._active:
+            return None
+        started = [f for f in active if f not in self._active]
+        ended = [f for f in self._active if f not in active]
+        self._active = active
+        return started, ended
+
+    @property
+    def active_now(self) -> tuple[Fault, ...]:
+        """The active faults as of the last :meth:`changes`."""
+        return self._active
 
     def _noise(self, i: int) -> float:
         rng = self._rngs.get(i)

@@ -14,11 +14,11 @@ completes such a bag). SIGINT closes the bag properly.
 
 from __future__ import annotations
 
-import contextlib
 import json
 import sqlite3
 import time
 from pathlib import Path
+from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.node import Node
@@ -26,7 +26,7 @@ from rclpy.serialization import deserialize_message
 
 from ..bag import TOPIC_TYPES, BagError, BagWriter, QosInfo
 from ..core.errors import ConfigError
-from ..interface import LONGEST_STALL_KEY, OVERLOADED_KEY, plant_status
+from ..interface import plant_overload, plant_status
 from ..parameters import RecorderParams
 from ..protocol.writers import SampleGuard
 from ..ros.bus import process_bus
@@ -130,7 +130,7 @@ class BagRecorderNode(Node):
         self.storage_error = ""  # set when the storage refused a write: the recording ended
         self.dropped = 0  # messages not written since
         self.pub_status = self.create_publisher(DiagnosticArray, "status", STATUS_QOS)
-        self.overload: dict[str, object] | None = None  # the plant's last word on it
+        self.overload: dict[str, Any] | None = None  # the plant's last word on it
 
     def _offered(self, topic: str) -> list[QosInfo]:
         out = []
@@ -182,10 +182,8 @@ class BagRecorderNode(Node):
         except Exception:
             return
         values = plant_status({kv.key: kv.value for kv in st.values} for st in arr.status)
-        if values is not None and OVERLOADED_KEY in values:
-            with contextlib.suppress(ValueError):
-                self.overload = {"overloaded": values[OVERLOADED_KEY] == "true",
-                                 "longest_stall_s": float(values.get(LONGEST_STALL_KEY, "nan"))}
+        if values is not None and (found := plant_overload(values)) is not None:
+            self.overload = found
 
     def _flush(self) -> None:
         if self.storage_error:

@@ -11,7 +11,6 @@ use the first entry.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from pathlib import Path
 from typing import Any
@@ -21,13 +20,12 @@ from sensor_msgs.msg import JointState
 
 from ..core.config import load_experiment, load_rig
 from ..core.disturbance import DisturbanceActuator, PositionProfile
-from ..core.errors import ConfigError
-from ..core.faults import DISTURBANCE_TARGETS, Fault, FaultSet
+from ..core.faults import DISTURBANCE_TARGETS, Fault, FaultSet, change_text
 from ..interface import DISTURBANCE_JOINT, DISTURBANCE_TRUE_JOINT
 from ..parameters import DisturbanceParams, parse_faults
 from ..ros.bus import publish_raw
 from ..ros.clock import ns_to_stamp
-from ..ros.params import declare_dataclass, result
+from ..ros.params import declare_dataclass, refuse_invalid, updated
 from ..ros.qos import SIGNAL_QOS, STATUS_QOS
 from ..ros.runner import logger, node_help, run_nodes
 from ..ros.wire import JointsEncoder
@@ -51,36 +49,21 @@ class DisturbanceNode(ClockedSource[DisturbanceParams]):
         self.encoder = JointsEncoder((DISTURBANCE_JOINT, DISTURBANCE_TRUE_JOINT), DISTURBANCE_JOINT)
         # injected faults of its position sensor (core/faults.py); the true entry is untouched
         self.faults = FaultSet(seed=p.seed)
-        self._faults_text = p.faults
         self.faults.replace(parse_faults(p.faults, DISTURBANCE_TARGETS))
-        self._at_once: dict[Fault, float] = {}
         self._k = 0
-        self._said: tuple[str, ...] = ()
         self.pub_status = self.create_publisher(DiagnosticArray, "status", STATUS_QOS)
-        self.add_on_set_parameters_callback(self._on_set)
+        refuse_invalid(self, lambda: self.p)
         self.add_post_set_parameters_callback(self._after_set)
         self.start(self.pub)
 
-    def _on_set(self, params: list[Any]) -> Any:
-        for q in params:
-            if q.name == "faults":
-                try:
-                    parse_faults(str(q.value), DISTURBANCE_TARGETS)
-                except ConfigError as exc:
-                    return result(str(exc))
-        return result(None)
-
     def _after_set(self, params: list[Any]) -> None:
-        for q in params:
-            if q.name == "faults" and str(q.value) != self._faults_text:
-                self._faults_text = str(q.value)
-                now = self._k * self.dt
-                faults = parse_faults(self._faults_text, DISTURBANCE_TARGETS)
-                self._at_once = {f: self._at_once.get(f, now) for f in faults if f.start < 0}
-                self.faults.replace(dataclasses.replace(f, start=self._at_once[f])
-                                    if f.start < 0 else f for f in faults)
-                logger(self).warn("faults: " + ("; ".join(f.describe() for f in
-                                                          self.faults.faults) or "none"))
+        old = self.p.faults
+        self.p = updated(self.p, params)
+        if self.p.faults != old:
+            self.faults.replace(parse_faults(self.p.faults, DISTURBANCE_TARGETS),
+                                self._k * self.dt)
+            logger(self).warn("faults: " + ("; ".join(f.describe() for f in self.faults.faults)
+                                            or "none"))
 
     def restart_signal(self) -> None:
         """The cylinder back at rest and its profile at t = 0 (a fresh servo loop)."""
@@ -88,17 +71,15 @@ class DisturbanceNode(ClockedSource[DisturbanceParams]):
         self.actuator: DisturbanceActuator = DisturbanceActuator(
             rig, PositionProfile(profile, seed), seed)
 
-    def _say(self, active: tuple[str, ...], stamp_ns: int) -> None:
+    def _say(self, change: tuple[list[Fault], list[Fault]], stamp_ns: int) -> None:
         """A fault's start or end on status, as the plant says its own (the bag has it)."""
-        change = ([f"started: {a}" for a in active if a not in self._said] +
-                  [f"ended: {a}" for a in self._said if a not in active])
-        self._said = active
+        active = "; ".join(f.describe() for f in self.faults.active_now)
         st = DiagnosticStatus(name=f"{self.get_fully_qualified_name()}/faults",
                               hardware_id="ehfls",
                               level=DiagnosticStatus.WARN if active else DiagnosticStatus.OK,
-                              message="; ".join(active) or "no faults")
-        st.values = [KeyValue(key="faults_active", value="; ".join(active)),
-                     KeyValue(key="fault_change", value="; ".join(change))]
+                              message=active or "no faults")
+        st.values = [KeyValue(key="faults_active", value=active),
+                     KeyValue(key="fault_change", value=change_text(*change))]
         arr = DiagnosticArray(status=[st])
         arr.header.stamp = ns_to_stamp(stamp_ns)
         self.pub_status.publish(arr)
@@ -111,9 +92,8 @@ class DisturbanceNode(ClockedSource[DisturbanceParams]):
             # the sensed entry as the faulty LVDT gives it; a dropped signal reads NaN (the
             # message carries the true motion the plant needs, so it is sent)
             t = k * self.dt
-            active = tuple(f.describe() for f in self.faults.active(t))
-            if active != self._said:
-                self._say(active, stamp_ns)
+            if (change := self.faults.changes(t)) is not None:
+                self._say(change, stamp_ns)
             got = self.faults.sensor("disturbance", t, pos)
             if got is None:
                 pos = vel = acc = math.nan

@@ -23,6 +23,7 @@ from rclpy.node import Node
 
 from ..core.config import load_experiment, load_rig
 from ..core.metrics import RunningMetrics, compute_metrics
+from ..interface import sample_index
 from ..parameters import MetricsParams
 from ..protocol.monitor import LawSwitches, StampGaps
 from ..protocol.timing import Stats
@@ -72,7 +73,7 @@ class MetricsNode(Node):
         self.f: list[float] = []
         self.u: list[float] = []
         self.laws = LawSwitches()
-        period_ns = self.period_ns = round(self.dt * 1e9)
+        period_ns = round(self.dt * 1e9)
         first = 0 if self.lockstep else None
         self.force_gaps, self.reference_gaps = StampGaps(period_ns, first), StampGaps(period_ns, first)
         self.force_count = 0
@@ -120,9 +121,7 @@ class MetricsNode(Node):
         if ns in self.refs and ns in self.forces and ns in self.cmds:
             if self.origin_ns is None:
                 self.origin_ns = ns
-            # the sample's time as the offline simulator has it, k * dt (not ns / 1e9,
-            # which differs in the last bit for some k), so the metrics are the same figures
-            t = ((ns - self.origin_ns) // self.period_ns) * self.dt
+            t = sample_index(ns, self.dt, self.origin_ns) * self.dt
             r, f, u = self.refs.pop(ns), self.forces.pop(ns), self.cmds.pop(ns)
             self.running.add(t, r, f)
             self.t.append(t)

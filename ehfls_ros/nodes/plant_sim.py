@@ -11,7 +11,6 @@ are ``protocol/plant.py``'s; this module is their wiring (docs/architecture.md).
 
 from __future__ import annotations
 
-import dataclasses
 import time
 from pathlib import Path
 from typing import Any
@@ -24,8 +23,7 @@ from sensor_msgs.msg import FluidPressure, JointState
 from std_srvs.srv import Trigger
 
 from ..core.config import load_rig
-from ..core.errors import ConfigError
-from ..core.faults import PLANT_TARGETS, Fault, FaultSet
+from ..core.faults import PLANT_TARGETS, Fault, FaultSet, change_text
 from ..core.rig import DisturbanceMotion, LoadMeasurement, LoadRig, dac_output
 from ..core.safety import Event, Readings, SafetySupervisor, load_safety
 from ..interface import (
@@ -38,6 +36,7 @@ from ..interface import (
     PLANT_OUTPUTS,
     SAMPLE_0_KEY,
     SOURCE_OUTPUTS,
+    sample_index,
     sample_ns,
 )
 from ..parameters import PlantParams, parse_faults
@@ -66,7 +65,7 @@ from ..ros.clock import (
     timer_summary,
 )
 from ..ros.handshake import HostsHeard
-from ..ros.params import declare_params, result, updated
+from ..ros.params import declare_params, refuse_invalid, updated
 from ..ros.qos import CLOCK_QOS, SIGNAL_QOS, STATUS_QOS
 from ..ros.runner import logger, node_help, run_nodes, write_json
 from ..ros.sched import realtime_priority
@@ -95,18 +94,15 @@ class PlantSim(Node):
     def __init__(self, args: list[str] | None = None, name: str = "plant_sim"):
         super().__init__(name)
         self.p = declare_params(self, PlantParams)
-        self.add_on_set_parameters_callback(self._on_set)
+        refuse_invalid(self, lambda: self.p)
         self.add_post_set_parameters_callback(self._after_set)
         self.lockstep = self.p.clock_mode == "lockstep"
         self.rig_params = load_rig(self.p.preset, Path(self.p.rig_config) if self.p.rig_config
                                    else None)
         self.dt = self.rig_params.integration.sample_time
-        self._period_ns = round(self.dt * 1e9)
         self.rig = LoadRig(self.rig_params, self.p.seed)
         # injected faults (core/faults.py): on the readings, the valve and the cylinder
         self.faults = FaultSet(seed=self.p.seed)
-        self._faults_said: tuple[str, ...] = ()
-        self._at_once: dict[Fault, float] = {}
         self.peak_true_force = 0.0  # N, with faults: what the specimen took (not the reading)
         self._last_out_at = 0.0
         # s from the last sample out to the hosts' having it (None: not, or given up)
@@ -193,15 +189,6 @@ class PlantSim(Node):
     def clock_mode(self) -> str:
         return self.p.clock_mode
 
-    def _on_set(self, params: list[Any]) -> Any:
-        for p in params:
-            if p.name == "faults":
-                try:
-                    parse_faults(str(p.value), PLANT_TARGETS)
-                except ConfigError as exc:
-                    return result(str(exc))
-        return result(None)
-
     def _after_set(self, params: list[Any]) -> None:
         old = self.p.faults
         self.p = updated(self.p, params)
@@ -210,26 +197,18 @@ class PlantSim(Node):
 
     # -- faults ------------------------------------------------------------------------------
     def _set_faults(self, faults: tuple[Fault, ...]) -> None:
-        """A new list of injected faults; one whose start is < 0 starts at the current sample."""
+        """A new list of injected faults; one given at once starts at the current sample."""
         now = self.k * self.dt
-        # a fault given "at once" keeps the moment it was first given, while it stays listed
-        self._at_once = {f: self._at_once.get(f, now) for f in faults if f.start < 0}
-        faults = tuple(dataclasses.replace(f, start=self._at_once[f]) if f.start < 0 else f
-                       for f in faults)
-        self.faults.replace(faults)
-        logger(self).warn("faults: " + ("; ".join(f.describe() for f in faults) or "none"))
+        self.faults.replace(faults, now)
+        logger(self).warn("faults: " + ("; ".join(f.describe() for f in self.faults.faults)
+                                        or "none"))
         self._faults_changed(now)
 
     def _faults_changed(self, t: float) -> None:
         """Say on status which faults are active when that changes (the bag records it)."""
-        active = tuple(f.describe() for f in self.faults.active(t))
-        if active != self._faults_said:
-            started = [a for a in active if a not in self._faults_said]
-            ended = [a for a in self._faults_said if a not in active]
-            self._faults_said = active
-            if hasattr(self, "pub_status"):
-                self._publish_status(fault_change="; ".join(
-                    [f"started: {a}" for a in started] + [f"ended: {a}" for a in ended]))
+        change = self.faults.changes(t)
+        if change is not None:
+            self._publish_status(fault_change=change_text(*change))
 
     def _advance(self, k: int) -> None:
         """Integrate sample k with the held voltage, through the valve's and the cylinder's
@@ -411,7 +390,7 @@ class PlantSim(Node):
             return
         # the readings as the faulty transducers give them, to the controller and to the
         # interlocks alike (a dropped one: no message, the interlocks keep the last)
-        t = ((stamp_ns - self.origin_ns) // self._period_ns) * self.dt
+        t = sample_index(stamp_ns, self.dt, self.origin_ns) * self.dt
         self._faults_changed(t)
         self.peak_true_force = max(self.peak_true_force, abs(self.rig.true_force()))
         last = self.last_measurement or m
@@ -609,7 +588,7 @@ class PlantSim(Node):
             values[OVERLOADED_KEY] = "true" if self.overload.stalls_over else "false"
             values[LONGEST_STALL_KEY] = f"{self.overload.longest_s:.6f}"
             values["overload_halted"] = "true" if self.overload.halted else "false"
-        values["faults_active"] = "; ".join(self._faults_said)
+        values["faults_active"] = "; ".join(f.describe() for f in self.faults.active_now)
         if fault_change:
             values["fault_change"] = fault_change
         if ev is not None:

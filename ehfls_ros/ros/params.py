@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any, TypeVar
 
 from rcl_interfaces.msg import (
@@ -67,6 +67,20 @@ def updated(value: T, params: Sequence[Parameter]) -> T:
     names = {f.name for f in dataclasses.fields(value)}  # type: ignore[arg-type]
     changes = {p.name: p.value for p in params if p.name in names}
     return dataclasses.replace(value, **changes) if changes else value  # type: ignore[type-var]
+
+
+def refuse_invalid(node: Node, current: Callable[[], Any]) -> None:
+    """Refuse a set of parameters that the node's operating-parameters dataclass
+    (``current()``) would refuse once updated (its checks: ranges, choices, and those of
+    its __post_init__, such as the faults' JSON), with that reason; the node goes on."""
+    def on_set(params: list[Parameter]) -> SetParametersResult:
+        try:
+            updated(current(), params)
+        except ConfigError as exc:
+            return result(str(exc))
+        return result(None)
+
+    node.add_on_set_parameters_callback(on_set)
 
 
 def declare_dataclass(node: Node, prefix: str, value: T, read_only: bool = False,
