@@ -161,12 +161,21 @@ def cmd_launch(args: argparse.Namespace) -> int:
                       params_file=args.params_file, bag=args.bag, storage=args.storage,
                       out_dir=args.out, rt_priority=args.rt_priority,
                       controller=args.controller, faults_file=args.faults,
-                      view=args.view, view_port=args.view_port)
+                      view=args.view, view_port=args.view_port, part=args.part)
     res = launch(o)
     if res.failed:
         print(f"ehfls launch: processes failed: {res.failure_log}", file=sys.stderr)
     if res.forced:
         print(f"ehfls launch: had to force {', '.join(res.forced)} to stop", file=sys.stderr)
+    over = OverloadReport.from_dict(res.overload) if res.overload else None
+    if args.part == "rig":  # the evaluation is the host's part's
+        plant = res.stats.get("plant_sim") or {}
+        print(f"{args.algorithm} / {args.scenario} / {args.clock}, the rig's part: the plant ran "
+              f"{plant.get('samples', '?')} samples, wall {res.wall_time:.1f} s (logs: "
+              f"{res.out_dir}); the host's part evaluates")
+        if over and over.overloaded:
+            print(f"{over.describe()}; the run is not a realtime result")
+        return 1 if res.failed or (over and over.halted) else 0
     s = res.summary
     m = s.get("metrics")
     if m is None:
@@ -176,7 +185,6 @@ def cmd_launch(args: argparse.Namespace) -> int:
           f"{args.seed}: RMSE {m['rmse']:.1f} N, peak error {m['peak_error']:.1f} N, "
           f"{m['samples']} samples in the window, {s['lost_samples']} lost, "
           f"wall {res.wall_time:.1f} s (logs: {res.out_dir})")
-    over = OverloadReport.from_dict(res.overload) if res.overload else None
     if over and over.overloaded:
         print(f"{over.describe()}; the figures above are not a realtime result")
     if res.recording_error:
@@ -493,6 +501,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--faults", metavar="FILE",
                    help="faults to inject: a YAML list of {target, kind, value, start, "
                         "duration} (docs/safety.md)")
+    p.add_argument("--part", choices=("all", "rig", "host"), default="all",
+                   help="the rig's processes only, or the host PC's (monitor, recorder, view) "
+                        "only, for two machines; give both the same options "
+                        "(docs/architecture.md, two hosts)")
     p.set_defaults(func=cmd_launch)
 
     p = sub.add_parser("view", help="serve the live graph's topics, or a bag's, to Foxglove "

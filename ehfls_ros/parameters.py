@@ -41,6 +41,8 @@ FAULTS = ("injected faults: a JSON list of {target, kind, value, start [s], dura
           "(docs/safety.md, fault injection); start < 0: at once; `ehfls fault` sets it")
 PEER_TIMEOUT = "how long to wait for peers at start-up before going on without them"
 STATS_FILE = "JSON file for statistics at shutdown (empty: none)"
+END_WITH_PLANT = ("end the node once the plant says its experiment is over and it has taken "
+                  "a sample (a host PC apart from the rig: `ehfls launch --part host`)")
 SUBSCRIBERS = ("subscribers of the output to wait for before the first sample is sent "
                "(middleware readers, one per subscribing process, plus subscribers in "
                "this process)")
@@ -183,6 +185,7 @@ class MetricsParams:
     record_file: str = op("", "", ".npz file for the paired signals at shutdown")
     settle_time: float = op(-1.0, "s", "start of the evaluation window; < 0 takes "
                             "experiment.yaml's", -1.0, 1e6)
+    end_with_plant: bool = op(False, "", END_WITH_PLANT)
 
     def __post_init__(self) -> None:
         validate_fields(self)
@@ -197,6 +200,7 @@ class RecorderParams:
     flush_period: float = op(1.0, "s", "how often the written data is made durable", 0.05, 60.0)
     clock_mode: str = op("realtime", "", "lockstep stamps are sim time", choices=CLOCK_MODES)
     stats_file: str = op("", "", STATS_FILE)
+    end_with_plant: bool = op(False, "", END_WITH_PLANT)
 
     def __post_init__(self) -> None:
         validate_fields(self)

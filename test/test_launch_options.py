@@ -33,6 +33,8 @@ def _bad_params(tmp_path, text):
     ({"out_dir": "/proc/ehfls"}, "--out /proc/ehfls: /proc is not writable"),
     ({"bag": "/proc/ehfls/bag"}, "--bag /proc/ehfls/bag: /proc is not writable"),
     ({"algorithm": "lqr"}, "lqr"),
+    ({"part": "target"}, "--part must be one of all, rig, host, got 'target'"),
+    ({"part": "rig", "view": True}, "--view: the view runs on the host PC's part"),
 ])
 def test_a_bad_option_is_one_line_before_anything_starts(tmp_path, change, match):
     out = tmp_path / "out"

@@ -12,7 +12,7 @@ from collections import deque
 import pytest
 
 from ehfls_ros import interface
-from ehfls_ros.protocol.hosts import HostTable, ProgressReport
+from ehfls_ros.protocol.hosts import HostTable, PlantEnd, ProgressReport
 from ehfls_ros.protocol.monitor import StampGaps
 from ehfls_ros.protocol.pairing import InputWatch, SamplePairing
 from ehfls_ros.protocol.plant import (
@@ -115,6 +115,31 @@ def test_a_host_reports_its_newest_stamps_and_never_goes_back():
 
 
 # -- lockstep ------------------------------------------------------------------------------
+def test_a_host_part_ends_after_the_plants_word_once_it_has_taken_a_sample():
+    e = PlantEnd(grace_s=0.5)
+    e.plant_said(True, -1, 10.0)  # an earlier experiment's word, before any sample here
+    assert not e.over(100.0)
+    e.plant_said(False, 5_000_000, 11.0)
+    assert not e.over(100.0)
+    e.plant_said(True, 5_000_000, 12.0)
+    e.plant_said(True, 6_000_000, 12.4)  # said again: the first word counts
+    assert not e.over(12.49)
+    assert e.over(12.5)
+
+
+def test_the_parts_of_a_layout_are_the_rigs_and_the_hosts_processes():
+    from ehfls_ros.launch.topology import groups, started
+
+    layout = groups("grouped", recorder=True)
+    assert started(layout, False, "rig") == [["plant_sim", "disturbance_actuator"],
+                                             ["controller", "reference_generator"]]
+    assert started(layout, False, "host") == [["metrics", "bag_recorder"]]
+    assert started(layout, False, "all") == layout
+    per_node = groups("per-node", recorder=True, external_controller=True)
+    assert started(per_node, True, "host") == [["metrics"], ["bag_recorder"]]
+    assert ["controller"] not in started(per_node, True, "rig")
+
+
 def test_lockstep_takes_a_sample_when_its_disturbance_is_in_and_steps_on_its_command():
     s = LockstepStepper(DT, 3, HostTable(0), 150 * MS)
     assert s.start() == Clock(0, 0, True)

@@ -18,17 +18,18 @@ from typing import Any
 
 from ..core import laws
 from ..core.errors import EhflsError
-from ..interface import CLOCK_OFFSET_ENV, DEFAULT_NAMESPACE, PLANT, VIEWER
+from ..interface import CLOCK_OFFSET_ENV, DEFAULT_NAMESPACE, HOST_NODES, PLANT, VIEWER
 from ..ros.sched import RT_PRIORITY_ENV
 from .compose import node_params, params_document
 from .options import LaunchError, LaunchOptions, LaunchResult, check, normalized
-from .supervise import command, stop_all, tail, wait_plant
+from .supervise import command, stop_all, tail, wait_for
 from .topology import GROUPED, LAYOUTS, PER_NODE, groups, priority, started
 
 __all__ = ["GROUPED", "PER_NODE", "STARTUP_MARGIN", "LaunchError", "LaunchOptions",
            "LaunchResult", "launch", "priority"]
 
 STARTUP_MARGIN = 6.0  # s between launching and sample 0 in realtime (imports + discovery)
+PART_WAIT = 120.0  # s the host's part waits beyond a run's own time for the rig's to start
 
 
 def launch(options: LaunchOptions) -> LaunchResult:
@@ -62,7 +63,7 @@ def launch(options: LaunchOptions) -> LaunchResult:
     logs: dict[str, Any] = {}
     t0 = time.monotonic()
     try:
-        for g in started(layout, external):
+        for g in started(layout, external, o.part):
             name = "+".join(g)
             logs[name] = open(out / f"{name}.log", "wb")  # noqa: SIM115 - closed in finally
             procs[name] = subprocess.Popen(
@@ -74,12 +75,16 @@ def launch(options: LaunchOptions) -> LaunchResult:
             procs[VIEWER] = subprocess.Popen(
                 command([VIEWER], params_path, o.namespace, clock_remap),
                 stdout=logs[VIEWER], stderr=subprocess.STDOUT, env={**env, RT_PRIORITY_ENV: "0"})
-        plant = next(n for n in procs if n.split("+")[0] == PLANT)
         if o.clock == "lockstep":
             limit = 60.0 + 20.0 * o.duration  # generous: the graph runs faster than real time
         else:
             limit = STARTUP_MARGIN + o.duration + 30.0
-        cpu = wait_plant(procs, plant, limit, o)
+        if o.part == "host":  # its nodes end when the plant (on the other host) says so
+            ends = {n for n in procs if any(m in HOST_NODES for m in n.split("+"))}
+            limit += PART_WAIT
+        else:
+            ends = {next(n for n in procs if n.split("+")[0] == PLANT)}
+        cpu = wait_for(procs, ends, limit, o)
         time.sleep(0.3)  # let the last messages reach the monitor and the recorder
     finally:
         codes, forced = stop_all(procs)
@@ -88,13 +93,16 @@ def launch(options: LaunchOptions) -> LaunchResult:
     wall = time.monotonic() - t0
     failed = {n: c for n, c in codes.items() if c not in (0, -signal.SIGINT, 130)}
     tails = "; ".join(f"{n}: exit {c}: {tail(out / (n + '.log'))}" for n, c in failed.items())
-    summary_path = out / "metrics.summary.json"
-    if not summary_path.exists():
-        why = tails or (f"{', '.join(forced)} ignored SIGINT for 10 s and had to be killed"
-                        if forced else "no process failed")
-        raise LaunchError(f"the metrics node wrote no summary ({why}); logs in {out}")
+    summary: dict[str, Any] = {}  # the rig's part: the monitor is on the host's
+    if o.part != "rig":
+        summary_path = out / "metrics.summary.json"
+        if not summary_path.exists():
+            why = tails or (f"{', '.join(forced)} ignored SIGINT for 10 s and had to be killed"
+                            if forced else "no process failed")
+            raise LaunchError(f"the metrics node wrote no summary ({why}); logs in {out}")
+        summary = json.loads(summary_path.read_text())
     stats = {}
     for p in out.glob("*.stats.json"):
         stats[p.name.split(".")[0]] = json.loads(p.read_text())
-    return LaunchResult(json.loads(summary_path.read_text()), out, codes, wall, stats, cpu, failed,
+    return LaunchResult(summary, out, codes, wall, stats, cpu, failed,
                         tails, forced, start_time, clock_offset_ns)

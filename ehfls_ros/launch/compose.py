@@ -66,7 +66,8 @@ def node_params(o: LaunchOptions, out: Path, start_time: float, groups: Groups
                 stats_file=str(out / "controller.stats.json")), sim_time),
             "metrics": (MetricsParams(
                 clock_mode=o.clock, summary_file=str(out / "metrics.summary.json"),
-                record_file=str(out / "metrics.record.npz")), sim_time),
+                record_file=str(out / "metrics.record.npz"), end_with_plant=o.part == "host"),
+                sim_time),
         }
         if o.view:
             built["view"] = (ViewParams(port=o.view_port), {})
@@ -74,7 +75,8 @@ def node_params(o: LaunchOptions, out: Path, start_time: float, groups: Groups
             built["bag_recorder"] = (RecorderParams(
                 output=o.bag, storage=o.storage, clock_mode=o.clock,
                 run_config=json.dumps(run_config(o)),
-                stats_file=str(out / "bag_recorder.stats.json")), {})
+                stats_file=str(out / "bag_recorder.stats.json"),
+                end_with_plant=o.part == "host"), {})
     except Exception as exc:  # a ConfigError from a dataclass: a bad option
         raise LaunchError(str(exc)) from None
     params = {name: {**ros_values(value), **extra} for name, (value, extra) in built.items()}

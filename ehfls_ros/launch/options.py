@@ -42,6 +42,9 @@ class LaunchOptions:
     faults_file: str | None = None  # YAML list of faults for the plant (core/faults.py)
     view: bool = False  # serve the topics to Foxglove during the run (nodes/view.py)
     view_port: int = 8765
+    # "rig": the rig's processes only (plant, disturbance actuator, controller, reference);
+    # "host": the host PC's only (monitor, recorder, view), ending with the plant; "all": both
+    part: str = "all"
 
 
 @dataclass
@@ -93,6 +96,7 @@ def normalized(o: LaunchOptions) -> LaunchOptions:
 # digit, no empty token (design.ros2.org, "Topic and Service name mapping to DDS")
 _NAMESPACE = re.compile(r"^(/[A-Za-z_][A-Za-z0-9_]*)+$|^/$")
 CONTROLLER_KINDS = ("builtin", "external")
+PARTS = ("all", "rig", "host")
 
 
 def check(o: LaunchOptions, layouts: tuple[str, ...]) -> None:
@@ -106,6 +110,10 @@ def check(o: LaunchOptions, layouts: tuple[str, ...]) -> None:
         raise LaunchError(f"--rt-priority must be 0 (off) to 99, got {o.rt_priority}")
     if o.controller not in CONTROLLER_KINDS:
         raise LaunchError(f"--controller must be builtin or external, got {o.controller!r}")
+    if o.part not in PARTS:
+        raise LaunchError(f"--part must be one of {', '.join(PARTS)}, got {o.part!r}")
+    if o.part == "rig" and o.view:
+        raise LaunchError("--view: the view runs on the host PC's part (--part host or all)")
     if not _NAMESPACE.match(o.namespace) or o.namespace == "/":
         raise LaunchError(f"--namespace {o.namespace!r} is not a ROS namespace (tokens of "
                           "letters, digits and _, not starting with a digit, separated by "
@@ -131,7 +139,7 @@ def check(o: LaunchOptions, layouts: tuple[str, ...]) -> None:
         raise LaunchError(f"--view-port must be 1 to 65535, got {o.view_port}")
     if o.out_dir:
         _writable_dir(Path(o.out_dir), f"--out {o.out_dir}")
-    if o.bag:
+    if o.bag and o.part != "rig":  # the rig's part only counts the recorder of the other host
         bag = Path(o.bag)
         if bag.exists():
             raise LaunchError(f"--bag {bag}: already exists (a bag is never overwritten)")

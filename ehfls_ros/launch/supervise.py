@@ -21,9 +21,10 @@ def command(nodes: list[str], params_path: Path, namespace: str, clock_remap: bo
     return cmd
 
 
-def wait_plant(procs: dict[str, subprocess.Popen[bytes]], plant: str, limit: float,
-                o: LaunchOptions) -> dict[str, float]:
-    """Wait for the plant to finish; return each process's CPU use (cores) while it ran."""
+def wait_for(procs: dict[str, subprocess.Popen[bytes]], ends: set[str], limit: float,
+             o: LaunchOptions) -> dict[str, float]:
+    """Wait for the processes ``ends`` to finish (the plant's; on the host's part, the host
+    nodes'); return each process's CPU use (cores) while it ran."""
     end = time.monotonic() + limit
     t0 = time.monotonic()
     dead: set[str] = set()
@@ -31,7 +32,7 @@ def wait_plant(procs: dict[str, subprocess.Popen[bytes]], plant: str, limit: flo
     last = dict(start)
     t_last = t0
     while time.monotonic() < end:
-        if procs[plant].poll() is not None:
+        if all(procs[n].poll() is not None for n in ends):
             span = max(t_last - t0, 1e-9)
             return {n: (last[n] - start[n]) / span for n in procs}
         now = {n: cpu_seconds(p.pid) for n, p in procs.items()}
@@ -42,7 +43,7 @@ def wait_plant(procs: dict[str, subprocess.Popen[bytes]], plant: str, limit: flo
         for name, p in procs.items():
             # a process that dies (a killed controller) is reported at the end; the rig goes
             # on, as a real one does (its watchdog takes care of the valve)
-            if p.poll() is not None and p.returncode != 0 and name != plant and name not in dead:
+            if p.poll() is not None and p.returncode != 0 and name not in ends and name not in dead:
                 dead.add(name)
                 if not o.quiet:
                     print(f"ehfls launch: process {name} exited with {p.returncode}; the rig goes on",

@@ -57,9 +57,16 @@ def expected_readers(topic: str, groups: Groups) -> tuple[int, int]:
     return remote, sum(1 for n in subscribers if n in home)
 
 
-def started(groups: Groups, external_controller: bool) -> Groups:
-    """The groups the launcher starts (not the external controller's process)."""
-    return [g for g in groups if not (external_controller and g == [CONTROLLER])]
+def started(groups: Groups, external_controller: bool, part: str = "all") -> Groups:
+    """The groups the launcher starts: not the external controller's process; of ``part``
+    "rig" the groups without a host node, of "host" those with one (the other part runs on
+    another machine, counted as here)."""
+    out = [g for g in groups if not (external_controller and g == [CONTROLLER])]
+    if part == "rig":
+        return [g for g in out if not any(n in HOST_NODES for n in g)]
+    if part == "host":
+        return [g for g in out if any(n in HOST_NODES for n in g)]
+    return out
 
 
 def hosts(groups: Groups) -> int:

@@ -31,7 +31,7 @@ from ..parameters import RecorderParams
 from ..protocol.writers import SampleGuard
 from ..ros.bus import process_bus
 from ..ros.clock import grid_now_ns
-from ..ros.handshake import HostProgress
+from ..ros.handshake import EndWithPlant, HostProgress
 from ..ros.messages import message_class
 from ..ros.params import declare_params
 from ..ros.qos import RECORDER_QOS, STATUS_QOS
@@ -131,6 +131,8 @@ class BagRecorderNode(Node):
         self.dropped = 0  # messages not written since
         self.pub_status = self.create_publisher(DiagnosticArray, "status", STATUS_QOS)
         self.overload: dict[str, Any] | None = None  # the plant's last word on it
+        if p.end_with_plant:
+            EndWithPlant(self, self.progress)
 
     def _offered(self, topic: str) -> list[QosInfo]:
         out = []

@@ -29,7 +29,7 @@ from ..protocol.monitor import LawSwitches, StampGaps
 from ..protocol.timing import Stats
 from ..protocol.writers import SampleGuard
 from ..ros.bus import subscribe_raw
-from ..ros.handshake import HostProgress
+from ..ros.handshake import EndWithPlant, HostProgress
 from ..ros.params import declare_params
 from ..ros.qos import RECORDER_QOS, STATUS_QOS
 from ..ros.runner import logger, node_help, run_nodes, write_json
@@ -81,6 +81,8 @@ class MetricsNode(Node):
         self._rate_mark = (time.monotonic(), 0)
         self.rate = 0.0
         self.finished = False
+        if self.p.end_with_plant:
+            EndWithPlant(self, self.progress)
         rate = self.p.publish_rate
         self.create_timer(1.0 / max(rate, 0.1), self._publish)
 

@@ -99,3 +99,26 @@ class ProgressReport:
 
     def unbounded(self) -> None:
         self.newest_ns = self.newest_command_ns = self.UNBOUNDED_NS
+
+
+class PlantEnd:
+    """When a host that ends with the plant (a host PC apart from the rig) is done.
+
+    The plant says on ``status`` that its experiment is over once every expected host has
+    its last sample and command (:class:`HostTable`). A host that has taken at least one
+    sample and then hears that is done ``grace_s`` later (messages still in flight on the
+    network); a word from before its first sample belongs to an earlier experiment.
+    """
+
+    def __init__(self, grace_s: float):
+        self.grace_s = grace_s
+        self.heard_at: float | None = None  # monotonic s
+
+    def plant_said(self, finished: bool, newest_taken_ns: int, now_s: float) -> None:
+        """The plant's status: ``finished`` or not; ``newest_taken_ns`` this host's newest
+        sample (-1: none yet)."""
+        if finished and newest_taken_ns >= 0 and self.heard_at is None:
+            self.heard_at = now_s
+
+    def over(self, now_s: float) -> bool:
+        return self.heard_at is not None and now_s - self.heard_at >= self.grace_s

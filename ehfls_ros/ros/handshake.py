@@ -4,12 +4,14 @@ it, the rig's nodes read it. What it means and what the rig decides from it:
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 from typing import Any
 
 from rclpy.node import Node
 
-from ..protocol.hosts import HostTable, ProgressReport
+from ..interface import EXPERIMENT_FINISHED_KEY, plant_status
+from ..protocol.hosts import HostTable, PlantEnd, ProgressReport
 from .bus import process_bus
 from .clock import ns_to_stamp, stamp_to_ns, steady_timer
 from .qos import PROGRESS_QOS
@@ -53,6 +55,35 @@ class HostProgress(ProgressReport):
         ns_to_stamp(self.newest_ns, self._msg.time_ref)
         ns_to_stamp(self.newest_command_ns, self._msg.header.stamp)
         self._pub.publish(self._msg)
+
+
+class EndWithPlant:
+    """A host node that ends with the plant (``end_with_plant``): reads the plant's word on
+    ``status`` and sets ``node.finished`` (protocol/hosts.PlantEnd), so that its process
+    ends and writes its summary, bag and statistics."""
+
+    GRACE = 0.5  # s after the plant's word, for what is still on the network
+
+    def __init__(self, node: Node, progress: HostProgress):
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        from .qos import STATUS_QOS
+
+        self._node = node
+        self._progress = progress
+        self.end = PlantEnd(self.GRACE)
+        node.create_subscription(DiagnosticArray, "status", self._on_status, STATUS_QOS)
+        steady_timer(node, 0.1, self._check)
+
+    def _on_status(self, msg: Any) -> None:
+        values = plant_status({kv.key: kv.value for kv in st.values} for st in msg.status)
+        if values is not None:
+            self.end.plant_said(values[EXPERIMENT_FINISHED_KEY] == "true",
+                                self._progress.newest_ns, time.monotonic())
+
+    def _check(self) -> None:
+        if self.end.over(time.monotonic()):
+            self._node.finished = True  # type: ignore[attr-defined]
 
 
 class HostsHeard:
