@@ -1,3 +1,3 @@
 """ehfls_ros: an emulated electro-hydraulic force loading test rig on ROS 2."""
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"

@@ -151,6 +151,15 @@ def cmd_run(args: argparse.Namespace) -> int:
                      rig_side=any(n not in (*HOST_NODES, VIEWER) for n in names))
 
 
+def _version() -> str:
+    """The package's version and how its per-sample core runs here."""
+    from . import __version__
+    from .core import native_active
+
+    core = "compiled (mypyc)" if native_active() else "plain Python"
+    return f"ehfls_ros {__version__}, per-sample core: {core}"
+
+
 def cmd_launch(args: argparse.Namespace) -> int:
     from .launch import LaunchOptions, launch
     from .protocol.overload import OverloadReport
@@ -441,6 +450,7 @@ def cmd_rig(args: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="ehfls", description=__doc__)
+    parser.add_argument("--version", action="version", version=_version())
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("sim", help="run the closed loop offline (no ROS) and print its metrics")

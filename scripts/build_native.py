@@ -1,4 +1,6 @@
-"""Compile the numeric core's per-sample modules with mypyc (run by scripts/bootstrap.sh).
+"""Compile the numeric core's per-sample modules with mypyc: for the source checkout's venv
+(run by scripts/bootstrap.sh), and into an installed package (``compile_into``, called by
+setup.py's build for a pip install or a colcon build).
 
 Idempotent: does nothing when a build of the current sources exists for this interpreter.
 The build goes to a temporary directory and is renamed into place when complete, so a
@@ -46,6 +48,34 @@ def main() -> int:
     _prune(target)
     print(f"build_native: done in {time.monotonic() - started:.0f} s ({target})", file=sys.stderr)
     return 0
+
+
+def compile_into(build_lib: Path) -> str:
+    """Compile the core into a build of the package (``build_lib/ehfls_ros/core/_native/``,
+    core.installed_build_dir); what happened, one line. Never raises: where it cannot be
+    compiled, the installed package runs the plain Python."""
+    os.environ["EHFLS_PURE_PYTHON"] = "1"
+    sys.path.insert(0, str(ROOT))
+    from ehfls_ros.core import NATIVE_GROUP, NATIVE_MODULES, installed_build_dir
+
+    target = installed_build_dir(build_lib / "ehfls_ros" / "core")
+    if (target / ".complete").exists():
+        return f"the per-sample core is compiled ({target.name})"
+    started = time.monotonic()
+    work = Path(tempfile.mkdtemp(prefix="ehfls-native-"))
+    try:
+        _compile(NATIVE_MODULES, f"ehfls_ros.core.{NATIVE_GROUP}", work)
+        target.parent.mkdir(parents=True, exist_ok=True)
+        shutil.rmtree(target, ignore_errors=True)
+        shutil.move(str(work / "lib" / "ehfls_ros" / "core"), str(target))
+        (target / ".complete").write_text("")
+    except (Exception, SystemExit) as exc:  # no compiler, no mypy: the pure Python
+        return (f"the per-sample core could not be compiled ({type(exc).__name__}: {exc}); "
+                "it runs as plain Python, 2.7-4.3x slower")
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    return (f"compiled the per-sample core with mypyc in {time.monotonic() - started:.0f} s "
+            f"({target.name})")
 
 
 def _compile(modules: tuple[str, ...], group: str, work: Path) -> None:

@@ -125,6 +125,23 @@ def test_bad_bags_give_one_line_errors(tmp_path, lockstep_bag):
             assert str(path) in p.stderr, (name, cmd, p.stderr)
 
 
+def test_a_bag_cut_anywhere_is_recovered_to_its_complete_chunks_or_refused_in_one_line(tmp_path, lockstep_bag):
+    from ehfls_ros.bag import BagError, recover
+
+    bag, _ = lockstep_bag
+    data = next(bag.glob("*.mcap")).read_bytes()
+    recovered = []
+    for i, cut in enumerate(range(9, len(data), len(data) // 23)):  # 24 cuts, in every kind of record
+        d = tmp_path / f"cut{i}"
+        d.mkdir()
+        (d / f"{bag.name}.mcap").write_bytes(data[:cut])
+        try:
+            recovered.append(recover(d).messages)
+        except BagError as exc:
+            assert "\n" not in str(exc) and str(d) in str(exc), exc
+    assert recovered and recovered == sorted(recovered)  # the later the cut, the more is kept
+
+
 def test_wrong_type_bag_is_rejected(tmp_path):
     from ehfls_ros.bag import BagWriter
 

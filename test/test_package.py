@@ -84,6 +84,7 @@ def test_the_package_has_a_license_and_a_changelog_of_its_version():
 
     version = ET.parse(ROOT / "package.xml").getroot().findtext("version")
     assert f'version="{version}"' in (ROOT / "setup.py").read_text()
+    assert f'__version__ = "{version}"' in (ROOT / "ehfls_ros" / "__init__.py").read_text()
     assert f"\n{version} (" in (ROOT / "CHANGELOG.rst").read_text()
     assert "Apache License" in (ROOT / "LICENSE").read_text()
 

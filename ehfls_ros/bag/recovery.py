@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import shutil
 import sqlite3
+import struct
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -108,8 +109,10 @@ def _salvage_mcap(src: Path) -> tuple[dict[int, tuple[str, str]], list[tuple[int
                     channels[record.id] = (record.topic, schemas.get(record.schema_id, ""))
                 elif isinstance(record, Message):
                     messages.append((record.channel_id, record.log_time, bytes(record.data)))
-        except (McapError, EOFError, ValueError, OSError):
-            pass  # the truncated tail: everything before it is complete
+        except (McapError, EOFError, ValueError, OSError, struct.error):
+            # the truncated tail (cut in a record's fixed fields: struct.error); everything
+            # before it is complete
+            pass
     return channels, [m for m in messages if m[0] in channels]
 
 

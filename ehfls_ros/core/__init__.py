@@ -6,7 +6,8 @@ source (``scripts/build_native.py``, run by the bootstrap): the same code, 2.7-4
 compiled build is keyed by a digest of this directory's sources and lives in the running
 environment (``sys.prefix/ehfls-native/<digest>-<tag>/``), so an edited source is never
 shadowed by a stale build: without a build for exactly these sources, or with
-``EHFLS_PURE_PYTHON=1``, the plain Python runs (docs/performance.md).
+``EHFLS_PURE_PYTHON=1``, the plain Python runs (docs/performance.md). A pip install or a
+colcon build compiles them into the installed package instead (``_native/``, setup.py).
 """
 
 from __future__ import annotations
@@ -20,19 +21,32 @@ NATIVE_MODULES = ("valve", "rig", "disturbance", "reference", "controllers", "sa
 NATIVE_GROUP = "native"  # the shared library mypyc builds: ehfls_ros.core.native__mypyc
 
 
-def source_digest() -> str:
+def source_digest(core_dir: Path | None = None) -> str:
     """Digest of every source file of the core (a compiled module depends on the types of
-    the modules it imports, so all of them count)."""
+    the modules it imports, so all of them count); of this package's, or of ``core_dir``."""
     digest = hashlib.sha256()
-    for path in sorted(Path(__file__).parent.glob("*.py")):
+    for path in sorted((core_dir or Path(__file__).parent).glob("*.py")):
         digest.update(path.name.encode())
         digest.update(path.read_bytes())
     return digest.hexdigest()[:20]
 
 
+def build_key(core_dir: Path | None = None) -> str:
+    """A build's name: the sources' digest and the interpreter's tag."""
+    return f"{source_digest(core_dir)}-{sys.implementation.cache_tag}"
+
+
 def native_build_dir() -> Path:
-    """Where the compiled build of these exact sources lives for this interpreter."""
-    return Path(sys.prefix) / "ehfls-native" / f"{source_digest()}-{sys.implementation.cache_tag}"
+    """Where the bootstrap's compiled build of these exact sources lives for this interpreter
+    (a source checkout; its modules in ``ehfls_ros/core/`` under it)."""
+    return Path(sys.prefix) / "ehfls-native" / build_key()
+
+
+def installed_build_dir(core_dir: Path | None = None) -> Path:
+    """Where a pip install or a colcon build puts the compiled modules of these sources:
+    inside the installed package (setup.py)."""
+    core = core_dir or Path(__file__).parent
+    return core / "_native" / build_key(core)
 
 
 def pure_python_requested() -> bool:
@@ -49,10 +63,11 @@ def native_active() -> bool:
 def _use_native_build() -> None:
     if pure_python_requested():
         return
-    package_dir = native_build_dir() / "ehfls_ros" / "core"
-    if (package_dir / ".complete").exists():
-        # searched before the source directory: its extension modules win over the .py files
-        __path__.insert(0, str(package_dir))
+    for package_dir in (installed_build_dir(), native_build_dir() / "ehfls_ros" / "core"):
+        if (package_dir / ".complete").exists():
+            # searched before the source directory: its extension modules win over the .py
+            __path__.insert(0, str(package_dir))
+            return
 
 
 _use_native_build()
