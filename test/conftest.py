@@ -30,7 +30,7 @@ def gains():
 # assertion. Each is retried up to twice; every attempt asserts exactly what it asserts
 # (the offline, protocol and lockstep-equality assertions are the same on every attempt).
 GRAPH_MODULES = {"test_bags", "test_bus", "test_external", "test_graph", "test_overload",
-                 "test_plugins", "test_safety", "test_writers"}
+                 "test_plugins", "test_safety", "test_two_hosts", "test_writers"}
 
 
 def pytest_collection_modifyitems(config, items):
