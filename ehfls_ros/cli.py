@@ -56,11 +56,40 @@ def _laws(names: Sequence[str]) -> list[str]:
 
 def _add_config_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--preset", choices=("rig", "ideal"), default="rig")
-    p.add_argument("--rig-config", metavar="FILE", help="rig YAML (default config/rig.yaml)")
+    p.add_argument("--rig-config", metavar="FILE", help="rig YAML of both the plant and the "
+                   "controllers' model (default config/rig.yaml)")
     p.add_argument("--controllers", metavar="FILE",
                    help="controller gains YAML (default config/controllers.yaml)")
     p.add_argument("--experiment", metavar="FILE",
                    help="experiment YAML (default config/experiment.yaml)")
+
+
+def _add_truth_args(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("the plant's truth and the controller's model (docs/model.md, mismatch)")
+    g.add_argument("--plant-config", metavar="FILE",
+                   help="rig YAML of the plant's true parameters (default: config/rig.yaml)")
+    g.add_argument("--model-config", metavar="FILE",
+                   help="rig YAML the controllers' nominal model is built from (default: "
+                        "config/rig.yaml)")
+    g.add_argument("--mismatch", default="nominal", metavar="NAME",
+                   help="a named case of config/mismatch.yaml applied to the plant's truth "
+                        "(entrained_air, worn_valve, ...; nominal: none)")
+
+
+def _rigs(args: argparse.Namespace, preset: str) -> Any:
+    """The plant's truth and the controller's model of a command's options (--rig-config,
+    where a command has it, is the default of both)."""
+    from .core.mismatch import load_rigs
+
+    both = getattr(args, "rig_config", None)
+    return load_rigs(preset, args.plant_config or both, args.model_config or both, args.mismatch)
+
+
+def _say_truth(rigs: Any) -> None:
+    if rigs.mismatch.name != "nominal" or rigs.plant_config != rigs.model_config:
+        print(f"plant truth: {rigs.mismatch.describe()}"
+              + (f", from {rigs.plant_config}" if rigs.plant_config else "")
+              + f"; controller model: {rigs.model_config or 'config/rig.yaml'}")
 
 
 def format_table(rows: list[dict[str, Any]]) -> str:
@@ -88,7 +117,10 @@ def format_table(rows: list[dict[str, Any]]) -> str:
 def cmd_sim(args: argparse.Namespace) -> int:
     from .core.simulator import simulate
 
-    rig, gains, experiment = _load(args.preset, args.rig_config, args.controllers, args.experiment)
+    _, gains, experiment = _load(args.preset, None, args.controllers, args.experiment)
+    rigs = _rigs(args, args.preset)
+    rig = rigs.truth
+    _say_truth(rigs)
     if args.duration is not None:
         experiment = experiment.with_duration(args.duration)
     if args.all:
@@ -99,7 +131,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
         runs = [(_laws([args.algorithm])[0], args.scenario)]
     results = []
     for algorithm, scenario in runs:
-        res = simulate(algorithm, scenario, rig, gains, experiment, args.seed)
+        res = simulate(algorithm, scenario, rig, gains, experiment, args.seed, model=rigs.model)
         results.append(res)
     rows = [r.row() for r in results]
     bad = [r for r in results if r.nonfinite_commands]
@@ -113,7 +145,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
               f"chattering {m.chattering:.1f} V/s, command HF RMS {m.command_hf_rms:.3f} V "
               f"(window {m.window_start:.3f}-{m.window_end:.3f} s)")
     if args.json:
-        Path(args.json).write_text(json.dumps({"runs": rows}, indent=2) + "\n")
+        Path(args.json).write_text(json.dumps({"runs": rows, "rigs": rigs.describe()}, indent=2) + "\n")
     if args.plot:
         from .plots import plot_tracking
 
@@ -131,10 +163,12 @@ def cmd_tune(args: argparse.Namespace) -> int:
 
     algorithms = _laws(args.algorithms)
     start = args.start or str(config_dir() / "controllers.start.yaml")
-    rig, gains, experiment = _load("rig", args.rig_config, start, args.experiment)
+    _, gains, experiment = _load("rig", None, start, args.experiment)
+    rigs = _rigs(args, "rig")
+    _say_truth(rigs)
     out = Path(args.out) if args.out else config_dir() / "controllers.yaml"
-    run_tuning(rig, gains, experiment, algorithms, args.budget, args.duration, out,
-               Path(args.report), jobs=args.jobs)
+    run_tuning(rigs.truth, gains, experiment, algorithms, args.budget, args.duration, out,
+               Path(args.report), jobs=args.jobs, model=rigs.model)
     return 0
 
 
@@ -170,7 +204,9 @@ def cmd_launch(args: argparse.Namespace) -> int:
                       params_file=args.params_file, bag=args.bag, storage=args.storage,
                       out_dir=args.out, rt_priority=args.rt_priority,
                       controller=args.controller, faults_file=args.faults,
-                      view=args.view, view_port=args.view_port, part=args.part)
+                      view=args.view, view_port=args.view_port, part=args.part,
+                      plant_config=args.plant_config, model_config=args.model_config,
+                      mismatch=args.mismatch)
     res = launch(o)
     if res.failed:
         print(f"ehfls launch: processes failed: {res.failure_log}", file=sys.stderr)
@@ -371,7 +407,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 def cmd_resim(args: argparse.Namespace) -> int:
     from .experiments import evaluate_bag, resim_bag
 
-    res, sig = resim_bag(Path(args.bag), _laws([args.algorithm])[0])
+    res, sig = resim_bag(Path(args.bag), _laws([args.algorithm])[0], mismatch=args.mismatch)
     recorded = evaluate_bag(Path(args.bag)).metrics
     m = res.metrics
     print(f"recorded {sig.config.get('algorithm', '?')}: RMSE {recorded.rmse:.1f} N, peak "
@@ -389,7 +425,8 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
     result = reproduce(Path(args.out), args.clock, args.duration, args.seed,
                        progress=lambda m: print(m, flush=True),
-                       algorithms=_laws(args.algorithms))
+                       algorithms=_laws(args.algorithms), mismatch=args.mismatch,
+                       plant_config=args.plant_config, model_config=args.model_config)
     print()
     print(report_tables(result["runs"]))
     return 0
@@ -465,6 +502,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--plot", metavar="FILE.png")
     p.add_argument("--json", metavar="FILE")
     _add_config_args(p)
+    _add_truth_args(p)
     p.set_defaults(func=cmd_sim)
 
     p = sub.add_parser("tune", help="tune controllers by the common procedure (docs/tuning.md)")
@@ -474,11 +512,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=_positive, default=2.0, help="seconds per tuning run")
     p.add_argument("--jobs", type=int, default=2)
     p.add_argument("--report", default="docs/tuning_results.json")
-    p.add_argument("--rig-config", metavar="FILE")
+    p.add_argument("--rig-config", metavar="FILE", help="rig YAML of both the plant and the "
+                   "controllers' model (default config/rig.yaml)")
     p.add_argument("--start", metavar="FILE", default=None,
                    help="start gains (default config/controllers.start.yaml)")
     p.add_argument("--out", metavar="FILE", help="tuned gains (default config/controllers.yaml)")
     p.add_argument("--experiment", metavar="FILE")
+    _add_truth_args(p)
     p.set_defaults(func=cmd_tune)
 
     p = sub.add_parser("run", help="run node(s) in one process: ehfls run NODE[+NODE] [--ros-args ...]")
@@ -515,6 +555,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the rig's processes only, or the host PC's (monitor, recorder, view) "
                         "only, for two machines; give both the same options "
                         "(docs/architecture.md, two hosts)")
+    _add_truth_args(p)
     p.set_defaults(func=cmd_launch)
 
     p = sub.add_parser("view", help="serve the live graph's topics, or a bag's, to Foxglove "
@@ -578,6 +619,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("bag")
     p.add_argument("--algorithm", required=True, help="an installed law (`ehfls controllers`)")
     p.add_argument("--json", metavar="FILE")
+    p.add_argument("--mismatch", default=None, metavar="NAME",
+                   help="the plant's truth: a case of config/mismatch.yaml (default: the bag's)")
     p.set_defaults(func=cmd_resim)
 
     p = sub.add_parser("play", help="republish a bag's topics with their recorded timing")
@@ -595,6 +638,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--algorithms", nargs="+", default=list(PAPER_ALGORITHMS), metavar="NAME",
                    help="laws to run (default the paper's four; 'all': every installed one)")
+    _add_truth_args(p)
     p.set_defaults(func=cmd_reproduce)
 
     p = sub.add_parser("controllers", help="the installed force control laws and their packages")

@@ -15,6 +15,8 @@ from .bag import BagError, BagSignals, aligned, read_signals
 from .core import laws
 from .core.config import load_controllers, load_experiment, load_rig
 from .core.metrics import Metrics, compute_metrics
+from .core.mismatch import check_factors, load_rigs, scaled
+from .core.mismatch import mismatch as load_mismatch
 from .core.paper import PAPER_TABLES
 from .core.simulator import SimResult, simulate_replay
 from .interface import PAPER_ALGORITHMS as ALGORITHMS
@@ -77,9 +79,11 @@ def evaluate_bag(path: Path) -> BagEvaluation:
                          sig.overload, nonfinite)
 
 
-def resim_bag(path: Path, algorithm: str, preset: str | None = None) -> tuple[SimResult, BagSignals]:
+def resim_bag(path: Path, algorithm: str, preset: str | None = None,
+              mismatch: str | None = None) -> tuple[SimResult, BagSignals]:
     """Counterfactual: the bag's reference and disturbance motion, another controller, the rig
-    model seeded as the recording was."""
+    model seeded as the recording was. The plant's truth is the recorded one (its mismatch
+    factors), or the named ``mismatch``; the controller's model is the nominal rig."""
     sig = read_signals(Path(path))
     for need in ("reference", "disturbance/displacement"):
         if sig.counts.get(need, 0) == 0:
@@ -93,10 +97,16 @@ def resim_bag(path: Path, algorithm: str, preset: str | None = None) -> tuple[Si
     ref = tuple(rv[k][ir][:n] for k in ("value", "d1", "d2", "d3"))
     true = tuple(dv[k][idd][:n] for k in ("true_position", "true_velocity", "true_acceleration"))
     sensed = tuple(dv[k][idd][:n] for k in ("position", "velocity", "acceleration"))
-    rig = load_rig(preset or str(sig.config.get("preset", "rig")))
+    model = load_rig(preset or str(sig.config.get("preset", "rig")))
+    if mismatch is not None:
+        truth = load_mismatch(mismatch).apply(model)
+    else:
+        recorded = sig.config.get("mismatch_factors") or {}
+        truth = scaled(model, check_factors(recorded, f"{path}: mismatch_factors")
+                       if isinstance(recorded, dict) else {})
     seed = int(sig.config.get("seed", 0))
-    res = simulate_replay(algorithm, rig, load_controllers(), _settle_time(sig.config), seed,
-                          ref, true, sensed)
+    res = simulate_replay(algorithm, truth, load_controllers(), _settle_time(sig.config), seed,
+                          ref, true, sensed, model=model)
     return res, sig
 
 
@@ -110,7 +120,8 @@ def bag_info(path: Path) -> dict[str, Any]:
 # -- the paper reproduction ---------------------------------------------------------------
 def reproduce(out: Path, clock: str = "lockstep", duration: float = 5.0, seed: int = 0,
               processes: str = "grouped", progress: Any = print,
-              algorithms: tuple[str, ...] | list[str] = ALGORITHMS) -> dict[str, Any]:
+              algorithms: tuple[str, ...] | list[str] = ALGORITHMS, mismatch: str = "nominal",
+              plant_config: str | None = None, model_config: str | None = None) -> dict[str, Any]:
     from .launch import LaunchOptions, launch
     from .plots import tracking_figure
 
@@ -131,7 +142,9 @@ def reproduce(out: Path, clock: str = "lockstep", duration: float = 5.0, seed: i
                  f"{duration:g} s ({clock}) ... ({time.monotonic() - t0:.0f} s so far)")
         res = launch(LaunchOptions(scenario=scenario, algorithm=algorithm, duration=duration,
                                    clock=clock, seed=seed, bag=str(bag), processes=processes,
-                                   out_dir=str(out / "logs" / f"{algorithm}_{scenario}")))
+                                   out_dir=str(out / "logs" / f"{algorithm}_{scenario}"),
+                                   mismatch=mismatch, plant_config=plant_config,
+                                   model_config=model_config))
         if res.failed:
             from .launch import LaunchError
 
@@ -149,7 +162,8 @@ def reproduce(out: Path, clock: str = "lockstep", duration: float = 5.0, seed: i
                                                       if k not in ("rmse", "peak_error")}})
         progress(f"      RMSE {ev.metrics.rmse:.1f} N, peak error {ev.metrics.peak_error:.1f} N")
     result = {"clock": clock, "duration": duration, "seed": seed, "preset": "rig",
-              "settle_time": load_experiment().settle_time, "runs": runs,
+              "settle_time": load_experiment().settle_time,
+              "rigs": load_rigs("rig", plant_config, model_config, mismatch).describe(), "runs": runs,
               "total_time_s": time.monotonic() - t0}
     (out / "results.json").write_text(json.dumps(result, indent=1) + "\n")
     (out / "report.md").write_text(report_markdown(result))
@@ -180,6 +194,18 @@ def report_tables(runs: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
+def _truth_line(rigs: dict[str, Any]) -> str:
+    """The plant's truth against the controllers' model, in one sentence."""
+    name = rigs.get("mismatch", "nominal")
+    if name == "nominal" and rigs.get("plant_config") == rigs.get("model_config"):
+        return "The plant's true parameters are the controllers' model (no mismatch)."
+    factors = ", ".join(f"{k} x{v:g}" for k, v in (rigs.get("mismatch_factors") or {}).items())
+    return (f"The plant's truth differs from the controllers' model: mismatch `{name}` "
+            f"({factors or 'no factors'}; {rigs.get('mismatch_reason', '')}), plant config "
+            f"`{rigs.get('plant_config') or 'config/rig.yaml'}`, model config "
+            f"`{rigs.get('model_config') or 'config/rig.yaml'}`.")
+
+
 def report_markdown(result: dict[str, Any]) -> str:
     runs = result["runs"]
     figs = "\n".join(f"- {laws.label(r['algorithm'])}, {r['scenario']}: ![]({r['figure']})"
@@ -189,7 +215,7 @@ def report_markdown(result: dict[str, Any]) -> str:
 Run through the ROS 2 graph ({result['clock']} clock), {result['duration']:g} s per run, seed
 {result['seed']}, preset `{result['preset']}`; metrics computed from the recorded bags only,
 over t >= {result['settle_time']:g} s. "Reduction vs PID+VF": 1 - RMSE / RMSE of PID+VF.
-Total time {result['total_time_s']:.0f} s.
+Total time {result['total_time_s']:.0f} s. {_truth_line(result.get('rigs') or {})}
 
 {report_tables(runs)}
 Chattering (total variation of the command, V/s): {', '.join(

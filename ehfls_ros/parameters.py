@@ -20,6 +20,7 @@ from typing import Any
 
 from .core.errors import ConfigError
 from .core.faults import DISTURBANCE_TARGETS, PLANT_TARGETS, Fault, faults_from
+from .core.mismatch import check_factors
 from .core.schema import ParamSpec, validate_fields
 from .interface import CLOCK_MODES, OVERLOAD_ACTIONS, PRESETS, RECORDED, SCENARIOS, STORAGES
 
@@ -91,10 +92,27 @@ class PlantParams:
                               "the reason, as xPC Target does)", choices=OVERLOAD_ACTIONS)
     faults: str = op("[]", "", FAULTS + " (targets force, displacement, pressure, valve, "
                      "cylinder)", settable=True)
+    mismatch: str = op("{}", "", "the plant's truth apart from the controller's model: a JSON "
+                       "object of factors on rig_config's parameters (bulk_modulus, "
+                       "sensor_stiffness, flow_gain, leakage, mass, damping, volume; "
+                       "config/mismatch.yaml names cases)")
 
     def __post_init__(self) -> None:
         validate_fields(self)
         parse_faults(self.faults, PLANT_TARGETS)
+        parse_mismatch(self.mismatch)
+
+
+def parse_mismatch(text: str) -> dict[str, float]:
+    """The ``mismatch`` parameter's JSON as factors by parameter; a ConfigError naming what
+    is wrong."""
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ConfigError(f"mismatch: not JSON ({exc})") from None
+    if not isinstance(data, dict):
+        raise ConfigError(f"mismatch: expected a JSON object of factors, got {text!r}")
+    return check_factors(data, "mismatch")
 
 
 def parse_faults(text: str, targets: tuple[str, ...] | None = None) -> tuple[Fault, ...]:

@@ -33,6 +33,8 @@ def _bad_params(tmp_path, text):
     ({"out_dir": "/proc/ehfls"}, "--out /proc/ehfls: /proc is not writable"),
     ({"bag": "/proc/ehfls/bag"}, "--bag /proc/ehfls/bag: /proc is not writable"),
     ({"algorithm": "lqr"}, "lqr"),
+    ({"mismatch": "bogus"}, "--mismatch/--plant-config/--model-config: mismatch must be one of nominal, "),
+    ({"plant_config": "/nonexistent/rig.yaml"}, "--plant-config /nonexistent/rig.yaml: no such file"),
     ({"part": "target"}, "--part must be one of all, rig, host, got 'target'"),
     ({"part": "rig", "view": True}, "--view: the view runs on the host PC's part"),
 ])

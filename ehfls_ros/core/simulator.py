@@ -52,6 +52,7 @@ class SimResult:
     trace: Trace
     metrics: Metrics
     nonfinite_commands: int = 0  # samples the law returned NaN or inf at (0 V applied)
+    trips: tuple[str, ...] = ()  # the interlocks' events in order: a channel or "watchdog"
 
     def row(self) -> dict[str, Any]:
         return {
@@ -160,10 +161,13 @@ def simulate(
     experiment: ExperimentParams,
     seed: int = 0,
     controller: Controller | None = None,
+    model: RigParams | None = None,
 ) -> SimResult:
-    """Run one experiment offline and return its trace and metrics."""
+    """Run one experiment offline and return its trace and metrics. ``rig`` is the plant's
+    truth; the controller is built from ``model`` (its nominal parameters; default: the
+    truth, a controller that knows the plant exactly)."""
     if controller is None:
-        controller = make_from_config(algorithm, rig, gains)
+        controller = make_from_config(algorithm, model if model is not None else rig, gains)
     loop = ClosedLoop(rig, experiment, scenario, seed, controller)
     n = round(experiment.duration / rig.integration.sample_time)
     if n < 2:
@@ -172,7 +176,8 @@ def simulate(
     trace = Trace(out)
     metrics = compute_metrics(out["t"], out["reference"], out["force"], out["command"],
                               rig.valve.max_voltage, experiment.settle_time)
-    return SimResult(algorithm, scenario, rig.preset, seed, trace, metrics, loop.nonfinite)
+    return SimResult(algorithm, scenario, rig.preset, seed, trace, metrics, loop.nonfinite,
+                     tuple(e.source for e in loop.safety.events))
 
 
 class _ReplayedDisturbance:
@@ -203,12 +208,13 @@ def simulate_replay(
     reference: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
     dist_true: tuple[np.ndarray, np.ndarray, np.ndarray],
     dist_sensed: tuple[np.ndarray, np.ndarray, np.ndarray],
+    model: RigParams | None = None,
 ) -> SimResult:
     """Close the loop with ``algorithm`` on recorded conditions: the reference and the
     disturbance cylinder's motion come from a recording, the load side is the rig model
     (seeded as recorded, so its sensor noise is the recorded run's too)."""
     n = len(reference[0])
-    controller = make_from_config(algorithm, rig, gains)
+    controller = make_from_config(algorithm, model if model is not None else rig, gains)
     duration = n * rig.integration.sample_time
     experiment = ExperimentParams(duration=duration, settle_time=min(settle_time, duration / 2))
     loop = ClosedLoop(rig, experiment, "none", seed, controller,

@@ -53,8 +53,10 @@ class TuningResult:
 
 
 def objective_for(algorithm: str, rig: RigParams, base: ControllerConfig,
-                  experiment: ExperimentParams, seed: int = TUNING_SEED
-                  ) -> Callable[[dict[str, float]], float]:
+                  experiment: ExperimentParams, seed: int = TUNING_SEED,
+                  model: RigParams | None = None) -> Callable[[dict[str, float]], float]:
+    """Mean RMSE over both scenarios on the plant ``rig`` (the controller built from
+    ``model``, default the plant itself)."""
     def objective(values: dict[str, float]) -> float:
         try:
             cfg = base.with_gains(algorithm, **values)
@@ -62,7 +64,7 @@ def objective_for(algorithm: str, rig: RigParams, base: ControllerConfig,
             return PENALTY
         total = 0.0
         for scenario in ("random", "step"):
-            rmse = simulate(algorithm, scenario, rig, cfg, experiment, seed).metrics.rmse
+            rmse = simulate(algorithm, scenario, rig, cfg, experiment, seed, model=model).metrics.rmse
             total += min(rmse, PENALTY) if math.isfinite(rmse) else PENALTY
         return total / 2.0
 
@@ -71,14 +73,15 @@ def objective_for(algorithm: str, rig: RigParams, base: ControllerConfig,
 
 def tune(algorithm: str, rig: RigParams, base: ControllerConfig, experiment: ExperimentParams,
          budget: int = 600, sobol_points: int = 128,
-         progress: Callable[[str], None] | None = None) -> TuningResult:
+         progress: Callable[[str], None] | None = None,
+         model: RigParams | None = None) -> TuningResult:
     space = space_of(algorithm)
     names = list(space)
     lo = np.log10([space[n][0] for n in names])
     hi = np.log10([space[n][1] for n in names])
     current = base.gains(algorithm)
     start = np.clip(np.log10([max(getattr(current, n), 1e-300) for n in names]), lo, hi)
-    f = objective_for(algorithm, rig, base, experiment)
+    f = objective_for(algorithm, rig, base, experiment, model=model)
     history: list[float] = []
     t0 = time.perf_counter()
 
@@ -126,36 +129,39 @@ def tune(algorithm: str, rig: RigParams, base: ControllerConfig, experiment: Exp
     )
 
 
-Job = tuple[str, dict[str, Any], dict[str, Any], dict[str, Any], int]
+Job = tuple[str, dict[str, Any], dict[str, Any], dict[str, Any], int, dict[str, Any]]
 
 
 def _job(algorithm: str, rig: RigParams, base: ControllerConfig, experiment: ExperimentParams,
-         budget: int) -> Job:
+         budget: int, model: RigParams) -> Job:
     """A tuning job as plain data: the compiled core's frozen dataclasses do not pickle."""
-    return (algorithm, to_mapping(rig), base.to_mapping(), to_mapping(experiment), budget)
+    return (algorithm, to_mapping(rig), base.to_mapping(), to_mapping(experiment), budget,
+            to_mapping(model))
 
 
 def _tune_one(job: Job) -> TuningResult:
-    algorithm, rig_map, gains_map, exp_map, budget = job
+    algorithm, rig_map, gains_map, exp_map, budget, model_map = job
     rig = from_mapping(RigParams, rig_map, "rig")
+    model = from_mapping(RigParams, model_map, "model")
     base = ControllerConfig({name: from_mapping(laws.law(name).gains, section, name)
                              for name, section in gains_map.items()})
     experiment = from_mapping(ExperimentParams, exp_map, "experiment")
     return tune(algorithm, rig, base, experiment, budget,
-                progress=lambda m: print(m, flush=True))
+                progress=lambda m: print(m, flush=True), model=model)
 
 
 def run_tuning(rig: RigParams, base: ControllerConfig, experiment: ExperimentParams,
                algorithms: list[str], budget: int, duration: float, out: Any, report: Any,
-               jobs: int = 2) -> list[TuningResult]:
-    """Tune ``algorithms`` (in parallel processes), write the gains YAML and a JSON report."""
+               jobs: int = 2, model: RigParams | None = None) -> list[TuningResult]:
+    """Tune ``algorithms`` (in parallel processes) on the plant ``rig`` with the controllers
+    built from ``model`` (default: the plant), write the gains YAML and a JSON report."""
     import json
     from concurrent.futures import ProcessPoolExecutor
 
     import yaml
 
     exp = experiment.with_duration(duration)
-    work = [_job(a, rig, base, exp, budget) for a in algorithms]
+    work = [_job(a, rig, base, exp, budget, model if model is not None else rig) for a in algorithms]
     # the largest search (most gains: the slowest laws here) first, so the workers finish
     # together
     work.sort(key=lambda w: -len(space_of(w[0])))

@@ -25,7 +25,7 @@ from ..parameters import (
     ViewParams,
     ros_values,
 )
-from .options import LaunchError, LaunchOptions, read_faults
+from .options import LaunchError, LaunchOptions, read_faults, rigs
 from .topology import Groups, expected_readers, hosts
 
 
@@ -42,6 +42,9 @@ def node_params(o: LaunchOptions, out: Path, start_time: float, groups: Groups
     # the other publishers hold their first samples until their own readers are matched
     readers = {t: sum(expected_readers(t, groups)) for t in PUBLISHER}
     n_hosts = hosts(groups)
+    truth = rigs(o)
+    plant_rig = str(Path(o.plant_config).resolve()) if o.plant_config else ""
+    model_rig = str(Path(o.model_config).resolve()) if o.model_config else ""
     try:
         built: dict[str, tuple[Any, dict[str, Any]]] = {
             # lockstep: paced by the host's readers so that their queues never overflow
@@ -49,19 +52,21 @@ def node_params(o: LaunchOptions, out: Path, start_time: float, groups: Groups
                 clock_mode=o.clock, preset=o.preset, seed=o.seed, duration=o.duration,
                 expected_subscribers=sensors, expected_source_subscribers=sources,
                 expected_hosts=n_hosts, stats_file=str(out / "plant_sim.stats.json"),
-                start_time=start, faults=_faults(o, PLANT_TARGETS)), {}),
+                start_time=start, faults=_faults(o, PLANT_TARGETS), rig_config=plant_rig,
+                mismatch=json.dumps(dict(truth.mismatch.factors))), {}),
             "disturbance_actuator": (DisturbanceParams(
                 clock_mode=o.clock, preset=o.preset, seed=o.seed, scenario=o.scenario,
                 duration=o.duration, expected_subscribers=readers["disturbance/displacement"],
                 expected_hosts=n_hosts, stats_file=str(out / "disturbance_actuator.stats.json"),
-                start_time=start, faults=_faults(o, DISTURBANCE_TARGETS)), sim_time),
+                start_time=start, faults=_faults(o, DISTURBANCE_TARGETS), rig_config=plant_rig),
+                sim_time),
             "reference_generator": (ReferenceParams(
                 clock_mode=o.clock, seed=o.seed, duration=o.duration,
                 expected_subscribers=readers["reference"], expected_hosts=n_hosts,
                 stats_file=str(out / "reference_generator.stats.json"), start_time=start),
                 sim_time),
             "controller": (ControllerParams(
-                clock_mode=o.clock, algorithm=o.algorithm, exclusive_check=0.0,
+                clock_mode=o.clock, algorithm=o.algorithm, exclusive_check=0.0, rig_config=model_rig,
                 expected_subscribers=readers["valve_command"],
                 stats_file=str(out / "controller.stats.json")), sim_time),
             "metrics": (MetricsParams(
@@ -135,7 +140,8 @@ def run_config(o: LaunchOptions) -> dict[str, Any]:
     """What a bag records of its run (custom metadata)."""
     return {"algorithm": o.algorithm if o.controller == "builtin" else "external",
             "controller": o.controller, "scenario": o.scenario, "preset": o.preset,
-            "seed": o.seed, "duration": o.duration, "clock": o.clock, "namespace": o.namespace}
+            "seed": o.seed, "duration": o.duration, "clock": o.clock, "namespace": o.namespace,
+            **rigs(o).describe()}
 
 
 def params_document(params: dict[str, dict[str, Any]], namespace: str) -> str:

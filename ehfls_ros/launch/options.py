@@ -13,6 +13,7 @@ from typing import Any
 
 from ..core.errors import EhflsError
 from ..core.faults import Fault, faults_from
+from ..core.mismatch import Rigs, load_rigs
 from ..core.schema import load_yaml_text
 from ..interface import CLOCK_MODES, DEFAULT_NAMESPACE, PRESETS, SCENARIOS, STORAGES
 
@@ -45,6 +46,10 @@ class LaunchOptions:
     # "rig": the rig's processes only (plant, disturbance actuator, controller, reference);
     # "host": the host PC's only (monitor, recorder, view), ending with the plant; "all": both
     part: str = "all"
+    # the plant's truth apart from the controller's model (core/mismatch.py)
+    plant_config: str | None = None  # rig YAML of the plant (and the disturbance cylinder)
+    model_config: str | None = None  # rig YAML of the controller's nominal model
+    mismatch: str = "nominal"  # a named case of config/mismatch.yaml, on the plant's truth
 
 
 @dataclass
@@ -135,6 +140,7 @@ def check(o: LaunchOptions, layouts: tuple[str, ...]) -> None:
             raise LaunchError(f"--params-file {p}: no such readable file")
     if o.faults_file:
         read_faults(o.faults_file)
+    rigs(o)
     if o.view and not 1 <= o.view_port <= 65535:
         raise LaunchError(f"--view-port must be 1 to 65535, got {o.view_port}")
     if o.out_dir:
@@ -158,6 +164,18 @@ def _writable_dir(d: Path, what: str) -> None:
             pass
     except OSError as exc:
         raise LaunchError(f"{what}: {existing} is not writable ({exc.strerror})") from None
+
+
+def rigs(o: LaunchOptions) -> Rigs:
+    """The plant's truth and the controller's model of a launch; a LaunchError naming the bad
+    option."""
+    for flag, path in (("--plant-config", o.plant_config), ("--model-config", o.model_config)):
+        if path and not Path(path).is_file():
+            raise LaunchError(f"{flag} {path}: no such file")
+    try:
+        return load_rigs(o.preset, o.plant_config, o.model_config, o.mismatch)
+    except EhflsError as exc:
+        raise LaunchError(f"--mismatch/--plant-config/--model-config: {exc}") from None
 
 
 def read_faults(path: str) -> tuple[Fault, ...]:

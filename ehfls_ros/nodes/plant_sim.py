@@ -24,6 +24,7 @@ from std_srvs.srv import Trigger
 
 from ..core.config import load_rig
 from ..core.faults import PLANT_TARGETS, Fault, FaultSet, change_text
+from ..core.mismatch import scaled
 from ..core.rig import DisturbanceMotion, LoadMeasurement, LoadRig, dac_output
 from ..core.safety import Event, Readings, SafetySupervisor, load_safety
 from ..interface import (
@@ -39,7 +40,7 @@ from ..interface import (
     sample_index,
     sample_ns,
 )
-from ..parameters import PlantParams, parse_faults
+from ..parameters import PlantParams, parse_faults, parse_mismatch
 from ..protocol.arbiter import UNKNOWN, CommandArbiter
 from ..protocol.overload import OverloadWatch
 from ..protocol.plant import (
@@ -97,8 +98,11 @@ class PlantSim(Node):
         refuse_invalid(self, lambda: self.p)
         self.add_post_set_parameters_callback(self._after_set)
         self.lockstep = self.p.clock_mode == "lockstep"
-        self.rig_params = load_rig(self.p.preset, Path(self.p.rig_config) if self.p.rig_config
-                                   else None)
+        # the plant's truth: rig_config's rig, scaled by the mismatch (the controller's model
+        # is its own rig_config's, unscaled)
+        self.rig_params = scaled(load_rig(self.p.preset, Path(self.p.rig_config)
+                                          if self.p.rig_config else None),
+                                 parse_mismatch(self.p.mismatch))
         self.dt = self.rig_params.integration.sample_time
         self.rig = LoadRig(self.rig_params, self.p.seed)
         # injected faults (core/faults.py): on the readings, the valve and the cylinder

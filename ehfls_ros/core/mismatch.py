@@ -1,0 +1,150 @@
+"""The rig's true parameters apart from the controller's model.
+
+A run has two rigs: the plant's truth (what the emulated hardware integrates) and the
+controller's model (the nominal parameters a model-based law is built from). A mismatch
+scales named physical parameters of the truth by factors; ``config/mismatch.yaml`` names the
+cases a rig meets, each with its physical reason. The Monte-Carlo study (core/robustness.py)
+draws the same factors from distributions.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from .errors import ConfigError
+from .params import RigParams, config_dir
+from .schema import read_yaml
+
+# the uncertain parameters: name -> (field path in RigParams, what it is)
+PARAMETERS: dict[str, tuple[str, str]] = {
+    "bulk_modulus": ("load_cylinder.bulk_modulus", "effective oil bulk modulus beta_e"),
+    "sensor_stiffness": ("sensor_stiffness", "force sensor and specimen stiffness k_f"),
+    "flow_gain": ("valve.rated_flow", "servo-valve flow gain (rated flow Q_r)"),
+    "leakage": ("load_cylinder.leakage_coefficient", "total leakage coefficient C_t"),
+    "mass": ("load_cylinder.moving_mass", "moving mass m"),
+    "damping": ("load_cylinder.viscous_damping", "viscous damping B"),
+    "volume": ("load_cylinder.total_volume", "total chamber volume V_t"),
+}
+FACTOR_RANGE = (0.05, 20.0)  # a factor outside it is a typo, not a rig
+
+
+def check_factors(factors: Mapping[str, float], where: str) -> dict[str, float]:
+    """Factors by parameter name, checked: known names, finite, within FACTOR_RANGE."""
+    out: dict[str, float] = {}
+    for name, value in factors.items():
+        if name not in PARAMETERS:
+            raise ConfigError(f"{where}: unknown parameter {name!r} (known: {', '.join(PARAMETERS)})")
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise ConfigError(f"{where}: {name} must be a finite factor, got {value!r}")
+        if not FACTOR_RANGE[0] <= value <= FACTOR_RANGE[1]:
+            raise ConfigError(f"{where}: {name} factor {value} outside {FACTOR_RANGE[0]}-{FACTOR_RANGE[1]}")
+        out[name] = float(value)
+    return out
+
+
+def scaled(rig: RigParams, factors: Mapping[str, float]) -> RigParams:
+    """``rig`` with each named parameter multiplied by its factor (the rig validates the
+    result: a factor that takes a parameter out of its range is a ConfigError)."""
+    out = rig
+    for name, factor in factors.items():
+        path = PARAMETERS[name][0].split(".")
+        out = _replace(out, path, factor)
+    return out
+
+
+def _replace(obj: Any, path: list[str], factor: float) -> Any:
+    if len(path) == 1:
+        return dataclasses.replace(obj, **{path[0]: getattr(obj, path[0]) * factor})
+    return dataclasses.replace(obj, **{path[0]: _replace(getattr(obj, path[0]), path[1:], factor)})
+
+
+def values(rig: RigParams) -> dict[str, float]:
+    """The uncertain parameters' values of a rig (SI), for reports and bags."""
+    out = {}
+    for name, (path, _) in PARAMETERS.items():
+        obj: Any = rig
+        for part in path.split("."):
+            obj = getattr(obj, part)
+        out[name] = float(obj)
+    return out
+
+
+@dataclass(frozen=True)
+class Mismatch:
+    """A named case: the plant's truth scaled by ``factors``, for ``reason``."""
+
+    name: str
+    reason: str
+    factors: tuple[tuple[str, float], ...]
+
+    def __post_init__(self) -> None:
+        check_factors(dict(self.factors), f"mismatch {self.name}")
+        if not self.reason.strip():
+            raise ConfigError(f"mismatch {self.name}: give its physical reason")
+
+    def apply(self, rig: RigParams) -> RigParams:
+        return scaled(rig, dict(self.factors))
+
+    def describe(self) -> str:
+        parts = ", ".join(f"{n} x{f:g}" for n, f in self.factors)
+        return f"{self.name} ({parts}: {self.reason})"
+
+
+NOMINAL = Mismatch("nominal", "the plant is the controller's model", ())
+
+
+def load_mismatches(path: Path | None = None) -> dict[str, Mismatch]:
+    """The named cases of ``config/mismatch.yaml`` (or ``path``), ``nominal`` first."""
+    path = path or config_dir() / "mismatch.yaml"
+    data = read_yaml(path)
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: expected a mapping of named cases")
+    out = {NOMINAL.name: NOMINAL}
+    for name, case in data.items():
+        if not isinstance(case, dict) or not isinstance(case.get("factors"), dict):
+            raise ConfigError(f"{path}: {name}: expected reason and factors")
+        out[str(name)] = Mismatch(str(name), str(case.get("reason", "")),
+                                  tuple(check_factors(case["factors"], f"{path}: {name}").items()))
+    return out
+
+
+def mismatch(name: str, path: Path | None = None) -> Mismatch:
+    cases = load_mismatches(path)
+    if name not in cases:
+        raise ConfigError(f"mismatch must be one of {', '.join(cases)}, got {name!r}")
+    return cases[name]
+
+
+@dataclass(frozen=True)
+class Rigs:
+    """A run's two rigs: the plant's ``truth`` and the controller's ``model``."""
+
+    truth: RigParams
+    model: RigParams
+    mismatch: Mismatch = NOMINAL
+    plant_config: str = ""  # the YAML files they come from ("": config/rig.yaml)
+    model_config: str = ""
+
+    def describe(self) -> dict[str, Any]:
+        """What a report or a bag records of them."""
+        return {"mismatch": self.mismatch.name, "mismatch_factors": dict(self.mismatch.factors),
+                "mismatch_reason": self.mismatch.reason, "plant_config": self.plant_config,
+                "model_config": self.model_config, "plant_truth": values(self.truth),
+                "controller_model": values(self.model)}
+
+
+def load_rigs(preset: str, plant_config: str | None = None, model_config: str | None = None,
+              mismatch_name: str = "nominal") -> Rigs:
+    """The plant's truth (``plant_config``'s rig scaled by the named mismatch) and the
+    controller's model (``model_config``'s rig), both with ``preset``."""
+    from .params import load_rig
+
+    case = mismatch(mismatch_name)
+    base = load_rig(preset, Path(plant_config) if plant_config else None)
+    model = load_rig(preset, Path(model_config) if model_config else None)
+    return Rigs(case.apply(base), model, case, plant_config or "", model_config or "")
