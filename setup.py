@@ -56,6 +56,8 @@ setup(
     package_data={PACKAGE: ["py.typed"]},
     install_requires=["setuptools", "numpy", "scipy", "PyYAML", "rosbags", "matplotlib", "mcap",
                       "foxglove-sdk"],
+    # ehfls robustness --scheduler ADDRESS: a study on a Dask cluster
+    extras_require={"dask": ["distributed"]},
     cmdclass={"build_py": BuildPyWithCompiledCore},
     distclass=PlatformDistribution,
     # `colcon test` (and setup.py's own test runners) run the suite with pytest

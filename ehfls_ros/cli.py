@@ -5,7 +5,9 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import os
 import sys
+import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -92,6 +94,24 @@ def _say_truth(rigs: Any) -> None:
               + f"; controller model: {rigs.model_config or 'config/rig.yaml'}")
 
 
+def format_holdout(rows: list[dict[str, Any]], holdouts: list[str]) -> str:
+    """The laws on the holdout scenarios (never tuned on): RMSE / peak error, and the rank."""
+    laws_ = list(dict.fromkeys(r["algorithm"] for r in rows))
+    by = {(r["algorithm"], r["scenario"]): r for r in rows}
+    head = "| law | " + " | ".join(f"{h}: RMSE / peak (N)" for h in holdouts) + " | mean rank |"
+    lines = ["Holdout scenarios (config/holdout.yaml; never used in tuning):", "", head,
+             "|---|" + "---|" * (len(holdouts) + 1)]
+    ranks: dict[str, list[int]] = {a: [] for a in laws_}
+    for h in holdouts:
+        order = sorted(laws_, key=lambda a: by[(a, h)]["rmse"])
+        for i, a in enumerate(order):
+            ranks[a].append(i + 1)
+    for a in laws_:
+        cells = " | ".join(f"{by[(a, h)]['rmse']:.1f} / {by[(a, h)]['peak_error']:.1f}" for h in holdouts)
+        lines.append(f"| {laws.label(a)} | {cells} | {sum(ranks[a]) / len(ranks[a]):.2f} |")
+    return "\n".join(lines) + "\n"
+
+
 def format_table(rows: list[dict[str, Any]]) -> str:
     """Paper-style table: per scenario, peak error and RMSE beside the paper's."""
     lines = []
@@ -123,20 +143,28 @@ def cmd_sim(args: argparse.Namespace) -> int:
     _say_truth(rigs)
     if args.duration is not None:
         experiment = experiment.with_duration(args.duration)
+    from .core.scenarios import load_holdouts, resolve
+
+    holdouts = list(load_holdouts()) if args.holdout else []
+    if args.holdout and not args.all:
+        raise CliError("--holdout goes with --all")
     if args.all:
-        runs = [(a, s) for s in ("random", "step") for a in _laws(args.algorithms)]
+        runs = [(a, s) for s in ("random", "step", *holdouts) for a in _laws(args.algorithms)]
     else:
         if not args.algorithm:
             raise CliError("give --algorithm NAME or --all")
         runs = [(_laws([args.algorithm])[0], args.scenario)]
     results = []
     for algorithm, scenario in runs:
-        res = simulate(algorithm, scenario, rig, gains, experiment, args.seed, model=rigs.model)
-        results.append(res)
+        exp, kind = resolve(scenario, experiment)
+        res = simulate(algorithm, kind, rig, gains, exp, args.seed, model=rigs.model)
+        results.append(dataclasses.replace(res, scenario=scenario))
     rows = [r.row() for r in results]
     bad = [r for r in results if r.nonfinite_commands]
     if args.all:
-        print(format_table(rows))
+        print(format_table([r for r in rows if r["scenario"] in ("random", "step")]))
+        if holdouts:
+            print(format_holdout(rows, holdouts))
     else:
         m = results[0].metrics
         print(f"{runs[0][0]} / {runs[0][1]} / preset {rig.preset} / seed {args.seed}: "
@@ -169,6 +197,52 @@ def cmd_tune(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else config_dir() / "controllers.yaml"
     run_tuning(rigs.truth, gains, experiment, algorithms, args.budget, args.duration, out,
                Path(args.report), jobs=args.jobs, model=rigs.model)
+    return 0
+
+
+def _progress_bar(what: str) -> Any:
+    """A progress line on stderr: redrawn in place on a terminal, every 10 % otherwise."""
+    t0 = time.monotonic()
+    shown = {"tenth": -1}
+
+    def show(done: int, total: int) -> None:
+        elapsed = time.monotonic() - t0
+        left = elapsed / done * (total - done) if done else 0.0
+        text = (f"{what}: {done}/{total} runs [{'#' * (30 * done // total):<30}] "
+                f"{elapsed:.0f} s, ~{left:.0f} s left")
+        if sys.stderr.isatty():
+            print("\r" + text, end="\n" if done == total else "", file=sys.stderr, flush=True)
+        elif 10 * done // total != shown["tenth"]:
+            shown["tenth"] = 10 * done // total
+            print(text, file=sys.stderr, flush=True)
+
+    return show
+
+
+def cmd_robustness(args: argparse.Namespace) -> int:
+    from .core.robustness import load_uncertainty, report_markdown, run_study
+    from .plots import robustness_figures
+
+    if args.jobs < 1:
+        raise CliError(f"robustness: --jobs must be at least 1, got {args.jobs}")
+    model, gains, experiment = _load(args.preset, args.model_config, args.controllers,
+                                     args.experiment)
+    experiment = experiment.with_duration(args.duration)
+    uncertainty = load_uncertainty(Path(args.uncertainty) if args.uncertainty else None)
+    algorithms = _laws(args.algorithms)
+    study = run_study(algorithms, args.scenarios, args.draws, uncertainty, model, gains,
+                      experiment, args.seed, args.jobs, args.scheduler,
+                      progress=_progress_bar("robustness"))
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    data = study.as_dict()
+    figures = robustness_figures(data, out / "figures", laws.label)
+    (out / "study.json").write_text(json.dumps(data, indent=1) + "\n")
+    report = report_markdown(study, laws.label, [str(f.relative_to(out)) for f in figures])
+    (out / "report.md").write_text(report)
+    print(report)
+    print(f"ehfls robustness: {len(study.outcomes)} runs in {study.wall_time_s:.1f} s "
+          f"({study.executor}); {out / 'report.md'}, {out / 'study.json'}")
     return 0
 
 
@@ -492,9 +566,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("sim", help="run the closed loop offline (no ROS) and print its metrics")
     p.add_argument("--algorithm", help="an installed law (`ehfls controllers`)")
-    p.add_argument("--scenario", choices=("random", "step", "none"), default="random")
+    p.add_argument("--scenario", default="random",
+                   help="random, step, none, or a holdout scenario of config/holdout.yaml")
     p.add_argument("--all", action="store_true", help="the paper-style table: --algorithms "
                    "(default the paper's four) on both scenarios")
+    p.add_argument("--holdout", action="store_true",
+                   help="with --all: also the holdout scenarios, never used in tuning")
     p.add_argument("--algorithms", nargs="+", default=list(PAPER_ALGORITHMS), metavar="NAME",
                    help="with --all: these laws ('all': every installed one)")
     p.add_argument("--duration", type=_positive, help="seconds (default: experiment config)")
@@ -520,6 +597,31 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--experiment", metavar="FILE")
     _add_truth_args(p)
     p.set_defaults(func=cmd_tune)
+
+    p = sub.add_parser("robustness", help="Monte-Carlo study: every law on the same drawn "
+                       "plants (docs/results.md, robustness)")
+    p.add_argument("--algorithms", nargs="+", default=list(PAPER_ALGORITHMS), metavar="NAME",
+                   help="installed laws (default the paper's four; 'all')")
+    p.add_argument("--scenarios", nargs="+", default=["random", "step"], metavar="NAME",
+                   help="the paper's random and step (default) or holdout scenarios "
+                        "(config/holdout.yaml)")
+    p.add_argument("--draws", type=int, default=100, help="plants drawn from the uncertainty")
+    p.add_argument("--uncertainty", metavar="FILE",
+                   help="distributions of the plant's factors (default config/uncertainty.yaml)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--duration", type=_positive, default=5.0, help="seconds per run")
+    p.add_argument("--jobs", type=int, default=os.cpu_count() or 1,
+                   help="local worker processes (default: every core)")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="run on this Dask cluster (dask.distributed) instead of local processes")
+    p.add_argument("--out", default="out/robustness", metavar="DIR")
+    p.add_argument("--preset", choices=("rig", "ideal"), default="rig")
+    p.add_argument("--controllers", metavar="FILE")
+    p.add_argument("--experiment", metavar="FILE")
+    p.add_argument("--model-config", metavar="FILE",
+                   help="rig YAML of the controllers' nominal model, around which the plants "
+                        "are drawn (default config/rig.yaml)")
+    p.set_defaults(func=cmd_robustness)
 
     p = sub.add_parser("run", help="run node(s) in one process: ehfls run NODE[+NODE] [--ros-args ...]")
     p.add_argument("node")

@@ -57,3 +57,45 @@ def plot_tracking(results: Sequence[Any], path: Path) -> list[Path]:
         title = f"{LABELS.get(r.algorithm, r.algorithm)}, {r.scenario} disturbance"
         out.append(tracking_figure(r.trace["t"], r.trace["reference"], r.trace["force"], title, p))
     return out
+
+
+def robustness_figures(study: dict[str, Any], out: Path, label: Any = str) -> list[Path]:
+    """A robustness study's figures (core/robustness.Study.as_dict()): the RMSE distribution
+    of each law per scenario, and each law's RMSE against each uncertain parameter."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out.mkdir(parents=True, exist_ok=True)
+    rows = study["outcomes"]
+    laws, scenarios, params = study["algorithms"], study["scenarios"], study["summary"]["parameters"]
+    paths = []
+    fig, axes = plt.subplots(1, len(scenarios), figsize=(5 * len(scenarios), 4), squeeze=False)
+    for ax, s in zip(axes[0], scenarios):
+        data = [[r["rmse"] for r in rows if r["scenario"] == s and r["algorithm"] == a] for a in laws]
+        ax.boxplot(data, whis=(0, 100))
+        ax.set_xticks(range(1, len(laws) + 1), [label(a) for a in laws], rotation=20)
+        ax.set_title(f"{s}: RMSE over {study['draws']} drawn plants")
+        ax.set_ylabel("RMSE (N)")
+    fig.tight_layout()
+    paths.append(out / "rmse_distribution.png")
+    fig.savefig(paths[-1], dpi=110)
+    plt.close(fig)
+    for s in scenarios:
+        fig, axes = plt.subplots(1, len(params), figsize=(3.2 * len(params), 3.2), squeeze=False,
+                                 sharey=True)
+        for ax, p in zip(axes[0], params):
+            for a in laws:
+                sel = [r for r in rows if r["scenario"] == s and r["algorithm"] == a]
+                ax.plot([r["factors"][p] for r in sel], [r["rmse"] for r in sel], ".", ms=4,
+                        label=label(a))
+            ax.set_xlabel(f"{p} (factor)")
+        axes[0][0].set_ylabel("RMSE (N)")
+        axes[0][-1].legend(fontsize=7)
+        fig.suptitle(f"{s}: RMSE against each uncertain parameter")
+        fig.tight_layout()
+        paths.append(out / f"rmse_vs_parameters_{s}.png")
+        fig.savefig(paths[-1], dpi=100)
+        plt.close(fig)
+    return paths

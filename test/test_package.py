@@ -43,6 +43,8 @@ DECLARED_AS = {
 }
 # imported only by the build step of the compiled core or by type checking, not at run time
 BUILD_ONLY = {"mypy", "mypyc"}
+# imported only where an option asks for it, declared as a setup.py extra: module -> extra
+OPTIONAL = {"distributed": "dask"}
 
 
 def _imports() -> set[str]:
@@ -68,6 +70,10 @@ def test_every_import_is_a_declared_dependency():
     pypi = set(re.findall(r'"([A-Za-z0-9_.-]+)"',
                           setup.split("install_requires=[")[1].split("]")[0]))
     imported = _imports() - BUILD_ONLY
+    extras = setup.split("extras_require=")[1].split("}")[0]
+    for module, extra in OPTIONAL.items():
+        assert f'"{extra}": ["{module}"]' in extras, f"{module}: setup.py extras_require lacks {extra}"
+    imported -= set(OPTIONAL)
     unknown = imported - set(DECLARED_AS)
     assert not unknown, f"imported but not in DECLARED_AS (add it and declare it): {unknown}"
     for module in sorted(imported):

@@ -1,0 +1,75 @@
+"""Scenarios: the paper's two (``random``, ``step``, and ``none``) and the holdout variants of
+``config/holdout.yaml``, for evaluation only: the tuning never runs them (core/tuning.py
+evaluates the paper's two), so a ranking on them is out of sample.
+
+A holdout scenario is the paper's experiment with its reference and one disturbance profile
+replaced; it runs as that profile's scenario kind.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from .config import ExperimentParams
+from .disturbance import DisturbanceProfileParams
+from .errors import ConfigError
+from .params import config_dir
+from .reference import ReferenceParams
+from .schema import from_mapping, read_yaml
+
+PAPER = ("random", "step")
+BASE = ("random", "step", "none")
+
+
+@dataclass(frozen=True)
+class Holdout:
+    name: str
+    reason: str
+    kind: str  # the disturbance scenario it runs as: random or step
+    reference: dict[str, Any]  # fields of ReferenceParams replaced
+    disturbance: dict[str, Any]  # fields of the kind's DisturbanceProfileParams replaced
+
+    def experiment(self, base: ExperimentParams) -> ExperimentParams:
+        ref = from_mapping(ReferenceParams, {**dataclasses.asdict(base.reference), **self.reference},
+                           f"holdout {self.name}: reference")
+        profile = from_mapping(DisturbanceProfileParams,
+                               {**dataclasses.asdict(base.disturbance(self.kind)), **self.disturbance,
+                                "scenario": self.kind}, f"holdout {self.name}: disturbance")
+        if self.kind == "step":
+            return dataclasses.replace(base, reference=ref, step=profile)
+        return dataclasses.replace(base, reference=ref, random=profile)
+
+
+def load_holdouts(path: Path | None = None) -> dict[str, Holdout]:
+    path = path or config_dir() / "holdout.yaml"
+    data = read_yaml(path)
+    out = {}
+    for name, spec in data.items():
+        if not isinstance(spec, dict) or spec.get("kind") not in PAPER:
+            raise ConfigError(f"{path}: {name}: expected kind random or step, reference, disturbance")
+        h = Holdout(str(name), str(spec.get("reason", "")), str(spec["kind"]),
+                    dict(spec.get("reference") or {}), dict(spec.get("disturbance") or {}))
+        if not h.reason:
+            raise ConfigError(f"{path}: {name}: give the reason for the variant")
+        h.experiment(ExperimentParams())  # every field checked now
+        out[h.name] = h
+    return out
+
+
+def names() -> tuple[str, ...]:
+    """Every scenario: the base ones, then the holdout ones."""
+    return BASE + tuple(load_holdouts())
+
+
+def resolve(name: str, experiment: ExperimentParams) -> tuple[ExperimentParams, str]:
+    """The experiment a scenario runs and the disturbance kind it runs as."""
+    if name in BASE:
+        return experiment, name
+    holdouts = load_holdouts()
+    if name not in holdouts:
+        raise ConfigError(f"scenario must be one of {', '.join(BASE + tuple(holdouts))}, got {name!r}")
+    h = holdouts[name]
+    return h.experiment(experiment), h.kind
