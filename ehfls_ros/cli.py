@@ -195,8 +195,16 @@ def cmd_tune(args: argparse.Namespace) -> int:
     rigs = _rigs(args, "rig")
     _say_truth(rigs)
     out = Path(args.out) if args.out else config_dir() / "controllers.yaml"
+    robust = None
+    if args.robust:
+        from .core.robustness import load_uncertainty
+        from .core.tuning import robust_plants
+
+        robust = robust_plants(load_uncertainty(Path(args.uncertainty) if args.uncertainty else None),
+                               args.robust, args.robust_statistic)
     run_tuning(rigs.truth, gains, experiment, algorithms, args.budget, args.duration, out,
-               Path(args.report), jobs=args.jobs, model=rigs.model)
+               Path(args.report), jobs=args.jobs, model=rigs.model, robust=robust,
+               scheduler=args.scheduler)
     return 0
 
 
@@ -595,6 +603,15 @@ def build_parser() -> argparse.ArgumentParser:
                    help="start gains (default config/controllers.start.yaml)")
     p.add_argument("--out", metavar="FILE", help="tuned gains (default config/controllers.yaml)")
     p.add_argument("--experiment", metavar="FILE")
+    p.add_argument("--robust", type=int, default=0, metavar="K",
+                   help="tune for K plants drawn from --uncertainty (with the tuning seed) "
+                        "instead of the nominal plant alone; every law the same K")
+    p.add_argument("--robust-statistic", choices=("mean", "p90"), default="mean",
+                   help="with --robust: the objective is this statistic over the K plants")
+    p.add_argument("--uncertainty", metavar="FILE",
+                   help="with --robust: the distributions (default config/uncertainty.yaml)")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="run the searches on this Dask cluster (dask.distributed)")
     _add_truth_args(p)
     p.set_defaults(func=cmd_tune)
 

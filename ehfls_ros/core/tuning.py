@@ -23,12 +23,19 @@ from scipy.stats import qmc
 from . import laws
 from .config import ControllerConfig, ExperimentParams
 from .errors import ConfigError
+from .mismatch import scaled
 from .params import RigParams
 from .schema import from_mapping, to_mapping
 from .simulator import simulate
 
 TUNING_SEED = 1000
 PENALTY = 3e4  # N: any run worse than this (unstable, saturated) counts as this
+ROBUST_STATISTICS = ("mean", "p90")
+# the nested laws: a law and the law it contains with these gains at zero (ABC with no
+# adaptation is backstepping, to the bit; NAFBC with no fuzzy adaptation is ABC with its
+# fuzzy terms frozen at their start). Its search starts at the contained law's optimum.
+NESTED = {"abc": ("backstepping", ("gamma2", "gamma4", "gamma5")),
+          "nafbc": ("abc", ("phi1", "phi2", "phi3"))}
 
 def space_of(algorithm: str) -> dict[str, tuple[float, float]]:
     """The gains ``algorithm`` is tuned over and their boxes (its LawSpec's tuning_space)."""
@@ -54,57 +61,109 @@ class TuningResult:
 
 def objective_for(algorithm: str, rig: RigParams, base: ControllerConfig,
                   experiment: ExperimentParams, seed: int = TUNING_SEED,
-                  model: RigParams | None = None) -> Callable[[dict[str, float]], float]:
+                  model: RigParams | None = None, robust: Robust | None = None
+                  ) -> Callable[[dict[str, float]], float]:
     """Mean RMSE over both scenarios on the plant ``rig`` (the controller built from
-    ``model``, default the plant itself)."""
+    ``model``, default the plant itself); with ``robust``, that figure's mean or p90 over
+    its drawn plants around ``model`` instead."""
+    plants = [rig] if robust is None else [scaled(model if model is not None else rig, f)
+                                           for f in robust.plants]
+
     def objective(values: dict[str, float]) -> float:
         try:
             cfg = base.with_gains(algorithm, **values)
         except ConfigError:  # a value outside the schema is simply infeasible
             return PENALTY
-        total = 0.0
-        for scenario in ("random", "step"):
-            rmse = simulate(algorithm, scenario, rig, cfg, experiment, seed, model=model).metrics.rmse
-            total += min(rmse, PENALTY) if math.isfinite(rmse) else PENALTY
-        return total / 2.0
+        per_plant = []
+        for plant in plants:
+            total = 0.0
+            for scenario in ("random", "step"):
+                rmse = simulate(algorithm, scenario, plant, cfg, experiment, seed, model=model).metrics.rmse
+                total += min(rmse, PENALTY) if math.isfinite(rmse) else PENALTY
+            per_plant.append(total / 2.0)
+        if robust is None:
+            return per_plant[0]
+        return robust.aggregate(per_plant)
 
     return objective
+
+
+@dataclass(frozen=True)
+class Robust:
+    """A robust objective: the tuning figure over ``plants`` (factor sets drawn with the
+    tuning seed, never those of an evaluation study), aggregated by ``statistic``."""
+
+    plants: tuple[dict[str, float], ...]
+    statistic: str = "mean"  # "mean" or "p90"
+
+    def __post_init__(self) -> None:
+        if self.statistic not in ROBUST_STATISTICS:
+            raise ConfigError(f"--robust-statistic must be mean or p90, got {self.statistic!r}")
+        if not self.plants:
+            raise ConfigError("--robust needs at least one plant")
+
+    def aggregate(self, values: list[float]) -> float:
+        if self.statistic == "mean":
+            return float(np.mean(values))
+        return float(np.quantile(values, 0.9))
+
+
+def robust_plants(uncertainty: Any, count: int, statistic: str = "mean") -> Robust:
+    """``count`` plants of ``uncertainty`` (core/robustness.Uncertainty) drawn with the tuning
+    seed."""
+    return Robust(tuple(uncertainty.draw(TUNING_SEED, i) for i in range(count)), statistic)
 
 
 def tune(algorithm: str, rig: RigParams, base: ControllerConfig, experiment: ExperimentParams,
          budget: int = 600, sobol_points: int = 128,
          progress: Callable[[str], None] | None = None,
-         model: RigParams | None = None) -> TuningResult:
+         model: RigParams | None = None, robust: Robust | None = None,
+         nested_start: dict[str, float] | None = None) -> TuningResult:
+    """Tune ``algorithm``'s gains: ``budget`` objective evaluations. ``nested_start``: the
+    optimum of the law it contains, its extra gains at zero; evaluated first (counted in the
+    budget), and a Nelder-Mead start, so the result is never worse than it."""
     space = space_of(algorithm)
     names = list(space)
     lo = np.log10([space[n][0] for n in names])
     hi = np.log10([space[n][1] for n in names])
     current = base.gains(algorithm)
     start = np.clip(np.log10([max(getattr(current, n), 1e-300) for n in names]), lo, hi)
-    f = objective_for(algorithm, rig, base, experiment, model=model)
+    f = objective_for(algorithm, rig, base, experiment, model=model, robust=robust)
     history: list[float] = []
     t0 = time.perf_counter()
 
-    def evaluate(logx: np.ndarray) -> float:
-        logx = np.clip(logx, lo, hi)
-        value = f({n: float(10.0**v) for n, v in zip(names, logx)})
+    def record(value: float) -> float:
         history.append(value)
         if progress and len(history) % 10 == 0:
             progress(f"{algorithm}: {len(history)}/{budget} evaluations, best {min(history):.1f} N")
         return value
+
+    nested_value = math.inf
+    if nested_start is not None:  # exactly the contained law's optimum (zeros outside the box)
+        nested_value = record(f({n: float(nested_start[n]) for n in names}))
+
+    def evaluate(logx: np.ndarray) -> float:
+        logx = np.clip(logx, lo, hi)
+        return record(f({n: float(10.0**v) for n, v in zip(names, logx)}))
 
     points = [start]
     # the first points of a 2^m Sobol' sequence (the start point takes the place of one)
     m = max(1, math.ceil(math.log2(sobol_points)))
     sobol = qmc.Sobol(d=len(names), scramble=True, seed=0).random_base2(m)[: sobol_points - 1]
     points += list(lo + sobol * (hi - lo))
+    if nested_start is not None:  # the nested optimum, its zeros at the box's floor
+        points.insert(1, np.clip(np.log10([max(nested_start[n], 1e-300) for n in names]), lo, hi))
+        points.pop()
     values = [evaluate(p) for p in points]
     order = np.argsort(values)
     best_value, best_x = float(values[order[0]]), points[int(order[0])]
-    # Nelder-Mead from each of the best `starts` points in turn, restarting from the best
-    # found when a search converges early, until the budget is spent: every controller
-    # gets exactly the same number of objective evaluations
+    # Nelder-Mead from each of the best `starts` points in turn (the nested optimum first,
+    # where there is one), restarting from the best found when a search converges early,
+    # until the budget is spent: every controller gets exactly the same number of objective
+    # evaluations
     starts = [points[int(i)] for i in order[:3]]
+    if nested_start is not None:
+        starts = [points[1], *[points[int(i)] for i in order if int(i) != 1][:2]]
     for i, x0 in enumerate(starts):
         share = (budget - len(history)) // (len(starts) - i)
         stop_at = len(history) + share
@@ -118,9 +177,12 @@ def tune(algorithm: str, rig: RigParams, base: ControllerConfig, experiment: Exp
             x = np.clip(res.x, lo, hi)
             if float(res.fun) < best_value:
                 best_value, best_x = float(res.fun), x
+    best_gains = {n: float(10.0**v) for n, v in zip(names, best_x)}
+    if nested_start is not None and nested_value <= best_value:
+        best_value, best_gains = nested_value, {n: float(nested_start[n]) for n in names}
     return TuningResult(
         algorithm=algorithm,
-        best_gains={n: float(10.0**v) for n, v in zip(names, best_x)},
+        best_gains=best_gains,
         best_objective=float(best_value),
         start_objective=float(values[0]),
         evaluations=len(history),
@@ -129,44 +191,88 @@ def tune(algorithm: str, rig: RigParams, base: ControllerConfig, experiment: Exp
     )
 
 
-Job = tuple[str, dict[str, Any], dict[str, Any], dict[str, Any], int, dict[str, Any]]
+Job = dict[str, Any]  # plain data: the compiled core's frozen dataclasses do not pickle
 
 
 def _job(algorithm: str, rig: RigParams, base: ControllerConfig, experiment: ExperimentParams,
-         budget: int, model: RigParams) -> Job:
-    """A tuning job as plain data: the compiled core's frozen dataclasses do not pickle."""
-    return (algorithm, to_mapping(rig), base.to_mapping(), to_mapping(experiment), budget,
-            to_mapping(model))
+         budget: int, model: RigParams, robust: Robust | None,
+         nested_start: dict[str, float] | None) -> Job:
+    return {"algorithm": algorithm, "rig": to_mapping(rig), "gains": base.to_mapping(),
+            "experiment": to_mapping(experiment), "budget": budget, "model": to_mapping(model),
+            "robust": None if robust is None else [list(robust.plants), robust.statistic],
+            "nested_start": nested_start}
 
 
 def _tune_one(job: Job) -> TuningResult:
-    algorithm, rig_map, gains_map, exp_map, budget, model_map = job
-    rig = from_mapping(RigParams, rig_map, "rig")
-    model = from_mapping(RigParams, model_map, "model")
     base = ControllerConfig({name: from_mapping(laws.law(name).gains, section, name)
-                             for name, section in gains_map.items()})
-    experiment = from_mapping(ExperimentParams, exp_map, "experiment")
-    return tune(algorithm, rig, base, experiment, budget,
-                progress=lambda m: print(m, flush=True), model=model)
+                             for name, section in job["gains"].items()})
+    robust = None if job["robust"] is None else Robust(tuple(job["robust"][0]), job["robust"][1])
+    return tune(job["algorithm"], from_mapping(RigParams, job["rig"], "rig"), base,
+                from_mapping(ExperimentParams, job["experiment"], "experiment"), job["budget"],
+                progress=lambda m: print(m, flush=True),
+                model=from_mapping(RigParams, job["model"], "model"), robust=robust,
+                nested_start=job["nested_start"])
+
+
+def waves(algorithms: list[str]) -> list[list[str]]:
+    """The laws in the order their searches can run: a nested law after the law it contains
+    (where both are tuned), the largest searches first within a wave."""
+    left, out = list(algorithms), []
+    while left:  # ready: the laws whose contained law is not waiting to be tuned
+        ready = sorted((a for a in left if not (a in NESTED and NESTED[a][0] in left)),
+                       key=lambda a: -len(space_of(a)))
+        out.append(ready)
+        left = [a for a in left if a not in ready]
+    return out
+
+
+def _map(jobs: int, scheduler: str | None) -> Callable[[list[Job]], list[TuningResult]]:
+    """Run tuning jobs on local processes, or on the Dask cluster at ``scheduler`` (the
+    executor of core/robustness.py)."""
+    if scheduler:
+        def on_dask(work: list[Job]) -> list[TuningResult]:
+            try:
+                from distributed import Client
+            except ImportError:
+                raise ConfigError("--scheduler needs dask.distributed (pip install distributed)") from None
+            with Client(scheduler, timeout=30) as client:
+                return list(client.gather(client.map(_tune_one, work, pure=False)))
+        return on_dask
+
+    def local(work: list[Job]) -> list[TuningResult]:
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(max_workers=max(1, min(jobs, len(work)))) as pool:
+            return list(pool.map(_tune_one, work))
+    return local
 
 
 def run_tuning(rig: RigParams, base: ControllerConfig, experiment: ExperimentParams,
                algorithms: list[str], budget: int, duration: float, out: Any, report: Any,
-               jobs: int = 2, model: RigParams | None = None) -> list[TuningResult]:
-    """Tune ``algorithms`` (in parallel processes) on the plant ``rig`` with the controllers
-    built from ``model`` (default: the plant), write the gains YAML and a JSON report."""
+               jobs: int = 2, model: RigParams | None = None, robust: Robust | None = None,
+               scheduler: str | None = None) -> list[TuningResult]:
+    """Tune ``algorithms`` on the plant ``rig`` with the controllers built from ``model``
+    (default: the plant), nested laws starting at the optimum of the law they contain; write
+    the gains YAML and a JSON report."""
     import json
-    from concurrent.futures import ProcessPoolExecutor
 
     import yaml
 
     exp = experiment.with_duration(duration)
-    work = [_job(a, rig, base, exp, budget, model if model is not None else rig) for a in algorithms]
-    # the largest search (most gains: the slowest laws here) first, so the workers finish
-    # together
-    work.sort(key=lambda w: -len(space_of(w[0])))
-    with ProcessPoolExecutor(max_workers=max(1, jobs)) as pool:
-        results = list(pool.map(_tune_one, work))
+    run = _map(jobs, scheduler)
+    found: dict[str, TuningResult] = {}
+    for wave in waves(list(algorithms)):
+        work = []
+        for a in wave:
+            nested = None
+            if a in NESTED and NESTED[a][0] in found:
+                inner, extra = NESTED[a]
+                nested = {**found[inner].best_gains, **dict.fromkeys(extra, 0.0)}
+            work.append(_job(a, rig, base, exp, budget, model if model is not None else rig,
+                             robust, nested))
+        for r in run(work):
+            found[r.algorithm] = r
+    results = [found[a] for a in algorithms]
     cfg = base
     for r in results:
         cfg = cfg.with_gains(r.algorithm, **r.best_gains)
@@ -179,7 +285,11 @@ def run_tuning(rig: RigParams, base: ControllerConfig, experiment: ExperimentPar
     out.write_text(header + yaml.safe_dump(cfg.to_mapping(), sort_keys=False))
     report.write_text(json.dumps({
         "procedure": {"budget": budget, "duration": duration, "seed": TUNING_SEED,
-                      "objective": "mean RMSE (N) of random and step on the rig preset",
+                      "objective": "mean RMSE (N) of random and step on the rig preset"
+                      + ("" if robust is None else f", {robust.statistic} over {len(robust.plants)} "
+                         "drawn plants"),
+                      "nested": {a: NESTED[a][0] for a in algorithms if a in NESTED
+                                 and NESTED[a][0] in algorithms},
                       "search": ("128 scrambled Sobol points in a log10 box (start point first), then "
                    "Nelder-Mead from the best three, restarted until the budget is spent")},
         "results": [r.as_dict() for r in results],
