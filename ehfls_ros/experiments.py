@@ -121,7 +121,8 @@ def bag_info(path: Path) -> dict[str, Any]:
 def reproduce(out: Path, clock: str = "lockstep", duration: float = 5.0, seed: int = 0,
               processes: str = "grouped", progress: Any = print,
               algorithms: tuple[str, ...] | list[str] = ALGORITHMS, mismatch: str = "nominal",
-              plant_config: str | None = None, model_config: str | None = None) -> dict[str, Any]:
+              plant_config: str | None = None, model_config: str | None = None,
+              robustness_draws: int = 20) -> dict[str, Any]:
     from .launch import LaunchOptions, launch
     from .plots import tracking_figure
 
@@ -161,7 +162,21 @@ def reproduce(out: Path, clock: str = "lockstep", duration: float = 5.0, seed: i
                      "wall_time_s": res.wall_time, **{k: v for k, v in ev.metrics.as_dict().items()
                                                       if k not in ("rmse", "peak_error")}})
         progress(f"      RMSE {ev.metrics.rmse:.1f} N, peak error {ev.metrics.peak_error:.1f} N")
+    robustness = None
+    if robustness_draws:  # a small Monte-Carlo study beside the paper's runs (offline)
+        from .core.robustness import load_uncertainty, run_study
+        from .core.robustness import report_markdown as study_markdown
+
+        progress(f"robustness: {len(algorithms)} laws x {len(SCENARIOS)} scenarios x "
+                 f"{robustness_draws} drawn plants, offline ...")
+        study = run_study(list(algorithms), list(SCENARIOS), robustness_draws, load_uncertainty(),
+                          load_rig("rig", Path(model_config) if model_config else None),
+                          load_controllers(), load_experiment().with_duration(duration), seed)
+        robustness = {"report": study_markdown(study, laws.label),
+                      "summary": study.summary, "wall_time_s": study.wall_time_s}
+        progress(f"      {len(study.outcomes)} runs in {study.wall_time_s:.0f} s")
     result = {"clock": clock, "duration": duration, "seed": seed, "preset": "rig",
+              "robustness": robustness,
               "settle_time": load_experiment().settle_time,
               "rigs": load_rigs("rig", plant_config, model_config, mismatch).describe(), "runs": runs,
               "total_time_s": time.monotonic() - t0}
@@ -206,6 +221,14 @@ def _truth_line(rigs: dict[str, Any]) -> str:
             f"`{rigs.get('model_config') or 'config/rig.yaml'}`.")
 
 
+def _robustness_section(robustness: dict[str, Any] | None) -> str:
+    if not robustness:
+        return ""
+    body = str(robustness["report"]).split("\n", 1)[1]  # under this report's own heading
+    return ("\n## Robustness: the same laws on drawn plants (offline, `ehfls robustness`)\n"
+            + body.replace("\n## ", "\n### ") + "\n")
+
+
 def report_markdown(result: dict[str, Any]) -> str:
     runs = result["runs"]
     figs = "\n".join(f"- {laws.label(r['algorithm'])}, {r['scenario']}: ![]({r['figure']})"
@@ -226,4 +249,4 @@ What this does and does not show: `docs/results.md` in the ehfls_ros repository.
 ## Figures (like the paper's Figs. 6-13)
 
 {figs}
-"""
+{_robustness_section(result.get("robustness"))}"""

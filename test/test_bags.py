@@ -302,7 +302,8 @@ def test_short_reproduce_writes_results_report_and_figures(tmp_path):
     from ehfls_ros.experiments import reproduce
 
     with ros_domain(125):
-        result = reproduce(tmp_path / "rep", duration=1.0, progress=lambda _m: None)
+        result = reproduce(tmp_path / "rep", duration=1.0, progress=lambda _m: None,
+                           robustness_draws=3)
     runs = result["runs"]
     assert {(r["algorithm"], r["scenario"]) for r in runs} == {
         (a, s) for a in ("pid_vf", "backstepping", "abc", "nafbc") for s in ("random", "step")}
@@ -315,6 +316,9 @@ def test_short_reproduce_writes_results_report_and_figures(tmp_path):
         assert r["rmse"] == r["online_rmse"]  # from the bag == what the monitor computed
     report = (tmp_path / "rep" / "report.md").read_text()
     assert "Table 3" in report and "Table 4" in report and "858.7" in report
+    assert "## Robustness: the same laws on drawn plants" in report
+    assert result["robustness"]["summary"]["per"]["step"]["nafbc"]["runs"] == 3
+    assert "The plant's true parameters are the controllers' model" in report
 
 
 def _node_pids(out_dir: Path) -> list[int]:
