@@ -2,7 +2,12 @@
 simulated seconds) on every core, against the 60 s target. Writes
 bench/results/robustness.json (the wall time and the study's summary).
 
-``python bench/robustness.py [--draws 100] [--jobs N] [--runs 1]``
+``--ablation``: instead, what adaptation and the fuzzy terms pay on those plants: ABC and
+NAFBC against themselves with that part switched off (the same gains otherwise, the same
+drawn plants), paired differences with bootstrap intervals; with ``--controllers FILE`` for
+another set of gains. Writes bench/results/robustness_ablation.json.
+
+``python bench/robustness.py [--draws 100] [--jobs N] [--runs 1] [--ablation] [--controllers F]``
 """
 
 from __future__ import annotations
@@ -13,11 +18,15 @@ import os
 import platform
 import sys
 from pathlib import Path
+from typing import Any
+
+import numpy as np
 
 from ehfls_ros.core import native_active
 from ehfls_ros.core.config import load_controllers, load_experiment, load_rig
 from ehfls_ros.core.paper import PAPER_ALGORITHMS
-from ehfls_ros.core.robustness import load_uncertainty, run_study
+from ehfls_ros.core.robustness import bootstrap_ci, load_uncertainty, run_study
+from ehfls_ros.core.tuning import NESTED
 
 OUT = Path(__file__).parent / "results" / "robustness.json"
 TARGET_S = 60.0
@@ -28,8 +37,14 @@ def main() -> int:
     ap.add_argument("--draws", type=int, default=100)
     ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
     ap.add_argument("--runs", type=int, default=1, help="repeat, keep every wall time")
+    ap.add_argument("--ablation", action="store_true")
+    ap.add_argument("--controllers", metavar="FILE")
+    ap.add_argument("--out", metavar="FILE")
     a = ap.parse_args()
-    rig, gains, exp = load_rig("rig"), load_controllers(), load_experiment().with_duration(5.0)
+    rig, exp = load_rig("rig"), load_experiment().with_duration(5.0)
+    gains = load_controllers(Path(a.controllers) if a.controllers else None)
+    if a.ablation:
+        return ablation(a, rig, gains, exp)
     walls, study = [], None
     for _ in range(a.runs):
         study = run_study(list(PAPER_ALGORITHMS), ["random", "step"], a.draws, load_uncertainty(),
@@ -45,6 +60,41 @@ def main() -> int:
         "jobs": a.jobs, "compiled_core": native_active(), "runs": len(study.outcomes),
         "simulated_s": len(study.outcomes) * exp.duration, "wall_s": walls, "target_s": TARGET_S,
         "summary": study.summary}, indent=1) + "\n")
+    return 0
+
+
+def ablation(a: argparse.Namespace, rig: Any, gains: Any, exp: Any) -> int:
+    """Adaptation and fuzzy adaptation switched off on the study's plants, paired."""
+    off = {"abc": gains.with_gains("abc", **dict.fromkeys(NESTED["abc"][1], 0.0)),
+           "nafbc": gains.with_gains("nafbc", **dict.fromkeys(NESTED["nafbc"][1], 0.0))}
+    both_off = off["nafbc"].with_gains("nafbc", **dict.fromkeys(NESTED["abc"][1], 0.0))
+    u, sc = load_uncertainty(), ["random", "step"]
+    runs = {"on": run_study(["abc", "nafbc"], sc, a.draws, u, rig, gains, exp, 0, a.jobs),
+            "adaptation off": run_study(["abc"], sc, a.draws, u, rig, off["abc"], exp, 0, a.jobs),
+            "fuzzy adaptation off": run_study(["nafbc"], sc, a.draws, u, rig, off["nafbc"], exp, 0, a.jobs),
+            "all adaptation off": run_study(["nafbc"], sc, a.draws, u, rig, both_off, exp, 0, a.jobs)}
+    rmse = {name: {(o["algorithm"], o["scenario"], o["draw"]): o["rmse"] for o in st.outcomes}
+            for name, st in runs.items()}
+    rows = []
+    for alg, variant in (("abc", "adaptation off"), ("nafbc", "fuzzy adaptation off"),
+                         ("nafbc", "all adaptation off")):
+        for scen in ("random", "step"):
+            keys = sorted(k for k in rmse[variant] if k[0] == alg and k[1] == scen)
+            d = np.array([rmse["on"][k] - rmse[variant][k] for k in keys])
+            lo, hi = bootstrap_ci(d, seed=len(rows))
+            on = np.array([rmse["on"][k] for k in keys])
+            rows.append({"law": alg, "switched off": variant, "scenario": scen, "draws": len(keys),
+                         "mean_difference": float(d.mean()), "ci": [lo, hi],
+                         "worst_on": float(on.max()),
+                         "worst_off": float(max(rmse[variant][k] for k in keys)),
+                         "p90_on": float(np.quantile(on, 0.9)),
+                         "p90_off": float(np.quantile([rmse[variant][k] for k in keys], 0.9))})
+            print(f"{alg} - ({variant}), {scen}: mean {d.mean():+.1f} N [{lo:+.1f}, {hi:+.1f}], "
+                  f"p90 {rows[-1]['p90_on']:.0f} vs {rows[-1]['p90_off']:.0f}, worst "
+                  f"{rows[-1]['worst_on']:.0f} vs {rows[-1]['worst_off']:.0f} N")
+    out = Path(a.out) if a.out else OUT.with_name("robustness_ablation.json")
+    out.write_text(json.dumps({"draws": a.draws, "controllers": a.controllers or "config/controllers.yaml",
+                               "rows": rows}, indent=1) + "\n")
     return 0
 
 

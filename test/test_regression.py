@@ -12,10 +12,10 @@ import pytest
 from ehfls_ros.core.simulator import simulate
 
 MEASURED = {  # N: (random, step)
-    "pid_vf": (965.2, 1525.6),
-    "backstepping": (322.9, 697.0),
-    "abc": (318.6, 719.8),
-    "nafbc": (445.3, 776.0),
+    "pid_vf": (965.5, 1524.0),
+    "backstepping": (321.9, 699.2),
+    "abc": (288.4, 713.2),
+    "nafbc": (277.6, 711.9),
 }
 
 

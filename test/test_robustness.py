@@ -142,3 +142,19 @@ def test_holdout_scenarios_vary_the_paper_experiment_and_the_tuning_never_runs_t
     with pytest.raises(ConfigError):
         f({n: math.sqrt(lo * hi) for n, (lo, hi) in tuning.space_of("pid_vf").items()})
     assert seen == [("random", base.reference, base.random, base.step)]
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--draws", "0"], "--draws must be at least 1, got 0"),
+    (["--scenarios", "sine_9hz"], "scenario must be one of random, step, none, sine_8hz"),
+    (["--uncertainty", "/nonexistent.yaml"], "/nonexistent.yaml: cannot read"),
+    (["--jobs", "0"], "--jobs must be at least 1"),
+])
+def test_a_bad_study_is_one_line_and_exit_2(tmp_path, args, message):
+    import subprocess
+    import sys
+
+    p = subprocess.run([sys.executable, "-m", "ehfls_ros", "robustness", "--draws", "2",
+                        "--out", str(tmp_path), *args], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 2, p.stderr
+    assert len(p.stderr.strip().splitlines()) == 1 and message in p.stderr, p.stderr

@@ -36,6 +36,7 @@ from .schema import from_mapping, read_yaml, to_mapping
 
 DISTRIBUTIONS = ("uniform", "normal", "lognormal")
 BOOTSTRAP_RESAMPLES = 4000
+CONNECT_TIMEOUT = 10.0  # s to reach a Dask scheduler
 CONFIDENCE = 0.95
 
 
@@ -224,7 +225,12 @@ def run_dask(setup: Setup, work: list[Case], scheduler: str, progress: Progress 
         from distributed import Client, as_completed
     except ImportError:
         raise ConfigError("--scheduler needs dask.distributed (pip install distributed)") from None
-    with Client(scheduler, timeout=30) as client:
+    try:
+        client = Client(scheduler, timeout=CONNECT_TIMEOUT)
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise ConfigError(f"--scheduler {scheduler}: cannot connect ({type(exc).__name__}: "
+                          f"{' '.join(str(exc).split())[:200]})") from None
+    with client:
         shared = client.scatter(setup, broadcast=True)
         futures = client.map(run_case, [shared] * len(work), work, pure=False)
         index = {f.key: i for i, f in enumerate(futures)}

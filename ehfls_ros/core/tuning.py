@@ -235,7 +235,11 @@ def _map(jobs: int, scheduler: str | None) -> Callable[[list[Job]], list[TuningR
                 from distributed import Client
             except ImportError:
                 raise ConfigError("--scheduler needs dask.distributed (pip install distributed)") from None
-            with Client(scheduler, timeout=30) as client:
+            try:
+                client = Client(scheduler, timeout=10)
+            except (OSError, TimeoutError, ValueError) as exc:
+                raise ConfigError(f"--scheduler {scheduler}: cannot connect ({type(exc).__name__})") from None
+            with client:
                 return list(client.gather(client.map(_tune_one, work, pure=False)))
         return on_dask
 
