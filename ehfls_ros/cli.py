@@ -19,6 +19,7 @@ from .interface import DEFAULT_NAMESPACE
 
 if TYPE_CHECKING:
     from .core.config import ControllerConfig, ExperimentParams
+    from .core.mismatch import Rigs
     from .core.params import RigParams
 
 
@@ -78,7 +79,7 @@ def _add_truth_args(p: argparse.ArgumentParser) -> None:
                         "(entrained_air, worn_valve, ...; nominal: none)")
 
 
-def _rigs(args: argparse.Namespace, preset: str) -> Any:
+def _rigs(args: argparse.Namespace, preset: str) -> Rigs:
     """The plant's truth and the controller's model of a command's options (--rig-config,
     where a command has it, is the default of both)."""
     from .core.mismatch import load_rigs
@@ -87,7 +88,7 @@ def _rigs(args: argparse.Namespace, preset: str) -> Any:
     return load_rigs(preset, args.plant_config or both, args.model_config or both, args.mismatch)
 
 
-def _say_truth(rigs: Any) -> None:
+def _say_truth(rigs: Rigs) -> None:
     if rigs.mismatch.name != "nominal" or rigs.plant_config != rigs.model_config:
         print(f"plant truth: {rigs.mismatch.describe()}"
               + (f", from {rigs.plant_config}" if rigs.plant_config else "")

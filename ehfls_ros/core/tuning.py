@@ -25,6 +25,7 @@ from .config import ControllerConfig, ExperimentParams
 from .errors import ConfigError
 from .mismatch import scaled
 from .params import RigParams
+from .robustness import Uncertainty
 from .schema import from_mapping, to_mapping
 from .simulator import simulate
 
@@ -108,9 +109,8 @@ class Robust:
         return float(np.quantile(values, 0.9))
 
 
-def robust_plants(uncertainty: Any, count: int, statistic: str = "mean") -> Robust:
-    """``count`` plants of ``uncertainty`` (core/robustness.Uncertainty) drawn with the tuning
-    seed."""
+def robust_plants(uncertainty: Uncertainty, count: int, statistic: str = "mean") -> Robust:
+    """``count`` plants of ``uncertainty`` drawn with the tuning seed."""
     return Robust(tuple(uncertainty.draw(TUNING_SEED, i) for i in range(count)), statistic)
 
 

@@ -11,7 +11,8 @@ from typing import Any
 import yaml
 
 from ..core.errors import ConfigError
-from ..core.faults import DISTURBANCE_TARGETS, PLANT_TARGETS
+from ..core.faults import DISTURBANCE_TARGETS, PLANT_TARGETS, Fault
+from ..core.mismatch import Rigs
 from ..core.schema import from_mapping
 from ..interface import PLANT_OUTPUTS, PUBLISHER, SOURCE_OUTPUTS
 from ..parameters import (
@@ -43,6 +44,7 @@ def node_params(o: LaunchOptions, out: Path, start_time: float, groups: Groups
     readers = {t: sum(expected_readers(t, groups)) for t in PUBLISHER}
     n_hosts = hosts(groups)
     truth = rigs(o)
+    faults = read_faults(o.faults_file) if o.faults_file else ()
     plant_rig = str(Path(o.plant_config).resolve()) if o.plant_config else ""
     model_rig = str(Path(o.model_config).resolve()) if o.model_config else ""
     try:
@@ -52,13 +54,13 @@ def node_params(o: LaunchOptions, out: Path, start_time: float, groups: Groups
                 clock_mode=o.clock, preset=o.preset, seed=o.seed, duration=o.duration,
                 expected_subscribers=sensors, expected_source_subscribers=sources,
                 expected_hosts=n_hosts, stats_file=str(out / "plant_sim.stats.json"),
-                start_time=start, faults=_faults(o, PLANT_TARGETS), rig_config=plant_rig,
+                start_time=start, faults=_faults(faults, PLANT_TARGETS), rig_config=plant_rig,
                 mismatch=json.dumps(dict(truth.mismatch.factors))), {}),
             "disturbance_actuator": (DisturbanceParams(
                 clock_mode=o.clock, preset=o.preset, seed=o.seed, scenario=o.scenario,
                 duration=o.duration, expected_subscribers=readers["disturbance/displacement"],
                 expected_hosts=n_hosts, stats_file=str(out / "disturbance_actuator.stats.json"),
-                start_time=start, faults=_faults(o, DISTURBANCE_TARGETS), rig_config=plant_rig),
+                start_time=start, faults=_faults(faults, DISTURBANCE_TARGETS), rig_config=plant_rig),
                 sim_time),
             "reference_generator": (ReferenceParams(
                 clock_mode=o.clock, seed=o.seed, duration=o.duration,
@@ -79,7 +81,7 @@ def node_params(o: LaunchOptions, out: Path, start_time: float, groups: Groups
         if o.bag:
             built["bag_recorder"] = (RecorderParams(
                 output=o.bag, storage=o.storage, clock_mode=o.clock,
-                run_config=json.dumps(run_config(o)),
+                run_config=json.dumps(run_config(o, truth)),
                 stats_file=str(out / "bag_recorder.stats.json"),
                 end_with_plant=o.part == "host"), {})
     except Exception as exc:  # a ConfigError from a dataclass: a bad option
@@ -110,9 +112,8 @@ def _check_node(name: str, values: dict[str, Any], params_file: str | None) -> N
     values.update(ros_values(built))
 
 
-def _faults(o: LaunchOptions, targets: tuple[str, ...]) -> str:
-    """The ``--faults`` file's faults of ``targets`` (one node's), as its parameter's JSON."""
-    faults = read_faults(o.faults_file) if o.faults_file else ()
+def _faults(faults: tuple[Fault, ...], targets: tuple[str, ...]) -> str:
+    """The faults of ``targets`` (one node's), as its parameter's JSON."""
     return json.dumps([f.as_dict() for f in faults if f.target in targets])
 
 
@@ -136,12 +137,12 @@ def _merge_user_file(params: dict[str, dict[str, Any]], path: Path) -> None:
             raise LaunchError(f"{path}: unknown node {key!r} (known: {', '.join(params)})")
 
 
-def run_config(o: LaunchOptions) -> dict[str, Any]:
+def run_config(o: LaunchOptions, truth: Rigs) -> dict[str, Any]:
     """What a bag records of its run (custom metadata)."""
     return {"algorithm": o.algorithm if o.controller == "builtin" else "external",
             "controller": o.controller, "scenario": o.scenario, "preset": o.preset,
             "seed": o.seed, "duration": o.duration, "clock": o.clock, "namespace": o.namespace,
-            **rigs(o).describe()}
+            **truth.describe()}
 
 
 def params_document(params: dict[str, dict[str, Any]], namespace: str) -> str:
