@@ -9,6 +9,7 @@ replaced; it runs as that profile's scenario kind.
 from __future__ import annotations
 
 import dataclasses
+import functools
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -44,7 +45,13 @@ class Holdout:
 
 
 def load_holdouts(path: Path | None = None) -> dict[str, Holdout]:
-    path = path or config_dir() / "holdout.yaml"
+    """The holdout scenarios of ``config/holdout.yaml`` (or ``path``), by name."""
+    return dict(_read_holdouts(path or config_dir() / "holdout.yaml"))
+
+
+@functools.lru_cache(maxsize=4)
+def _read_holdouts(path: Path) -> tuple[tuple[str, Holdout], ...]:
+    """Read and checked once per file and process (a study resolves one per run)."""
     data = read_yaml(path)
     out = {}
     for name, spec in data.items():
@@ -56,12 +63,7 @@ def load_holdouts(path: Path | None = None) -> dict[str, Holdout]:
             raise ConfigError(f"{path}: {name}: give the reason for the variant")
         h.experiment(ExperimentParams())  # every field checked now
         out[h.name] = h
-    return out
-
-
-def names() -> tuple[str, ...]:
-    """Every scenario: the base ones, then the holdout ones."""
-    return BASE + tuple(load_holdouts())
+    return tuple(out.items())
 
 
 def resolve(name: str, experiment: ExperimentParams) -> tuple[ExperimentParams, str]:
