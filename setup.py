@@ -79,12 +79,14 @@ setup(
             "metrics = ehfls_ros.nodes.metrics:main",
             "bag_recorder = ehfls_ros.nodes.bag_recorder:main",
         ],
-        # the force control laws: the paper's four register as any plugin does (core/laws.py)
+        # the force control laws: the paper's four and abc_beta register as any plugin does
+        # (core/laws.py)
         "ehfls_ros.controllers": [
             "pid_vf = ehfls_ros.core.builtin_laws:PID_VF",
             "backstepping = ehfls_ros.core.builtin_laws:BACKSTEPPING",
             "abc = ehfls_ros.core.builtin_laws:ABC",
             "nafbc = ehfls_ros.core.builtin_laws:NAFBC",
+            "abc_beta = ehfls_ros.core.builtin_laws:ABC_BETA",
         ],
     },
 )

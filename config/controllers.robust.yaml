@@ -21,14 +21,16 @@ backstepping:
   eps1: 50.0
   eps2: 5000.0
   eps3: 500000.0
-  gamma2: 1.0e-10
-  gamma4: 1.0e-06
-  gamma5: 1.0e-12
+  rate_theta2: 3.7781368368217135e-06
+  rate_theta4: 1.3843787879529893e-19
+  rate_theta5: 1.0077063447535172e-08
+  rate_theta6: 0.1
+  identification_rate: 10.0
   theta_low: 0.25
   theta_high: 4.0
-  phi1: 0.01
-  phi2: 50.0
-  phi3: 150.0
+  rate_xi1: 0.024315414291686953
+  rate_xi2: 0.00018120553176898847
+  rate_xi3: 4.187832547611058e-12
   fuzzy_sets: 7
   fuzzy_weight_bound: 3.0
   fuzzy_leakage: 1.0
@@ -45,14 +47,16 @@ abc:
   eps1: 50.0
   eps2: 5000.0
   eps3: 500000.0
-  gamma2: 1.1205071856024535e-14
-  gamma4: 112.09870014092445
-  gamma5: 1.1215093026043072e-15
+  rate_theta2: 4.2571759168911943e-10
+  rate_theta4: 1.481684902178456e-11
+  rate_theta5: 1.079039184281607e-11
+  rate_theta6: 0.1
+  identification_rate: 10.0
   theta_low: 0.25
   theta_high: 4.0
-  phi1: 0.01
-  phi2: 50.0
-  phi3: 150.0
+  rate_xi1: 0.021650740986605816
+  rate_xi2: 0.00016470745164288918
+  rate_xi3: 4.26239197174112e-12
   fuzzy_sets: 7
   fuzzy_weight_bound: 3.0
   fuzzy_leakage: 1.0
@@ -69,14 +73,16 @@ nafbc:
   eps1: 50.0
   eps2: 5000.0
   eps3: 500000.0
-  gamma2: 2.5153639737314502e-08
-  gamma4: 36133882.26581832
-  gamma5: 5.418395754354208e-11
+  rate_theta2: 0.0008856229391301383
+  rate_theta4: 9.672875828618263e-06
+  rate_theta5: 1.0558221447638587e-06
+  rate_theta6: 0.1
+  identification_rate: 10.0
   theta_low: 0.25
   theta_high: 4.0
-  phi1: 0.08038663824572667
-  phi2: 7.5000009635033615
-  phi3: 5693738.531925752
+  rate_xi1: 2.1290846766086666
+  rate_xi2: 0.002132812988927481
+  rate_xi3: 1.910802936618819e-05
   fuzzy_sets: 7
   fuzzy_weight_bound: 3.0
   fuzzy_leakage: 1.0

@@ -18,14 +18,16 @@ backstepping:
   eps1: 50.0
   eps2: 5000.0
   eps3: 500000.0
-  gamma2: 1.0e-10
-  gamma4: 1.0e-06
-  gamma5: 1.0e-12
+  rate_theta2: 0.1
+  rate_theta4: 0.1
+  rate_theta5: 0.1
+  rate_theta6: 0.1
+  identification_rate: 10.0
   theta_low: 0.25
   theta_high: 4.0
-  phi1: 0.01
-  phi2: 50.0
-  phi3: 150.0
+  rate_xi1: 0.001
+  rate_xi2: 0.001
+  rate_xi3: 0.001
   fuzzy_sets: 7
   fuzzy_weight_bound: 3.0
   fuzzy_leakage: 1.0
@@ -42,14 +44,16 @@ abc:
   eps1: 50.0
   eps2: 5000.0
   eps3: 500000.0
-  gamma2: 1.0e-10
-  gamma4: 1.0e-06
-  gamma5: 1.0e-12
+  rate_theta2: 0.1
+  rate_theta4: 0.1
+  rate_theta5: 0.1
+  rate_theta6: 0.1
+  identification_rate: 10.0
   theta_low: 0.25
   theta_high: 4.0
-  phi1: 0.01
-  phi2: 50.0
-  phi3: 150.0
+  rate_xi1: 0.001
+  rate_xi2: 0.001
+  rate_xi3: 0.001
   fuzzy_sets: 7
   fuzzy_weight_bound: 3.0
   fuzzy_leakage: 1.0
@@ -66,14 +70,16 @@ nafbc:
   eps1: 50.0
   eps2: 5000.0
   eps3: 500000.0
-  gamma2: 1.0e-10
-  gamma4: 1.0e-06
-  gamma5: 1.0e-12
+  rate_theta2: 0.1
+  rate_theta4: 0.1
+  rate_theta5: 0.1
+  rate_theta6: 0.1
+  identification_rate: 10.0
   theta_low: 0.25
   theta_high: 4.0
-  phi1: 0.01
-  phi2: 50.0
-  phi3: 150.0
+  rate_xi1: 0.001
+  rate_xi2: 0.001
+  rate_xi3: 0.001
   fuzzy_sets: 7
   fuzzy_weight_bound: 3.0
   fuzzy_leakage: 1.0

@@ -21,14 +21,16 @@ backstepping:
   eps1: 50.0
   eps2: 5000.0
   eps3: 500000.0
-  gamma2: 1.0e-10
-  gamma4: 1.0e-06
-  gamma5: 1.0e-12
+  rate_theta2: 3.2471895191551144e-06
+  rate_theta4: 2.4547349613465017e-19
+  rate_theta5: 1.7868317665389928e-08
+  rate_theta6: 0.1
+  identification_rate: 10.0
   theta_low: 0.25
   theta_high: 4.0
-  phi1: 0.01
-  phi2: 50.0
-  phi3: 150.0
+  rate_xi1: 0.0033824081517370543
+  rate_xi2: 0.0005659058445912953
+  rate_xi3: 3.0689644739153474e-11
   fuzzy_sets: 7
   fuzzy_weight_bound: 3.0
   fuzzy_leakage: 1.0
@@ -45,14 +47,16 @@ abc:
   eps1: 50.0
   eps2: 5000.0
   eps3: 500000.0
-  gamma2: 1.0e-06
-  gamma4: 30261.480563116223
-  gamma5: 1.356032561017496e-13
+  rate_theta2: 0.03107936541211768
+  rate_theta4: 5.457632255549439e-08
+  rate_theta5: 1.7801773506055043e-08
+  rate_theta6: 0.1
+  identification_rate: 10.0
   theta_low: 0.25
   theta_high: 4.0
-  phi1: 0.01
-  phi2: 50.0
-  phi3: 150.0
+  rate_xi1: 0.0339472595803736
+  rate_xi2: 1.512663377860948e-06
+  rate_xi3: 6.074010573435381e-11
   fuzzy_sets: 7
   fuzzy_weight_bound: 3.0
   fuzzy_leakage: 1.0
@@ -69,14 +73,16 @@ nafbc:
   eps1: 50.0
   eps2: 5000.0
   eps3: 500000.0
-  gamma2: 1.0e-06
-  gamma4: 30997.991854403
-  gamma5: 1.5976063525111415e-13
+  rate_theta2: 0.030752551232933356
+  rate_theta4: 1.3407931492683496e-07
+  rate_theta5: 5.0301050836429456e-08
+  rate_theta6: 0.1
+  identification_rate: 10.0
   theta_low: 0.25
   theta_high: 4.0
-  phi1: 0.0001163942773682361
-  phi2: 0.1255370758037498
-  phi3: 11.430634364486734
+  rate_xi1: 0.0003079460785660522
+  rate_xi2: 2.95463266555309e-09
+  rate_xi3: 1.1085053714075208e-11
   fuzzy_sets: 7
   fuzzy_weight_bound: 3.0
   fuzzy_leakage: 1.0

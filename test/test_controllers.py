@@ -54,15 +54,14 @@ def test_pid_anti_windup_stops_integrating_in_saturation(ideal_rig, gains):
     assert pid.integral * pid.gains.ki < 2 * ideal_rig.valve.max_voltage
 
 
-@pytest.mark.parametrize("algorithm", ["abc", "nafbc"])
+@pytest.mark.parametrize("algorithm", ["abc", "nafbc", "abc_beta"])
 def test_estimates_and_weights_stay_in_their_bounds_with_a_saturated_valve(real_rig, gains,
                                                                           experiment, algorithm):
-    # a reference far beyond what the valve can deliver: saturated for seconds, with
-    # adaptation 1000x faster than tuned
-    g = gains.gains(algorithm)
-    fast = gains.with_gains(algorithm, gamma2=g.gamma2 * 1e3 + 1e-12, gamma4=g.gamma4 * 1e3 + 1.0,
-                            gamma5=g.gamma5 * 1e3 + 1e-12, phi1=g.phi1 * 1e3, phi2=g.phi2 * 1e3,
-                            phi3=g.phi3 * 1e3)
+    # a reference far beyond what the valve can deliver: saturated for seconds, with every
+    # adaptation at 100 %/s at the reference signals
+    fast = gains.with_gains(algorithm, **{name: 1.0 for name in (
+        "rate_theta2", "rate_theta4", "rate_theta5", "rate_theta6", "rate_xi1", "rate_xi2",
+        "rate_xi3")}, identification_rate=1000.0)
     exp = dataclasses.replace(experiment.with_duration(3.0),
                               reference=dataclasses.replace(experiment.reference, amplitude=60000.0))
     ctrl = make_from_config(algorithm, real_rig, fast)

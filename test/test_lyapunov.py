@@ -8,7 +8,9 @@ dynamics (plant, disturbance cylinder, reference, adaptive laws) and compared wi
           - z1 R1 - z2 R2 / c2 - z3 R3 / (c2 c3) + z3 k_f jerk_ex / (c2 c3),
 
 the only term the law cannot cancel being the disturbance jerk (unmeasured). For the tanh
-robust terms z R >= 0, so V_dot <= -W(z) + |z3 k_f jerk| / (c2 c3).
+robust terms z R >= 0, so V_dot <= -W(z) + |z3 k_f jerk| / (c2 c3). abc_beta's
+identification of theta_5 and theta_6 adds sum theta~ iota / gamma (iota its identification
+rates), which dissipates.
 """
 
 from __future__ import annotations
@@ -26,7 +28,8 @@ from ehfls_ros.core.valve import load_flow
 # the tolerance 1e-5 leaves a 30x margin and still catches any dropped term of the law.
 # Adaptation fast enough that estimates and fuzzy weights move by several per cent during
 # the check, so every adaptive term of the law is exercised (the tuned rates are far slower).
-FAST = dict(gamma2=1e-8, gamma4=3e8, gamma5=3e-9, phi1=300.0, phi2=1e4, phi3=1e7, f1=2e5, eps1=300.0)
+FAST = dict(rate_theta2=0.025, rate_theta4=0.2, rate_theta5=0.125, rate_theta6=0.2, rate_xi1=0.45,
+            rate_xi2=0.1, rate_xi3=0.1, f1=2e5, eps1=300.0)
 
 
 def _vdot_check(rig, experiment, gains, algorithm):
@@ -42,10 +45,11 @@ def _vdot_check(rig, experiment, gains, algorithm):
 
     kq = flow_gain(rig.valve)
     nom = ctrl.nom
-    true_theta = (nom.theta2, nom.theta4, nom.theta5)  # ideal preset: true == nominal
+    true_theta = (nom.theta2, nom.theta4, nom.theta5, nom.theta6)  # ideal preset: true == nominal
     g = ctrl.gains
     w2, w3 = g.c2, g.c2 * g.c3
     checked = 0
+    idents = []
     for k in range(400):
         s, d = loop.sense()
         if k % 20 == 10:
@@ -64,7 +68,7 @@ def _vdot_check(rig, experiment, gains, algorithm):
             xdot = (v, (p * area - cyl.viscous_damping * v - force) / mass,
                     chyd * (load_flow(u, p, cyl.supply_pressure, kq) - area * v
                             - cyl.leakage_coefficient * p))
-            rates = np.array([out.theta2_rate, out.theta4_rate, out.theta5_rate])
+            rates = np.array([out.theta2_rate, out.theta4_rate, out.theta5_rate, out.theta6_rate])
             xi_rates = out.xi_rates
 
             def V(h):
@@ -85,8 +89,13 @@ def _vdot_check(rig, experiment, gains, algorithm):
             W = g.k1 * out.z1**2 + g.k2 * out.z2**2 / w2 + g.k3 * out.z3**2 / w3
             robust = out.z1 * out.r1 + out.z2 * out.r2 / w2 + out.z3 * out.r3 / w3
             jerk_term = out.z3 * kf * jerk / w3
-            claimed = -W - robust + jerk_term
-            scale = W + abs(robust) + abs(jerk_term)
+            # abc_beta's identification adds theta~ lambda_term / gamma for theta_5 and theta_6
+            ident = ((ctrl.theta[3] - true_theta[3]) * out.theta6_identification / ctrl.gamma[3]
+                     + (ctrl.theta[2] - true_theta[2]) * out.theta5_identification / ctrl.gamma[2]
+                     if ctrl.stiffness else 0.0)
+            claimed = -W - robust + jerk_term + ident
+            scale = W + abs(robust) + abs(jerk_term) + abs(ident)
+            idents.append((ident, ctrl.theta[3] / true_theta[3] - 1))
             assert math.isclose(vdot, claimed, rel_tol=0, abs_tol=1e-5 * scale), (k, vdot, claimed)
             if not ctrl.fuzzy:
                 assert robust >= 0
@@ -94,15 +103,20 @@ def _vdot_check(rig, experiment, gains, algorithm):
             checked += 1
         loop.actuate(ctrl.update(s), d)
     assert checked == 20
+    if ctrl.stiffness:  # the identification term dissipates V over the run (per sample it
+        # equals -(lambda/gamma_6) theta6~^2 phi^2/(phi^2 + delta) up to the sampling's error)
+        assert sum(i for i, _ in idents) < 0, idents
     if ctrl.adaptive:
         moved = np.abs(np.array(ctrl.theta) / np.array(true_theta) - 1)
         assert moved.max() > 0.02, moved
+        # theta_6 moves exactly when the law estimates it
+        assert (moved[3] > 0.001) == ctrl.stiffness, moved
     if ctrl.fuzzy:
         drift = max(float(np.max(np.abs(np.subtract(f.xi, f.xi0)))) / f.limit for f in ctrl._fuzzy)
         assert drift > 0.02, drift
 
 
-@pytest.mark.parametrize("algorithm", ["backstepping", "abc", "nafbc"])
+@pytest.mark.parametrize("algorithm", ["backstepping", "abc", "nafbc", "abc_beta"])
 def test_vdot_matches_the_derivation(ideal_rig, experiment, gains, algorithm):
     _vdot_check(ideal_rig, experiment, gains, algorithm)
 

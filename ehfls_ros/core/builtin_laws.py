@@ -1,5 +1,5 @@
-"""The paper's four laws as plugins, registered in setup.py's entry points like any other
-(group ``ehfls_ros.controllers``, core/laws.py)."""
+"""The paper's four laws and ``abc_beta`` as plugins, registered in setup.py's entry points
+like any other (group ``ehfls_ros.controllers``, core/laws.py)."""
 
 from __future__ import annotations
 
@@ -13,8 +13,10 @@ _STRUCTURE = {
     "c2": (1e-1, 1e7), "c3": (1e-1, 1e7),
     "f1": (1.0, 1e6), "f2": (1e2, 1e9), "f3": (1e3, 1e12),
 }
-_ADAPTIVE = {"gamma2": (1e-14, 1e-6), "gamma4": (1e2, 1e10), "gamma5": (1e-15, 1e-7)}
-_FUZZY = {"phi1": (1e-4, 1e2), "phi2": (1e-1, 1e5), "phi3": (1e1, 1e8)}
+# adaptation: relative rates in 1/s (core/controllers.adaptation_gains), the same box for all
+_RATE = (1e-4, 1e3)
+_ADAPTIVE = {"rate_theta2": _RATE, "rate_theta4": _RATE, "rate_theta5": _RATE}
+_FUZZY = {"rate_xi1": _RATE, "rate_xi2": _RATE, "rate_xi3": _RATE}
 
 
 def _pid_vf(rig: RigParams, gains: PidVfGains) -> PidVf:
@@ -27,6 +29,11 @@ def _backstepping(rig: RigParams, gains: BacksteppingGains) -> Backstepping:
 
 def _abc(rig: RigParams, gains: BacksteppingGains) -> Backstepping:
     return Backstepping(rig, gains, adaptive=True, fuzzy=False, algorithm="abc")
+
+
+def _abc_beta(rig: RigParams, gains: BacksteppingGains) -> Backstepping:
+    return Backstepping(rig, gains, adaptive=True, fuzzy=False, algorithm="abc_beta",
+                        stiffness=True)
 
 
 def _nafbc(rig: RigParams, gains: BacksteppingGains) -> Backstepping:
@@ -46,3 +53,6 @@ ABC = LawSpec("abc", BacksteppingGains, _abc,
 NAFBC = LawSpec("nafbc", BacksteppingGains, _nafbc,
                 "nonlinear adaptive fuzzy backstepping: ABC with adaptive fuzzy robust terms",
                 {**_STRUCTURE, **_ADAPTIVE, **_FUZZY}, label="NAFBC")
+ABC_BETA = LawSpec("abc_beta", BacksteppingGains, _abc_beta,
+                   "ABC that also estimates theta_6 = 4 beta_e/V_t, the hydraulic stiffness",
+                   {**_STRUCTURE, **_ADAPTIVE, "rate_theta6": _RATE}, label="ABC + beta")

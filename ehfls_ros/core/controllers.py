@@ -1,12 +1,17 @@
-"""The four force controllers behind one interface: configure, activate (reset), update.
+"""The five built-in force controllers behind one interface: configure, activate, update.
 
 ``pid_vf``       PID with disturbance-velocity feedforward (and reference-rate feedforward).
 ``backstepping`` the weighted backstepping law of docs/controllers.md, nominal parameters,
                  smooth robust terms F_j tanh(z_j / eps_j) at every step.
 ``abc``          the same plus the adaptive laws for theta_2, theta_4, theta_5 with projection.
 ``nafbc``        ``abc`` with adaptive fuzzy systems xi_j^T psi(z_j) in place of the robust terms.
+``abc_beta``     ``abc`` that also estimates theta_6 = 4 beta_e / V_t, the hydraulic stiffness
+                 (theta_4 = A_p theta_6), by the Lyapunov term and by identification from the
+                 sampled pressure equation (composite adaptation).
 
-The three model-based laws compute a load flow Q and turn it into a voltage by eq. (48).
+Every adaptation gain is a relative rate (1/s): :func:`adaptation_gains` turns it into the
+gain of the Lyapunov design (docs/controllers.md). The model-based laws compute a load flow
+Q and turn it into a voltage by eq. (48).
 """
 
 from __future__ import annotations
@@ -15,9 +20,10 @@ import math
 from dataclasses import dataclass
 from typing import NamedTuple, Protocol
 
+from .errors import ControllerError
 from .params import RigParams
 from .schema import param, validate_fields
-from .valve import saturate, voltage_for_flow
+from .valve import flow_gain, load_flow, saturate, voltage_for_flow
 
 
 class ControlSample(NamedTuple):
@@ -63,14 +69,24 @@ class BacksteppingGains:
     eps1: float = param(50.0, "N", "boundary layer of the step-1 robust term", 1e-6, 1e6)
     eps2: float = param(5e3, "N/s", "boundary layer of the step-2 robust term", 1e-6, 1e9)
     eps3: float = param(5e5, "N/s^2", "boundary layer of the step-3 robust term", 1e-6, 1e12)
-    gamma2: float = param(1e-10, "s^3/(N m)", "adaptation rate of theta_2 = B/m", 0.0, 1e6)
-    gamma4: float = param(1e-6, "Pa s^3/(N m)", "adaptation rate of theta_4 = 4 beta A/V", 0.0, 1e13)
-    gamma5: float = param(1e-12, "s^3/(N m)", "adaptation rate of theta_5 = 4 beta C_t/V", 0.0, 1e6)
+    rate_theta2: float = param(0.1, "1/s", "adaptation of theta_2 = B/m: its relative rate at "
+                               "the reference signals (docs/controllers.md)", 0.0, 1e6)
+    rate_theta4: float = param(0.1, "1/s", "adaptation of theta_4 = 4 beta A/V: relative rate "
+                               "at the reference signals", 0.0, 1e6)
+    rate_theta5: float = param(0.1, "1/s", "adaptation of theta_5 = 4 beta C_t/V: relative rate "
+                               "at the reference signals", 0.0, 1e6)
+    rate_theta6: float = param(0.1, "1/s", "adaptation of theta_6 = 4 beta/V (abc_beta only): "
+                               "relative rate at the reference signals", 0.0, 1e6)
     theta_low: float = param(0.25, "1", "projection: lower bound as a fraction of nominal", 0.0, 1.0)
     theta_high: float = param(4.0, "1", "projection: upper bound as a multiple of nominal", 1.0, 100.0)
-    phi1: float = param(1e-2, "1/(N s)", "fuzzy adaptation rate, step 1 (Table 2: phi1)", 0.0, 1e9)
-    phi2: float = param(50.0, "1/s", "fuzzy adaptation rate, step 2", 0.0, 1e12)
-    phi3: float = param(150.0, "1/s", "fuzzy adaptation rate, step 3", 0.0, 1e15)
+    identification_rate: float = param(
+        10.0, "1/s", "abc_beta only: rate of theta_6's identification from the sampled pressure "
+        "equation (normalised gradient; at most 1/sample_time; 0: the Lyapunov term alone)",
+        0.0, 1e6)
+    rate_xi1: float = param(1e-3, "1/s", "fuzzy adaptation, step 1: relative rate of the weights "
+                            "at an error of one boundary layer (Table 2: phi1)", 0.0, 1e6)
+    rate_xi2: float = param(1e-3, "1/s", "fuzzy adaptation, step 2 (Table 2: phi2)", 0.0, 1e6)
+    rate_xi3: float = param(1e-3, "1/s", "fuzzy adaptation, step 3 (Table 2: phi3)", 0.0, 1e6)
     fuzzy_sets: int = param(7, "1", "Gaussian fuzzy sets per error (odd)", 3, 31)
     fuzzy_weight_bound: float = param(3.0, "1", "|xi| <= bound * F_j (projection)", 1.0, 100.0)
     fuzzy_leakage: float = param(1.0, "1/s", "sigma-modification pulling xi back to its start", 0.0, 1e3)
@@ -82,6 +98,42 @@ class BacksteppingGains:
             from .errors import ConfigError
 
             raise ConfigError("BacksteppingGains.fuzzy_sets must be odd")
+
+
+class AdaptationGains(NamedTuple):
+    """The Lyapunov design's gains for one set of relative rates (docs/controllers.md):
+    gamma_i for theta_2, theta_4, theta_5, theta_6 and phi_j for the fuzzy weights."""
+
+    gamma: tuple[float, float, float, float]
+    phi: tuple[float, float, float]
+
+
+def reference_signals(rig: RigParams) -> tuple[float, float, float]:
+    """The rig's rating the relative rates refer to: velocity at rated flow Q_r / A_p (m/s),
+    the supply pressure P_s (Pa) and the rated flow Q_r (m^3/s)."""
+    q = rig.valve.rated_flow
+    return q / rig.load_cylinder.piston_area, rig.load_cylinder.supply_pressure, q
+
+
+def adaptation_gains(rig: RigParams, gains: BacksteppingGains) -> AdaptationGains:
+    """gamma_i and phi_j such that an estimate moves by its ``rate_*`` (a fraction of its
+    nominal value, or of F_j for fuzzy weights, per second) when its regressor signal is at
+    the rig's rating (:func:`reference_signals`) and the error of its step equals that step's
+    boundary layer eps_j."""
+    n = _Nominal.from_rig(rig)
+    g = gains
+    v_ref, p_ref, q_ref = reference_signals(rig)
+    w2, w3 = g.c2, g.c2 * g.c3
+    step3 = n.kf * n.theta1 * g.eps3 / w3  # d theta / dt per unit regressor signal at z3 = eps3
+    gamma = (
+        g.rate_theta2 * n.theta2 * w2 / (n.kf * v_ref * g.eps2),
+        g.rate_theta4 * n.theta4 / (step3 * v_ref),
+        g.rate_theta5 * n.theta5 / (step3 * p_ref),
+        g.rate_theta6 * n.theta6 / (step3 * q_ref),
+    )
+    phi = (g.rate_xi1 * g.f1 / g.eps1, g.rate_xi2 * g.f2 * w2 / g.eps2,
+           g.rate_xi3 * g.f3 * w3 / g.eps3)
+    return AdaptationGains(gamma, phi)
 
 
 class Controller(Protocol):
@@ -291,6 +343,81 @@ class _FuzzyTerm:
         self.xi = new
 
 
+class _PressureEquation:
+    """theta_6 and theta_5 identified from the sampled pressure equation, for abc_beta.
+
+    Over one sample, P_L(k) - P_L(k-1) = theta_6 phi_Q - theta_5 phi_P with
+    phi_Q = int Q dt - A_p (x(k) - x(k-1)) and phi_P = int P_L dt: the piston's position (LVDT)
+    rather than its differentiated velocity, the load flow of the command actually sent through
+    the controller's valve model, its spool lag included (nominal natural frequency and
+    damping; none on the ideal preset). In relative parameters (estimate / nominal) the
+    regressor is psi = (theta_6,0 phi_Q, -theta_5,0 phi_P) in Pa; the prediction error eps
+    drives a normalised gradient step, d(theta/theta_0)/dt = -lambda psi eps / (|psi|^2 + delta),
+    delta = (theta_6,0 1e-3 Q_r dt)^2.
+    """
+
+    SUBSTEPS = 4
+
+    def __init__(self, rig: RigParams, nominal: _Nominal, rate: float):
+        self.rate = rate
+        self.dt = rig.integration.sample_time
+        self.area = rig.load_cylinder.piston_area
+        self.supply = rig.load_cylinder.supply_pressure
+        self.kq = flow_gain(rig.valve)
+        self.spool = rig.effects.spool_dynamics
+        wn = 2.0 * math.pi * rig.valve.spool_natural_frequency
+        self.wn2, self.zw = wn * wn, 2.0 * rig.valve.spool_damping_ratio * wn
+        self.theta5, self.theta6 = nominal.theta5, nominal.theta6
+        self.delta = (nominal.theta6 * 1e-3 * rig.valve.rated_flow * self.dt) ** 2
+        self.path: list[float] = []
+        self.reset(0.0)
+
+    def reset(self, command: float) -> None:
+        self.s, self.sd = command, 0.0  # spool model at rest at the command
+        self.path = []  # spool positions over the last sample, in V
+        self.pressure = self.position = 0.0
+
+    def advance(self, u: float, sample: ControlSample) -> None:
+        """After command ``u`` is sent at ``sample``: the spool's path while it is held."""
+        self.pressure, self.position = sample.pressure, sample.position
+        if not self.spool:
+            self.path = [u, u]
+            return
+        h = self.dt / self.SUBSTEPS
+        wn2, zw = self.wn2, self.zw
+        s, sd = self.s, self.sd
+        path = [s]
+        for _ in range(self.SUBSTEPS):  # RK4 on s'' = wn^2 (u - s) - 2 zeta wn s'
+            a1, b1 = sd, wn2 * (u - s) - zw * sd
+            a2, b2 = sd + 0.5 * h * b1, wn2 * (u - s - 0.5 * h * a1) - zw * (sd + 0.5 * h * b1)
+            a3, b3 = sd + 0.5 * h * b2, wn2 * (u - s - 0.5 * h * a2) - zw * (sd + 0.5 * h * b2)
+            a4, b4 = sd + h * b3, wn2 * (u - s - h * a3) - zw * (sd + h * b3)
+            s += h / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+            sd += h / 6.0 * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
+            path.append(s)
+        self.s, self.sd = s, sd
+        self.path = path
+
+    def rates_at(self, sample: ControlSample, th5: float, th6: float) -> tuple[float, float]:
+        """(theta_5, theta_6) identification rates at ``sample`` (0 before a first sample)."""
+        path = self.path
+        if not path or self.rate == 0.0:
+            return 0.0, 0.0
+        p_mean = 0.5 * (sample.pressure + self.pressure)
+        m = len(path) - 1
+        total = 0.5 * (load_flow(path[0], p_mean, self.supply, self.kq)
+                       + load_flow(path[m], p_mean, self.supply, self.kq))
+        for i in range(1, m):
+            total += load_flow(path[i], p_mean, self.supply, self.kq)
+        dt = self.dt
+        phi_q = total * dt / m - self.area * (sample.position - self.position)
+        phi_p = p_mean * dt
+        eps = th6 * phi_q - th5 * phi_p - (sample.pressure - self.pressure)
+        psi6, psi5 = self.theta6 * phi_q, -self.theta5 * phi_p
+        k = -self.rate * eps / (psi6 * psi6 + psi5 * psi5 + self.delta)
+        return self.theta5 * k * psi5, self.theta6 * k * psi6
+
+
 class LawOutput(NamedTuple):
     """Everything one evaluation of the backstepping law computes (for update and for tests)."""
 
@@ -304,6 +431,9 @@ class LawOutput(NamedTuple):
     theta2_rate: float
     theta4_rate: float
     theta5_rate: float
+    theta6_rate: float
+    theta5_identification: float  # the parts of theta5_rate and theta6_rate from the
+    theta6_identification: float  # pressure equation (abc_beta)
     xi_rates: list[Vec]
 
 
@@ -316,41 +446,55 @@ class Backstepping:
     """
 
     def __init__(self, rig: RigParams, gains: BacksteppingGains, adaptive: bool, fuzzy: bool,
-                 algorithm: str):
+                 algorithm: str, stiffness: bool = False):
         self.rig = rig
         self.gains = gains
         self.adaptive = adaptive
         self.fuzzy = fuzzy
+        self.stiffness = adaptive and stiffness  # theta_6 estimated too
         self.algorithm = algorithm
         self.nom = _Nominal.from_rig(rig)
         self.dt = rig.integration.sample_time
         g = gains
         w = (1.0, g.c2, g.c2 * g.c3)
         self.weights = w
+        design = adaptation_gains(rig, gains)
+        self.gamma = design.gamma if adaptive else (0.0, 0.0, 0.0, 0.0)
+        if self.stiffness:  # theta_4 follows theta_6
+            self.gamma = (self.gamma[0], 0.0, self.gamma[2], self.gamma[3])
+        else:
+            self.gamma = (*self.gamma[:3], 0.0)
         self._tanh = [_TanhTerm(g.f1, g.eps1), _TanhTerm(g.f2, g.eps2), _TanhTerm(g.f3, g.eps3)]
         self._fuzzy = [
             _FuzzyTerm(f, e, g.fuzzy_sets, phi, wj, g.fuzzy_weight_bound, g.fuzzy_leakage)
             for f, e, phi, wj in zip(
-                (g.f1, g.f2, g.f3), (g.eps1, g.eps2, g.eps3), (g.phi1, g.phi2, g.phi3), w
+                (g.f1, g.f2, g.f3), (g.eps1, g.eps2, g.eps3), design.phi, w
             )
         ]
         n = self.nom
         self.bounds = [
-            (g.theta_low * t, g.theta_high * t) for t in (n.theta2, n.theta4, n.theta5)
+            (g.theta_low * t, g.theta_high * t) for t in (n.theta2, n.theta4, n.theta5, n.theta6)
         ]
-        self.theta = [n.theta2, n.theta4, n.theta5]
+        self.theta = [n.theta2, n.theta4, n.theta5, n.theta6]
         self._offset = 0.0
         self._blend_left = 0
         self._blend_total = 1
+        self._kq = flow_gain(rig.valve)
+        self._area = rig.load_cylinder.piston_area
+        if self.stiffness and gains.identification_rate * self.dt > 1.0:
+            raise ControllerError(f"identification_rate {gains.identification_rate:g} 1/s is "
+                                  f"above 1/sample_time = {1.0 / self.dt:g} 1/s")
+        self._pressure_eq = _PressureEquation(rig, self.nom, gains.identification_rate)
 
     # -- life cycle -----------------------------------------------------------------------
     def activate(self, sample: ControlSample | None, previous_command: float) -> None:
         """Reset estimates and fuzzy weights; decay the jump to ``previous_command`` smoothly."""
         n = self.nom
-        self.theta = [n.theta2, n.theta4, n.theta5]
+        self.theta = [n.theta2, n.theta4, n.theta5, n.theta6]
         for f in self._fuzzy:
             f.reset()
         self._offset, self._blend_left = 0.0, 0
+        self._pressure_eq.reset(previous_command)
         if sample is not None and self.gains.blend_time > 0.0:
             u = self._voltage(self.law(sample).flow, sample)
             self._offset = previous_command - u
@@ -372,12 +516,14 @@ class Backstepping:
             xis: list[Vec] | None = None) -> LawOutput:
         """Evaluate the law at one sample without changing any state."""
         n, g = self.nom, self.gains
-        th2, th4, th5 = self.theta if theta is None else theta
+        th2, th4, th5, th6 = self.theta if theta is None else theta
+        if self.stiffness:
+            th4 = self._area * th6  # theta_4 = A_p theta_6: the piston area is geometry
         if xis is not None:
             saved = [f.xi for f in self._fuzzy]
             for f, xi in zip(self._fuzzy, xis):
                 f.xi = list(xi)
-        kf, t1, t3, t6 = n.kf, n.theta1, n.theta3, n.theta6
+        kf, t1, t3 = n.kf, n.theta1, n.theta3
         k1, k2, k3, c2, c3 = g.k1, g.k2, g.k3, g.c2, g.c3
         F, v, P = s.force, s.velocity, s.pressure
         ve, ae = s.dist_velocity, s.dist_acceleration
@@ -415,16 +561,18 @@ class Backstepping:
         if self.fuzzy:
             xi_rates.append(self._fuzzy[2].xi_rate(z3, psi3))
         w2, w3 = c2, c2 * c3
-        # adaptation (eqs. (31)-(33) re-derived): rates before projection
+        # adaptation (eqs. (31)-(33) re-derived, and theta_6): rates before projection
+        ident5 = ident6 = 0.0
+        if self.stiffness:  # abc_beta: the pressure equation's identification
+            ident5, ident6 = self._pressure_eq.rates_at(s, th5, th6)
         if self.adaptive:
-            th2_rate = -g.gamma2 * kf * v * (z2 / w2 - (th2 - rho1 - rho2) * z3 / w3)
-            th4_rate = -g.gamma4 * kf * t1 * v * z3 / w3
-            th5_rate = -g.gamma5 * kf * t1 * P * z3 / w3
-            rates = [th2_rate, th4_rate, th5_rate]
-            for i, (lo, hi) in enumerate(self.bounds):
-                est = (th2, th4, th5)[i]
-                if (est >= hi and rates[i] > 0) or (est <= lo and rates[i] < 0):
-                    rates[i] = 0.0
+            gam2, gam4, gam5, _ = self.gamma
+            rates = [-gam2 * kf * v * (z2 / w2 - (th2 - rho1 - rho2) * z3 / w3),
+                     -gam4 * kf * t1 * v * z3 / w3,
+                     -gam5 * kf * t1 * P * z3 / w3 + ident5]
+            ests = (th2, th4, th5)
+            for i in range(3):
+                rates[i] = self._project(i, ests[i], rates[i])
             th2_rate, th4_rate, th5_rate = rates
         else:
             th2_rate = th4_rate = th5_rate = 0.0
@@ -438,21 +586,40 @@ class Backstepping:
             kf * th2_rate * v + kf * th2 * x2dot + kf * t3 * Fdot + s.ref_d3
             - rho1dot * s1 - rho1 * s1dot - dT1 - c2 * s1 - rho2 * z2dot - T2
         )
-        flow = (Ndot + kf * t1 * (th4 * v + th5 * P) - c3 * z2 - k3 * z3 - R3) / (kf * t1 * t6)
+        flow = (Ndot + kf * t1 * (th4 * v + th5 * P) - c3 * z2 - k3 * z3 - R3) / (kf * t1 * th6)
         if xis is not None:
             for f, xi in zip(self._fuzzy, saved):
                 f.xi = xi
-        return LawOutput(flow, z1, z2, z3, R1, R2, R3, th2_rate, th4_rate, th5_rate, xi_rates)
+        th6_rate = self._theta6_rate(flow - self._area * v, z3, th6, ident6)
+        return LawOutput(flow, z1, z2, z3, R1, R2, R3, th2_rate, th4_rate, th5_rate, th6_rate,
+                         ident5, ident6, xi_rates)
 
-    def lyapunov(self, out: LawOutput, true_theta: tuple[float, float, float],
+    def _project(self, i: int, est: float, rate: float) -> float:
+        lo, hi = self.bounds[i]
+        if (est >= hi and rate > 0.0) or (est <= lo and rate < 0.0):
+            return 0.0
+        return rate
+
+    def _theta6_rate(self, flow: float, z3: float, th6: float, ident: float) -> float:
+        """theta_6's update (composite): the Lyapunov term gamma_6 k_f theta_1 (Q - A_p v)
+        z3 / w3 plus the identification ``ident``, projected; ``flow`` is Q - A_p v, Q the
+        load flow delivered (the law's, or the flow of the saturated command)."""
+        if not self.stiffness:
+            return 0.0
+        n, g = self.nom, self.gains
+        rate = self.gamma[3] * n.kf * n.theta1 * flow * z3 / (g.c2 * g.c3) + ident
+        return self._project(3, th6, rate)
+
+    def lyapunov(self, out: LawOutput, true_theta: tuple[float, float, float, float],
                  theta: list[float] | None = None) -> float:
-        """V of docs/controllers.md (without the fuzzy-weight terms) at one law evaluation."""
+        """V of docs/controllers.md (without the fuzzy-weight terms) at one law evaluation;
+        ``true_theta``: theta_2, theta_4, theta_5, theta_6 of the plant."""
         g = self.gains
         w2, w3 = g.c2, g.c2 * g.c3
         v = 0.5 * out.z1**2 + 0.5 * out.z2**2 / w2 + 0.5 * out.z3**2 / w3
         if self.adaptive:
             est_all = self.theta if theta is None else theta
-            for est, true, gam in zip(est_all, true_theta, (g.gamma2, g.gamma4, g.gamma5)):
+            for est, true, gam in zip(est_all, true_theta, self.gamma):
                 if gam > 0:
                     v += 0.5 * (est - true) ** 2 / gam
         return v
@@ -463,17 +630,27 @@ class Backstepping:
     def update(self, s: ControlSample) -> float:
         out = self.law(s)
         u = self._voltage(out.flow, s)
-        if self._blend_left > 0:
+        blending = self._blend_left > 0
+        if blending:
             u += self._offset * self._blend_left / self._blend_total
             self._blend_left -= 1
             u = saturate(u, self.rig.valve.max_voltage)
         dt = self.dt
         if self.adaptive:
-            rates = (out.theta2_rate, out.theta4_rate, out.theta5_rate)
+            th6_rate = out.theta6_rate
+            if self.stiffness and (blending or abs(u) >= self.rig.valve.max_voltage):
+                # the valve delivers the flow of the command sent, not the law's
+                delivered = load_flow(u, s.pressure, self.nom.supply_pressure, self._kq)
+                th6_rate = self._theta6_rate(delivered - self._area * s.velocity, out.z3,
+                                             self.theta[3], out.theta6_identification)
+            rates = (out.theta2_rate, out.theta4_rate, out.theta5_rate, th6_rate)
             self.theta = [
                 min(max(t + dt * r, lo), hi)
                 for t, r, (lo, hi) in zip(self.theta, rates, self.bounds)
             ]
+            if self.stiffness:
+                self.theta[1] = self._area * self.theta[3]
+                self._pressure_eq.advance(u, s)
         if self.fuzzy:
             for f, rate in zip(self._fuzzy, out.xi_rates):
                 f.step(rate, dt)

@@ -147,7 +147,8 @@ def discover() -> dict[str, InstalledLaw]:
             if ep.name in found:  # the same name from two distributions: the first wins
                 continue
             found[ep.name] = _load(ep)
-        order = {n: i for i, n in enumerate(("pid_vf", "backstepping", "abc", "nafbc"))}
+        order = {n: i for i, n in enumerate(("pid_vf", "backstepping", "abc", "nafbc",
+                                                    "abc_beta"))}
         _CACHE = dict(sorted(found.items(), key=lambda kv: (order.get(kv[0], 99), kv[0])))
     return _CACHE
 
