@@ -16,6 +16,7 @@ from ehfls_ros.core import laws
 from ehfls_ros.core.controllers import Backstepping, ControlSample, reference_signals
 from ehfls_ros.core.errors import ControllerError
 from ehfls_ros.core.mismatch import scaled
+from ehfls_ros.core.paper import table2_relative_rates
 from ehfls_ros.core.simulator import ClosedLoop, simulate
 
 RATES = ("rate_theta2", "rate_theta4", "rate_theta5", "rate_theta6", "rate_xi1", "rate_xi2",
@@ -101,3 +102,17 @@ def test_the_estimates_converge_to_the_plants_on_the_ideal_preset(ideal_rig, gai
     assert math.isclose(theta6, 1.0, rel_tol=0.02), theta6
     # theta_5 (the leakage flow is a few per cent of the flow) converges more slowly
     assert abs(theta5 - 1.0) < 0.5 * abs(start5 - 1.0), theta5
+
+
+def test_table2_as_relative_rates(real_rig):
+    # docs/controllers.md's mapping, by hand: the paper's theta_4 law -gamma_4 e3 x2 at
+    # e3 = eps3 / (k_f A/m) and x2 = Q_r / A_p, divided by theta_4 = 4 beta A_p / V_t
+    rates = table2_relative_rates(real_rig, (50.0, 5e3, 5e5))
+    e3 = 5e5 / (1.9e7 * 1.88e-3 / 530.0)
+    assert rates["rate_theta4"] == pytest.approx(2e-11 * e3 * (6.3333e-4 / 1.88e-3)
+                                                 / (4 * 1e9 * 1.88e-3 / 3.8e-4), rel=1e-12)
+    assert rates["rate_theta5"] == pytest.approx(6e-12 * e3 * 9e6 / (4 * 1e9 * 6.9e-13 / 3.8e-4),
+                                                 rel=1e-12)
+    assert rates["rate_xi3"] == pytest.approx(150.0 * e3 / 200.0, rel=1e-12)
+    assert [round(rates[k], 3) for k in ("rate_theta2", "rate_theta5", "rate_xi1")] == \
+        [0.235, 0.055, 0.001]
