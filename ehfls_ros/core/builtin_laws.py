@@ -55,4 +55,5 @@ NAFBC = LawSpec("nafbc", BacksteppingGains, _nafbc,
                 {**_STRUCTURE, **_ADAPTIVE, **_FUZZY}, label="NAFBC")
 ABC_BETA = LawSpec("abc_beta", BacksteppingGains, _abc_beta,
                    "ABC that also estimates theta_6 = 4 beta_e/V_t, the hydraulic stiffness",
-                   {**_STRUCTURE, **_ADAPTIVE, "rate_theta6": _RATE}, label="ABC + beta")
+                   {**_STRUCTURE, **_ADAPTIVE, "rate_theta6": _RATE,
+                    "identification_rate": (1e-2, 1e3)}, label="ABC + beta")

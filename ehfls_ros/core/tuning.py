@@ -34,11 +34,11 @@ PENALTY = 3e4  # N: any run worse than this (unstable, saturated) counts as this
 ROBUST_STATISTICS = ("mean", "p90")
 # the nested laws: a law and the law it contains with these gains at zero (ABC with no
 # adaptation is backstepping, to the bit; NAFBC with no fuzzy adaptation is ABC with its
-# fuzzy terms frozen at their start; abc_beta with theta_6 fixed is ABC, to the bit). Its
-# search starts at the contained law's optimum.
+# fuzzy terms frozen at their start; abc_beta with theta_6 fixed is ABC with theta_4 fixed).
+# Its search starts at the contained law's optimum.
 NESTED = {"abc": ("backstepping", ("rate_theta2", "rate_theta4", "rate_theta5")),
           "nafbc": ("abc", ("rate_xi1", "rate_xi2", "rate_xi3")),
-          "abc_beta": ("abc", ("rate_theta6",))}
+          "abc_beta": ("abc", ("rate_theta6", "identification_rate"))}
 
 def space_of(algorithm: str) -> dict[str, tuple[float, float]]:
     """The gains ``algorithm`` is tuned over and their boxes (its LawSpec's tuning_space)."""
