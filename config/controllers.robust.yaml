@@ -21,68 +21,94 @@ backstepping:
   eps1: 50.0
   eps2: 5000.0
   eps3: 500000.0
-  rate_theta2: 3.7781368368217135e-06
-  rate_theta4: 1.3843787879529893e-19
-  rate_theta5: 1.0077063447535172e-08
+  rate_theta2: 0.1
+  rate_theta4: 0.1
+  rate_theta5: 0.1
   rate_theta6: 0.1
-  identification_rate: 10.0
   theta_low: 0.25
   theta_high: 4.0
-  rate_xi1: 0.024315414291686953
-  rate_xi2: 0.00018120553176898847
-  rate_xi3: 4.187832547611058e-12
+  identification_rate: 10.0
+  rate_xi1: 0.001
+  rate_xi2: 0.001
+  rate_xi3: 0.001
   fuzzy_sets: 7
   fuzzy_weight_bound: 3.0
   fuzzy_leakage: 1.0
   blend_time: 0.1
 abc:
-  k1: 14.094659408191882
-  k2: 10.386676630256853
-  k3: 814.3806787846785
-  c2: 63777.383093918615
-  c3: 68048.97342764332
-  f1: 23.093897816676293
-  f2: 23799.07433442606
-  f3: 4054334761.14738
+  k1: 13.84779942171765
+  k2: 10.0
+  k3: 816.1313171991973
+  c2: 64005.736096446686
+  c3: 64846.769054655364
+  f1: 20.82940159576945
+  f2: 20304.375212575116
+  f3: 4262231491.6480885
   eps1: 50.0
   eps2: 5000.0
   eps3: 500000.0
-  rate_theta2: 4.2571759168911943e-10
-  rate_theta4: 1.481684902178456e-11
-  rate_theta5: 1.079039184281607e-11
+  rate_theta2: 0.00014843448114256516
+  rate_theta4: 0.00012489205128597984
+  rate_theta5: 0.00010971974730760432
   rate_theta6: 0.1
-  identification_rate: 10.0
   theta_low: 0.25
   theta_high: 4.0
-  rate_xi1: 0.021650740986605816
-  rate_xi2: 0.00016470745164288918
-  rate_xi3: 4.26239197174112e-12
+  identification_rate: 10.0
+  rate_xi1: 0.001
+  rate_xi2: 0.001
+  rate_xi3: 0.001
   fuzzy_sets: 7
   fuzzy_weight_bound: 3.0
   fuzzy_leakage: 1.0
   blend_time: 0.1
 nafbc:
-  k1: 72.63244636937657
-  k2: 11.803077021733392
-  k3: 772.305557557916
-  c2: 68821.7363528353
-  c3: 31137.01235973023
-  f1: 1.8878215396714826
-  f2: 255.47765491461564
-  f3: 69526290.58900376
+  k1: 13.84779942171765
+  k2: 10.0
+  k3: 816.1313171991973
+  c2: 64005.736096446686
+  c3: 64846.769054655364
+  f1: 20.82940159576945
+  f2: 40512.55469063935
+  f3: 4262231491.6480885
   eps1: 50.0
   eps2: 5000.0
   eps3: 500000.0
-  rate_theta2: 0.0008856229391301383
-  rate_theta4: 9.672875828618263e-06
-  rate_theta5: 1.0558221447638587e-06
+  rate_theta2: 0.00014843448114256516
+  rate_theta4: 0.00012489205128597984
+  rate_theta5: 0.00010971974730760432
   rate_theta6: 0.1
-  identification_rate: 10.0
   theta_low: 0.25
   theta_high: 4.0
-  rate_xi1: 2.1290846766086666
-  rate_xi2: 0.002132812988927481
-  rate_xi3: 1.910802936618819e-05
+  identification_rate: 10.0
+  rate_xi1: 0.0001
+  rate_xi2: 0.0001
+  rate_xi3: 0.0001
+  fuzzy_sets: 7
+  fuzzy_weight_bound: 3.0
+  fuzzy_leakage: 1.0
+  blend_time: 0.1
+abc_beta:
+  k1: 36.92993336108649
+  k2: 83.33054394120322
+  k3: 403.77359598172393
+  c2: 67002.61665909951
+  c3: 755.4265847195314
+  f1: 237.86535615071267
+  f2: 1470483.5564422074
+  f3: 171898.63578704195
+  eps1: 50.0
+  eps2: 5000.0
+  eps3: 500000.0
+  rate_theta2: 0.13822037986837876
+  rate_theta4: 0.0006823148918285893
+  rate_theta5: 2.8771516512635436
+  rate_theta6: 0.0001
+  theta_low: 0.25
+  theta_high: 4.0
+  identification_rate: 19.03775400518545
+  rate_xi1: 0.001
+  rate_xi2: 0.001
+  rate_xi3: 0.001
   fuzzy_sets: 7
   fuzzy_weight_bound: 3.0
   fuzzy_leakage: 1.0
