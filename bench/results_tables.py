@@ -1,8 +1,9 @@
 """The offline figures docs/results.md quotes, with the gains of config/controllers.yaml
-(or --controllers FILE): the paper-style table (seed 0), the mean over seeds 0-2 with the
-command's chattering, the ablations (adaptation and fuzzy terms off; backstepping with the
-larger laws' structural gains), the ideal preset and the holdout scenarios. Deterministic.
-Writes bench/results/results_tables.json.
+(or --controllers FILE), for the five built-in laws: the paper-style table (seed 0), the mean
+over seeds 0-2 with the command's chattering, the ablations (adaptation, fuzzy terms and
+abc_beta's theta_6 terms off; backstepping with the larger laws' structural gains), the
+ideal preset and the holdout scenarios. Deterministic. Writes
+bench/results/results_tables.json.
 
 ``python bench/results_tables.py [--controllers FILE] [--out FILE]``
 """
@@ -13,8 +14,8 @@ import argparse
 import json
 from pathlib import Path
 
+from ehfls_ros.core.builtin_laws import BUILTIN
 from ehfls_ros.core.config import load_controllers, load_experiment, load_rig
-from ehfls_ros.core.paper import PAPER_ALGORITHMS
 from ehfls_ros.core.scenarios import load_holdouts, resolve
 from ehfls_ros.core.simulator import simulate
 from ehfls_ros.core.tuning import NESTED
@@ -38,7 +39,7 @@ def main() -> int:
 
     out: dict[str, dict[str, object]] = {"seed0": {}, "seeds012": {}, "ideal": {}, "holdout": {},
                                          "ablations": {}}
-    for alg in PAPER_ALGORITHMS:
+    for alg in BUILTIN:
         out["seed0"][alg] = {s: run(alg, s) for s in ("random", "step")}
         out["ideal"][alg] = {s: run(alg, s, plant=ideal)["rmse"] for s in ("random", "step")}
         out["seeds012"][alg] = {s: {k: sum(run(alg, s, seed=i)[k] for i in range(3)) / 3
@@ -52,7 +53,12 @@ def main() -> int:
                                           for s in ("random", "step")}
     all_off = nafbc_fuzzy_off.with_gains("nafbc", **dict.fromkeys(NESTED["abc"][1], 0.0))
     off["nafbc, all adaptation off"] = {s: run("nafbc", s, all_off)["rmse"] for s in ("random", "step")}
-    for larger in ("abc", "nafbc"):
+    beta = {"abc_beta, identification off": gains.with_gains("abc_beta", identification_rate=0.0),
+            "abc_beta, theta_6 fixed": gains.with_gains(
+                "abc_beta", **dict.fromkeys(NESTED["abc_beta"][1], 0.0))}
+    for name, g in beta.items():
+        off[name] = {s: run("abc_beta", s, g)["rmse"] for s in ("random", "step")}
+    for larger in ("abc", "nafbc", "abc_beta"):
         structural = {k: getattr(gains.gains(larger), k) for k in STRUCTURE}
         bs = gains.with_gains("backstepping", **structural)
         off[f"backstepping with {larger}'s structural gains"] = {
@@ -60,7 +66,7 @@ def main() -> int:
     out["ablations"] = off
     Path(a.out).parent.mkdir(parents=True, exist_ok=True)
     Path(a.out).write_text(json.dumps(out, indent=1) + "\n")
-    for alg in PAPER_ALGORITHMS:
+    for alg in BUILTIN:
         r, st = out["seed0"][alg]["random"], out["seed0"][alg]["step"]  # type: ignore[index]
         print(f"{alg:<13} random {r['rmse']:.1f} / {r['peak_error']:.1f}  step {st['rmse']:.1f} / "
               f"{st['peak_error']:.1f}")

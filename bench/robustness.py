@@ -2,10 +2,10 @@
 simulated seconds) on every core, against the 60 s target. Writes
 bench/results/robustness.json (the wall time and the study's summary).
 
-``--ablation``: instead, what adaptation and the fuzzy terms pay on those plants: ABC and
-NAFBC against themselves with that part switched off (the same gains otherwise, the same
-drawn plants), paired differences with bootstrap intervals; with ``--controllers FILE`` for
-another set of gains. Writes bench/results/robustness_ablation.json.
+``--ablation``: instead, what adaptation and the fuzzy terms pay on those plants: ABC, NAFBC
+and abc_beta against themselves with that part switched off (the same gains otherwise, the
+same drawn plants), paired differences with bootstrap intervals; with ``--controllers FILE``
+for another set of gains. Writes bench/results/robustness_ablation.json.
 
 ``python bench/robustness.py [--draws 100] [--jobs N] [--runs 1] [--ablation] [--controllers F]``
 """
@@ -29,6 +29,7 @@ from ehfls_ros.core.robustness import bootstrap_ci, load_uncertainty, run_study
 from ehfls_ros.core.tuning import NESTED
 
 OUT = Path(__file__).parent / "results" / "robustness.json"
+STRUCTURE = ("k1", "k2", "k3", "c2", "c3", "f1", "f2", "f3")
 TARGET_S = 60.0
 
 
@@ -64,31 +65,42 @@ def main() -> int:
 
 
 def ablation(a: argparse.Namespace, rig: Any, gains: Any, exp: Any) -> int:
-    """Adaptation and fuzzy adaptation switched off on the study's plants, paired."""
-    off = {"abc": gains.with_gains("abc", **dict.fromkeys(NESTED["abc"][1], 0.0)),
-           "nafbc": gains.with_gains("nafbc", **dict.fromkeys(NESTED["nafbc"][1], 0.0))}
-    both_off = off["nafbc"].with_gains("nafbc", **dict.fromkeys(NESTED["abc"][1], 0.0))
+    """Adaptation, fuzzy adaptation and abc_beta's theta_6 terms switched off on the study's
+    plants, paired."""
+    nafbc_off = gains.with_gains("nafbc", **dict.fromkeys(NESTED["nafbc"][1], 0.0))
+    structure = {k: getattr(gains.gains("abc_beta"), k) for k in STRUCTURE}
+    variants = {  # (law, what is switched off): the law run instead, and its gains
+        ("abc", "adaptation off"): ("abc", gains.with_gains(
+            "abc", **dict.fromkeys(NESTED["abc"][1], 0.0))),
+        ("nafbc", "fuzzy adaptation off"): ("nafbc", nafbc_off),
+        ("nafbc", "all adaptation off"): ("nafbc", nafbc_off.with_gains(
+            "nafbc", **dict.fromkeys(NESTED["abc"][1], 0.0))),
+        ("abc_beta", "identification off"): ("abc_beta", gains.with_gains(
+            "abc_beta", identification_rate=0.0)),
+        ("abc_beta", "theta_6 fixed"): ("abc_beta", gains.with_gains(
+            "abc_beta", **dict.fromkeys(NESTED["abc_beta"][1], 0.0))),
+        ("abc_beta", "all adaptation off: backstepping with its structural gains"): (
+            "backstepping", gains.with_gains("backstepping", **structure)),
+    }
     u, sc = load_uncertainty(), ["random", "step"]
-    runs = {"on": run_study(["abc", "nafbc"], sc, a.draws, u, rig, gains, exp, 0, a.jobs),
-            "adaptation off": run_study(["abc"], sc, a.draws, u, rig, off["abc"], exp, 0, a.jobs),
-            "fuzzy adaptation off": run_study(["nafbc"], sc, a.draws, u, rig, off["nafbc"], exp, 0, a.jobs),
-            "all adaptation off": run_study(["nafbc"], sc, a.draws, u, rig, both_off, exp, 0, a.jobs)}
-    rmse = {name: {(o["algorithm"], o["scenario"], o["draw"]): o["rmse"] for o in st.outcomes}
-            for name, st in runs.items()}
+    laws = sorted({law for law, _ in variants})
+    on = run_study(laws, sc, a.draws, u, rig, gains, exp, 0, a.jobs)
+    rmse_on = {(o["algorithm"], o["scenario"], o["draw"]): o["rmse"] for o in on.outcomes}
     rows = []
-    for alg, variant in (("abc", "adaptation off"), ("nafbc", "fuzzy adaptation off"),
-                         ("nafbc", "all adaptation off")):
-        for scen in ("random", "step"):
-            keys = sorted(k for k in rmse[variant] if k[0] == alg and k[1] == scen)
-            d = np.array([rmse["on"][k] - rmse[variant][k] for k in keys])
+    for (alg, variant), (instead, g) in variants.items():
+        st = run_study([instead], sc, a.draws, u, rig, g, exp, 0, a.jobs)
+        rmse_off = {(alg, o["scenario"], o["draw"]): o["rmse"] for o in st.outcomes}
+        for scen in sc:
+            keys = sorted(k for k in rmse_off if k[1] == scen)
+            d = np.array([rmse_on[k] - rmse_off[k] for k in keys])
             lo, hi = bootstrap_ci(d, seed=len(rows))
-            on = np.array([rmse["on"][k] for k in keys])
+            a_on = np.array([rmse_on[k] for k in keys])
+            a_off = np.array([rmse_off[k] for k in keys])
             rows.append({"law": alg, "switched off": variant, "scenario": scen, "draws": len(keys),
                          "mean_difference": float(d.mean()), "ci": [lo, hi],
-                         "worst_on": float(on.max()),
-                         "worst_off": float(max(rmse[variant][k] for k in keys)),
-                         "p90_on": float(np.quantile(on, 0.9)),
-                         "p90_off": float(np.quantile([rmse[variant][k] for k in keys], 0.9))})
+                         "worst_on": float(a_on.max()), "worst_off": float(a_off.max()),
+                         "p90_on": float(np.quantile(a_on, 0.9)),
+                         "p90_off": float(np.quantile(a_off, 0.9))})
             print(f"{alg} - ({variant}), {scen}: mean {d.mean():+.1f} N [{lo:+.1f}, {hi:+.1f}], "
                   f"p90 {rows[-1]['p90_on']:.0f} vs {rows[-1]['p90_off']:.0f}, worst "
                   f"{rows[-1]['worst_on']:.0f} vs {rows[-1]['worst_off']:.0f} N")

@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from .core import laws
+from .core.builtin_laws import BUILTIN
 from .core.errors import EhflsError
 from .core.paper import PAPER_ALGORITHMS, PAPER_TABLES
 from .interface import DEFAULT_NAMESPACE
@@ -592,8 +593,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_sim)
 
     p = sub.add_parser("tune", help="tune controllers by the common procedure (docs/tuning.md)")
-    p.add_argument("algorithms", nargs="*", default=list(PAPER_ALGORITHMS),
-                   help="installed laws to tune (default the paper's four; 'all')")
+    p.add_argument("algorithms", nargs="*", default=list(BUILTIN),
+                   help="installed laws to tune (default the built-in five; 'all')")
     p.add_argument("--budget", type=int, default=600, help="objective evaluations per controller")
     p.add_argument("--duration", type=_positive, default=2.0, help="seconds per tuning run")
     p.add_argument("--jobs", type=int, default=2)
@@ -618,8 +619,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("robustness", help="Monte-Carlo study: every law on the same drawn "
                        "plants (docs/results.md, robustness)")
-    p.add_argument("--algorithms", nargs="+", default=list(PAPER_ALGORITHMS), metavar="NAME",
-                   help="installed laws (default the paper's four; 'all')")
+    p.add_argument("--algorithms", nargs="+", default=list(BUILTIN), metavar="NAME",
+                   help="installed laws (default the built-in five: the paper's four and "
+                        "abc_beta; 'all')")
     p.add_argument("--scenarios", nargs="+", default=["random", "step"], metavar="NAME",
                    help="the paper's random and step (default) or holdout scenarios "
                         "(config/holdout.yaml)")

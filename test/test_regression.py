@@ -14,8 +14,9 @@ from ehfls_ros.core.simulator import simulate
 MEASURED = {  # N: (random, step)
     "pid_vf": (965.5, 1524.0),
     "backstepping": (321.9, 699.2),
-    "abc": (288.4, 713.2),
-    "nafbc": (277.6, 711.9),
+    "abc": (321.8, 704.3),
+    "nafbc": (321.2, 703.7),
+    "abc_beta": (321.3, 704.7),
 }
 
 
