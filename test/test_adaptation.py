@@ -13,22 +13,16 @@ import math
 import pytest
 
 from ehfls_ros.core import laws
-from ehfls_ros.core.controllers import Backstepping, ControlSample, reference_signals
+from ehfls_ros.core.controllers import Backstepping, reference_signals
 from ehfls_ros.core.errors import ControllerError
 from ehfls_ros.core.mismatch import scaled
 from ehfls_ros.core.paper import table2_relative_rates
 from ehfls_ros.core.simulator import ClosedLoop, simulate
 
+from .samples import control_sample
+
 RATES = ("rate_theta2", "rate_theta4", "rate_theta5", "rate_theta6", "rate_xi1", "rate_xi2",
          "rate_xi3")
-
-
-def _sample(**kw):
-    base = dict(t=0.1, force=1200.0, position=1e-4, velocity=0.01, pressure=2e5,
-                dist_position=2e-4, dist_velocity=0.005, dist_acceleration=0.3,
-                ref=2000.0, ref_d1=3e5, ref_d2=-1e7, ref_d3=-2e9)
-    base.update(kw)
-    return ControlSample(**base)
 
 
 def _law(name, rig, gains):
@@ -43,7 +37,7 @@ def test_a_rate_is_the_relative_speed_of_its_estimate(ideal_rig, gains, rate):
     g = dataclasses.replace(gains.gains("abc"), **{name: rate for name in RATES},
                             identification_rate=0.0)
     v_ref, p_ref, q_ref = reference_signals(ideal_rig)
-    s = _sample()
+    s = control_sample()
     ctrl = _law("abc_beta", ideal_rig, g)
     out = ctrl.law(s)
     n, z3 = ctrl.nom, out.z3 / g.eps3

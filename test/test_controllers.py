@@ -9,23 +9,17 @@ import numpy as np
 import pytest
 
 from ehfls_ros.core import laws
-from ehfls_ros.core.controllers import Backstepping, ControlSample, PidVf
+from ehfls_ros.core.controllers import Backstepping, PidVf
 from ehfls_ros.core.errors import ControllerError
 from ehfls_ros.core.simulator import ClosedLoop, make_from_config, simulate
 
-
-def _sample(**kw):
-    base = dict(t=0.1, force=1200.0, position=1e-4, velocity=0.01, pressure=2e5,
-                dist_position=2e-4, dist_velocity=0.005, dist_acceleration=0.3,
-                ref=2000.0, ref_d1=3e5, ref_d2=-1e7, ref_d3=-2e9)
-    base.update(kw)
-    return ControlSample(**base)
+from .samples import control_sample
 
 
 @pytest.mark.parametrize("algorithm", laws.names())
 def test_activation_continues_from_the_previous_command(ideal_rig, gains, algorithm):
     ctrl = make_from_config(algorithm, ideal_rig, gains)
-    s = _sample()
+    s = control_sample()
     ctrl.activate(s, previous_command=1.234)
     u = ctrl.update(s)
     assert u == pytest.approx(1.234, abs=0.01)  # PID: + ki e dt; backstepping: exact
@@ -33,7 +27,7 @@ def test_activation_continues_from_the_previous_command(ideal_rig, gains, algori
 
 def test_backstepping_blend_decays_to_the_new_law(ideal_rig, gains):
     ctrl = make_from_config("backstepping", ideal_rig, gains)
-    s = _sample()
+    s = control_sample()
     ctrl.activate(s, previous_command=3.0)
     first = ctrl.update(s)
     n = round(gains.gains('backstepping').blend_time / ideal_rig.integration.sample_time)
@@ -49,7 +43,7 @@ def test_pid_anti_windup_stops_integrating_in_saturation(ideal_rig, gains):
     pid = PidVf(ideal_rig, dataclasses.replace(gains.gains('pid_vf'), ki=1.0))
     pid.activate(None, 0.0)
     for _ in range(2000):
-        u = pid.update(_sample(force=0.0, ref=1e5, ref_d1=0.0, dist_velocity=0.0))
+        u = pid.update(control_sample(force=0.0, ref=1e5, ref_d1=0.0, dist_velocity=0.0))
     assert u == ideal_rig.valve.max_voltage
     assert pid.integral * pid.gains.ki < 2 * ideal_rig.valve.max_voltage
 
