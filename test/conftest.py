@@ -5,22 +5,22 @@ import pytest
 from ehfls_ros.core.config import load_controllers, load_experiment, load_rig
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="package")  # test/ is one package: loaded once for the run
 def ideal_rig():
     return load_rig("ideal")
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="package")  # test/ is one package: loaded once for the run
 def real_rig():
     return load_rig("rig")
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="package")  # test/ is one package: loaded once for the run
 def experiment():
     return load_experiment()
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="package")  # test/ is one package: loaded once for the run
 def gains():
     return load_controllers()
 
