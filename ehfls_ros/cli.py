@@ -13,7 +13,6 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from .core import laws
-from .core.builtin_laws import BUILTIN
 from .core.errors import EhflsError
 from .core.paper import PAPER_ALGORITHMS, PAPER_TABLES
 from .interface import DEFAULT_NAMESPACE
@@ -593,7 +592,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_sim)
 
     p = sub.add_parser("tune", help="tune controllers by the common procedure (docs/tuning.md)")
-    p.add_argument("algorithms", nargs="*", default=list(BUILTIN),
+    p.add_argument("algorithms", nargs="*", default=list(laws.BUILTIN),
                    help="installed laws to tune (default the built-in five; 'all')")
     p.add_argument("--budget", type=int, default=600, help="objective evaluations per controller")
     p.add_argument("--duration", type=_positive, default=2.0, help="seconds per tuning run")
@@ -619,7 +618,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("robustness", help="Monte-Carlo study: every law on the same drawn "
                        "plants (docs/results.md, robustness)")
-    p.add_argument("--algorithms", nargs="+", default=list(BUILTIN), metavar="NAME",
+    p.add_argument("--algorithms", nargs="+", default=list(laws.BUILTIN), metavar="NAME",
                    help="installed laws (default the built-in five: the paper's four and "
                         "abc_beta; 'all')")
     p.add_argument("--scenarios", nargs="+", default=["random", "step"], metavar="NAME",

@@ -7,10 +7,6 @@ from .controllers import Backstepping, BacksteppingGains, PidVf, PidVfGains
 from .laws import LawSpec
 from .params import RigParams
 
-# every built-in law, the paper's four first: what `ehfls tune` and `ehfls robustness` run
-# by default
-BUILTIN = ("pid_vf", "backstepping", "abc", "nafbc", "abc_beta")
-
 # the tuning boxes (log10 search, docs/tuning.md)
 _STRUCTURE = {
     "k1": (10.0, 3000.0), "k2": (10.0, 3000.0), "k3": (10.0, 3000.0),

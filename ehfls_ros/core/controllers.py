@@ -22,6 +22,7 @@ from typing import NamedTuple, Protocol
 
 from .errors import ControllerError
 from .params import RigParams
+from .rig import rk4_steps
 from .schema import param, validate_fields
 from .valve import flow_gain, load_flow, saturate, voltage_for_flow
 
@@ -365,43 +366,52 @@ class _PressureEquation:
         self.supply = rig.load_cylinder.supply_pressure
         self.kq = flow_gain(rig.valve)
         self.spool = rig.effects.spool_dynamics
+        # the spool model is linear: one RK4 substep (core/rig.rk4_steps, the plant's
+        # integrator) is an affine map of (s, s_dot, u), taken from the unit states
         wn = 2.0 * math.pi * rig.valve.spool_natural_frequency
-        self.wn2, self.zw = wn * wn, 2.0 * rig.valve.spool_damping_ratio * wn
+        wn2, zw = wn * wn, 2.0 * rig.valve.spool_damping_ratio * wn
+
+        def spool(tau: float, s: float, sd: float, u: float, _a: float, _b: float
+                  ) -> tuple[float, ...]:
+            return (sd, wn2 * (u - s) - zw * sd, 0.0, 0.0, 0.0)
+
+        h = self.dt / self.SUBSTEPS
+        cols = [rk4_steps(spool, unit, h, 1) for unit in
+                ((1.0, 0.0, 0.0, 0.0, 0.0), (0.0, 1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 1.0, 0.0, 0.0))]
+        self.step_s = (cols[0][0], cols[1][0], cols[2][0])
+        self.step_sd = (cols[0][1], cols[1][1], cols[2][1])
         self.theta5, self.theta6 = nominal.theta5, nominal.theta6
         self.delta = (nominal.theta6 * 1e-3 * rig.valve.rated_flow * self.dt) ** 2
-        self.path: list[float] = []
+        self.path = [0.0] * (self.SUBSTEPS + 1 if self.spool else 2)
+        self.primed = False
         self.reset(0.0)
 
     def reset(self, command: float) -> None:
         self.s, self.sd = command, 0.0  # spool model at rest at the command
-        self.path = []  # spool positions over the last sample, in V
+        self.primed = False  # no sample yet: nothing to identify from
         self.pressure = self.position = 0.0
 
     def advance(self, u: float, sample: ControlSample) -> None:
-        """After command ``u`` is sent at ``sample``: the spool's path while it is held."""
+        """After command ``u`` is sent at ``sample``: the spool's path (V) while it is held,
+        written into ``path`` in place."""
         self.pressure, self.position = sample.pressure, sample.position
+        self.primed = True
+        path = self.path
         if not self.spool:
-            self.path = [u, u]
+            path[0] = path[1] = u
             return
-        h = self.dt / self.SUBSTEPS
-        wn2, zw = self.wn2, self.zw
+        a, b = self.step_s, self.step_sd
         s, sd = self.s, self.sd
-        path = [s]
-        for _ in range(self.SUBSTEPS):  # RK4 on s'' = wn^2 (u - s) - 2 zeta wn s'
-            a1, b1 = sd, wn2 * (u - s) - zw * sd
-            a2, b2 = sd + 0.5 * h * b1, wn2 * (u - s - 0.5 * h * a1) - zw * (sd + 0.5 * h * b1)
-            a3, b3 = sd + 0.5 * h * b2, wn2 * (u - s - 0.5 * h * a2) - zw * (sd + 0.5 * h * b2)
-            a4, b4 = sd + h * b3, wn2 * (u - s - h * a3) - zw * (sd + h * b3)
-            s += h / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
-            sd += h / 6.0 * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
-            path.append(s)
+        path[0] = s
+        for i in range(1, self.SUBSTEPS + 1):
+            s, sd = a[0] * s + a[1] * sd + a[2] * u, b[0] * s + b[1] * sd + b[2] * u
+            path[i] = s
         self.s, self.sd = s, sd
-        self.path = path
 
     def rates_at(self, sample: ControlSample, th5: float, th6: float) -> tuple[float, float]:
         """(theta_5, theta_6) identification rates at ``sample`` (0 before a first sample)."""
         path = self.path
-        if not path or self.rate == 0.0:
+        if not self.primed or self.rate == 0.0:
             return 0.0, 0.0
         p_mean = 0.5 * (sample.pressure + self.pressure)
         m = len(path) - 1
@@ -479,7 +489,6 @@ class Backstepping:
         self._offset = 0.0
         self._blend_left = 0
         self._blend_total = 1
-        self._kq = flow_gain(rig.valve)
         self._area = rig.load_cylinder.piston_area
         if self.stiffness and gains.identification_rate * self.dt > 1.0:
             raise ControllerError(f"identification_rate {gains.identification_rate:g} 1/s is "
@@ -640,7 +649,8 @@ class Backstepping:
             th6_rate = out.theta6_rate
             if self.stiffness and (blending or abs(u) >= self.rig.valve.max_voltage):
                 # the valve delivers the flow of the command sent, not the law's
-                delivered = load_flow(u, s.pressure, self.nom.supply_pressure, self._kq)
+                delivered = load_flow(u, s.pressure, self.nom.supply_pressure,
+                                      self._pressure_eq.kq)
                 th6_rate = self._theta6_rate(delivered - self._area * s.velocity, out.z3,
                                              self.theta[3], out.theta6_identification)
             rates = (out.theta2_rate, out.theta4_rate, out.theta5_rate, th6_rate)

@@ -37,9 +37,12 @@ from .params import RigParams
 from .schema import ParamSpec
 
 ENTRY_POINT_GROUP = "ehfls_ros.controllers"
+# the built-in laws (core/builtin_laws.py), the paper's four first: the order of every
+# listing, and what `ehfls tune` and `ehfls robustness` run by default
+BUILTIN = ("pid_vf", "backstepping", "abc", "nafbc", "abc_beta")
 _NAME = re.compile(r"^[a-z][a-z0-9_]*$")
 
-__all__ = ["ENTRY_POINT_GROUP", "ControlSample", "InstalledLaw", "Law", "LawSpec", "build",
+__all__ = ["BUILTIN", "ENTRY_POINT_GROUP", "ControlSample", "InstalledLaw", "Law", "LawSpec", "build",
            "discover", "installed", "law", "names", "refresh"]
 
 
@@ -147,8 +150,7 @@ def discover() -> dict[str, InstalledLaw]:
             if ep.name in found:  # the same name from two distributions: the first wins
                 continue
             found[ep.name] = _load(ep)
-        order = {n: i for i, n in enumerate(("pid_vf", "backstepping", "abc", "nafbc",
-                                                    "abc_beta"))}
+        order = {n: i for i, n in enumerate(BUILTIN)}
         _CACHE = dict(sorted(found.items(), key=lambda kv: (order.get(kv[0], 99), kv[0])))
     return _CACHE
 

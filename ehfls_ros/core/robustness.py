@@ -218,18 +218,26 @@ def _run_batch(setup: Setup, batch: list[Case]) -> list[dict[str, Any]]:
     return [run_case(setup, c) for c in batch]
 
 
-def run_dask(setup: Setup, work: list[Case], scheduler: str, progress: Progress | None = None
-             ) -> list[dict[str, Any]]:
-    """The cases on the Dask cluster at ``scheduler`` (dask.distributed), in case order."""
+def connect(scheduler: str) -> Any:
+    """A dask.distributed Client of the cluster at ``scheduler``, or a one-line ConfigError
+    (dask.distributed not installed, or the scheduler not reached)."""
     try:
-        from distributed import Client, as_completed
+        from distributed import Client
     except ImportError:
         raise ConfigError("--scheduler needs dask.distributed (pip install distributed)") from None
     try:
-        client = Client(scheduler, timeout=CONNECT_TIMEOUT)
+        return Client(scheduler, timeout=CONNECT_TIMEOUT)
     except (OSError, TimeoutError, ValueError) as exc:
         raise ConfigError(f"--scheduler {scheduler}: cannot connect ({type(exc).__name__}: "
                           f"{' '.join(str(exc).split())[:200]})") from None
+
+
+def run_dask(setup: Setup, work: list[Case], scheduler: str, progress: Progress | None = None
+             ) -> list[dict[str, Any]]:
+    """The cases on the Dask cluster at ``scheduler`` (dask.distributed), in case order."""
+    client = connect(scheduler)
+    from distributed import as_completed
+
     with client:
         shared = client.scatter(setup, broadcast=True)
         futures = client.map(run_case, [shared] * len(work), work, pure=False)

@@ -25,7 +25,7 @@ from .config import ControllerConfig, ExperimentParams
 from .errors import ConfigError
 from .mismatch import scaled
 from .params import RigParams
-from .robustness import Uncertainty
+from .robustness import Uncertainty, connect
 from .schema import from_mapping, to_mapping
 from .simulator import simulate
 
@@ -233,15 +233,7 @@ def _map(jobs: int, scheduler: str | None) -> Callable[[list[Job]], list[TuningR
     executor of core/robustness.py)."""
     if scheduler:
         def on_dask(work: list[Job]) -> list[TuningResult]:
-            try:
-                from distributed import Client
-            except ImportError:
-                raise ConfigError("--scheduler needs dask.distributed (pip install distributed)") from None
-            try:
-                client = Client(scheduler, timeout=10)
-            except (OSError, TimeoutError, ValueError) as exc:
-                raise ConfigError(f"--scheduler {scheduler}: cannot connect ({type(exc).__name__})") from None
-            with client:
+            with connect(scheduler) as client:
                 return list(client.gather(client.map(_tune_one, work, pure=False)))
         return on_dask
 
