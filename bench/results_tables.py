@@ -14,14 +14,16 @@ import argparse
 import json
 from pathlib import Path
 
-from ehfls_ros.core.builtin_laws import BUILTIN
+from ehfls_ros.core import laws
 from ehfls_ros.core.config import load_controllers, load_experiment, load_rig
+from ehfls_ros.core.laws import BUILTIN
 from ehfls_ros.core.scenarios import load_holdouts, resolve
 from ehfls_ros.core.simulator import simulate
 from ehfls_ros.core.tuning import NESTED
 
 OUT = Path(__file__).parent / "results" / "results_tables.json"
-STRUCTURE = ("k1", "k2", "k3", "c2", "c3", "f1", "f2", "f3")
+# the structural gains: everything backstepping is tuned over (the larger laws add rates)
+STRUCTURE = tuple(laws.law("backstepping").tuning_space)
 
 
 def main() -> int:

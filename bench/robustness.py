@@ -22,14 +22,15 @@ from typing import Any
 
 import numpy as np
 
-from ehfls_ros.core import native_active
+from ehfls_ros.core import laws, native_active
 from ehfls_ros.core.config import load_controllers, load_experiment, load_rig
 from ehfls_ros.core.paper import PAPER_ALGORITHMS
 from ehfls_ros.core.robustness import bootstrap_ci, load_uncertainty, run_study
 from ehfls_ros.core.tuning import NESTED
 
 OUT = Path(__file__).parent / "results" / "robustness.json"
-STRUCTURE = ("k1", "k2", "k3", "c2", "c3", "f1", "f2", "f3")
+# the structural gains: everything backstepping is tuned over (the larger laws add rates)
+STRUCTURE = tuple(laws.law("backstepping").tuning_space)
 TARGET_S = 60.0
 
 
