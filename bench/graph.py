@@ -30,12 +30,14 @@ import numpy as np
 
 from bench.timer_floor import run_floor
 from ehfls_ros.bag import SIGNAL_TOPICS, read_signals
+from ehfls_ros.interface import DEFAULT_LAYOUT, LAYOUTS
 from ehfls_ros.launch import LaunchOptions, LaunchResult, launch
 from ehfls_ros.launch.topology import DEFAULT_RT_PRIORITY
 
 OUT = Path(__file__).parent / "results" / "graph.json"
 TARGETS = {"mean_rate_hz": "1000 +- 0.5", "period_deviation_p99_s": "<= 200e-6",
-           "latency_p99_s": "<= 1e-3", "graph_cpu_cores": "<= 1.0", "samples_lost": "0",
+           "latency_p99_s": "<= 1e-3", "stalls_over_10_ms": "0", "graph_cpu_cores": "<= 0.6",
+           "samples_lost": "0",
            "lockstep_speed": ">= 2x real time"}
 
 
@@ -200,9 +202,15 @@ def realtime(duration: float, processes: str, rt_priority: int | None,
         "controller_stale_input_events": ctrl["stale_inputs"],
         "controller_inexact_inputs": ctrl.get("inexact_inputs"),
         "controller_compute_and_publish_s": ctrl["compute_time_s"],
-        "cpu_cores_per_process": res.cpu, "graph_cpu_cores": sum(res.cpu.values()),
+        # the whole run, start-up (imports, discovery) included, and the steady state at
+        # 1 kHz (2 s after sample 0 to 1 s before the end), which the target is about
+        "cpu_cores_per_process": res.cpu, "graph_cpu_cores_whole_run": sum(res.cpu.values()),
+        "steady_cpu_cores_per_process": res.cpu_steady,
+        "graph_cpu_cores": sum(res.cpu_steady.values()) if res.cpu_steady else None,
         "bag_unique_samples": in_bag, "bag_samples_lost": {t: n - c for t, c in in_bag.items()},
         "monitor_lost_samples": res.summary["lost_samples"],
+        # the plant's own overload report (protocol/overload.py): stalls of its ticks
+        "overload": res.overload,
         "rmse_N": res.summary.get("metrics", {}).get("rmse"),
         # an interlock trip (a watchdog trip after a stall, say) explains a large RMSE
         "safety_events": [f"{e['source']} at sample {e['sample']}: {e['action']} (value "
@@ -236,7 +244,7 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--duration", type=float, default=60.0)
     ap.add_argument("--lockstep-duration", type=float, default=10.0)
-    ap.add_argument("--processes", default="grouped")
+    ap.add_argument("--processes", choices=LAYOUTS, default=DEFAULT_LAYOUT)
     ap.add_argument("--rt-priority", type=int, default=None,
                     help="SCHED_FIFO priority of the rig's processes (default: the launcher's)")
     ap.add_argument("--out", type=Path, default=OUT, help="results file (default: %(default)s)")

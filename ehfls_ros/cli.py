@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING, Any
 from .core import laws
 from .core.errors import EhflsError
 from .core.paper import PAPER_ALGORITHMS, PAPER_TABLES
-from .interface import DEFAULT_NAMESPACE
+from .interface import DEFAULT_LAYOUT, DEFAULT_NAMESPACE, LAYOUTS
 
 if TYPE_CHECKING:
     from .core.config import ControllerConfig, ExperimentParams
@@ -39,9 +39,11 @@ def _positive(text: str) -> float:
 
 def _load(preset: str, rig_file: str | None, controllers_file: str | None,
           experiment_file: str | None) -> tuple[RigParams, ControllerConfig, ExperimentParams]:
-    from .core.config import load_controllers, load_experiment, load_rig
+    """The design model (core/mismatch.design_model), the gains and the experiment."""
+    from .core.config import load_controllers, load_experiment
+    from .core.mismatch import design_model
 
-    rig = load_rig(preset, Path(rig_file) if rig_file else None)
+    rig = design_model(preset, rig_file)
     gains = load_controllers(Path(controllers_file) if controllers_file else None)
     experiment = load_experiment(Path(experiment_file) if experiment_file else None)
     return rig, gains, experiment
@@ -661,7 +663,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--bag", metavar="DIR")
     p.add_argument("--storage", choices=("mcap", "sqlite3"), default="mcap")
     p.add_argument("--namespace", default=DEFAULT_NAMESPACE)
-    p.add_argument("--processes", choices=("grouped", "per-node"), default="grouped")
+    p.add_argument("--processes", choices=LAYOUTS, default=DEFAULT_LAYOUT,
+                   help="the rig's nodes in one real-time process and the host's in another "
+                        "(composed), as the real rig's boxes with plant and controller apart "
+                        "(grouped), or one process per node (default: %(default)s)")
     p.add_argument("--out", metavar="DIR", help="where logs, stats and the summary go")
     p.add_argument("--rt-priority", type=int, metavar="N",
                    help="SCHED_FIFO priority of the rig's processes (plant, disturbance, "

@@ -15,10 +15,11 @@ from .bag import BagError, BagSignals, aligned, read_signals
 from .core import laws
 from .core.config import load_controllers, load_experiment, load_rig
 from .core.metrics import Metrics, compute_metrics
-from .core.mismatch import check_factors, load_rigs, scaled
+from .core.mismatch import check_factors, design_model, load_rigs, scaled
 from .core.mismatch import mismatch as load_mismatch
 from .core.paper import PAPER_TABLES
 from .core.simulator import SimResult, simulate_replay
+from .interface import DEFAULT_LAYOUT
 from .interface import PAPER_ALGORITHMS as ALGORITHMS
 from .interface import PAPER_SCENARIOS as SCENARIOS
 
@@ -97,12 +98,17 @@ def resim_bag(path: Path, algorithm: str, preset: str | None = None,
     ref = tuple(rv[k][ir][:n] for k in ("value", "d1", "d2", "d3"))
     true = tuple(dv[k][idd][:n] for k in ("true_position", "true_velocity", "true_acceleration"))
     sensed = tuple(dv[k][idd][:n] for k in ("position", "velocity", "acceleration"))
-    model = load_rig(preset or str(sig.config.get("preset", "rig")))
+    # the design model as the recording's controller had it (its preset, its model config),
+    # and the plant's truth as recorded (its config and mismatch factors) or the named one
+    preset = preset or str(sig.config.get("preset", "rig"))
+    model = design_model(preset, str(sig.config.get("model_config") or "") or None)
+    plant_config = str(sig.config.get("plant_config") or "")
+    plant = load_rig(preset, Path(plant_config) if plant_config else None)
     if mismatch is not None:
-        truth = load_mismatch(mismatch).apply(model)
+        truth = load_mismatch(mismatch).apply(plant)
     else:
         recorded = sig.config.get("mismatch_factors") or {}
-        truth = scaled(model, check_factors(recorded, f"{path}: mismatch_factors")
+        truth = scaled(plant, check_factors(recorded, f"{path}: mismatch_factors")
                        if isinstance(recorded, dict) else {})
     seed = int(sig.config.get("seed", 0))
     res = simulate_replay(algorithm, truth, load_controllers(), _settle_time(sig.config), seed,
@@ -119,7 +125,7 @@ def bag_info(path: Path) -> dict[str, Any]:
 
 # -- the paper reproduction ---------------------------------------------------------------
 def reproduce(out: Path, clock: str = "lockstep", duration: float = 5.0, seed: int = 0,
-              processes: str = "grouped", progress: Any = print,
+              processes: str = DEFAULT_LAYOUT, progress: Any = print,
               algorithms: tuple[str, ...] | list[str] = ALGORITHMS, mismatch: str = "nominal",
               plant_config: str | None = None, model_config: str | None = None,
               robustness_draws: int = 20) -> dict[str, Any]:
@@ -170,7 +176,7 @@ def reproduce(out: Path, clock: str = "lockstep", duration: float = 5.0, seed: i
         progress(f"robustness: {len(algorithms)} laws x {len(SCENARIOS)} scenarios x "
                  f"{robustness_draws} drawn plants, offline ...")
         study = run_study(list(algorithms), list(SCENARIOS), robustness_draws, load_uncertainty(),
-                          load_rig("rig", Path(model_config) if model_config else None),
+                          design_model("rig", model_config),
                           load_controllers(), load_experiment().with_duration(duration), seed)
         robustness = {"report": study_markdown(study, laws.label),
                       "summary": study.summary, "wall_time_s": study.wall_time_s}

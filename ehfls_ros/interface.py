@@ -22,6 +22,9 @@ __all__ = ["PAPER_ALGORITHMS", "PRESETS", "SCENARIOS"]
 DEFAULT_NAMESPACE = "/ehfls"
 CLOCK_MODES = ("realtime", "lockstep")
 STORAGES = ("mcap", "sqlite3")  # rosbag2 storage plugins the recorder writes
+# how a launch places the nodes in processes (launch/topology.py)
+LAYOUTS = ("composed", "grouped", "per-node")
+DEFAULT_LAYOUT = "composed"
 OVERLOAD_ACTIONS = ("continue", "halt")  # realtime: what a stall over the threshold does
 # the scenarios of the paper's Tables 3 and 4 (SCENARIOS also has "none")
 PAPER_SCENARIOS = ("random", "step")

@@ -175,6 +175,9 @@ class ControllerParams:
                          choices=CLOCK_MODES)
     controllers_config: str = op("", "", "gains YAML (empty: config/controllers.yaml)")
     rig_config: str = op("", "", "rig YAML for the nominal model (empty: config/rig.yaml)")
+    preset: str = op("rig", "", "the design model's preset (ideal or rig), as the plant's: "
+                     "the model is the nominal rig with it (core/mismatch.design_model)",
+                     choices=PRESETS)
     stats_file: str = op("", "", STATS_FILE)
     expected_subscribers: int = op(1, "", "subscribers of valve_command to wait for before "
                                    "the first command is sent (middleware readers, one per "

@@ -142,3 +142,58 @@ def wait_for_sample_0(log: Any, within: float) -> None:
             return
         time.sleep(0.1)
     raise AssertionError(f"the plant did not start within {within} s ({log})")
+
+
+def wait_for_sample(k: int, within: float, namespace: str = "/ehfls") -> int:
+    """Wait until the plant says on its ``status`` (twice a second, key ``sample``) that it
+    has reached sample ``k``: a graph test acts at a point of the experiment, not at a
+    wall-clock instant a loaded machine can move. Returns the sample it said; fails after
+    ``within`` seconds (the domain is the test's, ros_domain)."""
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.executors import SingleThreadedExecutor
+
+    from ehfls_ros.ros.qos import STATUS_QOS
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, args=["--ros-args", "--log-level", "warn"])
+    seen = [-1]
+
+    def on_status(msg: DiagnosticArray) -> None:
+        for st in msg.status:
+            for kv in st.values:
+                if kv.key == "sample" and st.name.endswith("/interlocks"):
+                    seen[0] = max(seen[0], int(kv.value))
+
+    try:
+        node = rclpy.create_node("test_wait_for_sample", context=ctx)
+        node.create_subscription(DiagnosticArray, f"{namespace}/status", on_status, STATUS_QOS)
+        executor = SingleThreadedExecutor(context=ctx)
+        executor.add_node(node)
+        deadline = time.monotonic() + within
+        while seen[0] < k:
+            if time.monotonic() > deadline:
+                raise AssertionError(f"the plant did not reach sample {k} within {within} s "
+                                     f"(last said: {seen[0]})")
+            executor.spin_once(timeout_sec=0.1)
+        executor.shutdown()
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=ctx)
+    return seen[0]
+
+
+def plant_log(out_dir: Any, text: str, within: float) -> str:
+    """The log of the plant's process (``plant_sim*.log`` in the run's directory, whatever the
+    layout) once it contains ``text``; fails after ``within`` seconds."""
+    from pathlib import Path
+
+    deadline = time.monotonic() + within
+    while True:
+        logs = sorted(Path(out_dir).glob("plant_sim*.log"))
+        log = logs[0].read_text(errors="replace") if logs else ""
+        if text in log:
+            return log
+        if time.monotonic() > deadline:
+            raise AssertionError(f"{text!r} not in the plant's log after {within} s: {log[-2000:]}")
+        time.sleep(0.1)

@@ -17,8 +17,17 @@ import pytest
 
 from ehfls_ros.bag import SIGNAL_TOPICS, BagError, read_signals, recover
 from ehfls_ros.experiments import evaluate_bag, resim_bag
+from ehfls_ros.launch.topology import groups
 
-from .rosutil import Background, machine_overloaded, opts, pid_of, ros_domain, wait_for_recording
+from .rosutil import (
+    Background,
+    machine_overloaded,
+    opts,
+    pid_of,
+    ros_domain,
+    wait_for_recording,
+    wait_for_sample,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -202,7 +211,7 @@ def test_sigkilled_recorder_leaves_a_bag_readable_to_the_last_second(tmp_path, s
                               bag=str(bag), storage=storage, processes="per-node"))
         pid = pid_of(f"run bag_recorder.*{tmp_path}", 40.0)
         wait_for_recording(bag, 40.0)
-        time.sleep(3.0)
+        wait_for_sample(4000, within=60.0)  # mid-run
         os.kill(pid, signal.SIGKILL)
         killed_mono_ns = time.monotonic_ns()
         res = run.join()
@@ -338,9 +347,9 @@ def test_the_recorder_loses_nothing_when_the_whole_graph_stalls(tmp_path):
     with ros_domain(126):
         run = Background(opts(tmp_path, clock="realtime", algorithm="pid_vf", scenario="step",
                               duration=14.0, bag=str(bag), out_dir=str(out)))
-        time.sleep(7.0)  # imports, discovery, the common start time, a few seconds running
+        wait_for_sample(1000, within=120.0)  # a second of the experiment under way
         pids = _node_pids(out)
-        assert len(pids) == 3, pids
+        assert len(pids) == len(groups(run.options.processes, recorder=True)), pids
         for _ in range(8):
             for p in pids:
                 os.kill(p, signal.SIGSTOP)

@@ -18,7 +18,7 @@ from ehfls_ros.bag import read_signals
 from ehfls_ros.core.params import config_dir
 from ehfls_ros.launch import STARTUP_MARGIN, LaunchOptions
 
-from .rosutil import Background, machine_overloaded, ros_domain
+from .rosutil import Background, machine_overloaded, plant_log, ros_domain, wait_for_sample
 from .test_sched import fifo_permitted
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -118,9 +118,8 @@ def test_the_launcher_waits_for_an_external_controller_and_says_so(tmp_path):
     with ros_domain(184):
         run = Background(LaunchOptions(controller="external", clock="lockstep", duration=0.5,
                                        out_dir=str(tmp_path / "run")))
-        time.sleep(6.0)  # the rig is up and waits
-        log = (tmp_path / "run" / "plant_sim+disturbance_actuator.log").read_text()
-        assert "waiting for " in log and "a controller publishing valve_command" in log, log[-2000:]
+        log = plant_log(tmp_path / "run", "a controller publishing valve_command", within=120.0)
+        assert "waiting for " in log, log[-2000:]
         ctrl = _external()
         try:
             res = run.join()
@@ -188,7 +187,7 @@ def _second_controller_run(tmp_path: Path, domain: int, *second_args: str,
                                        bag=str(tmp_path / "bag"), out_dir=str(tmp_path / "run"),
                                        extra={"plant_sim": {"safety_config":
                                                             str(tmp_path / "safety.yaml")}}))
-        time.sleep(STARTUP_MARGIN + 9.0)  # the launcher's start margin, then 9 s into the run
+        wait_for_sample(9000, within=STARTUP_MARGIN + 120.0)  # 9 s into the run
         second = subprocess.Popen([sys.executable, "-m", "ehfls_ros", "run", "controller",
                                    "--ros-args", "-r", "__ns:=/ehfls", "-p", "algorithm:=pid_vf",
                                    *second_args], env=env, text=True,
@@ -263,7 +262,7 @@ def test_a_second_writer_on_the_valve_is_a_command_source_conflict_and_loses_not
                                        bag=str(tmp_path / "bag"), out_dir=str(tmp_path / "run"),
                                        extra={"plant_sim": {"safety_config":
                                                             str(tmp_path / "safety.yaml")}}))
-        time.sleep(STARTUP_MARGIN + 9.0)
+        wait_for_sample(9000, within=STARTUP_MARGIN + 120.0)  # 9 s into the run
         stray = subprocess.run([sys.executable, "-c", STRAY, "8.0"], env=env, timeout=60,
                                capture_output=True, text=True)
         res = run.join()

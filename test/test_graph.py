@@ -17,7 +17,7 @@ from ehfls_ros.core.config import load_controllers, load_experiment, load_rig
 from ehfls_ros.core.simulator import simulate
 from ehfls_ros.launch import LaunchError
 
-from .rosutil import Background, machine_overloaded, opts, ros_domain
+from .rosutil import Background, machine_overloaded, opts, plant_log, ros_domain, wait_for_sample
 from .test_sched import fifo_permitted
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -69,7 +69,7 @@ def test_realtime_graph_comes_up_with_the_interface_types_and_rates(tmp_path):
 
     with ros_domain(112):
         run = Background(opts(tmp_path, clock="realtime", duration=9.0, algorithm="pid_vf"))
-        time.sleep(6.0)  # imports, discovery and the common start time
+        wait_for_sample(1000, within=120.0)  # the experiment under way
         with GraphClient() as g:
             types = dict(g.topics())
             rates = g.hz_many([t for t in TYPES if t != "/ehfls/metrics"], 2.0)
@@ -81,8 +81,7 @@ def test_realtime_graph_comes_up_with_the_interface_types_and_rates(tmp_path):
     assert res.stats["plant_sim"]["samples"] == 9000
     assert res.stats["controller"]["plant_finished"]  # told, so quiet after the last sample
     # the plant's process (its writers) outlived the hosts' taking its last sample
-    plant_log = (res.out_dir / "plant_sim+disturbance_actuator.log").read_text()
-    assert "realtime: the hosts had taken the last sample" in plant_log, plant_log[-2000:]
+    plant_log(res.out_dir, "realtime: the hosts had taken the last sample", within=0.0)
     for log in res.out_dir.glob("*.log"):  # stopped cleanly: no callback failing at SIGINT
         text = log.read_text(errors="replace")
         assert "FATAL" not in text and "Traceback" not in text, (log.name, text[-2000:])
@@ -189,7 +188,7 @@ def test_lockstep_is_paced_by_the_host_and_goes_on_without_a_silent_one(tmp_path
     assert ghost.stats["plant_sim"]["hosts_given_up"] == 1
     assert ghost.stats["plant_sim"]["lockstep_timeouts"] == 0
     assert ghost.stats["plant_sim"]["samples"] == 1000
-    assert "no progress from the host's readers" in (ghost.out_dir / "plant_sim+disturbance_actuator.log").read_text()
+    plant_log(ghost.out_dir, "no progress from the host's readers", within=0.0)
 
 
 def test_nodes_started_by_hand_stamp_on_one_grid(tmp_path):
@@ -254,8 +253,8 @@ def test_nodes_started_by_hand_stamp_on_one_grid(tmp_path):
                                   ("plant_sim", "controller", "metrics"))
     assert plant["samples"] == 4000, plant["samples"]
     assert controller["samples"] > 2000
-    plant_log = (tmp_path / "plant_sim.log").read_text()
-    assert "realtime: the hosts had taken the last sample" in plant_log, plant_log
+    log = (tmp_path / "plant_sim.log").read_text()
+    assert "realtime: the hosts had taken the last sample" in log, log
     assert plant["hosts_given_up"] == 0
     sig = read_signals(bag)
     # what the recorder knows of the run (by hand there is no run configuration)

@@ -305,7 +305,15 @@ def test_killed_controller_trips_the_watchdog_and_a_restarted_one_resumes_after_
     """kill -9 of the target's process (controller and reference) during a realtime run."""
     from ehfls_ros.bag import read_signals
 
-    from .rosutil import Background, machine_overloaded, opts, pid_of, ros_domain, wait_for_recording
+    from .rosutil import (
+        Background,
+        machine_overloaded,
+        opts,
+        pid_of,
+        ros_domain,
+        wait_for_recording,
+        wait_for_sample,
+    )
 
     bag = tmp_path / "bag"
     # only the watchdog may latch here: realtime start-up transients on this machine can
@@ -315,14 +323,17 @@ def test_killed_controller_trips_the_watchdog_and_a_restarted_one_resumes_after_
         lenient[channel]["action"] = "indicate"
     (tmp_path / "safety.yaml").write_text(yaml.safe_dump(lenient))
     with ros_domain(133):
+        # the grouped layout: the controller in a process of its own, as a target apart
+        # from the rig's I/O (composed, the controller's death is the plant's)
         run = Background(opts(tmp_path, clock="realtime", duration=14.0, algorithm="pid_vf",
+                              processes="grouped",
                               bag=str(bag),
                               extra={"plant_sim": {"safety_config": str(tmp_path / "safety.yaml")}}))
         pid = pid_of(f"run controller.reference_generator --ros-args --params-file {tmp_path}", 30.0)
         # during control: once the recording is under way (a controller killed before the
         # plant starts never armed the watchdog), 1 s later
         wait_for_recording(bag, 40.0)
-        time.sleep(1.0)
+        wait_for_sample(2000, within=60.0)
         os.kill(pid, signal.SIGKILL)
         time.sleep(2.0)
         restarted, env = _restart_target(tmp_path / "run" / "params.yaml")
@@ -387,10 +398,11 @@ def test_a_plant_whose_peers_come_up_after_sample_0_joins_the_running_experiment
     """The target's process dies at launch and is started again after sample 0 was due: the
     disturbance actuator has run on, and the plant, waiting for the controller, starts late.
     It used to wait for disturbance sample 0, long dropped, for ever."""
-    from .rosutil import Background, machine_overloaded, opts, pid_of, ros_domain
+    from .rosutil import Background, machine_overloaded, opts, pid_of, plant_log, ros_domain
 
     with ros_domain(135):
-        run = Background(opts(tmp_path, clock="realtime", duration=6.0, algorithm="pid_vf"))
+        run = Background(opts(tmp_path, clock="realtime", duration=6.0, algorithm="pid_vf",
+                              processes="grouped"))
         os.kill(pid_of(f"run controller.reference_generator --ros-args --params-file {tmp_path}", 30.0),
                 signal.SIGKILL)
         params = tmp_path / "run" / "params.yaml"
@@ -406,7 +418,7 @@ def test_a_plant_whose_peers_come_up_after_sample_0_joins_the_running_experiment
     plant = res.stats["plant_sim"]
     assert plant["samples"] == 6000
     assert 1450 <= plant["first_sample"] < 6000
-    log = (res.out_dir / "plant_sim+disturbance_actuator.log").read_text()
+    log = plant_log(res.out_dir, "joining the running experiment", within=0.0)
     assert f"joining the running experiment at sample {plant['first_sample']}" in log
     if why := machine_overloaded(res, joins_late=True):
         pytest.skip(why)

@@ -138,13 +138,23 @@ class Rigs:
                 "controller_model": values(self.model)}
 
 
+def design_model(preset: str, model_config: str | None = None) -> RigParams:
+    """The controllers' design model: ``model_config``'s rig (default config/rig.yaml) with
+    ``preset``, at its nominal values: never the plant's config nor a mismatch. The one
+    builder of it for ``sim``, ``robustness``, ``tune``, ``reproduce``, ``resim`` and the
+    controller node, so that a law is the same law offline and through the graph."""
+    from .params import load_rig
+
+    return load_rig(preset, Path(model_config) if model_config else None)
+
+
 def load_rigs(preset: str, plant_config: str | None = None, model_config: str | None = None,
               mismatch_name: str = "nominal") -> Rigs:
     """The plant's truth (``plant_config``'s rig scaled by the named mismatch) and the
-    controller's model (``model_config``'s rig), both with ``preset``."""
+    controller's model (:func:`design_model`), both with ``preset``."""
     from .params import load_rig
 
     case = mismatch(mismatch_name)
     base = load_rig(preset, Path(plant_config) if plant_config else None)
-    model = load_rig(preset, Path(model_config) if model_config else None)
-    return Rigs(case.apply(base), model, case, plant_config or "", model_config or "")
+    return Rigs(case.apply(base), design_model(preset, model_config), case, plant_config or "",
+                model_config or "")

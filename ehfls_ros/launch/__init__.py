@@ -18,12 +18,12 @@ from typing import Any
 
 from ..core import laws
 from ..core.errors import EhflsError
-from ..interface import CLOCK_OFFSET_ENV, DEFAULT_NAMESPACE, HOST_NODES, PLANT, VIEWER
+from ..interface import CLOCK_OFFSET_ENV, DEFAULT_NAMESPACE, HOST_NODES, LAYOUTS, PLANT, VIEWER
 from ..ros.sched import RT_PRIORITY_ENV
 from .compose import node_params, params_document
 from .options import LaunchError, LaunchOptions, LaunchResult, check, normalized
 from .supervise import command, stop_all, tail, wait_for
-from .topology import GROUPED, LAYOUTS, PER_NODE, groups, priority, started
+from .topology import GROUPED, PER_NODE, groups, priority, started
 
 __all__ = ["GROUPED", "PER_NODE", "STARTUP_MARGIN", "LaunchError", "LaunchOptions",
            "LaunchResult", "launch", "priority"]
@@ -84,7 +84,11 @@ def launch(options: LaunchOptions) -> LaunchResult:
             limit += PART_WAIT
         else:
             ends = {next(n for n in procs if n.split("+")[0] == PLANT)}
-        cpu = wait_for(procs, ends, limit, o)
+        # realtime: the steady state from 2 s after sample 0 to the run's last second
+        sample0 = start_time - clock_offset_ns / 1e9  # on CLOCK_MONOTONIC
+        steady = ((sample0 + 2.0, sample0 + o.duration - 1.0)
+                  if o.clock == "realtime" and o.duration > 4.0 else None)
+        cpu, cpu_steady = wait_for(procs, ends, limit, o, steady)
         time.sleep(0.3)  # let the last messages reach the monitor and the recorder
     finally:
         codes, forced = stop_all(procs)
@@ -105,4 +109,4 @@ def launch(options: LaunchOptions) -> LaunchResult:
     for p in out.glob("*.stats.json"):
         stats[p.name.split(".")[0]] = json.loads(p.read_text())
     return LaunchResult(summary, out, codes, wall, stats, cpu, failed,
-                        tails, forced, start_time, clock_offset_ns)
+                        tails, forced, start_time, clock_offset_ns, cpu_steady)

@@ -69,6 +69,7 @@ def node_params(o: LaunchOptions, out: Path, start_time: float, groups: Groups
                 sim_time),
             "controller": (ControllerParams(
                 clock_mode=o.clock, algorithm=o.algorithm, exclusive_check=0.0, rig_config=model_rig,
+                preset=o.preset,
                 expected_subscribers=readers["valve_command"],
                 stats_file=str(out / "controller.stats.json")), sim_time),
             "metrics": (MetricsParams(

@@ -15,7 +15,7 @@ from ..core.errors import EhflsError
 from ..core.faults import Fault, faults_from
 from ..core.mismatch import Rigs, load_rigs
 from ..core.schema import load_yaml_text
-from ..interface import CLOCK_MODES, DEFAULT_NAMESPACE, PRESETS, SCENARIOS, STORAGES
+from ..interface import CLOCK_MODES, DEFAULT_LAYOUT, DEFAULT_NAMESPACE, PRESETS, SCENARIOS, STORAGES
 
 
 class LaunchError(EhflsError):
@@ -31,7 +31,7 @@ class LaunchOptions:
     preset: str = "rig"
     seed: int = 0
     namespace: str = DEFAULT_NAMESPACE
-    processes: str = "grouped"
+    processes: str = DEFAULT_LAYOUT  # interface.LAYOUTS (launch/topology.py)
     params_file: str | None = None
     bag: str | None = None
     storage: str = "mcap"
@@ -65,6 +65,9 @@ class LaunchResult:
     forced: list[str] = field(default_factory=list)  # processes that ignored SIGINT for 10 s
     start_time: float = 0.0  # realtime: wall time of sample 0 (s since epoch); lockstep 0
     clock_offset_ns: int = 0  # the graph's clock is CLOCK_MONOTONIC + this (EHFLS_CLOCK_OFFSET_NS)
+    # realtime: cores per process in the steady state (2 s after sample 0 to 1 s before the
+    # end: no imports, no discovery); empty for lockstep and runs of 4 s or less
+    cpu_steady: dict[str, float] = field(default_factory=dict)
 
     @property
     def overload(self) -> dict[str, Any] | None:

@@ -22,24 +22,38 @@ def command(nodes: list[str], params_path: Path, namespace: str, clock_remap: bo
 
 
 def wait_for(procs: dict[str, subprocess.Popen[bytes]], ends: set[str], limit: float,
-             o: LaunchOptions) -> dict[str, float]:
+             o: LaunchOptions, steady: tuple[float, float] | None = None
+             ) -> tuple[dict[str, float], dict[str, float]]:
     """Wait for the processes ``ends`` to finish (the plant's; on the host's part, the host
-    nodes'); return each process's CPU use (cores) while it ran."""
+    nodes'); return each process's CPU use (cores) while it ran, and in the steady state:
+    between the monotonic instants ``steady`` (realtime: after the start-up, its imports and
+    discovery, and before the run's end), from the first to the last look within them
+    while every process is alive (empty if there were not two)."""
     end = time.monotonic() + limit
     t0 = time.monotonic()
     dead: set[str] = set()
     start = {n: cpu_seconds(p.pid) for n, p in procs.items()}
     last = dict(start)
     t_last = t0
+    window: list[tuple[float, dict[str, float]]] = []  # the steady state's first and last look
     while time.monotonic() < end:
         if all(procs[n].poll() is not None for n in ends):
             span = max(t_last - t0, 1e-9)
-            return {n: (last[n] - start[n]) / span for n in procs}
+            cores = {n: (last[n] - start[n]) / span for n in procs}
+            if len(window) < 2 or window[-1][0] <= window[0][0]:
+                return cores, {}
+            (ta, a), (tb, b) = window[0], window[-1]
+            return cores, {n: (b[n] - a[n]) / (tb - ta) for n in procs}
         now = {n: cpu_seconds(p.pid) for n, p in procs.items()}
         for n, v in now.items():
             if v > 0:
                 last[n] = v
         t_last = time.monotonic()
+        if steady is not None and steady[0] <= t_last <= steady[1]:
+            if all(v > 0 for v in now.values()):
+                window[1:] = [(t_last, now)]  # the first look stays, the last moves on
+            else:  # one ended: so did the steady state
+                steady = None
         for name, p in procs.items():
             # a process that dies (a killed controller) is reported at the end; the rig goes
             # on, as a real one does (its watchdog takes care of the valve)

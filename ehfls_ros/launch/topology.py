@@ -16,7 +16,12 @@ from ..interface import (
 )
 from ..ros.sched import RIG_PRIORITY
 
-LAYOUTS = ("grouped", "per-node")
+# Composed (the default): the rig's four nodes in one real-time process, the host PC's in
+# another. Every per-sample message of the closed loop is then a function call of the process
+# bus (ros/bus.py) and the middleware carries only what the host reads: on two cores the
+# grouped layout's eleven middleware deliveries a sample do not fit in 1 ms
+# (docs/decisions/013-composed-rig.md).
+COMPOSED = ((PLANT, DISTURBANCE, CONTROLLER, REFERENCE), (MONITOR,))
 # Grouped as the real rig's boxes: the hardware (load side and disturbance cylinder), the
 # real-time target's software (controller and its reference generator), the host PC (monitor,
 # recorder). The plant and the controller are in separate processes (the rig's I/O boundary:
@@ -34,7 +39,8 @@ def groups(layout: str, recorder: bool, external_controller: bool = False) -> Gr
     """The processes of a layout, each a list of node names; the recorder with the host's
     monitor (grouped) or in a process of its own (per-node). An external controller is a
     process of its own (``[controller]``), counted as a reader but not started here."""
-    out = [list(g) for g in (PER_NODE if layout == "per-node" else GROUPED)]
+    out = [list(g) for g in {"composed": COMPOSED, "grouped": GROUPED,
+                             "per-node": PER_NODE}[layout]]
     if recorder:
         if layout == "per-node":
             out.append([RECORDER])

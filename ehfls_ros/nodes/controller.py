@@ -32,9 +32,10 @@ from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import FluidPressure, JointState
 
 from ..core import laws
-from ..core.config import ControllerConfig, load_controllers, load_rig
+from ..core.config import ControllerConfig, load_controllers
 from ..core.controllers import Controller, ControlSample
 from ..core.errors import ConfigError, ControllerError
+from ..core.mismatch import design_model
 from ..interface import DISTURBANCE_JOINT, EXPERIMENT_FINISHED_KEY, plant_status
 from ..parameters import ControllerParams
 from ..protocol.pairing import InputWatch, Paired, SamplePairing
@@ -75,8 +76,9 @@ class ControllerNode(Node):
                                  for name in self.laws}
         self.config = ControllerConfig(gains)
         rpath = self.p.rig_config
-        # the controller's model is the nominal one: rig.yaml's values, not the preset's truth
-        self.rig = load_rig("ideal", Path(rpath) if rpath else None)
+        # the design model, built as every offline tool builds it: the nominal rig with the
+        # plant's preset, never the plant's truth
+        self.rig = design_model(self.p.preset, rpath or None)
         self.algorithm = self.p.algorithm
         self.law: Controller = self._build(self.algorithm)
         self.law.activate(None, 0.0)
@@ -118,7 +120,9 @@ class ControllerNode(Node):
             self.create_timer(STALE_CHECK_PERIOD, self._check_stale)
             self.create_subscription(DiagnosticArray, "status", self._on_status, STATUS_QOS)
         self.compute_time = Stats()
-        self.finished = False
+        # it serves experiments as they come and decides no end: its process ends with the
+        # other nodes of that process (run_nodes), or when it is stopped
+        self.finished: bool | None = None
 
     @staticmethod
     def preflight(args: list[str]) -> None:

@@ -664,8 +664,11 @@ class PlantSim(Node):
         stamp, dist = self.rt.take_sample()
         if dist is not None:
             self.last_dist = dist
+        # said out before its messages go: a controller in this process (the composed
+        # layout) answers while they are being delivered
+        last = self.rt.published(stamp, time.monotonic())
         self._measure_and_publish(stamp, self.last_dist)
-        if self.rt.published(stamp, time.monotonic()):
+        if last:
             if self._cancel_tick is not None:
                 self._cancel_tick()
             self.last_answered_ns = self.rt.latest_command_ns

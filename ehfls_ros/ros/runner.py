@@ -3,6 +3,7 @@ grid, and a clean stop that closes every node with rclpy still up."""
 
 from __future__ import annotations
 
+import gc
 import json
 import os
 import signal
@@ -141,8 +142,15 @@ def run_nodes(factories: list[Callable[[list[str] | None], Node]], args: list[st
         executor = make_executor()
         for n in nodes:
             executor.add_node(n)
+        # the start-up's objects (modules, nodes, the middleware's) out of the cyclic
+        # collector's reach: a full collection over them stalls the 1 kHz loop by 10-30 ms
+        # on this machine (docs/decisions/013-composed-rig.md); the loop allocates no cycles
+        gc.collect()
+        gc.freeze()
+        # the nodes that decide an end (finished None: one that serves whatever comes)
+        ending = [n for n in nodes if getattr(n, "finished", False) is not None]
         while (rclpy.utilities.ok() and not stop["requested"]
-               and not all(getattr(n, "finished", False) for n in nodes)):
+               and not (ending and all(getattr(n, "finished", False) for n in ending))):
             spin_once_on_grid(executor, 0.1)
         return 0
     except EhflsError as exc:
