@@ -2,6 +2,7 @@
 # Table 1 of the paper gives the load cylinder, the sensor stiffness and the valve's
 # u_max, Q_r and P_s; everything under `effects`, `sensors` and the valve's dynamics is
 # what the real rig adds and the controllers do not know (preset `ideal` switches it off).
+plant_model: paper             # the load side's truth: paper (eqs. (1)-(7)) or hifi (below)
 load_cylinder:
   bulk_modulus: 1.0e9          # beta_e, Pa (Table 1)
   total_volume: 3.8e-4         # V_t, m^3 (Table 1)
@@ -79,3 +80,22 @@ disturbance_servo:
   position_gain: 2000.0        # V/m: loop gain about 76 1/s
   pressure_feedback: 3.5e-7    # V/Pa: adds Kce = 2.5e-11 m^3/(s Pa), hydraulic damping ratio ~0.5
   velocity_feedforward: true
+hifi:                          # the higher-fidelity load side (plant_model: hifi; docs/model.md)
+  stroke_dependent_volumes: true  # V_A,B = V_t/2 + V_line +- A x (Merritt 5.2)
+  line_volume: 4.0e-5          # m^3 a side: ~1 m of 7 mm ID hose (an assumption; not in the paper)
+  external_leakage_fraction: 0.1  # C_ex = 0.2 C_t past the rod seals, C_in = 0.9 C_t (C_t = C_in + C_ex/2)
+  null_underlap: 0.0046        # of u_max: main-stage null leakage 0.6 L/min at 210 bar (see docs/model.md)
+  spool_travel: 1.1            # x u_max: the spool's stops
+  spool_rate: 2500.0           # V/s: 0-100 % in 4 ms (two-stage valve of this size, docs/model.md)
+  hysteresis: 0.005            # of u_max: play between command and spool (catalogue threshold < 0.5 %)
+  return_pressure: 3.0e5       # Pa, tank line back pressure (an assumption)
+  supply_dynamics: true        # pump + relief valve + accumulator
+  pump_flow: 5.0e-4            # m^3/s, 30 L/min fixed-displacement pump (an assumption)
+  relief_override: 5.0e5       # Pa below the setting at full pump flow through the valve
+  accumulator_volume: 1.0e-3   # m^3, 1 L bladder accumulator at the valve (an assumption)
+  accumulator_precharge: 6.0e6 # Pa, 2/3 of P_s (a common sizing rule)
+  polytropic_index: 1.4        # adiabatic gas: the valve's draws last milliseconds
+  breakaway_friction: 300.0    # N above the Coulomb level at rest (Stribeck; an estimate)
+  stribeck_velocity: 5.0e-3    # m/s
+  seal_viscous_friction: 1000.0  # N s/m on top of B
+  substeps: 2                  # RK4 steps per sample

@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING, Any
 from .core import laws
 from .core.errors import EhflsError
 from .core.paper import PAPER_ALGORITHMS, PAPER_TABLES
-from .interface import DEFAULT_LAYOUT, DEFAULT_NAMESPACE, LAYOUTS
+from .interface import DEFAULT_LAYOUT, DEFAULT_NAMESPACE, LAYOUTS, PLANT_MODELS
 
 if TYPE_CHECKING:
     from .core.config import ControllerConfig, ExperimentParams
@@ -76,6 +76,11 @@ def _add_truth_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--model-config", metavar="FILE",
                    help="rig YAML the controllers' nominal model is built from (default: "
                         "config/rig.yaml)")
+    g.add_argument("--plant-model", choices=PLANT_MODELS, default=None,
+                   help="the load side's truth: paper (the paper's eqs. (1)-(7)) or hifi (two "
+                        "chambers, valve edges, pump and accumulator, Stribeck friction: "
+                        "docs/model.md); the controllers' model is the paper's either way "
+                        "(default: the plant config's, config/rig.yaml: paper)")
     g.add_argument("--mismatch", default="nominal", metavar="NAME",
                    help="a named case of config/mismatch.yaml applied to the plant's truth "
                         "(entrained_air, worn_valve, ...; nominal: none)")
@@ -87,7 +92,8 @@ def _rigs(args: argparse.Namespace, preset: str) -> Rigs:
     from .core.mismatch import load_rigs
 
     both = getattr(args, "rig_config", None)
-    return load_rigs(preset, args.plant_config or both, args.model_config or both, args.mismatch)
+    return load_rigs(preset, args.plant_config or both, args.model_config or both, args.mismatch,
+                     args.plant_model)
 
 
 def _say_truth(rigs: Rigs) -> None:
@@ -243,7 +249,7 @@ def cmd_robustness(args: argparse.Namespace) -> int:
     algorithms = _laws(args.algorithms)
     study = run_study(algorithms, args.scenarios, args.draws, uncertainty, model, gains,
                       experiment, args.seed, args.jobs, args.scheduler,
-                      progress=_progress_bar("robustness"))
+                      progress=_progress_bar("robustness"), plant_model=args.plant_model)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     data = study.as_dict()
@@ -291,7 +297,7 @@ def cmd_launch(args: argparse.Namespace) -> int:
                       controller=args.controller, faults_file=args.faults,
                       view=args.view, view_port=args.view_port, part=args.part,
                       plant_config=args.plant_config, model_config=args.model_config,
-                      mismatch=args.mismatch)
+                      mismatch=args.mismatch, plant_model=args.plant_model)
     res = launch(o)
     if res.failed:
         print(f"ehfls launch: processes failed: {res.failure_log}", file=sys.stderr)
@@ -511,7 +517,8 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     result = reproduce(Path(args.out), args.clock, args.duration, args.seed,
                        progress=lambda m: print(m, flush=True),
                        algorithms=_laws(args.algorithms), mismatch=args.mismatch,
-                       plant_config=args.plant_config, model_config=args.model_config)
+                       plant_config=args.plant_config, model_config=args.model_config,
+                       plant_model=args.plant_model)
     print()
     print(report_tables(result["runs"]))
     return 0
@@ -636,6 +643,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scheduler", metavar="ADDRESS",
                    help="run on this Dask cluster (dask.distributed) instead of local processes")
     p.add_argument("--out", default="out/robustness", metavar="DIR")
+    p.add_argument("--plant-model", choices=PLANT_MODELS, default="paper",
+                   help="the drawn plants' load side: paper or hifi (docs/model.md); the "
+                        "controllers' model is the paper's either way")
     p.add_argument("--preset", choices=("rig", "ideal"), default="rig")
     p.add_argument("--controllers", metavar="FILE")
     p.add_argument("--experiment", metavar="FILE")

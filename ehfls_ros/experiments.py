@@ -128,7 +128,7 @@ def reproduce(out: Path, clock: str = "lockstep", duration: float = 5.0, seed: i
               processes: str = DEFAULT_LAYOUT, progress: Any = print,
               algorithms: tuple[str, ...] | list[str] = ALGORITHMS, mismatch: str = "nominal",
               plant_config: str | None = None, model_config: str | None = None,
-              robustness_draws: int = 20) -> dict[str, Any]:
+              robustness_draws: int = 20, plant_model: str | None = None) -> dict[str, Any]:
     from .launch import LaunchOptions, launch
     from .plots import tracking_figure
 
@@ -151,7 +151,7 @@ def reproduce(out: Path, clock: str = "lockstep", duration: float = 5.0, seed: i
                                    clock=clock, seed=seed, bag=str(bag), processes=processes,
                                    out_dir=str(out / "logs" / f"{algorithm}_{scenario}"),
                                    mismatch=mismatch, plant_config=plant_config,
-                                   model_config=model_config))
+                                   model_config=model_config, plant_model=plant_model))
         if res.failed:
             from .launch import LaunchError
 
@@ -168,6 +168,7 @@ def reproduce(out: Path, clock: str = "lockstep", duration: float = 5.0, seed: i
                      "wall_time_s": res.wall_time, **{k: v for k, v in ev.metrics.as_dict().items()
                                                       if k not in ("rmse", "peak_error")}})
         progress(f"      RMSE {ev.metrics.rmse:.1f} N, peak error {ev.metrics.peak_error:.1f} N")
+    rigs = load_rigs("rig", plant_config, model_config, mismatch, plant_model)
     robustness = None
     if robustness_draws:  # a small Monte-Carlo study beside the paper's runs (offline)
         from .core.robustness import load_uncertainty, run_study
@@ -176,15 +177,16 @@ def reproduce(out: Path, clock: str = "lockstep", duration: float = 5.0, seed: i
         progress(f"robustness: {len(algorithms)} laws x {len(SCENARIOS)} scenarios x "
                  f"{robustness_draws} drawn plants, offline ...")
         study = run_study(list(algorithms), list(SCENARIOS), robustness_draws, load_uncertainty(),
-                          design_model("rig", model_config),
-                          load_controllers(), load_experiment().with_duration(duration), seed)
+                          rigs.model, load_controllers(),
+                          load_experiment().with_duration(duration), seed,
+                          plant_model=rigs.truth.plant_model)
         robustness = {"report": study_markdown(study, laws.label),
                       "summary": study.summary, "wall_time_s": study.wall_time_s}
         progress(f"      {len(study.outcomes)} runs in {study.wall_time_s:.0f} s")
     result = {"clock": clock, "duration": duration, "seed": seed, "preset": "rig",
               "robustness": robustness,
               "settle_time": load_experiment().settle_time,
-              "rigs": load_rigs("rig", plant_config, model_config, mismatch).describe(), "runs": runs,
+              "rigs": rigs.describe(), "runs": runs,
               "total_time_s": time.monotonic() - t0}
     (out / "results.json").write_text(json.dumps(result, indent=1) + "\n")
     (out / "report.md").write_text(report_markdown(result))

@@ -14,9 +14,9 @@ from typing import Any
 
 from .core.disturbance import SCENARIOS
 from .core.paper import PAPER_ALGORITHMS
-from .core.params import PRESETS
+from .core.params import PLANT_MODELS, PRESETS
 
-__all__ = ["PAPER_ALGORITHMS", "PRESETS", "SCENARIOS"]
+__all__ = ["PAPER_ALGORITHMS", "PLANT_MODELS", "PRESETS", "SCENARIOS"]
 # the force control laws are plugins: core.laws.names() lists the installed ones
 
 DEFAULT_NAMESPACE = "/ehfls"
@@ -41,6 +41,7 @@ LOAD_JOINT = "load_cylinder"
 DISTURBANCE_JOINT = "disturbance_cylinder"  # what the disturbance side's sensors give
 DISTURBANCE_TRUE_JOINT = "disturbance_cylinder_true"  # the emulator's ground truth (plant only)
 FORCE_FRAME = "load_cell"
+CHAMBER_A_FRAME, CHAMBER_B_FRAME = "chamber_a", "chamber_b"  # the chamber transducers' frames
 
 # the nodes, and which of them are the host PC's (normal scheduling, host_progress)
 PLANT, DISTURBANCE, REFERENCE, CONTROLLER, MONITOR, RECORDER = (
@@ -108,6 +109,7 @@ class Topic:
     fields: tuple[Field, ...]
     per_sample: bool = True  # one message per sample, stamped with the sample's instant
     lockstep_only: bool = False
+    always: bool = True  # False: only where the plant has the transducer (CHAMBER_TOPICS)
 
 
 STAMP = Field("header.stamp", "the instant of the sample (graph clock)", "s, ns")
@@ -122,6 +124,15 @@ TOPICS: tuple[Topic, ...] = (
                        Field("velocity[0]", "load piston velocity", "m/s"))),
     Topic("pressure", "sensor_msgs/msg/FluidPressure", PLANT, (CONTROLLER, RECORDER),
           SIGNAL_QOS, (STAMP, Field("fluid_pressure", "load pressure P_L = P_1 - P_2", "Pa"))),
+    Topic("pressure_a", "sensor_msgs/msg/FluidPressure", PLANT, (CONTROLLER, RECORDER),
+          SIGNAL_QOS, (STAMP, Field("header.frame_id", f"'{CHAMBER_A_FRAME}'"),
+                       Field("fluid_pressure", "chamber A's pressure P_A (only a plant with "
+                             "the two chamber transducers, plant_model hifi, publishes it)",
+                             "Pa")), always=False),
+    Topic("pressure_b", "sensor_msgs/msg/FluidPressure", PLANT, (CONTROLLER, RECORDER),
+          SIGNAL_QOS, (STAMP, Field("header.frame_id", f"'{CHAMBER_B_FRAME}'"),
+                       Field("fluid_pressure", "chamber B's pressure P_B (likewise)", "Pa")),
+          always=False),
     Topic("disturbance/displacement", "sensor_msgs/msg/JointState", DISTURBANCE,
           (PLANT, CONTROLLER, RECORDER), SIGNAL_QOS,
           (STAMP,
@@ -162,10 +173,12 @@ TOPICS: tuple[Topic, ...] = (
 )
 _BY_NAME = {t.name: t for t in TOPICS}
 # the topics of an experiment bag and their types (host_progress and /clock are not recorded)
-RECORDED = ("force", "displacement", "pressure", "disturbance/displacement", "reference",
-            "valve_command", "metrics", "status")
+RECORDED = ("force", "displacement", "pressure", "pressure_a", "pressure_b",
+            "disturbance/displacement", "reference", "valve_command", "metrics", "status")
 TOPIC_TYPES: dict[str, str] = {name: _BY_NAME[name].msgtype for name in RECORDED}
-SIGNAL_TOPICS = tuple(t.name for t in TOPICS if t.per_sample)
+# the per-sample topics every run has, and those only a plant with chamber transducers has
+SIGNAL_TOPICS = tuple(t.name for t in TOPICS if t.per_sample and t.always)
+CHAMBER_TOPICS = tuple(t.name for t in TOPICS if t.per_sample and not t.always)
 PUBLISHER = {t.name: t.publisher for t in TOPICS if t.per_sample}
 SUBSCRIBERS = {t.name: t.subscribers for t in TOPICS if t.per_sample}
 # the plant's own outputs, in the order of its expected_subscribers parameter

@@ -22,7 +22,15 @@ from .core.errors import ConfigError
 from .core.faults import DISTURBANCE_TARGETS, PLANT_TARGETS, Fault, faults_from
 from .core.mismatch import check_factors
 from .core.schema import ParamSpec, validate_fields
-from .interface import CLOCK_MODES, OVERLOAD_ACTIONS, PRESETS, RECORDED, SCENARIOS, STORAGES
+from .interface import (
+    CLOCK_MODES,
+    OVERLOAD_ACTIONS,
+    PLANT_MODELS,
+    PRESETS,
+    RECORDED,
+    SCENARIOS,
+    STORAGES,
+)
 
 
 def op(default: Any, unit: str, description: str, low: float | None = None,
@@ -55,6 +63,9 @@ class PlantParams:
                          "the clock master", choices=CLOCK_MODES)
     preset: str = op("rig", "", "ideal: the paper's model; rig: with the real rig's effects",
                      choices=PRESETS)
+    plant_model: str = op("", "", "the load side's truth: paper or hifi (core/hifi.py); "
+                          "empty: the one rig_config says (config/rig.yaml: paper)",
+                          choices=("", *PLANT_MODELS))
     seed: int = op(0, "", "seed of the sensor noise and parameter drift", 0, 2**31 - 1)
     duration: float = op(0.0, "s", "emulated time to run; 0 runs until stopped", 0.0, 1e7)
     rig_config: str = op("", "", "rig YAML file (empty: config/rig.yaml)")
@@ -178,6 +189,9 @@ class ControllerParams:
     preset: str = op("rig", "", "the design model's preset (ideal or rig), as the plant's: "
                      "the model is the nominal rig with it (core/mismatch.design_model)",
                      choices=PRESETS)
+    chamber_pressures: bool = op(False, "", "the plant publishes the chamber pressures "
+                                 "(pressure_a, pressure_b: plant_model hifi): wait for them "
+                                 "and give them to the law")
     stats_file: str = op("", "", STATS_FILE)
     expected_subscribers: int = op(1, "", "subscribers of valve_command to wait for before "
                                    "the first command is sent (middleware readers, one per "

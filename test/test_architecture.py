@@ -37,6 +37,12 @@ def test_every_node_has_a_parameter_schema_and_every_topic_a_known_node():
 
 
 @pytest.mark.parametrize("layout,recorder,want", [
+    ("composed", True, {"force": (1, 1), "displacement": (1, 1), "pressure": (1, 1),
+                        "disturbance/displacement": (1, 2), "reference": (1, 1),
+                        "valve_command": (1, 1)}),
+    ("composed", False, {"force": (1, 1), "displacement": (0, 1), "pressure": (0, 1),
+                         "disturbance/displacement": (0, 2), "reference": (1, 1),
+                         "valve_command": (1, 1)}),
     ("grouped", True, {"force": (2, 0), "displacement": (2, 0), "pressure": (2, 0),
                        "disturbance/displacement": (2, 1), "reference": (1, 1),
                        "valve_command": (2, 0)}),
@@ -49,6 +55,8 @@ def test_every_node_has_a_parameter_schema_and_every_topic_a_known_node():
 ])
 def test_the_topology_counts_one_reader_per_other_process(layout, recorder, want):
     g = groups(layout, recorder)
+    # the chamber pressures have the load pressure's readers
+    want = {**want, **{t: want["pressure"] for t in interface.CHAMBER_TOPICS}}
     assert {t: expected_readers(t, g) for t in interface.PUBLISHER} == want
     assert hosts(g) == (2 if recorder else 1)
 

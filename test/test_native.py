@@ -16,7 +16,8 @@ from ehfls_ros.core.config import load_controllers, load_experiment, load_rig
 from ehfls_ros.core.simulator import TRACE_FIELDS, simulate
 
 ROOT = Path(__file__).resolve().parents[1]
-RUNS = [(a, s) for a in ("pid_vf", "backstepping", "abc", "nafbc") for s in ("random", "step")]
+RUNS = [(a, s, "paper") for a in ("pid_vf", "backstepping", "abc", "nafbc")
+        for s in ("random", "step")] + [("nafbc", "step", "hifi"), ("abc_beta", "random", "hifi")]
 PURE_RUN = """
 import sys, numpy as np
 import ehfls_ros.core as core
@@ -24,9 +25,10 @@ from ehfls_ros.core.config import load_controllers, load_experiment, load_rig
 from ehfls_ros.core.simulator import simulate
 assert not core.native_active()
 out = {}
-for a, s in %r:
-    r = simulate(a, s, load_rig("rig"), load_controllers(), load_experiment().with_duration(1.0), seed=5)
-    out.update({f"{a}/{s}/{k}": v for k, v in r.trace.arrays.items()})
+for a, s, m in %r:
+    r = simulate(a, s, load_rig("rig").with_plant_model(m), load_controllers(),
+                 load_experiment().with_duration(1.0), seed=5, model=load_rig("rig"))
+    out.update({f"{a}/{s}/{m}/{k}": v for k, v in r.trace.arrays.items()})
 np.savez(sys.argv[1], **out)
 """
 
@@ -51,12 +53,14 @@ def test_compiled_and_pure_python_runs_are_bit_identical(tmp_path):
     pure = tmp_path / "pure.npz"
     _python(PURE_RUN % (RUNS,), str(pure), EHFLS_PURE_PYTHON="1")
     expected = np.load(pure)
-    for algorithm, scenario in RUNS:
-        got = simulate(algorithm, scenario, load_rig("rig"), load_controllers(),
-                       load_experiment().with_duration(1.0), seed=5).trace
+    for algorithm, scenario, model in RUNS:
+        got = simulate(algorithm, scenario, load_rig("rig").with_plant_model(model),
+                       load_controllers(), load_experiment().with_duration(1.0), seed=5,
+                       model=load_rig("rig")).trace
+        key = f"{algorithm}/{scenario}/{model}"
         for field in TRACE_FIELDS:
-            np.testing.assert_array_equal(got[field], expected[f"{algorithm}/{scenario}/{field}"],
-                                          err_msg=f"{algorithm} {scenario} {field}")
+            np.testing.assert_array_equal(got[field], expected[f"{key}/{field}"],
+                                          err_msg=f"{key} {field}")
 
 
 @pytest.mark.skipif(not core.native_active(), reason="the core is not compiled here")

@@ -7,6 +7,7 @@ The runs are deterministic, so the bands only need to absorb deliberate model ch
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from ehfls_ros.core.simulator import simulate
@@ -32,7 +33,7 @@ def test_rmse_stays_in_its_band(real_rig, experiment, gains, algorithm, scenario
 def test_offline_runs_are_reproducible(real_rig, experiment, gains):
     a = simulate("nafbc", "random", real_rig, gains, experiment.with_duration(0.5), 7)
     b = simulate("nafbc", "random", real_rig, gains, experiment.with_duration(0.5), 7)
-    for key in a.trace.arrays:
-        assert (a.trace[key] == b.trace[key]).all(), key
+    for key in a.trace.arrays:  # (NaN where the paper's plant has no chamber transducers)
+        np.testing.assert_array_equal(a.trace[key], b.trace[key], err_msg=key)
     c = simulate("nafbc", "random", real_rig, gains, experiment.with_duration(0.5), 8)
     assert (c.trace["force"] != a.trace["force"]).any()

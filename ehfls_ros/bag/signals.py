@@ -76,7 +76,7 @@ def _extract(topic_rel: str, msg: Any) -> dict[str, float]:
         return {"value": w.force.x, "d1": w.torque.x, "d2": w.torque.y, "d3": w.torque.z}
     if topic_rel == "displacement":
         return {"position": msg.position[0], "velocity": msg.velocity[0]}
-    if topic_rel == "pressure":
+    if topic_rel in ("pressure", "pressure_a", "pressure_b"):
         return {"value": msg.fluid_pressure}
     if topic_rel == "disturbance/displacement":
         names = list(msg.name)

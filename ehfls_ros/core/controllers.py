@@ -28,20 +28,25 @@ from .valve import flow_gain, load_flow, saturate, voltage_for_flow
 
 
 class ControlSample(NamedTuple):
-    """One sensor sample as the controller sees it, with the reference and its derivatives."""
+    """One sensor sample as the controller sees it, with the reference and its derivatives
+    (SI units; + force pushes the specimen, + valve voltage drives it up)."""
 
-    t: float
-    force: float
-    position: float
-    velocity: float
-    pressure: float
-    dist_position: float
-    dist_velocity: float
-    dist_acceleration: float
-    ref: float
-    ref_d1: float
-    ref_d2: float
-    ref_d3: float
+    t: float  # s, the sample's instant from the run's start
+    force: float  # N, load cell
+    position: float  # m, load piston (LVDT)
+    velocity: float  # m/s, load piston (filtered differentiator of the LVDT)
+    pressure: float  # Pa, load pressure P_L = P_A - P_B
+    dist_position: float  # m, disturbance cylinder (its LVDT)
+    dist_velocity: float  # m/s
+    dist_acceleration: float  # m/s^2 (its accelerometer)
+    ref: float  # N, reference force r
+    ref_d1: float  # N/s, r's derivatives
+    ref_d2: float  # N/s^2
+    ref_d3: float  # N/s^3
+    # Pa, the chamber pressures, where the plant has the two transducers (plant_model hifi;
+    # topics pressure_a, pressure_b); NaN where it has P_L alone (the paper's model)
+    pressure_a: float = math.nan
+    pressure_b: float = math.nan
 
 
 @dataclass(frozen=True)

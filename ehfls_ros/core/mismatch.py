@@ -29,6 +29,17 @@ PARAMETERS: dict[str, tuple[str, str]] = {
     "mass": ("load_cylinder.moving_mass", "moving mass m"),
     "damping": ("load_cylinder.viscous_damping", "viscous damping B"),
     "volume": ("load_cylinder.total_volume", "total chamber volume V_t"),
+    "supply_pressure": ("load_cylinder.supply_pressure", "supply pressure P_s"),
+    "spool_frequency": ("valve.spool_natural_frequency", "servo-valve spool natural frequency"),
+    "spool_damping": ("valve.spool_damping_ratio", "servo-valve spool damping ratio"),
+    "coulomb_friction": ("effects.coulomb_friction", "Coulomb friction of piston and seals"),
+    "force_noise": ("sensors.force.noise_std", "load cell noise"),
+    "pressure_noise": ("sensors.pressure.noise_std", "pressure transducers' noise"),
+    # the hifi load side's own (core/hifi.py; no effect on the paper's model)
+    "line_volume": ("hifi.line_volume", "oil volume of each line between valve and cylinder"),
+    "null_leakage": ("hifi.null_underlap", "the valve's null leakage (equivalent underlap)"),
+    "breakaway_friction": ("hifi.breakaway_friction", "breakaway (Stribeck) friction"),
+    "pump_flow": ("hifi.pump_flow", "the supply pump's flow"),
 }
 FACTOR_RANGE = (0.05, 20.0)  # a factor outside it is a typo, not a rig
 
@@ -132,7 +143,8 @@ class Rigs:
 
     def describe(self) -> dict[str, Any]:
         """What a report or a bag records of them."""
-        return {"mismatch": self.mismatch.name, "mismatch_factors": dict(self.mismatch.factors),
+        return {"plant_model": self.truth.plant_model,
+                "mismatch": self.mismatch.name, "mismatch_factors": dict(self.mismatch.factors),
                 "mismatch_reason": self.mismatch.reason, "plant_config": self.plant_config,
                 "model_config": self.model_config, "plant_truth": values(self.truth),
                 "controller_model": values(self.model)}
@@ -149,12 +161,15 @@ def design_model(preset: str, model_config: str | None = None) -> RigParams:
 
 
 def load_rigs(preset: str, plant_config: str | None = None, model_config: str | None = None,
-              mismatch_name: str = "nominal") -> Rigs:
-    """The plant's truth (``plant_config``'s rig scaled by the named mismatch) and the
-    controller's model (:func:`design_model`), both with ``preset``."""
+              mismatch_name: str = "nominal", plant_model: str | None = None) -> Rigs:
+    """The plant's truth (``plant_config``'s rig scaled by the named mismatch, of
+    ``plant_model`` if given, else of the one its YAML says) and the controller's model
+    (:func:`design_model`), both with ``preset``."""
     from .params import load_rig
 
     case = mismatch(mismatch_name)
     base = load_rig(preset, Path(plant_config) if plant_config else None)
+    if plant_model is not None:
+        base = base.with_plant_model(plant_model)
     return Rigs(case.apply(base), design_model(preset, model_config), case, plant_config or "",
                 model_config or "")

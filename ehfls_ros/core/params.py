@@ -17,6 +17,8 @@ from .schema import from_mapping, param, read_yaml, validate_fields
 
 CONFIG_DIR = Path(__file__).resolve().parents[2] / "config"
 PRESETS = ("ideal", "rig")
+# the load side's truth: the paper's eqs. (1)-(7), or the higher-fidelity rig (core/hifi.py)
+PLANT_MODELS = ("paper", "hifi")
 
 
 def config_dir() -> Path:
@@ -160,10 +162,58 @@ class DisturbanceServoParams:
 
 
 @dataclass(frozen=True)
+class HifiParams:
+    """What the higher-fidelity plant (core/hifi.py, ``plant_model: hifi``) adds to the
+    paper's model; sources and reasons in docs/model.md. Each element has a switch or a
+    value that removes it, so that its limit is the paper's model (test_hifi.py)."""
+
+    stroke_dependent_volumes: bool = True  # V_A = V_t/2 + V_line + A x, V_B = V_t/2 + V_line - A x
+    line_volume: float = param(4.0e-5, "m^3", "oil volume of one line between valve and "
+                               "cylinder port (each side)", 0.0, 1e-2)
+    external_leakage_fraction: float = param(
+        0.1, "1", "share of C_t that leaks out of the chambers past the rod seals (C_ex = "
+        "2 f C_t; the rest crosses the piston, C_in = (1 - f) C_t)", 0.0, 1.0)
+    null_underlap: float = param(
+        0.0046, "1", "equivalent underlap of each metering edge, a fraction of u_max, that "
+        "gives the valve's null leakage", 0.0, 0.05)
+    spool_travel: float = param(1.1, "1", "spool travel limit, a multiple of u_max", 1.0, 2.0)
+    spool_rate: float = param(2500.0, "V/s", "spool rate limit (full travel in u_max / rate)",
+                              1.0, 1e6)
+    hysteresis: float = param(0.005, "1", "play of the spool's response to the command "
+                              "(threshold and hysteresis), a fraction of u_max", 0.0, 0.1)
+    return_pressure: float = param(3.0e5, "Pa", "tank line back pressure P_r", 0.0, 5e6)
+    supply_dynamics: bool = True  # a pump and an accumulator: P_s sags under high flow
+    pump_flow: float = param(5.0e-4, "m^3/s", "fixed-displacement pump flow (30 L/min)",
+                             1e-6, 1.0)
+    relief_override: float = param(5.0e5, "Pa", "how far P_s falls below its setting when "
+                                   "the valve draws the whole pump flow (relief valve slope)",
+                                   1e3, 1e7)
+    accumulator_volume: float = param(1.0e-3, "m^3", "accumulator size (gas at precharge)",
+                                      1e-6, 1.0)
+    accumulator_precharge: float = param(6.0e6, "Pa", "accumulator gas precharge", 1e5, 1e8)
+    polytropic_index: float = param(1.4, "1", "of the accumulator gas (1.4: fast, adiabatic)",
+                                    1.0, 1.67)
+    breakaway_friction: float = param(300.0, "N", "static (breakaway) friction of piston and "
+                                      "seals, above the Coulomb level (Stribeck)", 0.0, 1e5)
+    stribeck_velocity: float = param(5e-3, "m/s", "velocity over which breakaway friction "
+                                     "falls to the Coulomb level", 1e-6, 1.0)
+    seal_viscous_friction: float = param(1000.0, "N s/m", "viscous friction of the seals, on "
+                                         "top of B", 0.0, 1e7)
+    substeps: int = param(2, "1", "RK4 steps per sample of the hifi load side", 1, 1000)
+
+    def __post_init__(self) -> None:
+        validate_fields(self)
+
+
+@dataclass(frozen=True)
 class RigParams:
     """The whole emulated rig, load side and disturbance side."""
 
     preset: str = param("rig", "", "ideal (the paper's model) or rig", choices=PRESETS)
+    plant_model: str = param("paper", "", "the load side's truth: paper (eqs. (1)-(7)) or hifi "
+                             "(two chambers, valve edges, supply, friction: core/hifi.py)",
+                             choices=PLANT_MODELS)
+    hifi: HifiParams = HifiParams()
     load_cylinder: CylinderParams = CylinderParams()
     sensor_stiffness: float = param(1.9e7, "N/m", "force sensor stiffness k_f", 1e3, 1e11)
     valve: ValveParams = ValveParams()
@@ -176,6 +226,12 @@ class RigParams:
 
     def __post_init__(self) -> None:
         validate_fields(self)
+
+    def with_plant_model(self, plant_model: str) -> RigParams:
+        if plant_model not in PLANT_MODELS:
+            raise ConfigError(f"plant model must be one of {', '.join(PLANT_MODELS)}, got "
+                              f"{plant_model!r}")
+        return dataclasses.replace(self, plant_model=plant_model)
 
     def with_preset(self, preset: str) -> RigParams:
         if preset not in PRESETS:

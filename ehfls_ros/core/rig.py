@@ -28,12 +28,17 @@ class DisturbanceMotion(NamedTuple):
 
 
 class LoadMeasurement(NamedTuple):
-    """What the load side's A/D delivers at a sample instant (SI units)."""
+    """What the load side's A/D delivers at a sample instant (SI units): force (N, + pushes
+    the specimen), position and velocity of the load piston (m, m/s), load pressure P_L =
+    P_A - P_B and the chamber pressures P_A, P_B (Pa), NaN where the load side has the
+    load-pressure transducer alone (the paper's model)."""
 
     force: float
     position: float
     velocity: float
     pressure: float
+    pressure_a: float = math.nan
+    pressure_b: float = math.nan
 
 
 def paper_rhs(t: float, x: Sequence[float], u: Sequence[float], params: RigParams) -> list[float]:
@@ -168,6 +173,7 @@ class LoadRig:
         self.x = self.v = self.p = self.s = self.sd = 0.0
         self._x_ex = 0.0
         self.leak_factor = 1.0  # an injected leak (core/faults.py) multiplies C_t
+        self.has_chambers = False  # chamber pressure transducers (the hifi load side has them)
 
     # -- parameters the controllers do not know -------------------------------------------
     def true_damping(self, t: float) -> float:

@@ -16,6 +16,7 @@ RMSE with each parameter's factor.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
@@ -136,11 +137,13 @@ class Outcome:
 # a case as plain data (the compiled core's dataclasses do not pickle): algorithm, scenario,
 # draw, factors, plant seed
 Case = tuple[str, str, int, dict[str, float], int]
-Setup = tuple[dict[str, Any], dict[str, Any], dict[str, Any]]  # rig, gains, experiment
+# the design model, gains, experiment, and the plant model of the drawn truths
+Setup = tuple[dict[str, Any], dict[str, Any], dict[str, Any], str]
 
 
-def setup_of(rig: RigParams, gains: ControllerConfig, experiment: ExperimentParams) -> Setup:
-    return to_mapping(rig), gains.to_mapping(), to_mapping(experiment)
+def setup_of(rig: RigParams, gains: ControllerConfig, experiment: ExperimentParams,
+             plant_model: str = "paper") -> Setup:
+    return to_mapping(rig), gains.to_mapping(), to_mapping(experiment), plant_model
 
 
 _BUILT: dict[int, tuple[RigParams, ControllerConfig, ExperimentParams]] = {}
@@ -149,7 +152,7 @@ _BUILT: dict[int, tuple[RigParams, ControllerConfig, ExperimentParams]] = {}
 def _built(setup: Setup) -> tuple[RigParams, ControllerConfig, ExperimentParams]:
     key = hash(repr(setup))  # a worker builds the setup once per study
     if key not in _BUILT:
-        rig_map, gains_map, exp_map = setup
+        rig_map, gains_map, exp_map, _ = setup
         _BUILT.clear()
         _BUILT[key] = (from_mapping(RigParams, rig_map, "rig"),
                        ControllerConfig({n: from_mapping(law(n).gains, s, n) for n, s in gains_map.items()}),
@@ -164,7 +167,7 @@ def run_case(setup: Setup, case: Case) -> dict[str, Any]:
     model, gains, base = _built(setup)
     algorithm, scenario, draw, factors, seed = case
     experiment, kind = resolve(scenario, base)
-    truth = scaled(model, factors)
+    truth = dataclasses.replace(scaled(model, factors), plant_model=setup[3])
     res = simulate(algorithm, kind, truth, gains, experiment, seed, model=model)
     t, r = res.trace["t"], res.trace["reference"]
     window = t >= experiment.settle_time
@@ -350,15 +353,17 @@ class Study:
 def run_study(algorithms: Sequence[str], scenarios: Sequence[str], draws: int,
               uncertainty: Uncertainty, rig: RigParams, gains: ControllerConfig,
               experiment: ExperimentParams, seed: int = 0, jobs: int = 2,
-              scheduler: str | None = None, progress: Progress | None = None) -> Study:
+              scheduler: str | None = None, progress: Progress | None = None,
+              plant_model: str = "paper") -> Study:
     """Every law on the same ``draws`` plants of ``uncertainty`` around ``rig`` (the
-    controllers' nominal model), on each scenario."""
+    controllers' nominal model), on each scenario; the drawn plants are of ``plant_model``
+    (core/hifi.py), the design model stays the paper's."""
     if draws < 1:
         raise ConfigError(f"--draws must be at least 1, got {draws}")
     for s in scenarios:
         resolve(s, experiment)
     work = cases(algorithms, scenarios, uncertainty, draws, seed)
-    setup = setup_of(rig, gains, experiment)
+    setup = setup_of(rig, gains, experiment, plant_model)
     t0 = time.perf_counter()
     if scheduler:
         outcomes = run_dask(setup, work, scheduler, progress)

@@ -20,16 +20,17 @@ from .config import ControllerConfig, ExperimentParams
 from .controllers import Controller, ControlSample
 from .disturbance import DisturbanceActuator, DisturbanceSample, PositionProfile
 from .errors import SimulationError
+from .hifi import load_side
 from .metrics import Metrics, compute_metrics
 from .params import RigParams
 from .reference import Reference
-from .rig import DisturbanceMotion, LoadRig, dac_output
+from .rig import DisturbanceMotion, dac_output
 from .safety import Readings, SafetyParams, SafetySupervisor, load_safety
 
 TRACE_FIELDS = (
     "t", "reference", "force", "force_true", "command", "valve_voltage", "position",
     "velocity", "pressure", "dist_position", "dist_velocity", "dist_acceleration",
-    "dist_position_true",
+    "dist_position_true", "pressure_a", "pressure_b",  # chamber pressures: NaN on the paper's
 )
 
 
@@ -82,7 +83,7 @@ class ClosedLoop:
         self.reference = Reference(experiment.reference, seed)
         self.dist = disturbance if disturbance is not None else DisturbanceActuator(
             rig, PositionProfile(experiment.disturbance(scenario), seed), seed)
-        self.plant = LoadRig(rig, seed)
+        self.plant = load_side(rig, seed)
         self.controller = controller
         self.controller.activate(None, 0.0)
         self.safety = SafetySupervisor(safety if safety is not None else load_safety(),
@@ -110,7 +111,8 @@ class ClosedLoop:
         self.true_force = self.plant.true_force()
         r, r1, r2, r3 = self.reference_at(self.k)
         sample = ControlSample(self.k * self.dt, m.force, m.position, m.velocity, m.pressure,
-                               d.position, d.velocity, d.acceleration, r, r1, r2, r3)
+                               d.position, d.velocity, d.acceleration, r, r1, r2, r3,
+                               m.pressure_a, m.pressure_b)
         self._last = (sample, d)
         return sample, d
 
@@ -143,7 +145,7 @@ def run_loop(loop: ClosedLoop, n: int) -> dict[str, np.ndarray]:
         applied = loop.actuate(u, d)
         values = (s.t, s.ref, s.force, loop.true_force, u, applied, s.position, s.velocity,
                   s.pressure, s.dist_position, s.dist_velocity, s.dist_acceleration,
-                  d.true.position)
+                  d.true.position, s.pressure_a, s.pressure_b)
         for col, val in zip(cols, values):
             col[k] = val
     return out

@@ -68,9 +68,10 @@ def objective_for(algorithm: str, rig: RigParams, base: ControllerConfig,
                   ) -> Callable[[dict[str, float]], float]:
     """Mean RMSE over both scenarios on the plant ``rig`` (the controller built from
     ``model``, default the plant itself); with ``robust``, that figure's mean or p90 over
-    its drawn plants around ``model`` instead."""
-    plants = [rig] if robust is None else [scaled(model if model is not None else rig, f)
-                                           for f in robust.plants]
+    its drawn plants around ``model`` instead (of the plant's load side, ``rig.plant_model``)."""
+    plants = [rig] if robust is None else [
+        scaled(model if model is not None else rig, f).with_plant_model(rig.plant_model)
+        for f in robust.plants]
 
     def objective(values: dict[str, float]) -> float:
         try:

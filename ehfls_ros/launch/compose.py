@@ -55,6 +55,7 @@ def node_params(o: LaunchOptions, out: Path, start_time: float, groups: Groups
                 expected_subscribers=sensors, expected_source_subscribers=sources,
                 expected_hosts=n_hosts, stats_file=str(out / "plant_sim.stats.json"),
                 start_time=start, faults=_faults(faults, PLANT_TARGETS), rig_config=plant_rig,
+                plant_model=truth.truth.plant_model,
                 mismatch=json.dumps(dict(truth.mismatch.factors))), {}),
             "disturbance_actuator": (DisturbanceParams(
                 clock_mode=o.clock, preset=o.preset, seed=o.seed, scenario=o.scenario,
@@ -69,7 +70,7 @@ def node_params(o: LaunchOptions, out: Path, start_time: float, groups: Groups
                 sim_time),
             "controller": (ControllerParams(
                 clock_mode=o.clock, algorithm=o.algorithm, exclusive_check=0.0, rig_config=model_rig,
-                preset=o.preset,
+                preset=o.preset, chamber_pressures=truth.truth.plant_model == "hifi",
                 expected_subscribers=readers["valve_command"],
                 stats_file=str(out / "controller.stats.json")), sim_time),
             "metrics": (MetricsParams(

@@ -50,6 +50,7 @@ class LaunchOptions:
     plant_config: str | None = None  # rig YAML of the plant (and the disturbance cylinder)
     model_config: str | None = None  # rig YAML of the controller's nominal model
     mismatch: str = "nominal"  # a named case of config/mismatch.yaml, on the plant's truth
+    plant_model: str | None = None  # paper or hifi (core/hifi.py); None: the plant config's
 
 
 @dataclass
@@ -176,9 +177,9 @@ def rigs(o: LaunchOptions) -> Rigs:
         if path and not Path(path).is_file():
             raise LaunchError(f"{flag} {path}: no such file")
     try:
-        return load_rigs(o.preset, o.plant_config, o.model_config, o.mismatch)
+        return load_rigs(o.preset, o.plant_config, o.model_config, o.mismatch, o.plant_model)
     except EhflsError as exc:
-        raise LaunchError(f"--mismatch/--plant-config/--model-config: {exc}") from None
+        raise LaunchError(f"--plant-model/--mismatch/--plant-config/--model-config: {exc}") from None
 
 
 def read_faults(path: str) -> tuple[Fault, ...]:

@@ -97,7 +97,12 @@ class ControllerNode(Node):
         subscribe_raw(self, JointState, "disturbance/displacement", decode_joints, self._on_dist,
                       SIGNAL_QOS)
         subscribe_raw(self, WrenchStamped, "reference", decode_wrench, self._on_ref, SIGNAL_QOS)
-        self.pairing = SamplePairing(self.lockstep)
+        if self.p.chamber_pressures:
+            subscribe_raw(self, FluidPressure, "pressure_a", decode_pressure, self._on_pa,
+                          SIGNAL_QOS)
+            subscribe_raw(self, FluidPressure, "pressure_b", decode_pressure, self._on_pb,
+                          SIGNAL_QOS)
+        self.pairing = SamplePairing(self.lockstep, chambers=self.p.chamber_pressures)
         # one writer per input topic (protocol/writers.py); the controller outlives the
         # plant's runs: a stamp 0.1 s older than the newest is a new run's
         self.guard = SampleGuard(restart_ns=RESTART_NS)
@@ -225,6 +230,14 @@ class ControllerNode(Node):
         if self.guard.accept("pressure", msg.stamp_ns):
             self._step(self.pairing.pressure(msg.stamp_ns, msg.fluid_pressure))
 
+    def _on_pa(self, msg: Pressure, _received_ns: int) -> None:
+        if self.guard.accept("pressure_a", msg.stamp_ns):
+            self._step(self.pairing.pressure_a(msg.stamp_ns, msg.fluid_pressure))
+
+    def _on_pb(self, msg: Pressure, _received_ns: int) -> None:
+        if self.guard.accept("pressure_b", msg.stamp_ns):
+            self._step(self.pairing.pressure_b(msg.stamp_ns, msg.fluid_pressure))
+
     def _on_dist(self, msg: Joints, _received_ns: int) -> None:
         try:
             i = msg.name.index(DISTURBANCE_JOINT)
@@ -248,7 +261,8 @@ class ControllerNode(Node):
         ns, d, r = paired.stamp_ns, paired.disturbance, paired.reference
         t0 = time.perf_counter()
         sample = ControlSample(ns * 1e-9, paired.force, paired.position, paired.velocity,
-                               paired.pressure, d[0], d[1], d[2], *r)
+                               paired.pressure, d[0], d[1], d[2], *r, paired.pressure_a,
+                               paired.pressure_b)
         reason = self._invalid(sample)
         if self.inputs.sample(ns, time.monotonic()):
             self._status(0, "inputs fresh again")

@@ -24,10 +24,14 @@ from std_srvs.srv import Trigger
 
 from ..core.config import load_rig
 from ..core.faults import PLANT_TARGETS, Fault, FaultSet, change_text
+from ..core.hifi import load_side
 from ..core.mismatch import scaled
-from ..core.rig import DisturbanceMotion, LoadMeasurement, LoadRig, dac_output
+from ..core.rig import DisturbanceMotion, LoadMeasurement, dac_output
 from ..core.safety import Event, Readings, SafetySupervisor, load_safety
 from ..interface import (
+    CHAMBER_A_FRAME,
+    CHAMBER_B_FRAME,
+    CHAMBER_TOPICS,
     DISTURBANCE_TRUE_JOINT,
     EXPERIMENT_FINISHED_KEY,
     FORCE_FRAME,
@@ -100,11 +104,12 @@ class PlantSim(Node):
         self.lockstep = self.p.clock_mode == "lockstep"
         # the plant's truth: rig_config's rig, scaled by the mismatch (the controller's model
         # is its own rig_config's, unscaled)
-        self.rig_params = scaled(load_rig(self.p.preset, Path(self.p.rig_config)
-                                          if self.p.rig_config else None),
-                                 parse_mismatch(self.p.mismatch))
+        base = load_rig(self.p.preset, Path(self.p.rig_config) if self.p.rig_config else None)
+        if self.p.plant_model:
+            base = base.with_plant_model(self.p.plant_model)
+        self.rig_params = scaled(base, parse_mismatch(self.p.mismatch))
         self.dt = self.rig_params.integration.sample_time
-        self.rig = LoadRig(self.rig_params, self.p.seed)
+        self.rig = load_side(self.rig_params, self.p.seed)
         # injected faults (core/faults.py): on the readings, the valve and the cylinder
         self.faults = FaultSet(seed=self.p.seed)
         self.peak_true_force = 0.0  # N, with faults: what the specimen took (not the reading)
@@ -123,6 +128,9 @@ class PlantSim(Node):
         self.pub_force = publish_raw(self, WrenchStamped, "force", SIGNAL_QOS)
         self.pub_disp = publish_raw(self, JointState, "displacement", SIGNAL_QOS)
         self.pub_pres = publish_raw(self, FluidPressure, "pressure", SIGNAL_QOS)
+        # the chamber transducers, where the load side has them (plant_model hifi)
+        self.pub_chambers = tuple(publish_raw(self, FluidPressure, t, SIGNAL_QOS)
+                                  for t in CHAMBER_TOPICS) if self.rig.has_chambers else ()
         self.pub_clock = (self.create_publisher(ClockMsg, "/clock", CLOCK_QOS) if self.lockstep
                           else None)
         # exclusive control of the valve: the writers in the graph (protocol/arbiter.py)
@@ -154,6 +162,7 @@ class PlantSim(Node):
         self.enc_force = WrenchEncoder(FORCE_FRAME)
         self.enc_disp = JointsEncoder((LOAD_JOINT,), has_effort=False)
         self.enc_pres = PressureEncoder(LOAD_JOINT)
+        self.enc_chambers = (PressureEncoder(CHAMBER_A_FRAME), PressureEncoder(CHAMBER_B_FRAME))
         self.enc_clock = TimeEncoder()
 
         self.origin_ns = 0
@@ -230,6 +239,10 @@ class PlantSim(Node):
         missing = []
         outlets = (self.pub_force, self.pub_disp, self.pub_pres)
         for name, outlet, need in zip(PLANT_OUTPUTS, outlets, self.p.expected_subscribers):
+            if (have := outlet.get_subscription_count()) < need:
+                missing.append(f"{name}: {have} of {need} readers")
+        for name, outlet in zip(CHAMBER_TOPICS, self.pub_chambers):  # pressure's readers
+            need = self.p.expected_subscribers[2]
             if (have := outlet.get_subscription_count()) < need:
                 missing.append(f"{name}: {have} of {need} readers")
         # a controller (the valve's), the sources (the controller answers no sample without
@@ -385,6 +398,10 @@ class PlantSim(Node):
             self.rig_started = True
         self.rig.set_disturbance_position(dist.position)
         m = self.rig.measure()
+        if self.pub_chambers:  # the chamber transducers (injected faults do not reach them)
+            for outlet, enc, value in zip(self.pub_chambers, self.enc_chambers,
+                                          (m.pressure_a, m.pressure_b)):
+                outlet.publish(enc.encode(stamp_ns, value))
         if not self.faults.faults:
             self.last_measurement = m
             self.pub_force.publish(self.enc_force.encode(stamp_ns, m.force))

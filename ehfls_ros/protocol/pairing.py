@@ -5,7 +5,8 @@ when the inputs have stopped.
   it when the plant's three sensor messages of that stamp are in. In lockstep it also waits
   for the disturbance and reference samples of that stamp (the run is deterministic); in
   realtime it takes them when they are in (the sources run ahead) and else the newest,
-  counted as inexact.
+  counted as inexact. With ``chambers`` (a plant with the two chamber transducers) the
+  chamber pressures of that stamp are among the plant's messages it waits for.
 - :class:`InputWatch`: realtime, no complete sample for ``stale_timeout`` means the plant
   is down: hold the safe command. The time this process itself stood still is not the
   plant's silence, and after the plant has said its experiment is over, silence is no
@@ -14,6 +15,7 @@ when the inputs have stopped.
 
 from __future__ import annotations
 
+import math
 from typing import Any, NamedTuple
 
 MAX_PENDING = 200  # unmatched inputs kept per topic (a lost message, a late peer)
@@ -30,14 +32,19 @@ class Paired(NamedTuple):
     pressure: float
     disturbance: Disturbance
     reference: Ref
+    pressure_a: float = math.nan  # Pa, where the plant has the chamber transducers
+    pressure_b: float = math.nan
 
 
 class SamplePairing:
     """Feed it each input as it comes; an input that completes a sample returns it."""
 
-    def __init__(self, lockstep: bool, max_pending: int = MAX_PENDING):
+    def __init__(self, lockstep: bool, max_pending: int = MAX_PENDING, chambers: bool = False):
         self.lockstep = lockstep
+        self.chambers = chambers
         self.max_pending = max_pending
+        self.pa: dict[int, float] = {}
+        self.pb: dict[int, float] = {}
         self.force_: dict[int, float] = {}
         self.disp: dict[int, tuple[float, float]] = {}
         self.pres: dict[int, float] = {}
@@ -59,6 +66,14 @@ class SamplePairing:
         self.pres[ns] = value
         return self._try(ns)
 
+    def pressure_a(self, ns: int, value: float) -> Paired | None:
+        self.pa[ns] = value
+        return self._try(ns)
+
+    def pressure_b(self, ns: int, value: float) -> Paired | None:
+        self.pb[ns] = value
+        return self._try(ns)
+
     def disturbance(self, ns: int, value: Disturbance) -> Paired | None:
         self.dist[ns] = value
         self.latest_dist = value
@@ -70,7 +85,8 @@ class SamplePairing:
         return self._try(ns) if self.lockstep else None
 
     def _try(self, ns: int) -> Paired | None:
-        if ns not in self.force_ or ns not in self.disp or ns not in self.pres:
+        if ns not in self.force_ or ns not in self.disp or ns not in self.pres or (
+                self.chambers and (ns not in self.pa or ns not in self.pb)):
             self.trim()
             return None
         d: Disturbance | None
@@ -88,11 +104,14 @@ class SamplePairing:
                 d = d if d is not None else self.latest_dist
                 r = r if r is not None else self.latest_ref
         (pos, vel) = self.disp.pop(ns)
+        if self.chambers:
+            return Paired(ns, self.force_.pop(ns), pos, vel, self.pres.pop(ns), d, r,
+                          self.pa.pop(ns), self.pb.pop(ns))
         return Paired(ns, self.force_.pop(ns), pos, vel, self.pres.pop(ns), d, r)
 
     def trim(self) -> None:
         """Keep the unmatched inputs bounded."""
-        for buf in (self.force_, self.disp, self.pres, self.dist, self.ref):
+        for buf in (self.force_, self.disp, self.pres, self.pa, self.pb, self.dist, self.ref):
             _bound(buf, self.max_pending)
 
 
