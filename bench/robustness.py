@@ -76,9 +76,13 @@ def ablation(a: argparse.Namespace, rig: Any, gains: Any, exp: Any) -> int:
         ("nafbc", "fuzzy adaptation off"): ("nafbc", nafbc_off),
         ("nafbc", "all adaptation off"): ("nafbc", nafbc_off.with_gains(
             "nafbc", **dict.fromkeys(NESTED["abc"][1], 0.0))),
-        ("abc_beta", "identification off"): ("abc_beta", gains.with_gains(
+        # identification_rate 0 stops the identification of theta_6 and theta_5 (one
+        # gradient on both); their Lyapunov rates stay
+        ("abc_beta", "identification of theta_6 and theta_5 off"): ("abc_beta", gains.with_gains(
             "abc_beta", identification_rate=0.0)),
-        ("abc_beta", "theta_6 fixed"): ("abc_beta", gains.with_gains(
+        # rate_theta6 and identification_rate 0: theta_6 fixed, and theta_5's
+        # identification stopped with it (theta_2, theta_5's Lyapunov rates stay)
+        ("abc_beta", "theta_6 fixed, theta_5's identification off"): ("abc_beta", gains.with_gains(
             "abc_beta", **dict.fromkeys(NESTED["abc_beta"][1], 0.0))),
         ("abc_beta", "all adaptation off: backstepping with its structural gains"): (
             "backstepping", gains.with_gains("backstepping", **structure)),
