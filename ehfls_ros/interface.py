@@ -172,13 +172,15 @@ TOPICS: tuple[Topic, ...] = (
           per_sample=False, lockstep_only=True),
 )
 _BY_NAME = {t.name: t for t in TOPICS}
-# the topics of an experiment bag and their types (host_progress and /clock are not recorded)
-RECORDED = ("force", "displacement", "pressure", "pressure_a", "pressure_b",
-            "disturbance/displacement", "reference", "valve_command", "metrics", "status")
-TOPIC_TYPES: dict[str, str] = {name: _BY_NAME[name].msgtype for name in RECORDED}
 # the per-sample topics every run has, and those only a plant with chamber transducers has
 SIGNAL_TOPICS = tuple(t.name for t in TOPICS if t.per_sample and t.always)
 CHAMBER_TOPICS = tuple(t.name for t in TOPICS if t.per_sample and not t.always)
+# the topics of an experiment bag and their types (host_progress and /clock are not recorded;
+# the chamber pressures where the plant has them: a reader of a topic nobody writes would
+# keep the recorder from saying its readers are matched)
+RECORDED = ("force", "displacement", "pressure", "disturbance/displacement", "reference",
+            "valve_command", "metrics", "status")
+TOPIC_TYPES: dict[str, str] = {name: _BY_NAME[name].msgtype for name in RECORDED + CHAMBER_TOPICS}
 PUBLISHER = {t.name: t.publisher for t in TOPICS if t.per_sample}
 SUBSCRIBERS = {t.name: t.subscribers for t in TOPICS if t.per_sample}
 # the plant's own outputs, in the order of its expected_subscribers parameter

@@ -33,7 +33,7 @@ def test_every_node_has_a_parameter_schema_and_every_topic_a_known_node():
     for t in interface.TOPICS:
         named = {n.strip() for n in t.publisher.split(",")} | set(t.subscribers)
         assert named <= set(interface.NODES), t.name
-    assert set(interface.TOPIC_TYPES) == set(interface.RECORDED)
+    assert set(interface.TOPIC_TYPES) == set(interface.RECORDED + interface.CHAMBER_TOPICS)
 
 
 @pytest.mark.parametrize("layout,recorder,want", [

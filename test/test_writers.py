@@ -105,7 +105,7 @@ def test_a_stray_force_writer_in_realtime_is_reported_and_mixes_nothing_in(tmp_p
     bag = tmp_path / "bag"
     with ros_domain(195):
         run = Background(opts(tmp_path, clock="realtime", duration=16.0, algorithm="pid_vf",
-                              bag=str(bag)))
+                              bag=str(bag), processes="composed"))
         wait_for_recording(bag, 60.0)
         sent = _stray(195, 4.0, realtime=True)
         res = run.join()
@@ -120,14 +120,19 @@ def test_a_stray_force_writer_in_realtime_is_reported_and_mixes_nothing_in(tmp_p
 
     ev = evaluate_bag(bag)
     assert np.isfinite(ev.metrics.rmse)
-    assert _writers_in_bag(sig), "no reader reported the second writer in the bag"
-    # the controller (at the rig's priority) saw every stray message; the host's readers,
-    # at normal priority, see what an overloaded machine leaves them time to take
+    # the readers see the stray in the graph and say so on status, in the bag
+    assert any("/ehfls/stray" in v.get("force.writers", "") for _, v, _ in sig.status)
+    # the controller sees the stray writer in the graph too; composed with the plant, it takes
+    # the plant's force within the process, and no stray message reaches it (the lockstep
+    # test above has the per-node layout, where the controller rejects them)
     found = json.loads((res.out_dir / "controller.stats.json").read_text())["writers"]
-    assert found["force"]["rejected"] + found["force"]["nonfinite"] > 0.5 * sent, (found, sent)
     assert "/ehfls/stray" in found["force"]["seen_writers"]
+    assert found["force"]["rejected"] + found["force"]["nonfinite"] == 0, (found, sent)
     if why := machine_overloaded(res):
         # a reader's queue that overflowed has the plant's sample sent again, after the
-        # stray's copy of it: then the stray's is the first of its stamp (docs/safety.md)
+        # stray's copy of it: then the stray's is the first of its stamp (docs/safety.md);
+        # and the host's readers, at normal priority beside the rig and the stray at
+        # SCHED_FIFO 50, may have taken none of the stray's messages
         pytest.skip(why)
+    assert _writers_in_bag(sig), "no reader reported the second writer's messages in the bag"
     assert np.all(np.isfinite(sig.values["force"]["value"])) and ev.nonfinite == 0

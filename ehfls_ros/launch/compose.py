@@ -14,7 +14,7 @@ from ..core.errors import ConfigError
 from ..core.faults import DISTURBANCE_TARGETS, PLANT_TARGETS, Fault
 from ..core.mismatch import Rigs
 from ..core.schema import from_mapping
-from ..interface import PLANT_OUTPUTS, PUBLISHER, SOURCE_OUTPUTS
+from ..interface import CHAMBER_TOPICS, PLANT_OUTPUTS, PUBLISHER, RECORDED, SOURCE_OUTPUTS
 from ..parameters import (
     NODE_PARAMS,
     ControllerParams,
@@ -83,6 +83,8 @@ def node_params(o: LaunchOptions, out: Path, start_time: float, groups: Groups
         if o.bag:
             built["bag_recorder"] = (RecorderParams(
                 output=o.bag, storage=o.storage, clock_mode=o.clock,
+                topics=RECORDED + CHAMBER_TOPICS if truth.truth.plant_model == "hifi"
+                else RECORDED,
                 run_config=json.dumps(run_config(o, truth)),
                 stats_file=str(out / "bag_recorder.stats.json"),
                 end_with_plant=o.part == "host"), {})
