@@ -87,7 +87,26 @@ def test_the_statistics_are_exact_on_known_outcomes():
     assert d["a_better_fraction"] == 0.25
     lo, hi = d["ci"]
     assert lo <= d["mean_difference"] <= hi
+    # medians 250 and 240 (a: 100 200 300 400, b: 90 150 330 380): not the median difference
+    assert d["difference_of_medians"] == pytest.approx(10.0) and d["non_finite_draws"] == 0
+    mlo, mhi = d["difference_of_medians_ci"]
+    assert mlo <= 10.0 <= mhi and mlo < mhi
     assert summarize(rows, ["mass"], seed=0) == s  # the bootstrap is seeded
+
+
+def test_the_difference_of_medians_interval_is_paired_and_covers_a_known_shift():
+    """b = a + 20 on every draw: every paired resample's medians differ by exactly 20; and
+    for independent normal samples with medians 0 and 5 the 95 % interval covers 5 in about
+    95 of 100 repetitions."""
+    from ehfls_ros.core.robustness import bootstrap_median_difference_ci
+
+    a = np.random.default_rng(1).normal(500.0, 50.0, 40)
+    assert bootstrap_median_difference_ci(a + 20.0, a, 0) == pytest.approx((20.0, 20.0))
+    rng = np.random.default_rng(4)
+    covered = sum(lo <= 5.0 <= hi for lo, hi in (
+        bootstrap_median_difference_ci(rng.normal(5.0, 2.0, 60), rng.normal(0.0, 2.0, 60), k)
+        for k in range(100)))
+    assert 88 <= covered <= 100, covered
 
 
 def test_bootstrap_interval_covers_a_known_mean_and_spearman_ranks():

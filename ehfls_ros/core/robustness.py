@@ -268,6 +268,18 @@ def bootstrap_ci(d: np.ndarray, seed: int, resamples: int = BOOTSTRAP_RESAMPLES,
     return float(np.quantile(means, a)), float(np.quantile(means, 1.0 - a))
 
 
+def bootstrap_median_difference_ci(x: np.ndarray, y: np.ndarray, seed: int,
+                                   resamples: int = BOOTSTRAP_RESAMPLES,
+                                   confidence: float = CONFIDENCE) -> tuple[float, float]:
+    """Percentile-bootstrap confidence interval of median(x) - median(y) for paired samples
+    (the same draws resampled for both; seeded)."""
+    rng = np.random.default_rng(seed)
+    idx = rng.integers(0, x.size, size=(resamples, x.size))
+    diffs = np.median(x[idx], axis=1) - np.median(y[idx], axis=1)
+    a = (1.0 - confidence) / 2.0
+    return float(np.quantile(diffs, a)), float(np.quantile(diffs, 1.0 - a))
+
+
 def spearman(x: np.ndarray, y: np.ndarray) -> float:
     """Spearman's rank correlation (ties get their mean rank)."""
     from scipy.stats import spearmanr
@@ -312,14 +324,22 @@ def summarize(outcomes: Iterable[Mapping[str, Any]], parameters: Sequence[str], 
                 ra = {int(r["draw"]): r["rmse"] for r in by.get((s, a), [])}
                 rb = {int(r["draw"]): r["rmse"] for r in by.get((s, b), [])}
                 common = sorted(set(ra) & set(rb))
-                d = np.array([ra[k] - rb[k] for k in common], float)
-                d = d[np.isfinite(d)]
+                xa = np.array([ra[k] for k in common], float)
+                xb = np.array([rb[k] for k in common], float)
+                both = np.isfinite(xa) & np.isfinite(xb)
+                xa, xb = xa[both], xb[both]
+                d = xa - xb
                 if not d.size:
                     continue
                 lo, hi = bootstrap_ci(d, seed + len(paired))
+                mlo, mhi = bootstrap_median_difference_ci(xa, xb, seed + len(paired))
                 paired.append({"scenario": s, "a": a, "b": b, "draws": int(d.size),
+                               # the draws left out: a non-finite RMSE of either law
+                               "non_finite_draws": len(common) - int(d.size),
                                "mean_difference": float(d.mean()), "ci": [lo, hi],
                                "median_difference": float(np.median(d)),
+                               "difference_of_medians": float(np.median(xa) - np.median(xb)),
+                               "difference_of_medians_ci": [mlo, mhi],
                                "a_better_fraction": float(np.mean(d < 0))})
     return {"algorithms": algorithms, "scenarios": scenarios, "parameters": list(parameters),
             "per": per, "paired": paired, "confidence": CONFIDENCE,
@@ -404,13 +424,17 @@ def report_markdown(study: Study, labels: Callable[[str], str], figures: Sequenc
                          + (f"{top} ({sens[top]:+.2f})" if top else "-") + " |")
         lines.append("")
     lines += ["## Paired differences (RMSE of the first minus the second, on the same plants)", "",
-              f"| scenario | laws | mean difference (N) [{conf} % bootstrap CI] | median (N) "
-              "| first better on |", "|---|---|---|---|---|"]
+              f"| scenario | laws | mean difference (N) [{conf} % bootstrap CI] | difference "
+              f"of medians (N) [{conf} % CI] | median difference (N) | first better on |",
+              "|---|---|---|---|---|---|"]
     for d in s["paired"]:
         lo, hi = d["ci"]
+        mlo, mhi = d["difference_of_medians_ci"]
         sure = " (CI excludes 0)" if lo > 0 or hi < 0 else ""
+        msure = " (CI excludes 0)" if mlo > 0 or mhi < 0 else ""
         lines.append(f"| {d['scenario']} | {labels(d['a'])} - {labels(d['b'])} | "
                      f"{d['mean_difference']:+.0f} [{lo:+.0f}, {hi:+.0f}]{sure} | "
+                     f"{d['difference_of_medians']:+.0f} [{mlo:+.0f}, {mhi:+.0f}]{msure} | "
                      f"{d['median_difference']:+.0f} | {100 * d['a_better_fraction']:.0f} % |")
     lines.append("")
     if figures:
