@@ -37,3 +37,22 @@ def pytest_collection_modifyitems(config, items):
     for item in items:
         if item.module.__name__.rsplit(".", 1)[-1] in GRAPH_MODULES:
             item.add_marker(pytest.mark.flaky(reruns=2, reruns_delay=2))
+
+
+# The realtime performance assertions a loaded machine made a test skip (rosutil's
+# machine_overloaded reasons): counted and listed with the plant's figures at the end of
+# the run, so that "N skipped" says how much realtime performance went unasserted.
+OVERLOAD_SKIP = "the machine overloaded this realtime run"
+
+
+def pytest_terminal_summary(terminalreporter, exitstatus, config):
+    skipped = [r for r in terminalreporter.stats.get("skipped", [])
+               if OVERLOAD_SKIP in str(getattr(r, "longrepr", ""))]
+    if not skipped:
+        return
+    terminalreporter.section("realtime performance assertions skipped as the machine's")
+    for r in skipped:
+        reason = r.longrepr[2] if isinstance(r.longrepr, tuple) else str(r.longrepr)
+        terminalreporter.write_line(f"{r.nodeid}: {reason.removeprefix('Skipped: ')}")
+    terminalreporter.write_line(f"{len(skipped)} realtime test(s) skipped their performance "
+                                "assertions (bench/ measures them)")
