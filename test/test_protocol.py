@@ -7,6 +7,7 @@ holding samples, the future-stamped safe command, the plant that starts late and
 
 from __future__ import annotations
 
+import math
 from collections import deque
 
 import pytest
@@ -340,6 +341,26 @@ def test_lockstep_pairs_all_five_inputs_of_one_stamp():
     assert got is not None and got.stamp_ns == 0 and got.force == 100.0
     assert got.reference == (5.0, 1.0, 2.0, 3.0) and p.inexact == 0
     assert not p.force_ and not p.dist and not p.ref
+
+
+def test_with_chamber_transducers_the_pairing_waits_for_both_chamber_pressures():
+    p = SamplePairing(lockstep=True, chambers=True)
+    p.disturbance(0, (0.0, 0.0, 0.0))
+    p.reference(0, (5.0, 0.0, 0.0, 0.0))
+    p.force(0, 100.0)
+    p.displacement(0, 0.001, 0.0)
+    assert p.pressure(0, 1e6) is None  # P_A and P_B of this stamp are not in yet
+    assert p.pressure_b(0, 4.0e6) is None
+    got = p.pressure_a(0, 5.0e6)
+    assert got is not None and (got.pressure_a, got.pressure_b) == (5.0e6, 4.0e6)
+    assert not p.pa and not p.pb
+    plain = SamplePairing(lockstep=True)  # a plant without them: NaN, not waited for
+    plain.disturbance(0, (0.0, 0.0, 0.0))
+    plain.reference(0, (5.0, 0.0, 0.0, 0.0))
+    plain.force(0, 100.0)
+    plain.displacement(0, 0.001, 0.0)
+    got = plain.pressure(0, 1e6)
+    assert got is not None and math.isnan(got.pressure_a) and math.isnan(got.pressure_b)
 
 
 def test_realtime_answers_with_the_newest_source_samples_when_its_own_are_late():
