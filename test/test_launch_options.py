@@ -88,3 +88,32 @@ def test_the_command_says_one_line_and_exits_non_zero(tmp_path):
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and "is not a ROS namespace" in lines[0], r.stderr
     assert not (tmp_path / "out").exists()
+
+
+def _counts(params: dict) -> tuple:
+    return (tuple(params["plant_sim"]["expected_subscribers"]),
+            tuple(params["plant_sim"]["expected_source_subscribers"]),
+            params["controller"]["expected_subscribers"],
+            params["reference_generator"]["expected_subscribers"])
+
+
+def test_a_lockstep_rig_waits_for_the_view_a_realtime_one_does_not(tmp_path):
+    """A lockstep run is faster than real time: its plant holds sample 0 until the view's
+    process reads the topics it serves, one more middleware reader each; in realtime sample 0
+    is at its time and the view joins when it can."""
+    from ehfls_ros.launch.compose import node_params
+    from ehfls_ros.launch.topology import groups
+
+    g = groups("composed", recorder=False)
+    alone = _counts(node_params(LaunchOptions(clock="lockstep"), tmp_path, 0.0, g))
+    viewed = _counts(node_params(LaunchOptions(clock="lockstep", view=True), tmp_path, 0.0, g))
+    assert viewed == (tuple(n + 1 for n in alone[0]), tuple(n + 1 for n in alone[1]),
+                      alone[2] + 1, alone[3] + 1)
+    realtime = LaunchOptions(clock="realtime", view=True)
+    assert _counts(node_params(realtime, tmp_path, 0.0, g)) == _counts(
+        node_params(LaunchOptions(clock="realtime"), tmp_path, 0.0, g))
+    # a view given only the force by the user's params file: one more reader of it alone
+    o = LaunchOptions(clock="lockstep", view=True, params_file=_bad_params(
+        tmp_path, "/ehfls/view:\n  ros__parameters:\n    topics: [force]\n"))
+    only_force = _counts(node_params(o, tmp_path, 0.0, g))
+    assert only_force == ((alone[0][0] + 1, *alone[0][1:]), alone[1], alone[2], alone[3])

@@ -87,7 +87,8 @@ def test_launch_view_serves_the_live_force_to_a_foxglove_client(tmp_path):
                               view=True, view_port=port))
         channel, got = _collect(port, "/ehfls/force", 2000, 120.0)
         res = run.join()
-    assert len(got) >= 200, len(got)
+    logs = {p.name: p.read_text()[-600:] for p in res.out_dir.glob("*.log")}
+    assert len(got) >= 200, (len(got), channel, logs)
     stamps = _check_force(channel, got)
     # in order, on the sample grid (the server drops what a slow client cannot take, so a
     # loaded machine may leave gaps; bench/view_cost.py measures the rates)

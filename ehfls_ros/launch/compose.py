@@ -14,7 +14,14 @@ from ..core.errors import ConfigError
 from ..core.faults import DISTURBANCE_TARGETS, PLANT_TARGETS, Fault
 from ..core.mismatch import Rigs
 from ..core.schema import from_mapping
-from ..interface import CHAMBER_TOPICS, PLANT_OUTPUTS, PUBLISHER, RECORDED, SOURCE_OUTPUTS
+from ..interface import (
+    CHAMBER_TOPICS,
+    PLANT_OUTPUTS,
+    PUBLISHER,
+    RECORDED,
+    SOURCE_OUTPUTS,
+    VIEWER,
+)
 from ..parameters import (
     NODE_PARAMS,
     ControllerParams,
@@ -37,11 +44,15 @@ def node_params(o: LaunchOptions, out: Path, start_time: float, groups: Groups
     start = start_time if o.clock == "realtime" else 0.0
     sim_time = {"use_sim_time": o.clock == "lockstep"}
     # the plant starts sample 0 once every subscriber is matched: its own topics' publisher
-    # counts readers and in-process subscribers, the sources' topics it sees in the graph
-    sensors = tuple(sum(expected_readers(t, groups)) for t in PLANT_OUTPUTS)
-    sources = tuple(expected_readers(t, groups)[0] for t in SOURCE_OUTPUTS)
+    # counts readers and in-process subscribers, the sources' topics it sees in the graph.
+    # A view is waited for in lockstep only: a lockstep run, faster than real time, would
+    # otherwise be over before the view's process is up; it paces nothing after sample 0.
+    view = ViewParams(port=o.view_port) if o.view else None
+    viewed = _viewed(view, o) if view is not None and o.clock == "lockstep" else ()
+    sensors = tuple(sum(expected_readers(t, groups, viewed)) for t in PLANT_OUTPUTS)
+    sources = tuple(expected_readers(t, groups, viewed)[0] for t in SOURCE_OUTPUTS)
     # the other publishers hold their first samples until their own readers are matched
-    readers = {t: sum(expected_readers(t, groups)) for t in PUBLISHER}
+    readers = {t: sum(expected_readers(t, groups, viewed)) for t in PUBLISHER}
     n_hosts = hosts(groups)
     truth = rigs(o)
     faults = read_faults(o.faults_file) if o.faults_file else ()
@@ -78,8 +89,8 @@ def node_params(o: LaunchOptions, out: Path, start_time: float, groups: Groups
                 record_file=str(out / "metrics.record.npz"), end_with_plant=o.part == "host"),
                 sim_time),
         }
-        if o.view:
-            built["view"] = (ViewParams(port=o.view_port), {})
+        if view is not None:
+            built["view"] = (view, {})
         if o.bag:
             built["bag_recorder"] = (RecorderParams(
                 output=o.bag, storage=o.storage, clock_mode=o.clock,
@@ -119,6 +130,15 @@ def _check_node(name: str, values: dict[str, Any], params_file: str | None) -> N
 def _faults(faults: tuple[Fault, ...], targets: tuple[str, ...]) -> str:
     """The faults of ``targets`` (one node's), as its parameter's JSON."""
     return json.dumps([f.as_dict() for f in faults if f.target in targets])
+
+
+def _viewed(view: ViewParams, o: LaunchOptions) -> tuple[str, ...]:
+    """The topics the view reads: its own, or those the user's params file gives it."""
+    if not o.params_file:
+        return view.topics
+    scratch: dict[str, dict[str, Any]] = {n: {} for n in NODE_PARAMS}
+    _merge_user_file(scratch, Path(o.params_file))
+    return tuple(str(t) for t in scratch.get(VIEWER, {}).get("topics", view.topics))
 
 
 def _merge_user_file(params: dict[str, dict[str, Any]], path: Path) -> None:

@@ -52,15 +52,17 @@ def groups(layout: str, recorder: bool, external_controller: bool = False) -> Gr
     return out
 
 
-def expected_readers(topic: str, groups: Groups) -> tuple[int, int]:
+def expected_readers(topic: str, groups: Groups, viewed: tuple[str, ...] = ()
+                     ) -> tuple[int, int]:
     """(middleware readers, subscribers in the publisher's own process) of ``topic`` when
     the nodes run in these process groups: one reader per other process with subscribers
     (they share it, ProcessBus), none for the publisher's own process (delivered there
-    without the middleware)."""
+    without the middleware); one more if a view (a process of its own) reads the topics
+    ``viewed`` and is to be waited for."""
     home = next((g for g in groups if PUBLISHER[topic] in g), [])
     subscribers = SUBSCRIBERS[topic]
     remote = sum(1 for g in groups if g is not home and any(n in g for n in subscribers))
-    return remote, sum(1 for n in subscribers if n in home)
+    return remote + (topic in viewed), sum(1 for n in subscribers if n in home)
 
 
 def started(groups: Groups, external_controller: bool, part: str = "all") -> Groups:

@@ -62,7 +62,6 @@ class ViewNode(Node):
         for rel in p.topics:
             if rel not in TOPIC_TYPES:
                 raise ConfigError(f"view: unknown topic {rel!r} (known: {', '.join(TOPIC_TYPES)})")
-        self.server = start_server(p.host, p.port, f"ehfls {self.get_namespace()}")
         self.channels: dict[str, Any] = {}
         self.counts: dict[str, int] = {}
         self.sent = 0
@@ -94,6 +93,10 @@ class ViewNode(Node):
 
             process_bus().subscribe(self, message_class(msgtype), rel, on_sample, RECORDER_QOS,
                                     batch=True)
+        # the channels before the server: a client that connects is advertised them all at
+        # once; a channel added while a client is connected can be advertised before the
+        # server can take its subscription ("subscribe to unknown channel", foxglove-sdk 0.x)
+        self.server = start_server(p.host, p.port, f"ehfls {self.get_namespace()}")
         logger(self).info(f"view: serving {len(self.channels)} topics on ws://{p.host}:{p.port} "
                           f"(Foxglove: Open connection, Foxglove WebSocket), per-sample topics "
                           f"every {p.decimation}th message")
@@ -110,10 +113,10 @@ def serve_bag(path: Path, host: str = "127.0.0.1", port: int = 8765, rate: float
 
     reader = open_reader(path)
     try:
-        server = start_server(host, port, f"ehfls {path.name}")
         channels = {c.id: foxglove.Channel(c.topic, schema=schema(c.msgtype),
                                            message_encoding="cdr")
                     for c in reader.connections}
+        server = start_server(host, port, f"ehfls {path.name}")  # after its channels (ViewNode)
         print(f"view: serving {path} ({len(channels)} topics) on ws://{host}:{port}", flush=True)
         deadline = time.monotonic() + wait_for_client
         while time.monotonic() < deadline and not any(c.has_sinks() for c in channels.values()):
