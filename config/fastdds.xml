@@ -10,10 +10,11 @@
   shared-memory port fills with nobody emptying it; a full port blocks its writers. Announced
   every 0.2 s, a live participant has to miss five in a row to be dropped.
   Measurements: docs/decisions/007-shm-queue-and-lease.md.
-  A reliable writer announces what it has every 50 ms (Fast DDS: 3 s), so a reader that
+  A reliable writer announces what it has every 10 ms (Fast DDS: 3 s), so a reader that
   missed a datagram on the network (a host PC on another machine) asks for it again while
-  the writer's history (200 samples, 0.2 s at 1 kHz) still holds it; with 3 s, such a
-  sample is gone for good: docs/decisions/011-heartbeat-across-hosts.md.
+  the writer's history (200 samples: 0.2 s at 1 kHz, 60 ms of a lockstep run at 3.4x) still
+  holds it; with 3 s, such a sample is gone for good, and with 50 ms it was in 1 run of 3
+  of a lockstep run at 3.4x real time: docs/decisions/011-heartbeat-across-hosts.md.
 -->
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <transport_descriptors>
@@ -45,7 +46,7 @@
   </participant>
   <data_writer profile_name="ehfls_writer" is_default_profile="true">
     <times>
-      <heartbeatPeriod><nanosec>50000000</nanosec></heartbeatPeriod>
+      <heartbeatPeriod><nanosec>10000000</nanosec></heartbeatPeriod>
     </times>
   </data_writer>
 </profiles>
