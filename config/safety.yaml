@@ -35,3 +35,27 @@ plausibility:
   sign_min_force: 2000.0     # N
   sign_samples: 20
   sign_action: indicate
+# error detectors (ehfls_ros/core/detectors.py, docs/safety.md): what each reading should be
+# against the others and the rig's design model, beyond a band for a time. The bands are
+# set from the healthy spreads over the robustness study's plants and laws
+# (python bench/detectors.py: no trip there); indicate: reported, the valve untouched
+detectors:
+  following_band: 2000.0     # N: |r - F| ...
+  following_time: 0.1        # s: ... this long
+  following_action: indicate
+  consistency_band: 1000.0   # N: F against k_f (x + x_ex), k_f and the zero estimated on line
+  consistency_time: 0.02     # s
+  consistency_memory: 5.0    # s
+  consistency_action: indicate
+  noise_band: 250.0          # N: RMS of the residual's sample-to-sample change
+  noise_window: 0.05         # s
+  noise_action: indicate
+  flow_band: 0.4             # the pressure equation's flow residual / the valve's flow
+  flow_time: 0.02            # s
+  flow_window: 0.02          # s
+  flow_memory: 5.0           # s: the valve's gain and the oil's compliance estimated on line
+  flow_floor: 0.02           # of the rated flow
+  flow_action: indicate
+  accel_band: 2.0e-4         # m: disturbance LVDT's second difference against its accelerometer
+  accel_window: 0.05         # s
+  accel_action: indicate

@@ -143,7 +143,7 @@ TOPICS: tuple[Topic, ...] = (
                  "ground truth for the plant's coupling; controllers must not use it",
                  "m, m/s, m/s^2"))),
     Topic("reference", "geometry_msgs/msg/WrenchStamped", REFERENCE,
-          (CONTROLLER, MONITOR, RECORDER), SIGNAL_QOS,
+          (CONTROLLER, PLANT, MONITOR, RECORDER), SIGNAL_QOS,
           (STAMP, Field("wrench.force.x", "reference force r", "N"),
            Field("wrench.torque.x, .y, .z", "r's 1st, 2nd, 3rd time derivatives",
                  "N/s, N/s^2, N/s^3"))),

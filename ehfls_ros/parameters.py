@@ -70,6 +70,8 @@ class PlantParams:
     duration: float = op(0.0, "s", "emulated time to run; 0 runs until stopped", 0.0, 1e7)
     rig_config: str = op("", "", "rig YAML file (empty: config/rig.yaml)")
     safety_config: str = op("", "", "interlock YAML file (empty: config/safety.yaml)")
+    design_config: str = op("", "", "rig YAML file of the rig's design model, the error "
+                            "detectors' (empty: config/rig.yaml; never the truth's mismatch)")
     start_time: float = op(0.0, "s since epoch", "realtime: wall time of sample 0, 0 = when "
                            "peers are up", 0.0, 1e11)
     expected_subscribers: tuple[int, ...] = op(

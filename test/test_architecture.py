@@ -38,19 +38,19 @@ def test_every_node_has_a_parameter_schema_and_every_topic_a_known_node():
 
 @pytest.mark.parametrize("layout,recorder,want", [
     ("composed", True, {"force": (1, 1), "displacement": (1, 1), "pressure": (1, 1),
-                        "disturbance/displacement": (1, 2), "reference": (1, 1),
+                        "disturbance/displacement": (1, 2), "reference": (1, 2),
                         "valve_command": (1, 1)}),
     ("composed", False, {"force": (1, 1), "displacement": (0, 1), "pressure": (0, 1),
-                         "disturbance/displacement": (0, 2), "reference": (1, 1),
+                         "disturbance/displacement": (0, 2), "reference": (1, 2),
                          "valve_command": (1, 1)}),
     ("grouped", True, {"force": (2, 0), "displacement": (2, 0), "pressure": (2, 0),
-                       "disturbance/displacement": (2, 1), "reference": (1, 1),
+                       "disturbance/displacement": (2, 1), "reference": (2, 1),
                        "valve_command": (2, 0)}),
     ("grouped", False, {"force": (2, 0), "displacement": (1, 0), "pressure": (1, 0),
-                        "disturbance/displacement": (1, 1), "reference": (1, 1),
+                        "disturbance/displacement": (1, 1), "reference": (2, 1),
                         "valve_command": (2, 0)}),
     ("per-node", True, {"force": (3, 0), "displacement": (2, 0), "pressure": (2, 0),
-                        "disturbance/displacement": (3, 0), "reference": (3, 0),
+                        "disturbance/displacement": (3, 0), "reference": (4, 0),
                         "valve_command": (3, 0)}),
 ])
 def test_the_topology_counts_one_reader_per_other_process(layout, recorder, want):

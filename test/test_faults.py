@@ -182,6 +182,18 @@ def test_faults_from_a_file_act_in_their_windows_of_a_lockstep_run_and_are_in_th
     np.testing.assert_array_equal(force[:1000], off.trace["force"][:1000])  # before: exact
     assert np.all(force[1000:1500] == force[1000]) and force[1000] == off.trace["force"][1000]
     assert not np.array_equal(force[1500:], off.trace["force"][1500:])  # the loop answered
+    # the offline closed loop with the same faults is the same run, sample for sample, and
+    # its interlocks and error detectors trip at the same samples as the plant's
+    from ehfls_ros.launch.options import read_faults
+
+    faulty = simulate("pid_vf", "random", load_rig("rig"), load_controllers(),
+                      load_experiment().with_duration(3.0), 0, faults=read_faults(str(faults)))
+    np.testing.assert_array_equal(force, faulty.trace["force"])
+    first: dict[str, int] = {}
+    for e in res.stats["plant_sim"]["safety_events"]:
+        first.setdefault(e["source"], e["sample"])
+    assert tuple(first.items()) == faulty.first_trips, (first, faulty.first_trips)
+    assert "force_consistency" in first  # the stuck load cell, seen by the error detectors
     # the disturbance cylinder's LVDT, open loop: the offline reading plus the offset in
     # [2.5, 2.7) s, the offline reading elsewhere; its true motion untouched
     sensed = sig.values["disturbance/displacement"]["position"][:3000]

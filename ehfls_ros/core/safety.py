@@ -17,6 +17,10 @@
   ``<channel>_stuck``), and a load-cell force whose sign disagrees with the cylinder's
   force A P_L while both exceed ``sign_min_force`` for ``sign_samples`` samples (inertia and
   friction are far below that here: ``force_pressure_sign``), each with its action.
+- Error detectors (``detectors.py``), given the rig's design model: the force loop's
+  following error, the load cell against the LVDTs, its noise, the pressure equation's flow
+  residual, the disturbance LVDT against its accelerometer; each trip an event with its
+  action, as the limits'.
 """
 
 from __future__ import annotations
@@ -25,8 +29,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import NamedTuple
 
+from .detectors import DetectorParams, ErrorDetectors, Sensed
 from .errors import ConfigError
-from .params import config_dir
+from .params import RigParams, config_dir
 from .schema import from_mapping, param, read_yaml, validate_fields
 
 ACTIONS = ("indicate", "hold", "stop")
@@ -78,6 +83,7 @@ class SafetyParams:
     command_conflict_stop_after: float = param(0.05, "s", "a held conflict that lasts this long "
                                                "stops the valve", 0.0, 3600.0)
     plausibility: PlausibilityParams = PlausibilityParams()
+    detectors: DetectorParams = DetectorParams()
 
     def __post_init__(self) -> None:
         validate_fields(self)
@@ -121,10 +127,13 @@ class SafetySupervisor:
     events: list[Event] = field(default_factory=list)
     conflicting: bool = False  # a second writer on the valve command, now
     piston_area: float | None = None  # m^2, for the force-pressure check (None: not checked)
+    design: RigParams | None = None  # the rig's design model, for the error detectors (None: none)
     _violating: set[str] = field(default_factory=set)
 
     def __post_init__(self) -> None:
         self._limits = [(name, getattr(self.params, name)) for name in CHANNELS]
+        self.detectors = (ErrorDetectors(self.params.detectors, self.design)
+                          if self.design is not None else None)
         self._last: Readings | None = None
         self._same = [0, 0, 0]  # force, stroke, pressure: samples equal to the one before
         self._disagree = 0
@@ -156,7 +165,8 @@ class SafetySupervisor:
 
     def step(self, k: int, command: float | None, applied_before: float,
              readings: Readings | None, silent: float | None = None,
-             lag: float | None = None) -> tuple[float, tuple[Event, ...]]:
+             lag: float | None = None, sensed: Sensed | None = None
+             ) -> tuple[float, tuple[Event, ...]]:
         """The valve voltage to apply for sample k, and the new events.
 
         ``command`` is the valid command answering sample k (None when none arrived in time),
@@ -168,7 +178,8 @@ class SafetySupervisor:
         for older samples) is alive and does not trip it. ``lag``: how many periods the oldest
         unanswered sample has waited. Before the watchdog is armed, a command counts towards
         arming only while the controller keeps up (``lag`` within the watchdog window); one
-        that lags behind starts the count again.
+        that lags behind starts the count again. ``sensed``: what the rig's controller reads
+        at sample k, for the error detectors (None: they are not stepped).
         """
         new: list[Event] | None = None
         if command is None:
@@ -197,6 +208,11 @@ class SafetySupervisor:
             found = self._plausibility(k, readings)
             if found:
                 new = (new or []) + found
+        if sensed is not None and self.detectors is not None:
+            trips = self.detectors.step(sensed, applied_before)
+            if trips:
+                new = (new or []) + [Event(k, t.source, t.value, t.limit, t.action)
+                                     for t in trips]
         if new is None:
             if self.latched is not None:
                 return (self.hold_value if self.latched.action == "hold" else 0.0), NO_EVENTS

@@ -11,6 +11,7 @@ k; in realtime it integrates with the newest command that has arrived (docs/arch
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -18,13 +19,15 @@ import numpy as np
 
 from .config import ControllerConfig, ExperimentParams
 from .controllers import Controller, ControlSample
+from .detectors import Sensed
 from .disturbance import DisturbanceActuator, DisturbanceSample, PositionProfile
 from .errors import SimulationError
+from .faults import DISTURBANCE_TARGETS, PLANT_TARGETS, Fault, FaultSet
 from .hifi import load_side
 from .metrics import Metrics, compute_metrics
 from .params import RigParams
 from .reference import Reference
-from .rig import DisturbanceMotion, dac_output
+from .rig import DisturbanceMotion, LoadMeasurement, dac_output
 from .safety import Readings, SafetyParams, SafetySupervisor, load_safety
 
 TRACE_FIELDS = (
@@ -54,6 +57,9 @@ class SimResult:
     metrics: Metrics
     nonfinite_commands: int = 0  # samples the law returned NaN or inf at (0 V applied)
     trips: tuple[str, ...] = ()  # the interlocks' events in order: a channel or "watchdog"
+    # the error detectors' largest statistic each (detectors.py), () when none ran
+    detector_peaks: tuple[tuple[str, float], ...] = ()
+    first_trips: tuple[tuple[str, int], ...] = ()  # each source's first event: (source, sample)
 
     def row(self) -> dict[str, Any]:
         return {
@@ -75,9 +81,16 @@ class ClosedLoop:
     def __init__(self, rig: RigParams, experiment: ExperimentParams, scenario: str, seed: int,
                  controller: Controller, disturbance: Any = None,
                  reference: tuple[np.ndarray, ...] | None = None,
-                 safety: SafetyParams | None = None):
+                 safety: SafetyParams | None = None, design: RigParams | None = None,
+                 faults: Sequence[Fault] = ()):
         """``disturbance`` (an object with sample() and advance()) and ``reference`` (r and
-        its three derivatives per sample) replace the simulated ones, e.g. from a bag."""
+        its three derivatives per sample) replace the simulated ones, e.g. from a bag.
+        ``design``: the rig's design model, for its error detectors (None: none run).
+        ``faults`` (core/faults.py) act where the graph's nodes apply them: on the load side's
+        readings, the valve and the cylinder (the plant's), on the disturbance LVDT (the
+        disturbance actuator's, NaN while it drops out); a load-side reading that drops out
+        is held here (in the graph its message is missing: the controller waits, the
+        watchdog trips)."""
         self.rig = rig
         self.dt = rig.integration.sample_time
         self.reference = Reference(experiment.reference, seed)
@@ -87,13 +100,28 @@ class ClosedLoop:
         self.controller = controller
         self.controller.activate(None, 0.0)
         self.safety = SafetySupervisor(safety if safety is not None else load_safety(),
-                                       piston_area=rig.load_cylinder.piston_area)
+                                       piston_area=rig.load_cylinder.piston_area, design=design)
         self._last: tuple[ControlSample, DisturbanceSample] | None = None
         self.k = 0
         self.nonfinite = 0
         self.applied = 0.0
         self.true_force = 0.0
         self._fixed_ref = tuple(a.tolist() for a in reference) if reference is not None else None
+        self.faults = FaultSet(seed=seed)
+        self.faults.replace([f for f in faults if f.target in PLANT_TARGETS])
+        self.dist_faults = FaultSet(seed=seed)
+        self.dist_faults.replace([f for f in faults if f.target in DISTURBANCE_TARGETS])
+        self._reading: LoadMeasurement | None = None
+
+    def first_trips(self) -> tuple[tuple[str, int], ...]:
+        first: dict[str, int] = {}
+        for e in self.safety.events:
+            first.setdefault(e.source, e.sample)
+        return tuple(first.items())
+
+    def detector_peaks(self) -> tuple[tuple[str, float], ...]:
+        d = self.safety.detectors
+        return tuple(d.peaks.items()) if d is not None else ()
 
     def reference_at(self, k: int) -> tuple[float, float, float, float]:
         if self._fixed_ref is not None:
@@ -108,6 +136,15 @@ class ClosedLoop:
             self.plant.reset(d.true)  # at rest, the sensor unloaded, wherever x_ex starts
         self.plant.set_disturbance_position(d.true.position)
         m = self.plant.measure()
+        if self.faults.faults:
+            m = self._faulty(m)
+        if self.dist_faults.faults:
+            t = self.k * self.dt
+            got = self.dist_faults.sensor("disturbance", t, d.position)
+            d = (d._replace(position=math.nan, velocity=math.nan, acceleration=math.nan)
+                 if got is None else
+                 d._replace(position=got,
+                            velocity=self.dist_faults.velocity(t, d.velocity, "disturbance")))
         self.true_force = self.plant.true_force()
         r, r1, r2, r3 = self.reference_at(self.k)
         sample = ControlSample(self.k * self.dt, m.force, m.position, m.velocity, m.pressure,
@@ -116,16 +153,38 @@ class ClosedLoop:
         self._last = (sample, d)
         return sample, d
 
+    def _faulty(self, m: LoadMeasurement) -> LoadMeasurement:
+        """The readings as the faulty transducers give them (a dropped one held)."""
+        t = self.k * self.dt
+        f = self.faults
+        last = self._reading or m
+        force = f.sensor("force", t, m.force)
+        pos = f.sensor("displacement", t, m.position)
+        vel = f.velocity(t, m.velocity)
+        pres = f.sensor("pressure", t, m.pressure)
+        self._reading = LoadMeasurement(
+            last.force if force is None else force, last.position if pos is None else pos,
+            last.velocity if pos is None else vel, last.pressure if pres is None else pres,
+            m.pressure_a, m.pressure_b)
+        return self._reading
+
     def actuate(self, command: float, d: DisturbanceSample) -> float:
         """Hold ``command`` through the D/A and the interlocks (the plant's, identically) over
         [t_k, t_(k+1)) and integrate the sample."""
-        readings = None
+        readings = sensed = None
         if self._last is not None:
             s = self._last[0]
             readings = Readings(s.force, s.position, s.pressure, d.true.position)
+            sensed = Sensed(s.ref, s.force, s.position, s.pressure, s.pressure_a, s.pressure_b,
+                            d.position, d.acceleration)
         self.applied, _ = self.safety.step(self.k, dac_output(command, self.rig), self.applied,
-                                           readings)
-        self.plant.advance(self.applied, d.true)
+                                           readings, sensed=sensed)
+        u = self.applied
+        if self.faults.faults:
+            t = self.k * self.dt
+            u = self.faults.valve(t, u)
+            self.plant.leak_factor = self.faults.leak_factor(t)
+        self.plant.advance(u, d.true)
         self.dist.advance()
         self.k += 1
         return self.applied
@@ -164,13 +223,16 @@ def simulate(
     seed: int = 0,
     controller: Controller | None = None,
     model: RigParams | None = None,
+    faults: Sequence[Fault] = (),
 ) -> SimResult:
     """Run one experiment offline and return its trace and metrics. ``rig`` is the plant's
     truth; the controller is built from ``model`` (its nominal parameters; default: the
-    truth, a controller that knows the plant exactly)."""
+    truth, a controller that knows the plant exactly); ``faults`` injected as in the graph
+    (ClosedLoop)."""
     if controller is None:
         controller = make_from_config(algorithm, model if model is not None else rig, gains)
-    loop = ClosedLoop(rig, experiment, scenario, seed, controller)
+    loop = ClosedLoop(rig, experiment, scenario, seed, controller,
+                      design=model if model is not None else rig, faults=faults)
     n = round(experiment.duration / rig.integration.sample_time)
     if n < 2:
         raise SimulationError("duration must cover at least two samples")
@@ -179,7 +241,8 @@ def simulate(
     metrics = compute_metrics(out["t"], out["reference"], out["force"], out["command"],
                               rig.valve.max_voltage, experiment.settle_time)
     return SimResult(algorithm, scenario, rig.preset, seed, trace, metrics, loop.nonfinite,
-                     tuple(e.source for e in loop.safety.events))
+                     tuple(e.source for e in loop.safety.events), loop.detector_peaks(),
+                     loop.first_trips())
 
 
 class _ReplayedDisturbance:
@@ -220,7 +283,8 @@ def simulate_replay(
     duration = n * rig.integration.sample_time
     experiment = ExperimentParams(duration=duration, settle_time=min(settle_time, duration / 2))
     loop = ClosedLoop(rig, experiment, "none", seed, controller,
-                      disturbance=_ReplayedDisturbance(dist_true, dist_sensed), reference=reference)
+                      disturbance=_ReplayedDisturbance(dist_true, dist_sensed), reference=reference,
+                      design=model if model is not None else rig)
     out = run_loop(loop, n)
     metrics = compute_metrics(out["t"], out["reference"], out["force"], out["command"],
                               rig.valve.max_voltage, settle_time)

@@ -66,7 +66,7 @@ def node_params(o: LaunchOptions, out: Path, start_time: float, groups: Groups
                 expected_subscribers=sensors, expected_source_subscribers=sources,
                 expected_hosts=n_hosts, stats_file=str(out / "plant_sim.stats.json"),
                 start_time=start, faults=_faults(faults, PLANT_TARGETS), rig_config=plant_rig,
-                plant_model=truth.truth.plant_model,
+                plant_model=truth.truth.plant_model, design_config=model_rig,
                 mismatch=json.dumps(dict(truth.mismatch.factors))), {}),
             "disturbance_actuator": (DisturbanceParams(
                 clock_mode=o.clock, preset=o.preset, seed=o.seed, scenario=o.scenario,

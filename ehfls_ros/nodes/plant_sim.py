@@ -23,15 +23,18 @@ from sensor_msgs.msg import FluidPressure, JointState
 from std_srvs.srv import Trigger
 
 from ..core.config import load_rig
+from ..core.detectors import Sensed
+from ..core.disturbance import DisturbanceSample
 from ..core.faults import PLANT_TARGETS, Fault, FaultSet, change_text
 from ..core.hifi import load_side
-from ..core.mismatch import scaled
+from ..core.mismatch import design_model, scaled
 from ..core.rig import DisturbanceMotion, LoadMeasurement, dac_output
 from ..core.safety import Event, Readings, SafetySupervisor, load_safety
 from ..interface import (
     CHAMBER_A_FRAME,
     CHAMBER_B_FRAME,
     CHAMBER_TOPICS,
+    DISTURBANCE_JOINT,
     DISTURBANCE_TRUE_JOINT,
     EXPERIMENT_FINISHED_KEY,
     FORCE_FRAME,
@@ -80,9 +83,11 @@ from ..ros.wire import (
     PressureEncoder,
     TimeEncoder,
     Vector3,
+    Wrench,
     WrenchEncoder,
     decode_joints,
     decode_vector3,
+    decode_wrench,
 )
 from ..ros.writers import WriterWatch, writer_names
 
@@ -119,8 +124,16 @@ class PlantSim(Node):
         self.hosts_max_lag_s = 0.0  # realtime: the hosts' readers' largest lag behind it, s
         self.n_samples = round(self.p.duration / self.dt) if self.p.duration > 0 else -1
         spath = self.p.safety_config
+        # the error detectors work from the rig's design model (its catalogue values), not
+        # from the truth
         self.safety = SafetySupervisor(load_safety(Path(spath) if spath else None),
-                                       piston_area=self.rig_params.load_cylinder.piston_area)
+                                       piston_area=self.rig_params.load_cylinder.piston_area,
+                                       design=design_model(self.p.preset,
+                                                           self.p.design_config or None))
+        # the force reference by stamp, for the following-error detector (the reference
+        # generator runs ahead of the plant)
+        self.references: dict[int, float] = {}
+        self.reference = 0.0
         self.pub_status = self.create_publisher(DiagnosticArray, "status", STATUS_QOS)
         self.create_service(Trigger, "~/reset_faults", self._on_reset)
         self.create_timer(0.5, self._publish_status)
@@ -142,6 +155,8 @@ class PlantSim(Node):
                       SIGNAL_QOS)
         subscribe_raw(self, JointState, "disturbance/displacement", decode_joints,
                       self._on_disturbance, SIGNAL_QOS)
+        subscribe_raw(self, WrenchStamped, "reference", decode_wrench, self._on_reference,
+                      SIGNAL_QOS)
         # one writer of the disturbance (valve_command's is the arbiter's)
         self.guard = SampleGuard()
         self.writers = WriterWatch(self, ["disturbance/displacement"], self.guard)
@@ -149,9 +164,9 @@ class PlantSim(Node):
         # ended when they have it
         self.hosts = HostsHeard(self, self.p.expected_hosts, self._on_host_progress, listen=True)
         window_ns = round(self.p.host_window * 1e9)
-        self.lock: LockstepStepper[DisturbanceMotion] = LockstepStepper(
+        self.lock: LockstepStepper[DisturbanceSample] = LockstepStepper(
             self.dt, self.n_samples, self.hosts.table, window_ns)
-        self.rt: RealtimeStepper[DisturbanceMotion] = RealtimeStepper(self.dt, 0, self.n_samples)
+        self.rt: RealtimeStepper[DisturbanceSample] = RealtimeStepper(self.dt, 0, self.n_samples)
         self.end = RunEnd()
         self.last_answered_ns = -1  # the newest sample whose command came (at the end)
         self.host_stalls = 0
@@ -169,7 +184,8 @@ class PlantSim(Node):
         self.started = False
         self.rig_started = False
         self.last_measurement: Any = None
-        self.last_dist = DisturbanceMotion(0.0, 0.0, 0.0)
+        # the disturbance cylinder's true motion (the coupling) and what its sensors read
+        self.last_dist = DisturbanceSample(DisturbanceMotion(0.0, 0.0, 0.0), 0.0, 0.0, 0.0)
         self.held = 0.0
         self.latency = Stats()
         self.wait_disturbance = Stats()  # lockstep: /clock sent -> disturbance sample k in
@@ -231,7 +247,7 @@ class PlantSim(Node):
             t = k * self.dt
             u = self.faults.valve(t, u)
             self.rig.leak_factor = self.faults.leak_factor(t)
-        self.rig.advance(u, self.last_dist)
+        self.rig.advance(u, self.last_dist.true)
 
     # -- start-up ------------------------------------------------------------------------
     def _missing_peers(self) -> list[str]:
@@ -334,11 +350,37 @@ class PlantSim(Node):
             return
         if not self.guard.accept("disturbance/displacement", msg.stamp_ns):
             return  # a second writer's (protocol/writers.py)
+        try:  # what the rig's controller reads of it, for the error detectors
+            j = msg.name.index(DISTURBANCE_JOINT)
+            sensed = DisturbanceSample(motion, float(msg.position[j]), float(msg.velocity[j]),
+                                       float(msg.effort[j]))
+        except (ValueError, IndexError):
+            sensed = DisturbanceSample(motion, motion.position, motion.velocity,
+                                       motion.acceleration)
         if self.lockstep:
-            self.lock.disturbance(msg.stamp_ns, motion)
+            self.lock.disturbance(msg.stamp_ns, sensed)
             self._lockstep_progress()
         else:
-            self.rt.disturbance(msg.stamp_ns, motion)
+            self.rt.disturbance(msg.stamp_ns, sensed)
+
+    def _on_reference(self, msg: Wrench, _received_ns: int) -> None:
+        if _finite(msg.force_x):
+            refs = self.references
+            refs[msg.stamp_ns] = msg.force_x
+            while len(refs) > 200:  # the sources' lead is a dozen samples
+                del refs[next(iter(refs))]
+
+    def _reference_at(self, k: int) -> float:
+        """Sample k's reference: the one with its stamp, else the last one had (one that
+        comes late in realtime: the band and the time of the detector span samples)."""
+        ns = sample_ns(k, self.dt, self.origin_ns)
+        refs = self.references
+        while refs:
+            first = next(iter(refs))
+            if first > ns:
+                break
+            self.reference = refs.pop(first)
+        return self.reference
 
     def _on_command(self, msg: Vector3, received_ns: int) -> None:
         u = msg.x
@@ -392,7 +434,8 @@ class PlantSim(Node):
             self._report(ev)
 
     # -- the sample ----------------------------------------------------------------------------
-    def _measure_and_publish(self, stamp_ns: int, dist: DisturbanceMotion) -> None:
+    def _measure_and_publish(self, stamp_ns: int, sample: DisturbanceSample) -> None:
+        dist = sample.true
         if not self.rig_started:
             self.rig.reset(dist)  # at rest, the sensor unloaded, wherever x_ex starts
             self.rig_started = True
@@ -421,7 +464,8 @@ class PlantSim(Node):
         pres = self.faults.sensor("pressure", t, m.pressure)
         self.last_measurement = LoadMeasurement(
             last.force if force is None else force, last.position if pos is None else pos,
-            last.velocity if pos is None else vel, last.pressure if pres is None else pres)
+            last.velocity if pos is None else vel, last.pressure if pres is None else pres,
+            m.pressure_a, m.pressure_b)
         if force is not None:
             self.pub_force.publish(self.enc_force.encode(stamp_ns, force))
         if pos is not None:
@@ -557,11 +601,15 @@ class PlantSim(Node):
                lag: float | None = None) -> None:
         """Decide the valve voltage for sample k through the interlocks."""
         m = self.last_measurement
-        readings = (Readings(m.force, m.position, m.pressure, self.last_dist.position)
-                    if m is not None else None)
+        readings = sensed = None
+        if m is not None:
+            readings = Readings(m.force, m.position, m.pressure, self.last_dist.true.position)
+            d = self.last_dist
+            sensed = Sensed(self._reference_at(k), m.force, m.position, m.pressure, m.pressure_a,
+                            m.pressure_b, d.position, d.acceleration)
         u, events = self.safety.step(k, None if command is None else
                                      dac_output(command, self.rig_params), self.held, readings,
-                                     silent, lag)
+                                     silent, lag, sensed)
         self.held = u
         for ev in events:
             self._report(ev)
