@@ -9,6 +9,7 @@ import threading
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
+from pathlib import Path
 from typing import Any
 
 from ehfls_ros.launch import LaunchOptions, LaunchResult, launch
@@ -197,3 +198,61 @@ def plant_log(out_dir: Any, text: str, within: float) -> str:
         if time.monotonic() > deadline:
             raise AssertionError(f"{text!r} not in the plant's log after {within} s: {log[-2000:]}")
         time.sleep(0.1)
+
+
+class MemorySampler:
+    """The resident memory (VmRSS) of a run's node processes, sampled every ``period`` s in
+    a thread: the processes whose command line names the run's params file (``out_dir``).
+    ``samples[name]`` is a list of (seconds since start, MB)."""
+
+    def __init__(self, out_dir: Any, period: float = 10.0):
+        self.params = str(Path(out_dir) / "params.yaml")
+        self.period = period
+        self.samples: dict[str, list[tuple[float, float]]] = {}
+        self._stop = threading.Event()
+        self._t0 = time.monotonic()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _processes(self) -> dict[str, int]:
+        out = {}
+        for pid in subprocess.run(["pgrep", "-f", self.params], capture_output=True,
+                                  text=True).stdout.split():
+            try:
+                cmd = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+            except OSError:
+                continue
+            words = [w.decode(errors="replace") for w in cmd]
+            if "run" in words:  # python -m ehfls_ros run NODE+NODE --ros-args ...
+                out[words[words.index("run") + 1]] = int(pid)
+        return out
+
+    def _run(self) -> None:
+        while not self._stop.wait(self.period):
+            now = time.monotonic() - self._t0
+            for name, pid in self._processes().items():
+                try:
+                    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+                        if line.startswith("VmRSS:"):
+                            mb = int(line.split()[1]) / 1024.0
+                            self.samples.setdefault(name, []).append((now, mb))
+                except OSError:
+                    pass
+
+    def stop(self) -> dict[str, list[tuple[float, float]]]:
+        self._stop.set()
+        self._thread.join(self.period + 5.0)
+        return self.samples
+
+    @staticmethod
+    def growth(series: list[tuple[float, float]], warmup: float) -> tuple[float, float]:
+        """(MB per hour fitted after ``warmup`` s, MB grown from the first sample after it to
+        the largest); (0, 0) with fewer than two samples there."""
+        import numpy as np
+
+        pts = [(t, m) for t, m in series if t >= warmup]
+        if len(pts) < 2:
+            return 0.0, 0.0
+        t, m = np.array(pts).T
+        slope = float(np.polyfit(t, m, 1)[0]) * 3600.0
+        return slope, float(m.max() - m[0])

@@ -421,13 +421,18 @@ def test_a_disk_that_fills_ends_the_recording_with_a_clear_error_and_the_rig_goe
 
     disk = tmp_path / "disk"
     disk.mkdir()
+    # flushed every 0.1 s of wall time: a lockstep run faster than real time (3.4x here)
+    # fills 1 MiB within the default 1 s, before its first flush
+    params = tmp_path / "params.yaml"
+    params.write_text("/ehfls/bag_recorder:\n  ros__parameters:\n    flush_period: 0.1\n")
     subprocess.run(["mount", "-t", "tmpfs", "-o", "size=1m", "tmpfs", str(disk)], check=True)
     try:
         env = {**os.environ, "PYTHONPATH": str(ROOT), "ROS_DOMAIN_ID": "143",
                "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
         r = subprocess.run([sys.executable, "-m", "ehfls_ros", "launch", "--algorithm", "pid_vf",
                             "--duration", "6", "--bag", str(disk / "bag"), "--out",
-                            str(tmp_path / "run")], capture_output=True, text=True, env=env,
+                            str(tmp_path / "run"), "--params-file", str(params)],
+                           capture_output=True, text=True, env=env,
                            timeout=300)
         shutil.copytree(disk / "bag", tmp_path / "bag")
     finally:

@@ -285,3 +285,25 @@ def test_a_second_writer_on_the_valve_is_a_command_source_conflict_and_loses_not
     assert "stray" not in sig.controllers, sig.controllers
     assert any(int(v.get("valve_command.rejected", "0")) > 0 and
                "/ehfls/stray" in v.get("valve_command.writers", "") for _, v, _ in sig.status)
+
+
+HOG = "while True:\n    pass\n"
+
+
+def test_the_rigs_sample_is_what_a_test_waits_for_under_a_cpu_hog(tmp_path):
+    """wait_for_sample (test/rosutil.py) under a busy loop on each core at normal priority,
+    as a loaded machine: it returns once the plant has said sample k, not before, and while
+    the run is still on (a test acting then acts mid-run), whatever the start-up took."""
+    hogs = [subprocess.Popen([sys.executable, "-c", HOG]) for _ in range(os.cpu_count() or 2)]
+    try:
+        with ros_domain(196):
+            run = Background(LaunchOptions(clock="realtime", duration=8.0, algorithm="pid_vf",
+                                           out_dir=str(tmp_path / "run")))
+            said = wait_for_sample(3000, within=STARTUP_MARGIN + 120.0)
+            res = run.join()
+    finally:
+        for h in hogs:
+            h.kill()
+            h.wait()
+    plant = res.stats["plant_sim"]
+    assert 3000 <= said < plant["samples"] == 8000, (said, plant["samples"])

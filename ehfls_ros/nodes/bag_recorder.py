@@ -28,6 +28,7 @@ from ..bag import TOPIC_TYPES, BagError, BagWriter, QosInfo
 from ..core.errors import ConfigError
 from ..interface import plant_overload, plant_status
 from ..parameters import RecorderParams
+from ..protocol.timing import Stats
 from ..protocol.writers import SampleGuard
 from ..ros.bus import process_bus
 from ..ros.clock import grid_now_ns
@@ -123,6 +124,7 @@ class BagRecorderNode(Node):
             # shared with this process's other subscribers, in batches (ProcessBus)
             process_bus().subscribe(self, message_class(msgtype), topic, on_sample, RECORDER_QOS,
                                     batch=True)
+        self.flushes = Stats(4096)  # s each flush took (the soak bench reads its p99)
         self.create_timer(p.flush_period, self._flush)
         self.received = 0
         self.write_errors = 0
@@ -196,6 +198,7 @@ class BagRecorderNode(Node):
         except STORAGE_ERRORS as exc:
             self._storage_failed(exc)
         self.flush_time = time.perf_counter() - t0
+        self.flushes.add(self.flush_time)
 
     def close(self) -> None:
         if self.overload is not None:
@@ -211,7 +214,8 @@ class BagRecorderNode(Node):
             "node": self.get_fully_qualified_name(), "received": self.received,
             "write_errors": self.write_errors, "undecodable": self.undecodable,
             "storage_error": self.storage_error, "dropped": self.dropped,
-            "counts": self.writer.counts, "writers": self.guard.report()})
+            "counts": self.writer.counts, "writers": self.guard.report(),
+            "flush_s": self.flushes.summary()})
 
 
 def main(args: list[str] | None = None) -> int:
