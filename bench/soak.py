@@ -56,7 +56,8 @@ def soak(clock: str, minutes: float, period: float, tmp: Path) -> dict[str, Any]
     return {"clock": clock, "minutes": minutes, "wall_s": wall, "samples": n,
             "plant_samples": res.stats["plant_sim"]["samples"],
             "bag_counts": counts, "bag_lost": lost,
-            "bag_complete": all(c == n for c in counts.values()) and not any(lost.values()),
+            # every sample's message (the sources publish a few beyond the last), no gap
+            "bag_complete": all(c >= n for c in counts.values()) and not any(lost.values()),
             "monitor_lost": res.summary.get("lost_samples"),
             "flush_s": rec.get("flush_s"), "bag_bytes": sum(
                 f.stat().st_size for f in bag.rglob("*") if f.is_file()),

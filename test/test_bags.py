@@ -453,3 +453,30 @@ def test_a_disk_that_fills_ends_the_recording_with_a_clear_error_and_the_rig_goe
         sig = read_signals(bag)
     stamps = sig.stamps["force"]
     assert stamps.size > 500 and np.all(np.diff(stamps) == 1_000_000)  # up to the stop, whole
+
+
+def test_a_two_minute_lockstep_run_records_every_sample_and_its_processes_hold_their_memory(tmp_path):
+    """The suite's soak (bench/soak.py runs 30 min): 120000 samples of every signal topic in
+    the bag, no gap, and no node process's resident memory grows by more than 6 MB after the
+    first third of the run: 75 bytes kept a sample would (the monitor's lists of floats kept
+    128); the rig's process grows about 2 MB there as its statistics' rings fill."""
+    from .rosutil import MemorySampler
+
+    bag = tmp_path / "bag"
+    with ros_domain(197):
+        run = Background(opts(tmp_path, clock="lockstep", duration=120.0, algorithm="pid_vf",
+                              bag=str(bag)))
+        mem = MemorySampler(tmp_path / "run", period=2.0)
+        t0 = time.monotonic()
+        res = run.join(timeout=900.0)
+        wall = time.monotonic() - t0
+        samples = mem.stop()
+    assert res.stats["plant_sim"]["samples"] == 120000
+    sig = read_signals(bag)
+    for topic in SIGNAL_TOPICS:
+        stamps = sig.stamps[topic]
+        assert stamps.size >= 120000 and np.all(np.diff(stamps) == 1_000_000), topic
+    assert len(samples) == 2, samples.keys()  # the rig's process and the host's
+    for name, series in samples.items():
+        _slope, grown = MemorySampler.growth(series, wall / 3.0)
+        assert grown < 6.0, (name, grown, series)

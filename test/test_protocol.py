@@ -600,3 +600,24 @@ def test_a_guard_that_outlives_runs_takes_a_much_older_stamp_as_a_new_run():
     assert g.accept("force", 4899 * MS)  # older by more: a new run starts
     assert g.accept("force", 4900 * MS) and not g.accept("force", 4900 * MS)
     assert SampleGuard().accept("force", 0) and not SampleGuard(restart_ns=None).topics
+
+
+def test_the_monitors_signal_log_spills_to_disk_and_reads_back_whole(tmp_path):
+    import numpy as np
+
+    from ehfls_ros.protocol.monitor import SignalLog
+
+    log = SignalLog(str(tmp_path / "rec.log"), 4, chunk=1000)
+    rows = np.arange(10_500 * 4, dtype=float).reshape(10_500, 4)
+    for row in rows:
+        log.append(*row)
+    assert len(log) == 10_500 and log.written == 10_000  # ten chunks on disk, the rest held
+    assert log._buf.shape == (1000, 4) and log.last == list(rows[-1])
+    cols = log.arrays()
+    for i, c in enumerate(cols):
+        np.testing.assert_array_equal(c, rows[:, i])
+    assert (tmp_path / "rec.log").stat().st_size == 10_500 * 4 * 8
+    log.remove()
+    assert not (tmp_path / "rec.log").exists()
+    empty = SignalLog(str(tmp_path / "none.log"), 2)
+    assert [c.size for c in empty.arrays()] == [0, 0]

@@ -12,6 +12,8 @@ computed by the same function as the offline simulator, to ``summary_file``.
 from __future__ import annotations
 
 import math
+import os
+import tempfile
 import time
 from pathlib import Path
 from typing import Any
@@ -25,7 +27,7 @@ from ..core.config import load_experiment, load_rig
 from ..core.metrics import RunningMetrics, compute_metrics
 from ..interface import sample_index
 from ..parameters import MetricsParams
-from ..protocol.monitor import LawSwitches, StampGaps
+from ..protocol.monitor import LawSwitches, SignalLog, StampGaps
 from ..protocol.timing import Stats
 from ..protocol.writers import SampleGuard
 from ..ros.bus import subscribe_raw
@@ -68,10 +70,13 @@ class MetricsNode(Node):
         self.forces: dict[int, float] = {}
         self.cmds: dict[int, float] = {}
         self.origin_ns: int | None = None
-        self.t: list[float] = []
-        self.r: list[float] = []
-        self.f: list[float] = []
-        self.u: list[float] = []
+        # t, r, F, u of every paired sample, on disk a chunk at a time (protocol/monitor.py)
+        if self.p.record_file:
+            log_path = self.p.record_file + ".log"
+        else:
+            fd, log_path = tempfile.mkstemp(prefix="ehfls-metrics-", suffix=".log")
+            os.close(fd)
+        self.log = SignalLog(log_path, 4)
         self.laws = LawSwitches()
         period_ns = round(self.dt * 1e9)
         first = 0 if self.lockstep else None
@@ -126,10 +131,7 @@ class MetricsNode(Node):
             t = sample_index(ns, self.dt, self.origin_ns) * self.dt
             r, f, u = self.refs.pop(ns), self.forces.pop(ns), self.cmds.pop(ns)
             self.running.add(t, r, f)
-            self.t.append(t)
-            self.r.append(r)
-            self.f.append(f)
-            self.u.append(u)
+            self.log.append(t, r, f, u)
         for buf in (self.refs, self.forces, self.cmds):
             while len(buf) > 2000:
                 buf.pop(next(iter(buf)))
@@ -151,7 +153,7 @@ class MetricsNode(Node):
         st.message = f"{self.laws.current or 'waiting'}: RMSE {self.running.rmse:.1f} N"
         values: dict[str, Any] = {
             "rmse_N": f"{self.running.rmse:.6f}", "peak_error_N": f"{self.running.peak:.6f}",
-            "samples": self.running.count, "paired_samples": len(self.t),
+            "samples": self.running.count, "paired_samples": len(self.log),
             "algorithm": self.laws.current,
             "switches": ";".join(f"{t:.3f}:{a}" for t, a in self.laws.switches[-20:]),
             "law_flips": self.laws.flips,
@@ -164,7 +166,7 @@ class MetricsNode(Node):
         self.pub.publish(arr)
 
     def summary(self) -> dict[str, Any]:
-        out: dict[str, Any] = {"samples": len(self.t), "lost_samples": self.lost,
+        out: dict[str, Any] = {"samples": len(self.log), "lost_samples": self.lost,
                                "lost_force_samples": self.force_gaps.missing,
                                "lost_reference_samples": self.reference_gaps.missing,
                                "switches": self.laws.switches, "algorithm": self.laws.current,
@@ -172,9 +174,10 @@ class MetricsNode(Node):
                                "latency_s": self.latency.summary(), "settle_time": self.settle_time,
                                "running_rmse": self.running.rmse, "running_peak": self.running.peak,
                                "writers": self.guard.report()}
-        if len(self.t) > 2 and self.t[-1] >= self.settle_time:
-            m = compute_metrics(np.asarray(self.t), np.asarray(self.r), np.asarray(self.f),
-                                np.asarray(self.u), self.umax, self.settle_time)
+        if len(self.log) > 2 and self.log.last[0] >= self.settle_time:
+            t, r, f, u = self.log.arrays()
+            m = compute_metrics(np.asarray(t), np.asarray(r), np.asarray(f), np.asarray(u),
+                                self.umax, self.settle_time)
             out["metrics"] = m.as_dict()
         return out
 
@@ -184,8 +187,10 @@ class MetricsNode(Node):
         if record:
             import numpy as np
 
-            np.savez(record, t=np.asarray(self.t), reference=np.asarray(self.r),
-                     force=np.asarray(self.f), command=np.asarray(self.u))
+            t, r, f, u = self.log.arrays()
+            np.savez(record, t=np.asarray(t), reference=np.asarray(r), force=np.asarray(f),
+                     command=np.asarray(u))
+        self.log.remove()
 
 
 def main(args: list[str] | None = None) -> int:

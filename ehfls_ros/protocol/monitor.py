@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 
 class StampGaps:
     """Samples missing from one per-sample topic: gaps between consecutive stamps (a reader
@@ -59,3 +61,56 @@ class LawSwitches:
         self.current, self._candidate = frame_id, ""
         self.switches.append((self._since, frame_id))
         return self._since, frame_id
+
+
+class SignalLog:
+    """The monitor's paired signals, one row of ``columns`` floats a sample, held in memory a
+    chunk at a time and appended to ``path`` (raw float64, row-major) when a chunk fills, so
+    the process's memory does not grow with the run (a rig runs for hours: a Python list of
+    floats a signal was 128 bytes a sample, 460 MB an hour at 1 kHz). :meth:`arrays` reads the
+    whole log back (memory-mapped) once the run is over."""
+
+    def __init__(self, path: str, columns: int, chunk: int = 1 << 15):
+        import numpy as np
+
+        self.path = path
+        self.columns = columns
+        self._buf = np.empty((chunk, columns))
+        self._n = 0  # rows in the buffer
+        self.written = 0  # rows on disk
+        self.last = [0.0] * columns
+        with open(path, "wb"):
+            pass
+
+    def __len__(self) -> int:
+        return self.written + self._n
+
+    def append(self, *row: float) -> None:
+        self._buf[self._n] = row
+        self.last = list(row)
+        self._n += 1
+        if self._n == self._buf.shape[0]:
+            self._spill()
+
+    def _spill(self) -> None:
+        with open(self.path, "ab") as f:
+            self._buf[:self._n].tofile(f)
+        self.written += self._n
+        self._n = 0
+
+    def arrays(self) -> list[Any]:
+        """The columns, whole (disk-backed), after the last append."""
+        import numpy as np
+
+        self._spill()
+        if not self.written:
+            return [np.empty(0) for _ in range(self.columns)]
+        rows = np.memmap(self.path, dtype=np.float64, mode="r", shape=(self.written, self.columns))
+        return [rows[:, i] for i in range(self.columns)]
+
+    def remove(self) -> None:
+        import contextlib
+        import os
+
+        with contextlib.suppress(OSError):
+            os.remove(self.path)
