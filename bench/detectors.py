@@ -28,7 +28,7 @@ import numpy as np
 from ehfls_ros.core import laws
 from ehfls_ros.core.config import load_controllers, load_experiment
 from ehfls_ros.core.detectors import DETECTORS
-from ehfls_ros.core.faults import Fault
+from ehfls_ros.core.faults import FAULT_TABLE, Fault
 from ehfls_ros.core.mismatch import design_model, scaled
 from ehfls_ros.core.params import config_dir
 from ehfls_ros.core.robustness import cases, load_uncertainty
@@ -100,19 +100,6 @@ def markdown(plant: str, draws: int, s: dict[str, Any], wall: float) -> str:
     return "\n".join(lines) + "\n"
 
 
-# (target, kind, value) of bench/faults.py: each injected 1 s into a 3 s run, for 1 s
-FAULTS = (
-    ("force", "offset", 3000.0), ("force", "gain", -1.0), ("force", "drift", 4000.0),
-    ("force", "stuck", 0.0), ("force", "dropout", 0.0), ("force", "noise", 500.0),
-    ("force", "saturation", 1000.0),
-    ("displacement", "offset", 0.005), ("displacement", "stuck", 0.0),
-    ("displacement", "dropout", 0.0),
-    ("pressure", "gain", -1.0), ("pressure", "stuck", 0.0), ("pressure", "dropout", 0.0),
-    ("valve", "stuck_spool", 0.0), ("valve", "dead_band", 1.0), ("valve", "flow_loss", 0.5),
-    ("valve", "command_ignored", 0.0), ("cylinder", "leak", 3.0),
-    ("disturbance", "offset", 0.005), ("disturbance", "stuck", 0.0),
-    ("disturbance", "dropout", 0.0),
-)
 FAULT_LAWS = ("pid_vf", "nafbc")
 
 
@@ -135,7 +122,7 @@ def detection(target: str, kind: str, value: float, algorithm: str, plant_model:
 
 
 def fault_table(plant_model: str) -> list[dict[str, Any]]:
-    return [detection(t, k, v, a, plant_model) for t, k, v in FAULTS for a in FAULT_LAWS]
+    return [detection(t, k, v, a, plant_model) for t, k, v in FAULT_TABLE for a in FAULT_LAWS]
 
 
 def _ms(x: float | None) -> str:

@@ -23,7 +23,7 @@ import numpy as np
 import yaml
 
 from ehfls_ros.bag import BagError, read_signals, recover
-from ehfls_ros.core.faults import Fault
+from ehfls_ros.core.faults import FAULT_TABLE, Fault
 from ehfls_ros.core.params import config_dir
 from ehfls_ros.launch import LaunchOptions, launch
 from test.rosutil import Background as Run  # the tests' helpers: one pgrep loop, one launch thread
@@ -364,20 +364,10 @@ def plant_stall(tmp: Path) -> list[dict[str, Any]]:
 
 
 # (target, kind, value): each injected 1 s into a 3 s lockstep run, for 1 s
-INJECTED = (
-    ("force", "offset", 3000.0), ("force", "gain", -1.0), ("force", "drift", 4000.0),
-    ("force", "stuck", 0.0), ("force", "dropout", 0.0), ("force", "noise", 500.0),
-    ("force", "saturation", 1000.0),
-    ("displacement", "offset", 0.005), ("displacement", "stuck", 0.0),
-    ("displacement", "dropout", 0.0),
-    ("pressure", "gain", -1.0), ("pressure", "stuck", 0.0), ("pressure", "dropout", 0.0),
-    ("valve", "stuck_spool", 0.0), ("valve", "dead_band", 1.0), ("valve", "flow_loss", 0.5),
-    ("valve", "command_ignored", 0.0), ("cylinder", "leak", 3.0),
-)
+INJECTED = tuple(f for f in FAULT_TABLE if f[0] != "disturbance")
 INJECTED_LAWS = ("pid_vf", "nafbc")
 # the disturbance cylinder's LVDT (the disturbance actuator applies these)
-INJECTED_DISTURBANCE = (("disturbance", "offset", 0.005), ("disturbance", "stuck", 0.0),
-                        ("disturbance", "dropout", 0.0))
+INJECTED_DISTURBANCE = tuple(f for f in FAULT_TABLE if f[0] == "disturbance")
 
 
 def injected_faults(tmp: Path, entries: tuple[tuple[str, str, float], ...] = INJECTED

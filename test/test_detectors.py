@@ -12,7 +12,7 @@ import pytest
 from ehfls_ros.core.config import load_controllers, load_experiment, load_rig
 from ehfls_ros.core.detectors import DETECTORS, DetectorParams, ErrorDetectors, Sensed
 from ehfls_ros.core.errors import ConfigError
-from ehfls_ros.core.faults import Fault
+from ehfls_ros.core.faults import FAULT_TABLE, Fault
 from ehfls_ros.core.mismatch import design_model, scaled
 from ehfls_ros.core.robustness import cases, load_uncertainty
 from ehfls_ros.core.simulator import simulate
@@ -124,19 +124,6 @@ def test_a_bad_detector_setting_is_refused_with_its_name():
         DetectorParams(flow_action="ignore")
 
 
-FAULTS = (
-    ("force", "offset", 3000.0), ("force", "gain", -1.0), ("force", "drift", 4000.0),
-    ("force", "stuck", 0.0), ("force", "dropout", 0.0), ("force", "noise", 500.0),
-    ("force", "saturation", 1000.0), ("displacement", "offset", 0.005),
-    ("displacement", "stuck", 0.0), ("displacement", "dropout", 0.0),
-    ("pressure", "gain", -1.0), ("pressure", "stuck", 0.0), ("pressure", "dropout", 0.0),
-    ("valve", "stuck_spool", 0.0), ("valve", "dead_band", 1.0), ("valve", "flow_loss", 0.5),
-    ("valve", "command_ignored", 0.0), ("cylinder", "leak", 3.0),
-    ("disturbance", "offset", 0.005), ("disturbance", "stuck", 0.0),
-    ("disturbance", "dropout", 0.0),
-)
-
-
 def test_the_fault_table_offline_with_the_default_detectors():
     """Each fault kind of the fault table, 1 s into a 3 s run of pid_vf on the rig: detected
     (by an interlock, a plausibility check or an error detector) within the fault's second,
@@ -144,12 +131,12 @@ def test_the_fault_table_offline_with_the_default_detectors():
     model = design_model("rig")
     exp = dataclasses.replace(load_experiment(), duration=3.0)
     found = {}
-    for target, kind, value in FAULTS:
+    for target, kind, value in FAULT_TABLE:
         res = simulate("pid_vf", "random", model, load_controllers(), exp, 0, model=model,
                        faults=(Fault(target, kind, value, 1.0, 1.0),))
         found[(target, kind)] = sorted(s for s, k in res.first_trips if 1000 <= k < 2000)
     missed = sorted(k for k, v in found.items() if not v)
-    assert len(FAULTS) - len(missed) >= 16, missed
+    assert len(FAULT_TABLE) - len(missed) >= 16, missed
     assert ("cylinder", "leak") in missed
     # the new detectors are what sees these
     assert "force_consistency" in found[("force", "offset")]

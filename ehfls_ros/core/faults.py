@@ -54,6 +54,21 @@ VALUE_MEANING = {
 }
 NEEDS_VALUE = ("offset", "gain", "drift", "noise", "saturation", "dead_band", "flow_loss", "leak")
 AT_ONCE = -1.0  # a start < 0: the moment the fault is injected (FaultSet.replace fills it in)
+# The fault table's injections (target, kind, value): one of each kind, the value a rig's
+# fault of that kind could have; bench/faults.py puts each 1 s into a 3 s lockstep run for
+# 1 s, bench/detectors.py and test_detectors.py offline
+FAULT_TABLE: tuple[tuple[str, str, float], ...] = (
+    ("force", "offset", 3000.0), ("force", "gain", -1.0), ("force", "drift", 4000.0),
+    ("force", "stuck", 0.0), ("force", "dropout", 0.0), ("force", "noise", 500.0),
+    ("force", "saturation", 1000.0),
+    ("displacement", "offset", 0.005), ("displacement", "stuck", 0.0),
+    ("displacement", "dropout", 0.0),
+    ("pressure", "gain", -1.0), ("pressure", "stuck", 0.0), ("pressure", "dropout", 0.0),
+    ("valve", "stuck_spool", 0.0), ("valve", "dead_band", 1.0), ("valve", "flow_loss", 0.5),
+    ("valve", "command_ignored", 0.0), ("cylinder", "leak", 3.0),
+    ("disturbance", "offset", 0.005), ("disturbance", "stuck", 0.0),
+    ("disturbance", "dropout", 0.0),
+)
 
 
 def change_text(started: Iterable[Fault], ended: Iterable[Fault]) -> str:
