@@ -214,10 +214,9 @@ def test_faults_injected_and_cleared_at_run_time_and_bad_ones_refused(tmp_path):
     import os
     import subprocess
     import sys
-    import time
     from pathlib import Path
 
-    from .rosutil import Background, opts, ros_domain, wait_for_recording
+    from .rosutil import Background, opts, ros_domain, wait_for_recording, wait_for_sample
 
     root = Path(__file__).resolve().parents[1]
     bag = tmp_path / "bag"
@@ -240,7 +239,10 @@ def test_faults_injected_and_cleared_at_run_time_and_bad_ones_refused(tmp_path):
         listed, bad, bad_json = (done(p) for p in [
             start("fault", "list"), start("fault", "inject", "valve", "offset"),
             start("param", "set", "plant_sim", "faults", "[{")])
-        time.sleep(0.5)
+        # cleared 1000 samples after the plant is seen with the fault listed, whatever the
+        # lockstep's speed
+        at = wait_for_sample(0, within=60.0)
+        wait_for_sample(at + 1000, within=60.0)
         cleared = done(start("fault", "clear"))
         res = run.join()
     assert injected.returncode == 0 and "force offset 2000 N from when it was injected" in \

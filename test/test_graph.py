@@ -112,8 +112,6 @@ def test_controller_swaps_between_all_four_without_a_bump_and_rejects_bad_values
 
     order = ["pid_vf", "backstepping", "abc", "nafbc"]
     with ros_domain(113):
-        # long enough that the four swaps (1.2 s of wall time apart) fall inside the run even
-        # when lockstep runs at 3x real time
         run = Background(opts(tmp_path, algorithm="nafbc", duration=20.0, scenario="random"))
         with GraphClient() as g:
             deadline = time.monotonic() + 30
@@ -134,11 +132,12 @@ def test_controller_swaps_between_all_four_without_a_bump_and_rejects_bad_values
             ok, reason = g.param_set("/ehfls/controller", "abc.k1", "fast")
             assert not ok
             assert g.param_get("/ehfls/controller", "algorithm") == "nafbc"
-            time.sleep(1.0)
-            for algo in order:
+            # each swap at a sample of the experiment (the plant's status), whatever the
+            # lockstep's speed: 3, 6, 9 and 12 s into the 20 s run
+            for k, algo in zip((3000, 6000, 9000, 12000), order):
+                wait_for_sample(k, within=120.0)
                 ok, reason = g.param_set("/ehfls/controller", "algorithm", algo)
                 assert ok, reason
-                time.sleep(1.2)
         res = run.join()
     switches = [a for _, a in res.summary["switches"]]
     assert switches == ["nafbc", *order], switches
