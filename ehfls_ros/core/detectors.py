@@ -219,10 +219,18 @@ class ErrorDetectors:
         self.prev: Sensed | None = None
         # the largest value of each statistic once checked (how close a run came to its band;
         # for the band-for-time checks, the largest value kept for their time)
-        self.peaks = dict.fromkeys(DETECTORS, 0.0)
+        self._noise_peak = self._acc_peak = 0.0
         self._follow_peak = _Sustained(self.n_follow)
         self._cons_peak = _Sustained(self.n_cons)
         self._flow_peak = _Sustained(self.n_flow)
+
+    @property
+    def peaks(self) -> dict[str, float]:
+        """Each detector's largest statistic so far, in DETECTORS' order."""
+        return {"following_error": self._follow_peak.peak,
+                "force_consistency": self._cons_peak.peak, "force_noise": self._noise_peak,
+                "pressure_flow": self._flow_peak.peak,
+                "disturbance_consistency": self._acc_peak}
 
     def step(self, s: Sensed, valve: float) -> list[Trip]:
         """The trips of this sample: ``s`` what is read now, ``valve`` the voltage the valve
@@ -247,7 +255,6 @@ class ErrorDetectors:
         if self.n_follow:
             e = s.reference - s.force
             self._follow_peak.push(abs(e))
-            self.peaks["following_error"] = self._follow_peak.peak
             if abs(e) > p.following_band:
                 self.c_follow += 1
                 if self.c_follow == self.n_follow:
@@ -269,7 +276,6 @@ class ErrorDetectors:
         inside = abs(r) <= p.consistency_band
         if self.n_cons and self.w >= 100.0:
             self._cons_peak.push(abs(r))
-            self.peaks["force_consistency"] = self._cons_peak.peak
             if not inside:
                 self.c_cons += 1
                 if self.c_cons == self.n_cons:
@@ -290,8 +296,8 @@ class ErrorDetectors:
             dr = r - self.last_r
             self.noise_ms += self.noise_alpha * (dr * dr - self.noise_ms)
             rms = math.sqrt(self.noise_ms)
-            if self.k > 2 * round(1.0 / self.noise_alpha) and rms > self.peaks["force_noise"]:
-                self.peaks["force_noise"] = rms
+            if self.k > 2 * round(1.0 / self.noise_alpha) and rms > self._noise_peak:
+                self._noise_peak = rms
             if rms > p.noise_band:
                 if not self.noisy and self.k > 2 * round(1.0 / self.noise_alpha):
                     out.append(Trip("force_noise", rms, p.noise_band, p.noise_action))
@@ -326,8 +332,8 @@ class ErrorDetectors:
                 x_mid = self.xd_ring.buf[(self.xd_ring.i + n - 1) % (2 * n)]  # x(k - n)
                 second = s.dist_position - 2.0 * x_mid + x_old
                 err = second - b2_prev * self.dt * self.dt
-                if abs(err) > self.peaks["disturbance_consistency"]:
-                    self.peaks["disturbance_consistency"] = abs(err)
+                if abs(err) > self._acc_peak:
+                    self._acc_peak = abs(err)
                 if abs(err) > p.accel_band:
                     if not self.acc_bad:
                         out.append(Trip("disturbance_consistency", err, p.accel_band,
@@ -357,7 +363,6 @@ class ErrorDetectors:
         inside = abs(rel) <= p.flow_band
         if self.f_w >= self.flow_warmup:
             self._flow_peak.push(abs(rel))
-            self.peaks["pressure_flow"] = self._flow_peak.peak
             if not inside:
                 self.c_flow += 1
                 if self.c_flow == self.n_flow:

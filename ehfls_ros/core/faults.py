@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from .errors import ConfigError
+from .rig import LoadMeasurement
 
 SENSORS = ("force", "displacement", "pressure", "disturbance")
 PLANT_TARGETS = ("force", "displacement", "pressure", "valve", "cylinder")  # plant_sim's
@@ -273,6 +274,22 @@ class FaultSet:
             elif k == "command_ignored":
                 u = 0.0
         return u
+
+    def load_readings(self, t: float, m: LoadMeasurement, last: LoadMeasurement
+                      ) -> tuple[LoadMeasurement, float | None, float | None, float | None]:
+        """The load side's readings at ``t`` as its faulty transducers give them: the
+        measurement the interlocks and detectors take (a dropped reading: ``last``'s held),
+        and the force, position and pressure to publish (None: dropped, no message). The
+        chamber transducers take no injected fault."""
+        force = self.sensor("force", t, m.force)
+        pos = self.sensor("displacement", t, m.position)
+        vel = self.velocity(t, m.velocity)
+        pres = self.sensor("pressure", t, m.pressure)
+        held = LoadMeasurement(
+            last.force if force is None else force, last.position if pos is None else pos,
+            last.velocity if pos is None else vel, last.pressure if pres is None else pres,
+            m.pressure_a, m.pressure_b)
+        return held, force, pos, pres
 
     def leak_factor(self, t: float) -> float:
         factor = 1.0

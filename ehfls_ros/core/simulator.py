@@ -155,17 +155,7 @@ class ClosedLoop:
 
     def _faulty(self, m: LoadMeasurement) -> LoadMeasurement:
         """The readings as the faulty transducers give them (a dropped one held)."""
-        t = self.k * self.dt
-        f = self.faults
-        last = self._reading or m
-        force = f.sensor("force", t, m.force)
-        pos = f.sensor("displacement", t, m.position)
-        vel = f.velocity(t, m.velocity)
-        pres = f.sensor("pressure", t, m.pressure)
-        self._reading = LoadMeasurement(
-            last.force if force is None else force, last.position if pos is None else pos,
-            last.velocity if pos is None else vel, last.pressure if pres is None else pres,
-            m.pressure_a, m.pressure_b)
+        self._reading = self.faults.load_readings(self.k * self.dt, m, self._reading or m)[0]
         return self._reading
 
     def actuate(self, command: float, d: DisturbanceSample) -> float:

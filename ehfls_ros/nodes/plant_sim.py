@@ -28,7 +28,7 @@ from ..core.disturbance import DisturbanceSample
 from ..core.faults import PLANT_TARGETS, Fault, FaultSet, change_text
 from ..core.hifi import load_side
 from ..core.mismatch import design_model, scaled
-from ..core.rig import DisturbanceMotion, LoadMeasurement, dac_output
+from ..core.rig import DisturbanceMotion, dac_output
 from ..core.safety import Event, Readings, SafetySupervisor, load_safety
 from ..interface import (
     CHAMBER_A_FRAME,
@@ -457,15 +457,9 @@ class PlantSim(Node):
         t = sample_index(stamp_ns, self.dt, self.origin_ns) * self.dt
         self._faults_changed(t)
         self.peak_true_force = max(self.peak_true_force, abs(self.rig.true_force()))
-        last = self.last_measurement or m
-        force = self.faults.sensor("force", t, m.force)
-        pos = self.faults.sensor("displacement", t, m.position)
-        vel = self.faults.velocity(t, m.velocity)
-        pres = self.faults.sensor("pressure", t, m.pressure)
-        self.last_measurement = LoadMeasurement(
-            last.force if force is None else force, last.position if pos is None else pos,
-            last.velocity if pos is None else vel, last.pressure if pres is None else pres,
-            m.pressure_a, m.pressure_b)
+        self.last_measurement, force, pos, pres = self.faults.load_readings(
+            t, m, self.last_measurement or m)
+        vel = self.last_measurement.velocity
         if force is not None:
             self.pub_force.publish(self.enc_force.encode(stamp_ns, force))
         if pos is not None:
