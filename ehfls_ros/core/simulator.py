@@ -19,16 +19,15 @@ import numpy as np
 
 from .config import ControllerConfig, ExperimentParams
 from .controllers import Controller, ControlSample
-from .detectors import Sensed
 from .disturbance import DisturbanceActuator, DisturbanceSample, PositionProfile
 from .errors import SimulationError
 from .faults import DISTURBANCE_TARGETS, PLANT_TARGETS, Fault, FaultSet
-from .hifi import load_side
+from .hardware import LoadHardware
 from .metrics import Metrics, compute_metrics
 from .params import RigParams
 from .reference import Reference
-from .rig import DisturbanceMotion, LoadMeasurement, dac_output
-from .safety import Readings, SafetyParams, SafetySupervisor, load_safety
+from .rig import DisturbanceMotion
+from .safety import SafetyParams, SafetySupervisor, load_safety
 
 TRACE_FIELDS = (
     "t", "reference", "force", "force_true", "command", "valve_voltage", "position",
@@ -96,22 +95,21 @@ class ClosedLoop:
         self.reference = Reference(experiment.reference, seed)
         self.dist = disturbance if disturbance is not None else DisturbanceActuator(
             rig, PositionProfile(experiment.disturbance(scenario), seed), seed)
-        self.plant = load_side(rig, seed)
+        self.hw = LoadHardware(rig, seed, SafetySupervisor(
+            safety if safety is not None else load_safety(),
+            piston_area=rig.load_cylinder.piston_area, design=design))
+        self.plant, self.safety = self.hw.plant, self.hw.safety
         self.controller = controller
         self.controller.activate(None, 0.0)
-        self.safety = SafetySupervisor(safety if safety is not None else load_safety(),
-                                       piston_area=rig.load_cylinder.piston_area, design=design)
-        self._last: tuple[ControlSample, DisturbanceSample] | None = None
+        self._ref = 0.0  # sample k's reference, for the following-error detector
         self.k = 0
         self.nonfinite = 0
         self.applied = 0.0
         self.true_force = 0.0
         self._fixed_ref = tuple(a.tolist() for a in reference) if reference is not None else None
-        self.faults = FaultSet(seed=seed)
-        self.faults.replace([f for f in faults if f.target in PLANT_TARGETS])
+        self.hw.faults.replace([f for f in faults if f.target in PLANT_TARGETS])
         self.dist_faults = FaultSet(seed=seed)
         self.dist_faults.replace([f for f in faults if f.target in DISTURBANCE_TARGETS])
-        self._reading: LoadMeasurement | None = None
 
     def first_trips(self) -> tuple[tuple[str, int], ...]:
         first: dict[str, int] = {}
@@ -132,12 +130,7 @@ class ClosedLoop:
     def sense(self) -> tuple[ControlSample, DisturbanceSample]:
         """Sample the disturbance cylinder and the load side at t_k (what the A/D delivers)."""
         d = self.dist.sample()
-        if self.k == 0:
-            self.plant.reset(d.true)  # at rest, the sensor unloaded, wherever x_ex starts
-        self.plant.set_disturbance_position(d.true.position)
-        m = self.plant.measure()
-        if self.faults.faults:
-            m = self._faulty(m)
+        m = self.hw.sample(self.k, d.true)[0]  # (in the graph a dropped reading is no message)
         if self.dist_faults.faults:
             t = self.k * self.dt
             got = self.dist_faults.sensor("disturbance", t, d.position)
@@ -145,36 +138,18 @@ class ClosedLoop:
                  if got is None else
                  d._replace(position=got,
                             velocity=self.dist_faults.velocity(t, d.velocity, "disturbance")))
-        self.true_force = self.plant.true_force()
+        self.true_force = self.hw.true_force
         r, r1, r2, r3 = self.reference_at(self.k)
-        sample = ControlSample(self.k * self.dt, m.force, m.position, m.velocity, m.pressure,
-                               d.position, d.velocity, d.acceleration, r, r1, r2, r3,
-                               m.pressure_a, m.pressure_b)
-        self._last = (sample, d)
-        return sample, d
-
-    def _faulty(self, m: LoadMeasurement) -> LoadMeasurement:
-        """The readings as the faulty transducers give them (a dropped one held)."""
-        self._reading = self.faults.load_readings(self.k * self.dt, m, self._reading or m)[0]
-        return self._reading
+        self._ref = r
+        return ControlSample(self.k * self.dt, m.force, m.position, m.velocity, m.pressure,
+                             d.position, d.velocity, d.acceleration, r, r1, r2, r3,
+                             m.pressure_a, m.pressure_b), d
 
     def actuate(self, command: float, d: DisturbanceSample) -> float:
         """Hold ``command`` through the D/A and the interlocks (the plant's, identically) over
         [t_k, t_(k+1)) and integrate the sample."""
-        readings = sensed = None
-        if self._last is not None:
-            s = self._last[0]
-            readings = Readings(s.force, s.position, s.pressure, d.true.position)
-            sensed = Sensed(s.ref, s.force, s.position, s.pressure, s.pressure_a, s.pressure_b,
-                            d.position, d.acceleration)
-        self.applied, _ = self.safety.step(self.k, dac_output(command, self.rig), self.applied,
-                                           readings, sensed=sensed)
-        u = self.applied
-        if self.faults.faults:
-            t = self.k * self.dt
-            u = self.faults.valve(t, u)
-            self.plant.leak_factor = self.faults.leak_factor(t)
-        self.plant.advance(u, d.true)
+        self.hw.actuate(self.k, command, d, self._ref)
+        self.applied = self.hw.held
         self.dist.advance()
         self.k += 1
         return self.applied

@@ -21,6 +21,9 @@ from __future__ import annotations
 
 from collections import deque
 from collections.abc import Sequence
+from typing import NamedTuple
+
+from ..core.safety import Event, SafetySupervisor
 
 RECENT = 256  # stamps answered, remembered to see a second answer to one sample
 UNKNOWN = "?"  # a writer whose node the graph does not name yet (discovery under way)
@@ -93,3 +96,56 @@ class CommandArbiter:
             self.conflict_since = None
             return True
         return False
+
+
+class ConflictNews(NamedTuple):
+    """What a conflict's start, escalation or end brings: a line for the log ("" none; an
+    error when ``error``), the interlocks' new events, and ``over`` (one writer left)."""
+
+    say: str
+    error: bool = False
+    events: tuple[Event, ...] = ()
+    over: bool = False
+
+
+class ValveControl:
+    """The arbiter's verdicts carried to the interlocks (core/safety.py): a conflict that
+    starts trips ``command_conflict``, one that lasts escalates, and one that is over lets
+    ``reset`` clear the latched fault."""
+
+    def __init__(self, arbiter: CommandArbiter, safety: SafetySupervisor):
+        self.arbiter = arbiter
+        self.safety = safety
+
+    def command(self, stamp_ns: int, frame_id: str, now: float, k: int, held: float
+                ) -> ConflictNews | None:
+        """A command's stamp (``frame_id``: the law that sent it) at the plant's sample k
+        with the valve at ``held`` V."""
+        if self.arbiter.command(stamp_ns, now):
+            return self._started(f"a second command for sample {stamp_ns} ({frame_id!r})",
+                                 k, held)
+        return None
+
+    def watch(self, writers: Sequence[str] | None, now: float, k: int, held: float
+              ) -> ConflictNews | None:
+        """The writers now in the graph (None: not looked at); a conflict's course."""
+        a = self.arbiter
+        conflict = a.conflict_since is not None
+        if writers is not None and a.graph(writers, now):
+            return self._started(f"{len(writers)} writers in the graph", k, held)
+        if not conflict:
+            return None
+        if a.one_writer_left(now):
+            self.safety.conflict_over()
+            return ConflictNews(f"command source conflict over: one writer left "
+                                f"({', '.join(a.writers) or 'none'}); `ehfls rig reset` "
+                                "clears the fault", over=True)
+        events = self.safety.conflict(k, len(a.writers), a.conflict_lasted(now), held)
+        return ConflictNews("", events=events) if events else None
+
+    def _started(self, why: str, k: int, held: float) -> ConflictNews:
+        a = self.arbiter
+        return ConflictNews(
+            f"command source conflict: a second writer on valve_command ({why}; writers "
+            f"{', '.join(a.writers) or 'none seen yet'}); {a.owner or 'none'} has control",
+            True, self.safety.conflict(k, max(len(a.writers), 2), 0.0, held))

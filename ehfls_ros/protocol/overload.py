@@ -88,3 +88,10 @@ class OverloadWatch:
     def report(self) -> OverloadReport:
         return OverloadReport(self.threshold_s, self.action, self.longest_s, self.stalls_over,
                               self.first_sample, self.halted)
+
+    def stall_text(self, k: int, length_s: float, halt: bool) -> str:
+        """The log line of the first stall over the threshold (at the tick of sample k)."""
+        return (f"realtime: overload, a stall of {length_s * 1e3:.1f} ms (limit "
+                f"{self.threshold_s * 1e3:.1f} ms) at sample {k}; " +
+                ("halting: valve to null, the run ends" if halt else
+                 f"the run goes on, marked overloaded ({self.report().describe()})"))

@@ -13,12 +13,14 @@ command through the interlocks and integrate, send ``/clock``, end).
   accounting: the time the plant itself stood still is not the controller's silence.
 - :class:`RunEnd`: after the last sample the plant's process waits for the hosts to have
   it (both modes), bounded by the command timeout.
-- :func:`timeout_decision`: what the plant does when it has waited too long.
+- :func:`timeout_decision`: what the plant does when it has waited too long;
+  :class:`TimeoutWatch` keeps the books of its waits.
 """
 
 from __future__ import annotations
 
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Generic, NamedTuple, TypeVar
 
@@ -307,26 +309,41 @@ class RealtimeStepper(Generic[D]):
 class RunEnd:
     """After the last sample: the plant says its experiment is over, and its process ends
     when every host has the last sample and command (``over`` -> ``draining`` ->
-    ``finished``)."""
+    ``finished``). It keeps how long the hosts took to have it (``drain_s``) and, during
+    the run, how far they fell behind (``max_lag_s``)."""
 
     def __init__(self) -> None:
         self.over = False  # the last sample is out
         self.draining = False  # the samples are done, the hosts not yet
         self.finished = False
+        self.drain_s: float | None = None  # s from the last sample out to the hosts' having it
+        self.max_lag_s = 0.0  # s, the hosts' readers' largest lag behind the newest sample
+        self._out_at = 0.0
+
+    def progress(self, hosts: HostTable, newest_sample_ns: int) -> None:
+        """During a realtime run: how far the hosts' readers are behind the newest sample
+        (beyond the writers' history they lose samples: starved of CPU)."""
+        taken = [v for v in hosts.samples.values() if v >= 0]
+        if taken and not self.over:
+            self.max_lag_s = max(self.max_lag_s, (newest_sample_ns - min(taken)) / 1e9)
 
     def last_sample_out(self, hosts: HostTable, last_sample_ns: int,
-                        last_command_ns: int) -> bool:
+                        last_command_ns: int, now: float = 0.0) -> bool:
         """True when the run ends at once (no host to wait for, or they have it all)."""
         self.over = True
+        self._out_at = now
         if not hosts.required or hosts.have_all(last_sample_ns, last_command_ns):
+            self.drain_s = 0.0
             self.finish()
             return True
         self.draining = True
         return False
 
-    def host_progress(self, hosts: HostTable, last_sample_ns: int, last_command_ns: int) -> bool:
+    def host_progress(self, hosts: HostTable, last_sample_ns: int, last_command_ns: int,
+                      now: float = 0.0) -> bool:
         """True when this progress lets a draining run end."""
         if self.draining and hosts.have_all(last_sample_ns, last_command_ns):
+            self.drain_s = now - self._out_at
             self.finish()
             return True
         return False
@@ -368,3 +385,45 @@ def timeout_decision(waited: float, limit: float, resend_period: float, waiting_
         return TimeoutDecision(hosts="slow" if slow else "gone")
     return TimeoutDecision(resend_clock=lockstep and waited > resend_period,
                            input_timeout=waited > limit)
+
+
+class TimeoutWatch:
+    """The plant's waits: since when it waits, when the hosts last moved, and the counts of
+    what the waits led to (the stats file's). :meth:`check` decides by
+    :func:`timeout_decision` and keeps the books; the node carries the decision out."""
+
+    def __init__(self, now: float, resend_period: float):
+        self.since = now
+        self.resend_period = resend_period
+        self._moves, self._moved_at = 0, now
+        self.host_stalls = 0  # waited on for slow hosts
+        self.hosts_given_up = 0  # hosts gone: no longer waited for (pacing, end of a run)
+        self.timeouts = 0  # lockstep: went on without a command or a disturbance sample
+        self.clock_resends = 0
+        self.alive = 0  # the hosts' writers in the graph when last asked
+
+    def waiting(self, now: float) -> None:
+        """The plant waits from ``now`` (it sent a clock, or a sample, or resumed)."""
+        self.since = now
+
+    def check(self, now: float, limit: float, waiting_hosts: bool, hosts: HostTable,
+              hosts_alive: Callable[[], int], lockstep: bool) -> TimeoutDecision:
+        """``hosts_alive``: how many hosts' writers are in the graph, asked only when the
+        answer matters (past the limit, waiting for hosts)."""
+        waited = now - self.since
+        alive = self.alive = hosts_alive() if waiting_hosts and waited > limit else 0
+        if hosts.moves != self._moves:
+            self._moves, self._moved_at = hosts.moves, now
+        d = timeout_decision(waited, limit, self.resend_period, waiting_hosts, alive,
+                             hosts.required, lockstep, now - self._moved_at)
+        if d.hosts == "slow":
+            self.host_stalls += 1
+            self.since = now
+        elif d.hosts == "gone":
+            self.hosts_given_up += 1
+        if d.resend_clock:
+            self.clock_resends += 1
+        if d.input_timeout:
+            self.timeouts += 1
+            self.since = now
+        return d

@@ -100,3 +100,33 @@ class TickTimer:
                 "period_deviation_s": self.deviation.summary(),
                 "lateness_s": self.lateness.summary(),
                 "stalls": [{"ended_at": t, "length_s": p} for t, p in self.stalls],}  # graph clock
+
+
+class LockstepTiming:
+    """Where a lockstep run's wall time goes: the wait from /clock to the disturbance
+    sample, and from the sample out to its command (perf_counter s)."""
+
+    def __init__(self) -> None:
+        self.wait_disturbance = Stats()  # /clock sent -> disturbance sample k in
+        self.wait_command = Stats()  # sample k sent -> its command in
+        self._t0 = self._clock_sent = self._sample_sent = 0.0
+        self.wall = 0.0  # s, the run's wall time
+
+    def start(self, now: float) -> None:
+        self._t0 = now
+
+    def clock_sent(self, now: float) -> None:
+        self._clock_sent = now
+
+    def sample_sent(self, now: float) -> None:
+        self.wait_disturbance.add(now - self._clock_sent)
+        self._sample_sent = now
+
+    def command_in(self, now: float) -> None:
+        self.wait_command.add(now - self._sample_sent)
+
+    def done(self, now: float, samples: int, dt: float) -> str:
+        """The run's last sample is done: its wall time and speed, said."""
+        self.wall = now - self._t0
+        return (f"lockstep: {samples} samples done in {self.wall:.2f} s "
+                f"({samples * dt / self.wall:.2f}x real time)")

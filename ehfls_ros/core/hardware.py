@@ -1,0 +1,82 @@
+"""The load side's hardware at one sample: the cylinder (the truth), its transducers with
+their injected faults, the interlocks and error detectors, the D/A.
+
+The offline loop (simulator.ClosedLoop) and the plant node run this one class, so a run
+offline and a run through the graph in lockstep compute the same numbers: at sample k,
+:meth:`LoadHardware.sample` gives what the A/D reads (and what each transducer publishes:
+None where a fault drops it), :meth:`LoadHardware.actuate` puts the answer to sample k
+through the D/A and the interlocks and integrates the sample.
+"""
+
+from __future__ import annotations
+
+from .detectors import Sensed
+from .disturbance import DisturbanceSample
+from .faults import FaultSet
+from .hifi import load_side
+from .params import RigParams
+from .rig import DisturbanceMotion, LoadMeasurement, LoadRig, dac_output
+from .safety import Event, Readings, SafetySupervisor
+
+
+class LoadHardware:
+    def __init__(self, rig: RigParams, seed: int, safety: SafetySupervisor):
+        self.rig = rig
+        self.dt = rig.integration.sample_time
+        self.plant: LoadRig = load_side(rig, seed)
+        self.safety = safety
+        self.faults = FaultSet(seed=seed)  # on the readings, the valve and the cylinder
+        self.reading: LoadMeasurement | None = None  # the last readings (a dropped one held)
+        self.held = 0.0  # V, what the D/A holds (the interlocks' output)
+        self.true_force = 0.0  # N, what the specimen takes at the last sample
+        self.peak_true_force = 0.0  # N, its largest magnitude while faults were injected
+
+    @property
+    def started(self) -> bool:
+        """Sampled at least once."""
+        return self.reading is not None
+
+    def sample(self, k: int, dist: DisturbanceMotion
+               ) -> tuple[LoadMeasurement, float | None, float | None, float | None]:
+        """Sample k with the disturbance cylinder's true motion ``dist``: the readings (what
+        the interlocks, the detectors and the controller take; a dropped one held) and the
+        force, position and pressure each transducer gives (None: dropped, no message). The
+        rig starts at rest, the sensor unloaded, wherever the disturbance cylinder is."""
+        plant = self.plant
+        if self.reading is None:
+            plant.reset(dist)
+        plant.set_disturbance_position(dist.position)
+        m = plant.measure()
+        self.true_force = plant.true_force()
+        if not self.faults.faults:
+            self.reading = m
+            return m, m.force, m.position, m.pressure
+        if abs(self.true_force) > self.peak_true_force:
+            self.peak_true_force = abs(self.true_force)
+        self.reading, force, pos, pres = self.faults.load_readings(k * self.dt, m,
+                                                                    self.reading or m)
+        return self.reading, force, pos, pres
+
+    def actuate(self, k: int, command: float | None, dist: DisturbanceSample, reference: float,
+                silent: float | None = None, lag: float | None = None) -> tuple[Event, ...]:
+        """The command answering sample k (V; None: none came) through the D/A and the
+        interlocks, held over [t_k, t_(k+1)) while the sample integrates through the valve's
+        and the cylinder's injected faults; the interlocks' events. ``reference``: sample k's
+        force reference (N, for the following-error detector); ``silent``, ``lag``: the
+        watchdog's accounting in realtime (SafetySupervisor.step)."""
+        m = self.reading
+        readings = sensed = None
+        if m is not None:
+            readings = Readings(m.force, m.position, m.pressure, dist.true.position)
+            sensed = Sensed(reference, m.force, m.position, m.pressure, m.pressure_a,
+                            m.pressure_b, dist.position, dist.acceleration)
+        self.held, events = self.safety.step(
+            k, None if command is None else dac_output(command, self.rig), self.held, readings,
+            silent, lag, sensed)
+        u = self.held
+        if self.faults.faults:
+            t = k * self.dt
+            u = self.faults.valve(t, u)
+            self.plant.leak_factor = self.faults.leak_factor(t)
+        self.plant.advance(u, dist.true)
+        return events
