@@ -145,11 +145,21 @@ def wait_for_sample_0(log: Any, within: float) -> None:
     raise AssertionError(f"the plant did not start within {within} s ({log})")
 
 
-def wait_for_sample(k: int, within: float, namespace: str = "/ehfls") -> int:
+def wait_for_sample(k: int, within: float, namespace: str = "/ehfls",
+                    after_now: bool = False) -> int:
     """Wait until the plant says on its ``status`` (twice a second, key ``sample``) that it
-    has reached sample ``k``: a graph test acts at a point of the experiment, not at a
-    wall-clock instant a loaded machine can move. Returns the sample it said; fails after
-    ``within`` seconds (the domain is the test's, ros_domain)."""
+    has reached sample ``k`` (``after_now``: ``k`` samples past the one it says now): a graph
+    test acts at a point of the experiment, not at a wall-clock instant a loaded machine can
+    move. Returns the sample it said; fails after ``within`` seconds (the domain is the
+    test's, ros_domain)."""
+    return wait_for_status("status", "/interlocks", "sample", k, within, namespace, after_now)
+
+
+def wait_for_status(topic: str, name_suffix: str, key: str, k: int, within: float,
+                    namespace: str = "/ehfls", after_now: bool = False) -> int:
+    """Wait until a DiagnosticArray ``topic`` (the plant's ``status``, the monitor's
+    ``metrics``) says ``key`` >= ``k`` in its status named ``...name_suffix``; the value it
+    said. ``after_now``: ``k`` past the value said first (its transient history drained)."""
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.executors import SingleThreadedExecutor
@@ -163,20 +173,26 @@ def wait_for_sample(k: int, within: float, namespace: str = "/ehfls") -> int:
     def on_status(msg: DiagnosticArray) -> None:
         for st in msg.status:
             for kv in st.values:
-                if kv.key == "sample" and st.name.endswith("/interlocks"):
+                if kv.key == key and st.name.endswith(name_suffix):
                     seen[0] = max(seen[0], int(kv.value))
 
     try:
-        node = rclpy.create_node("test_wait_for_sample", context=ctx)
-        node.create_subscription(DiagnosticArray, f"{namespace}/status", on_status, STATUS_QOS)
+        node = rclpy.create_node("test_wait_for_status", context=ctx)
+        node.create_subscription(DiagnosticArray, f"{namespace}/{topic}", on_status, STATUS_QOS)
         executor = SingleThreadedExecutor(context=ctx)
         executor.add_node(node)
         deadline = time.monotonic() + within
-        while seen[0] < k:
+        target = None if after_now else k
+        while target is None or seen[0] < target:
             if time.monotonic() > deadline:
-                raise AssertionError(f"the plant did not reach sample {k} within {within} s "
-                                     f"(last said: {seen[0]})")
+                raise AssertionError(f"{topic} did not say {key} {target if target is not None else k} "
+                                     f"within {within} s (last said: {seen[0]})")
             executor.spin_once(timeout_sec=0.1)
+            if target is None and seen[0] >= 0:
+                end = time.monotonic() + 0.3  # the rest of the transient history
+                while time.monotonic() < end:
+                    executor.spin_once(timeout_sec=0.05)
+                target = seen[0] + k
         executor.shutdown()
         node.destroy_node()
     finally:

@@ -27,6 +27,7 @@ from .rosutil import (
     ros_domain,
     wait_for_recording,
     wait_for_sample,
+    wait_for_status,
 )
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -295,10 +296,11 @@ def test_play_feeds_a_metrics_node(lockstep_bag, tmp_path):
                                  "-p", f"summary_file:={summary}", "-p", "settle_time:=0.5"],
                                 env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         try:
-            time.sleep(2.0)
+            wait_for_status("metrics", "/metrics", "paired_samples", 0, within=60.0)  # it is up
             _cli("play", str(bag), "--rate", "2.0", "--topics", "/ehfls/reference",
                  "/ehfls/force", "/ehfls/valve_command", env=env)
-            time.sleep(0.5)
+            # it has taken every played sample (it says so once a second)
+            wait_for_status("metrics", "/metrics", "paired_samples", 2000, within=60.0)
         finally:
             node.send_signal(signal.SIGINT)
             node.wait(timeout=10)

@@ -15,17 +15,17 @@ from pathlib import Path
 
 from ehfls_ros.bag import custom_data, read_signals
 
-from .rosutil import Background, opts, pid_of, ros_domain, wait_for_sample_0
+from .rosutil import Background, opts, pid_of, ros_domain, wait_for_sample
 
 ROOT = Path(__file__).resolve().parents[1]
 STOP_S = 0.2
 
 
-def _stall(pattern: str, run_dir: Path) -> None:
-    """The plant's process stopped STOP_S, 1 s into its experiment."""
+def _stall(pattern: str) -> None:
+    """The plant's process stopped STOP_S, a second or so into its experiment (at the
+    plant's sample 1000, as its status says it)."""
     pid = pid_of(pattern, 40.0)
-    wait_for_sample_0(run_dir / "plant_sim.log", 60.0)
-    time.sleep(1.0)
+    wait_for_sample(1000, within=60.0)
     os.kill(pid, signal.SIGSTOP)
     time.sleep(STOP_S)
     os.kill(pid, signal.SIGCONT)
@@ -36,7 +36,7 @@ def test_a_stalled_run_is_marked_overloaded_in_its_result_bag_and_evaluation(tmp
     with ros_domain(141):
         run = Background(opts(tmp_path, clock="realtime", duration=4.0, algorithm="pid_vf",
                               bag=str(bag), processes="per-node"))
-        _stall(f"run plant_sim --ros-args --params-file {tmp_path}", tmp_path / "run")
+        _stall(f"run plant_sim --ros-args --params-file {tmp_path}")
         res = run.join()
     assert not res.failed, res.failure_log
     over = res.overload
@@ -70,7 +70,7 @@ def test_overload_action_halt_ends_the_run_with_the_valve_at_null(tmp_path):
              "--processes", "per-node", "--out", str(tmp_path / "run")],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
         try:
-            _stall(f"run plant_sim --ros-args --params-file {tmp_path}", tmp_path / "run")
+            _stall(f"run plant_sim --ros-args --params-file {tmp_path}")
             stdout, stderr = proc.communicate(timeout=120)
         finally:
             proc.kill()

@@ -304,6 +304,7 @@ def test_the_silence_after_the_plants_last_sample_is_no_fault_but_a_new_experime
 def test_killed_controller_trips_the_watchdog_and_a_restarted_one_resumes_after_reset(tmp_path):
     """kill -9 of the target's process (controller and reference) during a realtime run."""
     from ehfls_ros.bag import read_signals
+    from ehfls_ros.tools import GraphClient
 
     from .rosutil import (
         Background,
@@ -333,12 +334,16 @@ def test_killed_controller_trips_the_watchdog_and_a_restarted_one_resumes_after_
         # during control: once the recording is under way (a controller killed before the
         # plant starts never armed the watchdog), 1 s later
         wait_for_recording(bag, 40.0)
-        wait_for_sample(2000, within=60.0)
+        killed_at = wait_for_sample(2000, within=60.0)
         os.kill(pid, signal.SIGKILL)
-        time.sleep(2.0)
+        wait_for_sample(killed_at + 2000, within=60.0)  # two seconds of the rig without it
         restarted, env = _restart_target(tmp_path / "run" / "params.yaml")
         try:
-            time.sleep(3.0)
+            # the restarted controller answers (its commands are ignored while the fault
+            # is latched); the reset a second of the experiment later
+            with GraphClient() as g:
+                assert g.echo("/ehfls/valve_command", 1, timeout=60.0)
+            wait_for_sample(1000, within=60.0, after_now=True)
             reset = _run("rig", "reset", env=env)
             reset_mono_ns = time.monotonic_ns()
             res = run.join()
