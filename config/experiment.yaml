@@ -20,9 +20,11 @@ random:                # "random position reference of amplitude 1 mm and freque
   max_frequency: 10.0  # Hz
   random_period: 10.0  # s
   step_frequency: 2.0
+  sine_frequency: 10.0
 step:                  # "step position reference of amplitude 0.5 mm and frequency 2 Hz"
   scenario: step
   amplitude: 0.5e-3    # m: square wave between +0.5 and -0.5 mm
   max_frequency: 10.0
   random_period: 10.0
   step_frequency: 2.0  # Hz
+  sine_frequency: 10.0 # Hz, the sine profile (`ehfls frequency-response` sets its own)

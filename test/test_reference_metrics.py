@@ -74,6 +74,19 @@ def test_disturbance_profiles_match_the_paper():
     np.testing.assert_allclose(xs, [5e-4, -5e-4, 5e-4, -5e-4])
 
 
+def test_the_sine_profile_has_its_analytic_derivatives():
+    p = PositionProfile(DisturbanceProfileParams(scenario="sine", amplitude=5e-4,
+                                                 sine_frequency=12.0))
+    t = np.linspace(0.0, 0.3, 301)
+    x, v, a = p.evaluate(t)
+    np.testing.assert_allclose(x, 5e-4 * np.sin(2 * np.pi * 12.0 * t), rtol=0, atol=1e-15)
+    h = 1e-6
+    up, dn = p.evaluate(t + h), p.evaluate(t - h)
+    np.testing.assert_allclose((up[0] - dn[0]) / (2 * h), v, rtol=0, atol=1e-6 * np.max(np.abs(v)))
+    np.testing.assert_allclose((up[1] - dn[1]) / (2 * h), a, rtol=0, atol=1e-6 * np.max(np.abs(a)))
+    np.testing.assert_array_equal(p.evaluate_samples(10, 5, 1e-3)[0], p.evaluate(np.arange(10, 15) * 1e-3)[0])
+
+
 def test_sampled_multisine_from_one_fft_agrees_with_the_sum_of_sines():
     """The sampled path (one inverse FFT per period) against the direct sum, over more than
     a period, for the disturbance profile and the random reference, and the fallback when

@@ -19,16 +19,21 @@ from .schema import param, validate_fields
 from .signals import Multisine
 from .valve import flow_gain, load_flow, quantize, saturate
 
-SCENARIOS = ("random", "step", "none")
+SCENARIOS = ("random", "step", "none")  # the experiment's scenarios (config/experiment.yaml)
+# the profiles the cylinder tracks: the scenarios' and a sine, which the frequency response
+# (core/frequency.py) excites the loop with
+PROFILES = (*SCENARIOS, "sine")
 
 
 @dataclass(frozen=True)
 class DisturbanceProfileParams:
-    scenario: str = param("random", "", "disturbance position profile", choices=SCENARIOS)
+    scenario: str = param("random", "", "disturbance position profile", choices=PROFILES)
     amplitude: float = param(1e-3, "m", "peak position of the profile", 0.0, 0.04)
     max_frequency: float = param(10.0, "Hz", "highest frequency in the random profile", 0.1, 200.0)
     random_period: float = param(10.0, "s", "period of the random multisine", 0.5, 1000.0)
     step_frequency: float = param(2.0, "Hz", "square-wave frequency of the step profile", 0.01, 100.0)
+    sine_frequency: float = param(10.0, "Hz", "frequency of the sine profile, amplitude sin(2 pi "
+                                  "f t)", 0.01, 500.0)
 
     def __post_init__(self) -> None:
         validate_fields(self)
@@ -40,6 +45,7 @@ class PositionProfile:
     ``random``: a periodic multisine with equal amplitudes at k / random_period for every k up
     to max_frequency, random phases from the seed, scaled so that its peak is the amplitude.
     ``step``: a square wave between +amplitude and -amplitude at step_frequency.
+    ``sine``: amplitude sin(2 pi sine_frequency t).
     """
 
     def __init__(self, params: DisturbanceProfileParams, seed: int = 0):
@@ -64,6 +70,10 @@ class PositionProfile:
             phase = np.mod(t * p.step_frequency, 1.0)
             x = np.where(phase < 0.5, p.amplitude, -p.amplitude)
             return x, np.zeros_like(t), np.zeros_like(t)
+        if p.scenario == "sine":
+            w = 2.0 * math.pi * p.sine_frequency
+            s, c = np.sin(w * t), np.cos(w * t)
+            return p.amplitude * s, p.amplitude * w * c, -p.amplitude * w * w * s
         z = np.zeros_like(t)
         return z, z.copy(), z.copy()
 

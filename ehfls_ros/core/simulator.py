@@ -20,7 +20,12 @@ import numpy as np
 from .config import ControllerConfig, ExperimentParams
 from .controllers import Controller, ControlSample
 from .detectors import Sensed
-from .disturbance import DisturbanceActuator, DisturbanceSample, PositionProfile
+from .disturbance import (
+    DisturbanceActuator,
+    DisturbanceProfileParams,
+    DisturbanceSample,
+    PositionProfile,
+)
 from .errors import SimulationError
 from .faults import DISTURBANCE_TARGETS, PLANT_TARGETS, Fault, FaultSet
 from .hifi import load_side
@@ -60,6 +65,10 @@ class SimResult:
     # the error detectors' largest statistic each (detectors.py), () when none ran
     detector_peaks: tuple[tuple[str, float], ...] = ()
     first_trips: tuple[tuple[str, int], ...] = ()  # each source's first event: (source, sample)
+    # the interlock that latched (the valve at null or held from then on; "" when none), and
+    # its sample
+    latched: str = ""
+    latched_sample: int = -1
 
     def row(self) -> dict[str, Any]:
         return {
@@ -214,14 +223,18 @@ def simulate(
     controller: Controller | None = None,
     model: RigParams | None = None,
     faults: Sequence[Fault] = (),
+    profile: DisturbanceProfileParams | None = None,
 ) -> SimResult:
     """Run one experiment offline and return its trace and metrics. ``rig`` is the plant's
     truth; the controller is built from ``model`` (its nominal parameters; default: the
     truth, a controller that knows the plant exactly); ``faults`` injected as in the graph
-    (ClosedLoop)."""
+    (ClosedLoop); ``profile``: the disturbance cylinder's instead of the experiment's for
+    ``scenario`` (the frequency response's sine)."""
     if controller is None:
         controller = make_from_config(algorithm, model if model is not None else rig, gains)
-    loop = ClosedLoop(rig, experiment, scenario, seed, controller,
+    dist = (DisturbanceActuator(rig, PositionProfile(profile, seed), seed)
+            if profile is not None else None)
+    loop = ClosedLoop(rig, experiment, scenario, seed, controller, disturbance=dist,
                       design=model if model is not None else rig, faults=faults)
     n = round(experiment.duration / rig.integration.sample_time)
     if n < 2:
@@ -230,9 +243,11 @@ def simulate(
     trace = Trace(out)
     metrics = compute_metrics(out["t"], out["reference"], out["force"], out["command"],
                               rig.valve.max_voltage, experiment.settle_time)
+    latched = loop.safety.latched
     return SimResult(algorithm, scenario, rig.preset, seed, trace, metrics, loop.nonfinite,
                      tuple(e.source for e in loop.safety.events), loop.detector_peaks(),
-                     loop.first_trips())
+                     loop.first_trips(), latched.source if latched is not None else "",
+                     latched.sample if latched is not None else -1)
 
 
 class _ReplayedDisturbance:
