@@ -59,14 +59,17 @@ def _laws(names: Sequence[str]) -> list[str]:
     return list(names)
 
 
-def _add_config_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--preset", choices=("rig", "ideal"), default="rig")
+def _add_config_args(p: argparse.ArgumentParser, experiment: bool = True) -> None:
+    p.add_argument("--preset", choices=("rig", "ideal"), default="rig",
+                   help="rig: the effects the controllers do not know; ideal: the paper's model "
+                        "exactly (docs/model.md; default: %(default)s)")
     p.add_argument("--rig-config", metavar="FILE", help="rig YAML of both the plant and the "
                    "controllers' model (default config/rig.yaml)")
     p.add_argument("--controllers", metavar="FILE",
                    help="controller gains YAML (default config/controllers.yaml)")
-    p.add_argument("--experiment", metavar="FILE",
-                   help="experiment YAML (default config/experiment.yaml)")
+    if experiment:
+        p.add_argument("--experiment", metavar="FILE",
+                       help="experiment YAML (default config/experiment.yaml)")
 
 
 def _add_truth_args(p: argparse.ArgumentParser) -> None:
@@ -191,6 +194,98 @@ def cmd_sim(args: argparse.Namespace) -> int:
         print(f"ehfls sim: {r.algorithm} returned a non-finite command at "
               f"{r.nonfinite_commands} samples ({r.scenario}); 0 V was applied instead",
               file=sys.stderr)
+    return 1 if bad else 0
+
+
+def _check_writable(path: str, option: str) -> None:
+    """A one-line error now, before anything runs, when ``path`` cannot be written."""
+    target = Path(path)
+    if target.is_dir():
+        raise CliError(f"{option} {path}: is a directory")
+    if target.exists():
+        if not os.access(target, os.W_OK):
+            raise CliError(f"{option} {path}: not writable")
+        return
+    parent = target.parent
+    while not parent.exists():  # created on writing
+        parent = parent.parent
+    if not (parent.is_dir() and os.access(parent, os.W_OK | os.X_OK)):
+        raise CliError(f"{option} {path}: cannot create it in {parent}")
+
+
+# `ehfls frequency-response`'s defaults: core/frequency.ResponseSettings's (test_frequency.py
+# keeps them equal; the parser does not import the simulator)
+RESPONSE_DEFAULTS = {"f_min": 1.0, "f_max": 200.0, "points": 20, "amplitude": 1000.0,
+                     "disturbance_amplitude": 5e-4, "settle": 2.0, "measure": 1.0,
+                     "min_periods": 4, "blocks": 8, "sweep": 4.0, "sweeps": 4, "seed": 0}
+
+
+def cmd_frequency_response(args: argparse.Namespace) -> int:
+    import re
+
+    from .core import frequency as fr
+    from .core.errors import ConfigError
+
+    if args.chirp and args.disturbance:
+        raise CliError("--chirp estimates the tracking response; leave out --disturbance")
+    try:
+        settings = fr.ResponseSettings(
+            frequencies=tuple(args.frequencies or ()),
+            **{k: getattr(args, k) for k in RESPONSE_DEFAULTS})
+    except ConfigError as exc:  # named as the option that set it
+        raise CliError(re.sub(r"ResponseSettings\.(\w+)",
+                              lambda m: "--" + m.group(1).replace("_", "-"), str(exc))) from None
+    algorithms = _laws([args.algorithm])
+    for option, path in (("--json", args.json), ("--plot", args.plot)):
+        if path:
+            _check_writable(path, option)
+    if args.plot:
+        import importlib.util
+
+        if importlib.util.find_spec("matplotlib") is None:
+            raise CliError("--plot needs matplotlib (pip install matplotlib)")
+    _, gains, _ = _load(args.preset, None, args.controllers, None)
+    rigs = _rigs(args, args.preset)
+    settings.check(rigs.truth, chirp=args.chirp)
+    _say_truth(rigs)
+    mode = "disturbance" if args.disturbance else "tracking"
+    freqs = settings.dwell_frequencies()
+    excitation = (f"{1e3 * settings.disturbance_amplitude:g} mm disturbance sine, reference 0 N"
+                  if args.disturbance else f"{settings.amplitude:g} N reference sine")
+    print(f"frequency response ({mode}): preset {rigs.truth.preset}, {rigs.truth.plant_model} "
+          f"plant, {excitation}, {len(freqs)} dwell frequencies {freqs[0]:.3g}-{freqs[-1]:.3g} "
+          f"Hz, each run settling >= {settings.settle:g} s and fitted over >= "
+          f"{settings.measure:g} s and >= {settings.min_periods} periods (whole periods), seed "
+          f"{settings.seed}; output: the true force (the load cell's noise and quantization "
+          f"left out)")
+    responses, chirps = [], []
+    for algorithm in algorithms:
+        response = fr.sine_dwell(algorithm, rigs.truth, gains, rigs.model, settings, mode)
+        responses.append(response)
+        print(fr.format_response(response, laws.label(algorithm)))
+        if args.chirp:
+            chirp = fr.chirp_response(algorithm, rigs.truth, gains, rigs.model, settings)
+            chirps.append(chirp)
+            coherent = sum(c > 0.9 for c in chirp.coherence)
+            print(f"  chirp {chirp.f_min:g}-{chirp.f_max:.4g} Hz over {chirp.sweep:g} s, "
+                  f"{chirp.sweeps} sweeps: H1 at {len(chirp.frequency)} frequencies, "
+                  f"coherence > 0.9 at {coherent} (--json, --plot)")
+    if args.json:
+        data = {"mode": mode, "settings": dataclasses.asdict(settings),
+                "rigs": rigs.describe(),
+                "laws": [fr.as_dict(r, chirps[i] if chirps else None)
+                         for i, r in enumerate(responses)]}
+        Path(args.json).write_text(json.dumps(data, indent=1) + "\n")
+    if args.plot:
+        from .plots import bode_figure
+
+        bode_figure(responses, chirps, Path(args.plot), laws.label,
+                    f"{mode}, preset {rigs.truth.preset}, {rigs.truth.plant_model} plant, "
+                    f"{excitation}")
+    bad = [r for r in responses if r.nonfinite_commands]
+    for r in bad:
+        print(f"ehfls frequency-response: {r.algorithm} returned a non-finite command at "
+              f"{r.nonfinite_commands} samples; 0 V was applied instead", file=sys.stderr)
     return 1 if bad else 0
 
 
@@ -599,6 +694,53 @@ def build_parser() -> argparse.ArgumentParser:
     _add_config_args(p)
     _add_truth_args(p)
     p.set_defaults(func=cmd_sim)
+
+    d = RESPONSE_DEFAULTS
+    p = sub.add_parser("frequency-response", help="the closed loop's frequency response "
+                       "offline: sine dwell (and a chirp H1), -3 dB, -90 deg and double-ten "
+                       "frequencies (docs/frequency.md)")
+    p.add_argument("--algorithm", required=True, metavar="LAW",
+                   help="an installed law (`ehfls controllers`), or 'all'")
+    p.add_argument("--disturbance", action="store_true",
+                   help="the surplus force instead: force reference 0 N, the disturbance "
+                        "cylinder moving sinusoidally; N/mm of its true position")
+    p.add_argument("--chirp", action="store_true",
+                   help="also an H1 estimate with its coherence from one run with a repeating "
+                        "linear chirp --f-min -> --f-max (tracking)")
+    p.add_argument("--f-min", type=float, default=d["f_min"], metavar="HZ",
+                   help="lowest dwell frequency (default: %(default)s)")
+    p.add_argument("--f-max", type=float, default=d["f_max"], metavar="HZ",
+                   help="highest dwell frequency, below the Nyquist frequency (default: "
+                        "%(default)s)")
+    p.add_argument("--points", type=int, default=d["points"],
+                   help="dwell frequencies, log-spaced (default: %(default)s)")
+    p.add_argument("--frequencies", type=float, nargs="+", metavar="HZ",
+                   help="these dwell frequencies instead of --f-min/--f-max/--points")
+    p.add_argument("--amplitude", type=float, default=d["amplitude"], metavar="N",
+                   help="the force reference's amplitude (default: %(default)s)")
+    p.add_argument("--disturbance-amplitude", type=float, default=d["disturbance_amplitude"],
+                   metavar="M", help="with --disturbance: the disturbance cylinder's commanded "
+                   "amplitude in metres (default: %(default)s)")
+    p.add_argument("--settle", type=float, default=d["settle"], metavar="S",
+                   help="discarded at the start of each run, whole periods (default: "
+                        "%(default)s)")
+    p.add_argument("--measure", type=float, default=d["measure"], metavar="S",
+                   help="fitted per frequency, at least, whole periods (default: %(default)s)")
+    p.add_argument("--min-periods", type=int, default=d["min_periods"], metavar="N",
+                   help="periods fitted per frequency, at least (default: %(default)s)")
+    p.add_argument("--blocks", type=int, default=d["blocks"], metavar="N",
+                   help="blocks of periods the standard errors come from, at most (default: "
+                        "%(default)s)")
+    p.add_argument("--sweep", type=float, default=d["sweep"], metavar="S",
+                   help="with --chirp: one sweep's duration (default: %(default)s)")
+    p.add_argument("--sweeps", type=int, default=d["sweeps"], metavar="N",
+                   help="with --chirp: sweeps averaged (default: %(default)s)")
+    p.add_argument("--seed", type=int, default=d["seed"], help="(default: %(default)s)")
+    p.add_argument("--json", metavar="FILE", help="the responses and figures as data")
+    p.add_argument("--plot", metavar="FILE.png", help="Bode plot of every law")
+    _add_config_args(p, experiment=False)
+    _add_truth_args(p)
+    p.set_defaults(func=cmd_frequency_response)
 
     p = sub.add_parser("tune", help="tune controllers by the common procedure (docs/tuning.md)")
     p.add_argument("algorithms", nargs="*", default=list(laws.BUILTIN),

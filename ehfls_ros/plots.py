@@ -1,4 +1,5 @@
-"""Figures like the paper's Figs. 6-13: force tracking and error, with a zoomed panel."""
+"""Figures like the paper's Figs. 6-13 (force tracking and error, with a zoomed panel), the
+robustness study's and the frequency response's Bode plot."""
 
 from __future__ import annotations
 
@@ -99,3 +100,50 @@ def robustness_figures(study: dict[str, Any], out: Path, label: Any = str) -> li
         fig.savefig(paths[-1], dpi=100)
         plt.close(fig)
     return paths
+
+
+def bode_figure(responses: Sequence[Any], chirps: Sequence[Any], path: Path, label: Any = str,
+                title: str = "") -> Path:
+    """Bode plot of sine-dwell responses (core/frequency.DwellResponse), every law in one
+    figure: gain in dB (re 1 N/N, or re 1 N/mm for the disturbance response) and phase, the
+    standard errors as bars; a law's chirp H1 (core/frequency.ChirpResponse) as a thin line
+    where its coherence exceeds 0.9."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(8, 7), sharex=True, constrained_layout=True)
+    chirp_of = {c.algorithm: c for c in chirps}
+    disturbance = any(r.mode == "disturbance" for r in responses)
+    offset = 60.0 if disturbance else 0.0  # dB re 1 N/m -> re 1 N/mm
+    for i, r in enumerate(responses):
+        color = f"C{i % 10}"
+        f = [p.frequency for p in r.points]
+        top.errorbar(f, [p.gain_db - offset if p.gain > 0 else np.nan for p in r.points],
+                     yerr=[p.gain_db_se for p in r.points], fmt="o-", ms=3, lw=1.0,
+                     color=color, label=label(r.algorithm))
+        bottom.errorbar(f, [p.phase_deg for p in r.points],
+                        yerr=[p.phase_se_deg for p in r.points], fmt="o-", ms=3, lw=1.0,
+                        color=color)
+        c = chirp_of.get(r.algorithm)
+        if c is not None:
+            keep = np.asarray(c.coherence) > 0.9
+            cf = np.where(keep, c.frequency, np.nan)
+            top.plot(cf, c.gain_db, "-", lw=0.6, alpha=0.6, color=color)
+            bottom.plot(cf, c.phase_deg, "-", lw=0.6, alpha=0.6, color=color)
+    if not disturbance:
+        top.axhline(-3.0103, color="0.5", lw=0.6, ls="--")
+        bottom.axhline(-90.0, color="0.5", lw=0.6, ls="--")
+    top.set_xscale("log")
+    top.set_ylabel("gain (dB re 1 N/mm)" if disturbance else "gain (dB)")
+    bottom.set_ylabel("phase (deg)")
+    bottom.set_xlabel("frequency (Hz)")
+    top.set_title(title or "frequency response")
+    top.legend(fontsize=8)
+    for a in (top, bottom):
+        a.grid(True, which="both", alpha=0.3)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

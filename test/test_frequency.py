@@ -6,12 +6,14 @@ from the equations of docs/model.md (derivation: docs/frequency.md)."""
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 
 import numpy as np
 import pytest
 import scipy.signal as sg
 
+from ehfls_ros import cli
 from ehfls_ros.core import frequency as fr
 from ehfls_ros.core.disturbance import DisturbanceProfileParams
 
@@ -205,3 +207,54 @@ def test_the_simulator_reports_the_interlock_that_stopped_a_run(real_rig, gains)
     assert calm.latched == "" and calm.latched_sample == -1
     x = calm.trace["dist_position_true"]  # the cylinder's servo follows 5 Hz
     assert x == pytest.approx(1e-4 * np.sin(2 * np.pi * 5.0 * calm.trace["t"]), abs=1e-5)
+
+
+# -- the command -------------------------------------------------------------------------------
+def test_the_commands_defaults_are_the_settings_defaults():
+    defaults = fr.ResponseSettings()
+    assert {k: getattr(defaults, k) for k in cli.RESPONSE_DEFAULTS} == cli.RESPONSE_DEFAULTS
+    args = cli.build_parser().parse_args(["frequency-response", "--algorithm", "pid_vf"])
+    assert {k: getattr(args, k) for k in cli.RESPONSE_DEFAULTS} == cli.RESPONSE_DEFAULTS
+
+
+@pytest.mark.parametrize("argv, says", [
+    (["--f-max", "500"], "Nyquist"),
+    (["--frequencies", "10", "600"], "Nyquist"),
+    (["--amplitude", "-5"], "--amplitude must be > 0 N"),
+    (["--disturbance", "--disturbance-amplitude", "0"], "--disturbance-amplitude must be > 0"),
+    (["--f-min", "50", "--f-max", "10"], "--f-min (50 Hz) must be below f_max"),
+    (["--algorithm", "no_such_law"], "no_such_law"),
+    (["--json", "{file}/such.json"], "cannot create it in"),
+    (["--plot", "/"], "is a directory"),
+    (["--chirp", "--disturbance"], "--chirp estimates the tracking response"),
+])
+def test_bad_input_is_one_line_and_nothing_runs(monkeypatch, capsys, tmp_path, argv, says):
+    def must_not_run(*_a, **_k):
+        raise AssertionError("ran")
+
+    (tmp_path / "a_file").write_text("")
+    argv = [a.replace("{file}", str(tmp_path / "a_file")) for a in argv]
+    monkeypatch.setattr(fr, "sine_dwell", must_not_run)
+    monkeypatch.setattr(fr, "chirp_response", must_not_run)
+    if "--algorithm" not in argv:
+        argv = ["--algorithm", "pid_vf", *argv]
+    assert cli.main(["frequency-response", *argv]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and says in err, err
+    assert err.startswith("ehfls frequency-response: ")
+
+
+def test_the_command_prints_the_table_and_writes_json_and_a_bode_plot(tmp_path, capsys):
+    out, png = tmp_path / "fr.json", tmp_path / "sub" / "bode.png"
+    argv = ["frequency-response", "--algorithm", "pid_vf", "--preset", "ideal", "--frequencies",
+            "5", "40", "--settle", "0.5", "--measure", "0.2", "--chirp", "--f-max", "50",
+            "--sweep", "1", "--sweeps", "1", "--json", str(out), "--plot", str(png)]
+    assert cli.main(argv) == 0
+    text = capsys.readouterr().out
+    assert "PID + VF: true force / reference" in text and "-3 dB bandwidth:" in text
+    data = json.loads(out.read_text())
+    (law,) = data["laws"]
+    assert [p["frequency"] for p in law["dwell"]] == [5.0, 40.0]
+    assert set(law["figures"]) == {"bandwidth_hz", "phase_90_hz", "double_ten_hz"}
+    assert len(law["chirp"]["coherence"]) == len(law["chirp"]["frequency"]) > 10
+    assert data["rigs"]["plant_model"] == "paper" and png.stat().st_size > 10_000
