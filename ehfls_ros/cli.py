@@ -235,7 +235,7 @@ def cmd_frequency_response(args: argparse.Namespace) -> int:
     except ConfigError as exc:  # named as the option that set it
         raise CliError(re.sub(r"ResponseSettings\.(\w+)",
                               lambda m: "--" + m.group(1).replace("_", "-"), str(exc))) from None
-    algorithms = _laws([args.algorithm])
+    algorithms = _laws(args.algorithm)
     for option, path in (("--json", args.json), ("--plot", args.plot)):
         if path:
             _check_writable(path, option)
@@ -269,7 +269,9 @@ def cmd_frequency_response(args: argparse.Namespace) -> int:
             coherent = sum(c > 0.9 for c in chirp.coherence)
             print(f"  chirp {chirp.f_min:g}-{chirp.f_max:.4g} Hz over {chirp.sweep:g} s, "
                   f"{chirp.sweeps} sweeps: H1 at {len(chirp.frequency)} frequencies, "
-                  f"coherence > 0.9 at {coherent} (--json, --plot)")
+                  f"coherence > {fr.COHERENT:g} at {coherent} (--json, --plot); valve "
+                  f"saturated {100 * chirp.saturation:.1f} % of the samples"
+                  + (f"; STOPPED by the {chirp.interlock} interlock" if chirp.interlock else ""))
     if args.json:
         data = {"mode": mode, "settings": dataclasses.asdict(settings),
                 "rigs": rigs.describe(),
@@ -699,8 +701,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("frequency-response", help="the closed loop's frequency response "
                        "offline: sine dwell (and a chirp H1), -3 dB, -90 deg and double-ten "
                        "frequencies (docs/frequency.md)")
-    p.add_argument("--algorithm", required=True, metavar="LAW",
-                   help="an installed law (`ehfls controllers`), or 'all'")
+    p.add_argument("--algorithm", required=True, nargs="+", metavar="LAW",
+                   help="installed laws (`ehfls controllers`), or 'all'")
     p.add_argument("--disturbance", action="store_true",
                    help="the surplus force instead: force reference 0 N, the disturbance "
                         "cylinder moving sinusoidally; N/mm of its true position")

@@ -368,6 +368,8 @@ class ChirpResponse:
     f_max: float  # as swept: the requested one moved so that a sweep is whole cycles
     sweep: float  # s
     sweeps: int
+    saturation: float = 0.0  # share of the analysed samples with the valve command at u_max
+    interlock: str = ""  # an interlock that latched during the run (then H1 is the stopped rig's)
 
     @property
     def gain_db(self) -> tuple[float, ...]:
@@ -406,6 +408,8 @@ def chirp_response(algorithm: str, rig: RigParams, gains: ControllerConfig, mode
     res = simulate(algorithm, "none", rig, gains, experiment, settings.seed, model=model)
     x = res.trace["reference"][settle * n:total]
     y = res.trace["force_true"][settle * n:total]
+    u = res.trace["valve_voltage"][settle * n:total]
+    saturation = float(np.mean(np.abs(u) >= rig.valve.max_voltage * (1 - 1e-9)))
     kw: dict[str, Any] = {"fs": 1.0 / dt, "window": "boxcar", "nperseg": n, "noverlap": 0,
                           "detrend": "constant"}
     f, pxx = signal.welch(x, **kw)
@@ -417,7 +421,7 @@ def chirp_response(algorithm: str, rig: RigParams, gains: ControllerConfig, mode
     phase = follow_phase(np.degrees(np.angle(h)).tolist(), [c > COHERENT for c in coherence])
     return ChirpResponse(algorithm, tuple(float(v) for v in f[band]),
                          tuple(float(v) for v in np.abs(h)), tuple(phase), tuple(coherence),
-                         settings.f_min, f_end, length, settings.sweeps)
+                         settings.f_min, f_end, length, settings.sweeps, saturation, res.latched)
 
 
 # -- reporting ------------------------------------------------------------------------------
