@@ -227,6 +227,7 @@ def test_the_commands_defaults_are_the_settings_defaults():
     (["--json", "{file}/such.json"], "cannot create it in"),
     (["--plot", "/"], "is a directory"),
     (["--chirp", "--disturbance"], "--chirp estimates the tracking response"),
+    (["--chirp", "--f-max", "499.9", "--sweep", "1.3"], "the chirp, made whole cycles"),
 ])
 def test_bad_input_is_one_line_and_nothing_runs(monkeypatch, capsys, tmp_path, argv, says):
     def must_not_run(*_a, **_k):

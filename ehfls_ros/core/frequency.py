@@ -102,6 +102,11 @@ class ResponseSettings:
         if chirp and not self.f_min < self.f_max:
             raise ConfigError(f"{type(self).__name__}.f_min ({self.f_min:g} Hz) must be below "
                               f"f_max ({self.f_max:g} Hz) for the chirp")
+        if chirp:
+            _, f_end = chirp_sweep(self, dt)
+            if f_end >= nyquist:
+                raise ConfigError(f"the chirp, made whole cycles a sweep, ends at {f_end:g} Hz, "
+                                  f"at or above the Nyquist frequency {nyquist:g} Hz")
 
 
 # -- fitting --------------------------------------------------------------------------------
@@ -396,8 +401,6 @@ def chirp_response(algorithm: str, rig: RigParams, gains: ControllerConfig, mode
     dt = rig.integration.sample_time
     n, f_end = chirp_sweep(settings, dt)
     length = n * dt
-    if f_end >= 0.5 / dt:
-        raise ConfigError(f"the chirp ends at {f_end:g} Hz, at or above the Nyquist frequency")
     settle = max(1, math.ceil(settings.settle / length - 1e-9))
     reference = ReferenceParams(kind="chirp", amplitude=settings.amplitude,
                                 chirp_start_frequency=settings.f_min,
