@@ -28,23 +28,47 @@ from .valve import flow_gain, load_flow, saturate, voltage_for_flow
 
 
 class ControlSample(NamedTuple):
-    """One sensor sample as the controller sees it, with the reference and its derivatives
-    (SI units; + force pushes the specimen, + valve voltage drives it up)."""
+    """One sensor sample as the controller sees it, with the reference and its derivatives;
+    SI units, every field a float.
 
-    t: float  # s, the sample's instant from the run's start
-    force: float  # N, load cell
-    position: float  # m, load piston (LVDT)
-    velocity: float  # m/s, load piston (filtered differentiator of the LVDT)
-    pressure: float  # Pa, load pressure P_L = P_A - P_B
-    dist_position: float  # m, disturbance cylinder (its LVDT)
-    dist_velocity: float  # m/s
-    dist_acceleration: float  # m/s^2 (its accelerometer)
-    ref: float  # N, reference force r
-    ref_d1: float  # N/s, r's derivatives
-    ref_d2: float  # N/s^2
-    ref_d3: float  # N/s^3
-    # Pa, the chamber pressures, where the plant has the two transducers (plant_model hifi;
-    # topics pressure_a, pressure_b); NaN where it has P_L alone (the paper's model)
+    Signs: x is positive in the direction in which the load piston pushes the specimen; the
+    force F = k_f (x_L + x_ex) is positive in compression of the load cell, so a positive
+    velocity of either cylinder raises it. A positive valve command gives a positive load
+    flow, a positive P_L and a positive piston velocity: it drives F up (docs/interface.md).
+    On the graph each field comes from a topic of docs/interface.md (named below)."""
+
+    # s: the sample's instant k * sample_time from the run's start (0 at sample 0); the
+    # graph's header.stamp less the run's origin
+    t: float
+    # N: the load cell's force F, + in compression (force: wrench.force.x)
+    force: float
+    # m: the load piston's position x_L from its LVDT, + towards the specimen, 0 at mid
+    # stroke (displacement: position[0])
+    position: float
+    # m/s: the load piston's velocity, + towards the specimen, from a filtered
+    # differentiator of the LVDT (sensors.velocity_filter_cutoff; displacement: velocity[0])
+    velocity: float
+    # Pa: the load pressure P_L = P_A - P_B, + pushes the piston towards the specimen
+    # (pressure: fluid_pressure)
+    pressure: float
+    # m: the disturbance cylinder's position x_ex from its LVDT, + towards the specimen, so
+    # + raises F (disturbance/displacement, joint disturbance_cylinder: position)
+    dist_position: float
+    # m/s: its velocity, + raises F (the same joint's velocity)
+    dist_velocity: float
+    # m/s^2: its acceleration from its accelerometer, + as the velocity (the joint's effort)
+    dist_acceleration: float
+    # N: the reference force r, the sign of F (reference: wrench.force.x)
+    ref: float
+    # N/s: dr/dt (reference: wrench.torque.x)
+    ref_d1: float
+    # N/s^2: d^2 r/dt^2 (wrench.torque.y)
+    ref_d2: float
+    # N/s^3: d^3 r/dt^3 (wrench.torque.z)
+    ref_d3: float
+    # Pa: the chamber pressures P_A (the chamber whose pressure pushes the piston towards the
+    # specimen) and P_B, where the plant has the two transducers (plant_model hifi; topics
+    # pressure_a, pressure_b); NaN where it has P_L alone (the paper's model)
     pressure_a: float = math.nan
     pressure_b: float = math.nan
 
