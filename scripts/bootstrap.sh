@@ -17,8 +17,10 @@ if [[ -z "$PY" ]]; then
   exit 2
 fi
 STAMP="$VENV/.ehfls-requirements"
+# the example plugin laws (examples/ehfls_pi, examples/ehfls_smc, any other with a pyproject)
+EXAMPLES=("$ROOT"/examples/*/pyproject.toml)
 WANT="$(cat "$ROOT/requirements.txt" "$ROOT/requirements-dev.txt" "$ROOT/setup.py" \
-  "$ROOT/examples/ehfls_smc/pyproject.toml" | sha256sum | cut -d' ' -f1)"
+  "${EXAMPLES[@]}" | sha256sum | cut -d' ' -f1)"
 if [[ ! -x "$VENV/bin/python" ]]; then
   echo "bootstrap: creating $VENV" >&2
   "$PY" -m venv "$VENV"
@@ -31,9 +33,11 @@ if [[ "$(cat "$STAMP" 2>/dev/null || true)" != "$WANT" ]]; then
     2> >(grep -v "is ignored: it is neither a file nor a directory" >&2)
   # the package itself, editable, so that its entry points (the node executables, the
   # controller laws of the group ehfls_ros.controllers) are registered; and the example
-  # plugin law the tests run (examples/ehfls_smc)
+  # plugin laws the tests run (test/test_examples.py, test/test_plugins.py)
+  EDITABLE=(-e "$ROOT")
+  for project in "${EXAMPLES[@]}"; do EDITABLE+=(-e "$(dirname "$project")"); done
   "$VENV/bin/python" -m pip install --quiet --disable-pip-version-check --no-deps \
-    --no-build-isolation -e "$ROOT" -e "$ROOT/examples/ehfls_smc" \
+    --no-build-isolation "${EDITABLE[@]}" \
     2> >(grep -v "is ignored: it is neither a file nor a directory" >&2)
   echo "$WANT" > "$STAMP"
 fi

@@ -22,7 +22,7 @@ from ehfls_ros.launch.topology import groups
 from .rosutil import Background, opts, ros_domain
 
 DURATION = 0.4  # s: a model difference shows in the first samples (abc_beta's spool path)
-LAWS = ("pid_vf", "backstepping", "abc", "nafbc", "abc_beta", "sliding_mode")
+LAWS = ("pid_vf", "backstepping", "abc", "nafbc", "abc_beta", "sliding_mode", "pi")
 # a covering design: each law under each preset, each scenario, with and without the
 # mismatch and with and without a model config, in four runs (the full product is 24 runs a
 # law; each factor reaches the model through its own option)
