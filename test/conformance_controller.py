@@ -5,6 +5,9 @@ reference-rate feedforward: u = kp e + ki int(e) - kvf v_ex + krf r_dot, e = r -
     python conformance_controller.py [--namespace /ehfls] [--name NAME] [--fault KIND]
         [--kp V/N] [--ki V/(N s)] [--kvf V s/m] [--krf V s/N] [--samples N]
 
+Its default gains (DEFAULTS) are stable with margin on the rig preset; the tests give it
+config/controllers.yaml's pid_vf gains.
+
 ``--fault`` makes it break the contract on purpose, for ehfls check-controller's tests:
 ``wrong_stamp`` (stamps half a period off), ``skip`` (leaves samples 200-204 unanswered),
 ``late`` (answers 3 ms after the sensors), ``nan``, ``out_of_range`` (15 V), ``duplicate``
@@ -29,6 +32,30 @@ QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPo
                  history=HistoryPolicy.KEEP_LAST, depth=200)
 DT = 1e-3
 UMAX = 10.0
+# The default gains, stable with margin on the rig preset (docs/interface.md, "Gains";
+# measured by bench/gain_margin.py):
+# kp a quarter of the P gain at which the force loop oscillates (about 1.15e-4 V/N, at
+# 48 Hz); ki 50x below the integral gain that destabilises it with that kp (about 0.015
+# V/(N s)); kvf and krf the valve's volts per load flow at null (u_max / (Q_r sqrt(P_s /
+# dP_r)), 13925 V s/m^3) times the flow that cancels the disturbance velocity (A_p) and the
+# flow that gives the reference rate (A_p / k_f + V_t / (4 beta_e A_p)), from Table 1.
+DEFAULTS = {"kp": 3e-5, "ki": 3e-4, "kvf": 26.2, "krf": 2.08e-6}
+
+
+class PiLaw:
+    """The law alone (no ROS): u = kp e + ki int(e) - kvf v_ex + krf r_dot, e = r - F, the
+    integral held while the output is saturated (anti-windup), the output within +-UMAX."""
+
+    def __init__(self, kp: float, ki: float, kvf: float, krf: float):
+        self.kp, self.ki, self.kvf, self.krf = kp, ki, kvf, krf
+        self.integral = 0.0
+
+    def command(self, force: float, ref: float, ref_rate: float, ve: float) -> float:
+        e = ref - force
+        u = self.kp * e + self.ki * (self.integral + e * DT) - self.kvf * ve + self.krf * ref_rate
+        if abs(u) < UMAX:  # anti-windup: integrate only while not saturated
+            self.integral += e * DT
+        return max(-UMAX, min(UMAX, u))
 
 
 def key(stamp) -> int:
@@ -39,8 +66,8 @@ class Conformance(Node):
     def __init__(self, a: argparse.Namespace):
         super().__init__("conformance_controller", namespace=a.namespace)
         self.a = a
+        self.law = PiLaw(a.kp, a.ki, a.kvf, a.krf)
         self.inputs: dict[int, dict[str, object]] = {}
-        self.integral = 0.0
         self.answered = 0
         self.pub = self.create_publisher(Vector3Stamped, "valve_command", QOS)
         self.create_subscription(WrenchStamped, "force", lambda m: self._in(m, "force"), QOS)
@@ -63,17 +90,10 @@ class Conformance(Node):
 
     def _answer(self, k: int, got: dict[str, object]) -> None:
         a = self.a
-        force = got["force"].wrench.force.x
-        ref = got["ref"].wrench.force.x
-        ref_rate = got["ref"].wrench.torque.x
         dist = got["dist"]
         i = list(dist.name).index("disturbance_cylinder")
-        ve = dist.velocity[i]
-        e = ref - force
-        u = a.kp * e + a.ki * (self.integral + e * DT) - a.kvf * ve + a.krf * ref_rate
-        if abs(u) < UMAX:  # anti-windup: integrate only while not saturated
-            self.integral += e * DT
-        u = max(-UMAX, min(UMAX, u))
+        u = self.law.command(got["force"].wrench.force.x, got["ref"].wrench.force.x,
+                             got["ref"].wrench.torque.x, dist.velocity[i])
         sample = k // 1_000_000
         fault = a.fault
         if fault == "skip" and 200 <= self.answered < 205:
@@ -102,10 +122,8 @@ def main() -> int:
     ap.add_argument("--namespace", default="/ehfls")
     ap.add_argument("--name", default="conformance_pi")
     ap.add_argument("--fault", default="")
-    ap.add_argument("--kp", type=float, default=7e-4)
-    ap.add_argument("--ki", type=float, default=2e-3)
-    ap.add_argument("--kvf", type=float, default=26.0)
-    ap.add_argument("--krf", type=float, default=1.4e-6)
+    for gain, value in DEFAULTS.items():
+        ap.add_argument(f"--{gain}", type=float, default=value)
     ap.add_argument("--samples", type=int, default=10**9)
     a = ap.parse_args()
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)

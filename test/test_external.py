@@ -15,14 +15,19 @@ import pytest
 import yaml
 
 from ehfls_ros.bag import read_signals
+from ehfls_ros.core.config import load_controllers, load_experiment, load_rig
 from ehfls_ros.core.params import config_dir
+from ehfls_ros.core.simulator import simulate
 from ehfls_ros.launch import STARTUP_MARGIN, LaunchOptions
 
+from .conformance_controller import DEFAULTS, PiLaw
 from .rosutil import Background, machine_overloaded, plant_log, ros_domain, wait_for_sample
 from .test_sched import fifo_permitted
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFORMANCE = ROOT / "test" / "conformance_controller.py"
+# N RMSE: a loop that follows the 5 kN, 15 Hz reference (its RMS 3.5 kN), as test_detectors
+FOLLOWED = 2000.0
 
 
 def _gains() -> list[str]:
@@ -61,6 +66,45 @@ def _stop(p: subprocess.Popen[str]) -> str:
 def test_the_conformance_controller_imports_nothing_of_ehfls_ros():
     source = CONFORMANCE.read_text()
     assert "ehfls_ros" not in source.split('"""', 2)[2]
+
+
+class _Offline:
+    """A law of (force, ref, ref_rate, v_ex) -> volts as the offline simulator runs one."""
+
+    def __init__(self, algorithm: str, command):
+        self.algorithm, self.command = algorithm, command
+
+    def activate(self, sample, previous_command) -> None:
+        pass
+
+    def update(self, s) -> float:
+        return self.command(s.force, s.ref, s.ref_d1, s.dist_velocity)
+
+
+@pytest.mark.parametrize("scale", [1.0, 2.0])
+@pytest.mark.parametrize("law", ["conformance"])
+def test_the_default_gains_are_stable_with_margin_on_the_rig(law, scale):
+    """The conformance controller's law (PiLaw, the arithmetic its node runs) with its
+    DEFAULTS, also with its P and I gains doubled (bench/gain_margin.py: the P limit is
+    3.8x, the I limit 50x): 5 s of each scenario on the rig preset trip no interlock or
+    detector and follow the reference."""
+    for scenario in ("random", "step"):
+        gains = {**DEFAULTS, "kp": scale * DEFAULTS["kp"], "ki": scale * DEFAULTS["ki"]}
+        command = PiLaw(**gains).command
+        res = simulate(law, scenario, load_rig("rig"), load_controllers(), load_experiment(), 0,
+                       controller=_Offline(law, command))
+        assert res.trips == () and res.nonfinite_commands == 0, (scenario, res.trips)
+        assert res.metrics.rmse < FOLLOWED, (scenario, res.metrics.rmse)
+
+
+def test_the_conformance_controllers_former_defaults_tripped_the_force_limit_at_once():
+    """Its defaults until they were measured: kp 6x the P limit (23x the present default);
+    the force limit stops the valve within 0.1 s."""
+    old = {"kp": 7e-4, "ki": 2e-3, "kvf": 26.0, "krf": 1.4e-6}
+    res = simulate("conformance", "step", load_rig("rig"), load_controllers(),
+                   load_experiment().with_duration(0.5), 0,
+                   controller=_Offline("conformance", PiLaw(**old).command))
+    assert dict(res.first_trips).get("force", 10**9) < 100, res.first_trips
 
 
 def _lockstep_run(tmp: Path, domain: int) -> tuple[object, object]:
