@@ -26,6 +26,7 @@ from .test_sched import fifo_permitted
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFORMANCE = ROOT / "test" / "conformance_controller.py"
+INTERFACE = ROOT / "docs" / "interface.md"
 # N RMSE: a loop that follows the 5 kN, 15 Hz reference (its RMS 3.5 kN), as test_detectors
 FOLLOWED = 2000.0
 
@@ -81,16 +82,33 @@ class _Offline:
         return self.command(s.force, s.ref, s.ref_d1, s.dist_velocity)
 
 
+def _doc_node() -> str:
+    """The controller node of docs/interface.md as a reader copies it: its python block."""
+    section = INTERFACE.read_text().split("## Your own controller node", 1)[1]
+    return section.split("```python\n", 1)[1].split("```", 1)[0]
+
+
+def _doc_law(kp_scale: float = 1.0):
+    """The node's law, from the page's own code (its main block does not run)."""
+    names: dict[str, object] = {"__name__": "docs_interface"}
+    exec(compile(_doc_node(), str(INTERFACE), "exec"), names)
+    names["KP"] = kp_scale * names["KP"]
+    return names["law"]
+
+
 @pytest.mark.parametrize("scale", [1.0, 2.0])
-@pytest.mark.parametrize("law", ["conformance"])
+@pytest.mark.parametrize("law", ["conformance", "docs_node"])
 def test_the_default_gains_are_stable_with_margin_on_the_rig(law, scale):
     """The conformance controller's law (PiLaw, the arithmetic its node runs) with its
-    DEFAULTS, also with its P and I gains doubled (bench/gain_margin.py: the P limit is
-    3.8x, the I limit 50x): 5 s of each scenario on the rig preset trip no interlock or
-    detector and follow the reference."""
+    DEFAULTS, and the law of docs/interface.md's node with its gains, each also with its P
+    and I gains doubled (bench/gain_margin.py: the P limit is 3.8x, the I limit 50x): 5 s of
+    each scenario on the rig preset trip no interlock or detector and follow the reference."""
     for scenario in ("random", "step"):
-        gains = {**DEFAULTS, "kp": scale * DEFAULTS["kp"], "ki": scale * DEFAULTS["ki"]}
-        command = PiLaw(**gains).command
+        if law == "conformance":
+            gains = {**DEFAULTS, "kp": scale * DEFAULTS["kp"], "ki": scale * DEFAULTS["ki"]}
+            command = PiLaw(**gains).command
+        else:
+            command = _doc_law(scale)
         res = simulate(law, scenario, load_rig("rig"), load_controllers(), load_experiment(), 0,
                        controller=_Offline(law, command))
         assert res.trips == () and res.nonfinite_commands == 0, (scenario, res.trips)
@@ -105,6 +123,43 @@ def test_the_conformance_controllers_former_defaults_tripped_the_force_limit_at_
                    load_experiment().with_duration(0.5), 0,
                    controller=_Offline("conformance", PiLaw(**old).command))
     assert dict(res.first_trips).get("force", 10**9) < 100, res.first_trips
+
+
+def test_the_node_of_docs_interface_md_closes_the_loop_as_its_law_does_offline(tmp_path):
+    """The page's node, copied from it, as the external controller of a 2 s lockstep run: it
+    answers every sample, trips nothing, ends by itself when the plant says the experiment
+    is over, and its commands are its law's offline, bit for bit, so its RMSE is the offline
+    run's, and the loop follows."""
+    node = tmp_path / "my_controller.py"
+    node.write_text(_doc_node())
+    assert "ehfls_ros" not in node.read_text()
+    o = LaunchOptions(controller="external", clock="lockstep", duration=2.0, scenario="random",
+                      seed=0, out_dir=str(tmp_path / "run"))
+    with ros_domain(198):
+        env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+        log = open(tmp_path / "node.log", "w")  # noqa: SIM115 - closed below
+        p = subprocess.Popen([sys.executable, str(node)], env=env, text=True, stdout=log,
+                             stderr=subprocess.STDOUT)
+        try:
+            res = Background(o).join()
+            code = p.wait(timeout=30)  # the launcher does not stop it: experiment_finished does
+        finally:
+            if p.poll() is None:
+                p.kill()
+                p.wait()
+            log.close()
+    assert code == 0, (tmp_path / "node.log").read_text()
+    plant = res.stats["plant_sim"]
+    assert plant["samples"] == 2000 and plant["lockstep_timeouts"] == 0, plant
+    assert plant["safety_events"] == [], plant["safety_events"]
+    assert res.summary["algorithm"] == "my_controller"
+    rec = np.load(res.out_dir / "metrics.record.npz")
+    off = simulate("my_controller", "random", load_rig("rig"), load_controllers(),
+                   load_experiment().with_duration(2.0), 0,
+                   controller=_Offline("my_controller", _doc_law()))
+    np.testing.assert_array_equal(rec["command"], off.trace["command"])
+    np.testing.assert_array_equal(rec["force"], off.trace["force"])
+    assert res.summary["metrics"]["rmse"] == off.metrics.rmse < FOLLOWED
 
 
 def _lockstep_run(tmp: Path, domain: int) -> tuple[object, object]:
