@@ -4,8 +4,8 @@
 
 One NAFBC run of ``--minutes`` of experiment per clock mode, composed layout, recorded
 (MCAP): the resident memory (VmRSS) of every node process every ``--period`` s, its growth
-per hour fitted after the first 20 % of the run (target: below 5 MB/h), the bag read back
-(one message per sample on every signal topic, nothing lost), the recorder's flush times
+per hour fitted after the warm-up (with its 95 % interval; target: below 5 MB/h), the bag
+read back (one message per sample on every signal topic, nothing lost), the recorder's flush times
 (p99), the monitor's lost samples. Writes bench/results/soak_<clock>.json and soak.md.
 """
 
@@ -45,13 +45,7 @@ def soak(clock: str, minutes: float, period: float, tmp: Path) -> dict[str, Any]
     sig = read_signals(bag)
     counts = {t: int(sig.counts.get(t, 0)) for t in SIGNAL_TOPICS if t in sig.counts}
     lost = {t: int(np.sum(np.diff(sig.stamps[t]) // 1_000_000 - 1)) for t in counts}
-    warmup = 0.2 * wall
-    memory = {}
-    for name, series in samples.items():
-        slope, grown = MemorySampler.growth(series, warmup)
-        memory[name] = {"first_mb": series[0][1], "last_mb": series[-1][1],
-                        "max_mb": max(m for _, m in series), "mb_per_hour": slope,
-                        "grown_after_warmup_mb": grown, "samples": len(series)}
+    memory = memory_stats(samples, wall, duration)
     rec = res.stats.get("bag_recorder", {})
     return {"clock": clock, "minutes": minutes, "wall_s": wall, "samples": n,
             "plant_samples": res.stats["plant_sim"]["samples"],
@@ -63,6 +57,32 @@ def soak(clock: str, minutes: float, period: float, tmp: Path) -> dict[str, Any]
                 f.stat().st_size for f in bag.rglob("*") if f.is_file()),
             "memory": memory, "overloaded": res.overloaded,
             "rmse": res.summary["metrics"]["rmse"]}
+
+
+def memory_stats(samples: dict[str, list[tuple[float, float]]], wall: float,
+                 duration: float) -> dict[str, dict[str, Any]]:
+    """Each process's RSS during the run: its growth fitted after the warm-up and up to the
+    run's end (the rig's process's last sample), and its peak after it (the monitor's
+    evaluation of the whole run, which reads its log back: a transient, not growth)."""
+    # warm-up: the first 20 % of the wall time, and at least until the timing rings are full
+    # (protocol/timing.Stats, 2**17 values each: their pages become resident as they fill,
+    # the first 131 s of experiment, a few MB of each process)
+    warmup = max(0.2 * wall, STARTUP_MARGIN + 140.0 * wall / duration)
+    rig = [v for k, v in samples.items() if k.startswith("plant_sim")]
+    end = rig[0][-1][0] if rig and rig[0] else wall
+    memory = {}
+    for name, series in samples.items():
+        during = [(t, m) for t, m in series if t <= end]
+        slope, ci, grown = MemorySampler.growth(during, warmup)
+        memory[name] = {"first_mb": series[0][1], "last_mb": during[-1][1],
+                        "max_mb": max(m for _, m in during), "mb_per_hour": slope,
+                        "mb_per_hour_ci95": ci,
+                        # per hour of experiment: a lockstep run does an hour's samples in less
+                        "mb_per_experiment_hour": slope * wall / duration,
+                        "grown_after_warmup_mb": grown, "samples": len(series),
+                        "after_run_peak_mb": max((m for t, m in series if t > end), default=None),
+                        "series": [[round(t, 1), round(m, 3)] for t, m in series]}
+    return memory
 
 
 def markdown(rows: list[dict[str, Any]]) -> str:
@@ -77,14 +97,24 @@ def markdown(rows: list[dict[str, Any]]) -> str:
                   f"flush p99 {1e3 * f.get('p99', float('nan')):.1f} ms (max "
                   f"{1e3 * f.get('max', float('nan')):.1f} ms, {f.get('count', 0)} flushes), "
                   f"RMSE {r['rmse']:.1f} N{', OVERLOADED' if r['overloaded'] else ''}.", "",
-                  "| process | RSS first (MB) | last | max | growth after warm-up (MB/h) | target |",
-                  "|---|---|---|---|---|---|"]
+                  "| process | RSS first (MB) | last | max | growth after warm-up (MB/h of "
+                  "wall, 95 % interval) | per hour of experiment | target | after the run |",
+                  "|---|---|---|---|---|---|---|---|"]
         for name, m in sorted(r["memory"].items()):
-            ok = "met" if m["mb_per_hour"] < TARGET_MB_PER_HOUR else "**not met**"
+            slope, ci = m["mb_per_hour"], m.get("mb_per_hour_ci95")
+            band = 0.0 if ci is None else ci  # a file of a run that kept no series: none
+            ok = ("met" if slope + band < TARGET_MB_PER_HOUR else "**not met**"
+                  if slope - band > TARGET_MB_PER_HOUR else "not shown: run longer")
             lines.append(f"| {name} | {m['first_mb']:.1f} | {m['last_mb']:.1f} | "
-                         f"{m['max_mb']:.1f} | {m['mb_per_hour']:.2f} | {ok} |")
+                         f"{m['max_mb']:.1f} | {slope:.2f}{'' if ci is None else f' +- {ci:.2f}'} | "
+                         f"{m.get('mb_per_experiment_hour', slope):.2f} | {ok} | "
+                         f"{_mb(m.get('after_run_peak_mb'))} |")
         lines.append("")
     return "\n".join(lines)
+
+
+def _mb(value: float | None) -> str:
+    return "-" if value is None else f"{value:.1f}"
 
 
 def main() -> None:
@@ -97,13 +127,14 @@ def main() -> None:
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     os.environ.setdefault("ROS_DOMAIN_ID", "91")
     OUT.mkdir(exist_ok=True)
-    rows = []
     with tempfile.TemporaryDirectory(prefix="ehfls-soak-") as d:
         for clock in a.clock:
             r = soak(clock, a.minutes, a.period, Path(d))
             (OUT / f"soak_{clock}.json").write_text(json.dumps(r, indent=1) + "\n")
-            rows.append(r)
             print(markdown([r]), flush=True)
+    # soak.md: each clock mode's last run (the one run now, the other's from its file)
+    rows = [json.loads(p.read_text()) for c in ("lockstep", "realtime")
+            if (p := OUT / f"soak_{c}.json").exists()]
     (OUT / "soak.md").write_text(markdown(rows))
 
 

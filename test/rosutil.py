@@ -261,14 +261,18 @@ class MemorySampler:
         return self.samples
 
     @staticmethod
-    def growth(series: list[tuple[float, float]], warmup: float) -> tuple[float, float]:
-        """(MB per hour fitted after ``warmup`` s, MB grown from the first sample after it to
-        the largest); (0, 0) with fewer than two samples there."""
+    def growth(series: list[tuple[float, float]], warmup: float) -> tuple[float, float, float]:
+        """After ``warmup`` s: the MB per hour fitted, the half-width of its 95 % interval
+        (the RSS saws by a megabyte or so as buffers fill and flush, so a short series says
+        little), and the MB grown from the first sample to the largest; zeros with fewer
+        than three samples."""
         import numpy as np
 
         pts = [(t, m) for t, m in series if t >= warmup]
-        if len(pts) < 2:
-            return 0.0, 0.0
+        if len(pts) < 3:
+            return 0.0, 0.0, 0.0
         t, m = np.array(pts).T
-        slope = float(np.polyfit(t, m, 1)[0]) * 3600.0
-        return slope, float(m.max() - m[0])
+        (slope, _), cov = np.polyfit(t, m, 1, cov="unscaled")
+        resid = m - np.polyval((slope, _), t)
+        se = float(np.sqrt(cov[0, 0] * resid @ resid / (len(t) - 2)))
+        return float(slope) * 3600.0, 1.96 * se * 3600.0, float(m.max() - m[0])

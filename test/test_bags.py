@@ -480,5 +480,5 @@ def test_a_two_minute_lockstep_run_records_every_sample_and_its_processes_hold_t
         assert stamps.size >= 120000 and np.all(np.diff(stamps) == 1_000_000), topic
     assert len(samples) == 2, samples.keys()  # the rig's process and the host's
     for name, series in samples.items():
-        _slope, grown = MemorySampler.growth(series, wall / 3.0)
+        _slope, _ci, grown = MemorySampler.growth(series, wall / 3.0)
         assert grown < 6.0, (name, grown, series)
