@@ -369,8 +369,22 @@ def cmd_run(args: argparse.Namespace) -> int:
     for n in names:
         if n not in NODES:
             raise CliError(f"run: unknown node {n!r} (known: {', '.join(NODES)})")
+    own = args.ros_args[:args.ros_args.index("--ros-args")] if "--ros-args" in args.ros_args \
+        else args.ros_args
+    if "-h" in own or "--help" in own:  # the node's parameters; nothing starts
+        from .parameters import NODE_PARAMS, describe
+
+        print("\n\n".join(describe(n) if n in NODE_PARAMS else f"{n}: no parameters"
+                          for n in names))
+        return 0
     return run_nodes([node_factory(n) for n in names], ["ehfls", *args.ros_args],
                      rig_side=any(n not in (*HOST_NODES, VIEWER) for n in names))
+
+
+def _node_names() -> list[str]:
+    from .nodes.registry import NODES
+
+    return list(NODES)
 
 
 def _version() -> str:
@@ -674,10 +688,37 @@ def cmd_rig(args: argparse.Namespace) -> int:
     return 0 if res.success else 1
 
 
+class _DefaultsFormatter(argparse.HelpFormatter):
+    """Every option's help ends with its default, where it has one (not None or off)."""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        text = action.help or ""
+        if "%(default)" in text or not _shows_default(action):
+            return text
+        return f"{text} (default: %(default)s)"
+
+    def _format_action(self, action: argparse.Action) -> str:
+        if action.help is None and _shows_default(action):
+            action.help = "default: %(default)s"
+        return super()._format_action(action)
+
+
+def _shows_default(action: argparse.Action) -> bool:
+    d = action.default
+    return bool(action.option_strings) and not (d is None or d is False or d == []
+                                                or d == argparse.SUPPRESS)
+
+
+class _Parser(argparse.ArgumentParser):
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        kwargs.setdefault("formatter_class", _DefaultsFormatter)
+        super().__init__(*args, **kwargs)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="ehfls", description=__doc__)
     parser.add_argument("--version", action="version", version=_version())
-    sub = parser.add_subparsers(dest="command", required=True)
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     p = sub.add_parser("sim", help="run the closed loop offline (no ROS) and print its metrics")
     p.add_argument("--algorithm", help="an installed law (`ehfls controllers`)")
@@ -798,8 +839,14 @@ def build_parser() -> argparse.ArgumentParser:
                         "are drawn (default config/rig.yaml)")
     p.set_defaults(func=cmd_robustness)
 
-    p = sub.add_parser("run", help="run node(s) in one process: ehfls run NODE[+NODE] [--ros-args ...]")
-    p.add_argument("node")
+    p = sub.add_parser(
+        "run", help="run node(s) in one process: ehfls run NODE[+NODE] [--ros-args ...]",
+        description="Run one node, or several in one process joined by '+' (for example "
+                    "controller+reference_generator), in the namespace /ehfls unless "
+                    "remapped (-r __ns:=/rig2) and the domain of ROS_DOMAIN_ID. "
+                    "`ehfls run NODE --help` prints the node's parameters and starts nothing.",
+        epilog="nodes: " + ", ".join(_node_names()))
+    p.add_argument("node", help="NODE or NODE+NODE...")
     p.add_argument("ros_args", nargs=argparse.REMAINDER)
     p.set_defaults(func=cmd_run)
 

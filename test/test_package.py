@@ -113,3 +113,43 @@ def test_every_node_executable_answers_help_with_its_parameters_and_exits():
 
         for f in dataclasses.fields(NODE_PARAMS[name]):
             assert f"\n  {f.name} (default " in r.stdout, (name, f.name)
+
+
+def test_ehfls_run_node_help_prints_the_parameters_and_starts_nothing():
+    """`ehfls run plant_sim --help` used to start the node (realtime, domain 0) until killed."""
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+
+    def ehfls(*args: str) -> subprocess.CompletedProcess[str]:
+        return subprocess.run([sys.executable, "-m", "ehfls_ros", *args], capture_output=True,
+                              text=True, env=env, timeout=30)
+
+    r = ehfls("run", "plant_sim", "--help")
+    assert r.returncode == 0 and r.stdout.startswith("plant_sim: an ehfls_ros node."), r
+    assert "\n  clock_mode (default 'realtime'): one of realtime, lockstep;" in r.stdout
+    r = ehfls("run", "controller+reference_generator", "-h", "--ros-args", "-p", "x:=1")
+    assert r.returncode == 0 and "controller: an ehfls_ros node." in r.stdout
+    assert "\n\nreference_generator: an ehfls_ros node." in r.stdout
+    r = ehfls("run", "--help")
+    assert r.returncode == 0 and "joined by '+'" in r.stdout
+    assert "nodes: " + ", ".join(NODES) in " ".join(r.stdout.split())
+    r = ehfls("run", "no_such_node", "--help")
+    assert r.returncode != 0 and "unknown node 'no_such_node'" in r.stderr
+
+
+def test_every_option_of_every_command_shows_its_default():
+    import argparse
+
+    from ehfls_ros.cli import build_parser
+
+    parser = build_parser()
+    sub = next(a for a in parser._actions if a.choices and "sim" in a.choices)
+    for name, p in sub.choices.items():
+        text = " ".join(p.format_help().split())
+        for a in p._actions:
+            d = a.default
+            if a.option_strings and not (d is None or d is False or d == [] or d == argparse.SUPPRESS):
+                assert f"default: {d}" in text, (name, a.option_strings, d)
