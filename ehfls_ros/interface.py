@@ -112,6 +112,7 @@ class Topic:
     always: bool = True  # False: only where the plant has the transducer (CHAMBER_TOPICS)
 
 
+DIAGNOSTICS_TOPIC = "/diagnostics"  # ROS's diagnostics, beside status and metrics
 STAMP = Field("header.stamp", "the instant of the sample (graph clock)", "s, ns")
 
 TOPICS: tuple[Topic, ...] = (
@@ -165,6 +166,11 @@ TOPICS: tuple[Topic, ...] = (
           (Field("source", "the host node"),
            Field("time_ref", "stamp of the newest sample it has taken (-1: none yet)", "s, ns"),
            Field("header.stamp", "stamp of the newest command it has taken", "s, ns")),
+          per_sample=False),
+    Topic(DIAGNOSTICS_TOPIC, "diagnostic_msgs/msg/DiagnosticArray", f"{PLANT}, {CONTROLLER}, {MONITOR}",
+          (), STATUS_QOS,
+          (Field("status[]", "each node's status and metrics as on status and metrics, its "
+                 "hardware_id the node's name (diagnostic_aggregator, rqt_robot_monitor)"),),
           per_sample=False),
     Topic("/clock", "rosgraph_msgs/msg/Clock", PLANT, (DISTURBANCE, REFERENCE, CONTROLLER,
           MONITOR), CLOCK_QOS,

@@ -30,6 +30,7 @@ TYPES = {
     "/ehfls/reference": "geometry_msgs/msg/WrenchStamped",
     "/ehfls/valve_command": "geometry_msgs/msg/Vector3Stamped",
     "/ehfls/metrics": "diagnostic_msgs/msg/DiagnosticArray",
+    "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",  # beside status and metrics
 }
 
 
@@ -72,11 +73,16 @@ def test_realtime_graph_comes_up_with_the_interface_types_and_rates(tmp_path):
         wait_for_sample(1000, within=120.0)  # the experiment under way
         with GraphClient() as g:
             types = dict(g.topics())
-            rates = g.hz_many([t for t in TYPES if t != "/ehfls/metrics"], 2.0)
+            rates = g.hz_many([t for t in TYPES if t not in ("/ehfls/metrics", "/diagnostics")],
+                              2.0)
+            # ROS's diagnostics: each node's status under its own name as the hardware id
+            hardware = {st.hardware_id for m in g.echo("/diagnostics", 6, timeout=10.0)
+                        for st in m.status}
         res = run.join()
     for topic, type_name in TYPES.items():
         assert types.get(topic) == [type_name], topic
     assert all(rate > 0 for rate in rates.values()), rates
+    assert {"/ehfls/plant_sim", "/ehfls/metrics"} <= hardware, hardware
     assert res.summary["metrics"]["samples"] > 0
     assert res.stats["plant_sim"]["samples"] == 9000
     assert res.stats["controller"]["plant_finished"]  # told, so quiet after the last sample

@@ -43,6 +43,7 @@ from ..protocol.timing import Stats
 from ..protocol.writers import SampleGuard
 from ..ros.bus import publish_raw, subscribe_raw
 from ..ros.clock import grid_now_ns, stamp_to_ns
+from ..ros.diagnostics import DiagnosticsOut
 from ..ros.params import check_parameter, declare_dataclass, declare_params, result, updated
 from ..ros.qos import SIGNAL_QOS, STATUS_QOS
 from ..ros.runner import logger, node_help, run_nodes, write_json
@@ -120,7 +121,7 @@ class ControllerNode(Node):
             1.05 * rig.sensors.force.full_scale, 1.5 * rig.load_cylinder.half_stroke, 10.0,
             2.0 * rig.load_cylinder.supply_pressure, 1.5 * rig.disturbance_cylinder.half_stroke,
             10.0, 1.05 * rig.sensors.disturbance_acceleration.full_scale)
-        self.pub_status = self.create_publisher(DiagnosticArray, "status", STATUS_QOS)
+        self.pub_status = DiagnosticsOut(self, "status")
         if not self.lockstep:
             self.create_timer(STALE_CHECK_PERIOD, self._check_stale)
             self.create_subscription(DiagnosticArray, "status", self._on_status, STATUS_QOS)
@@ -348,7 +349,7 @@ class ControllerNode(Node):
         arr = DiagnosticArray()
         arr.header.stamp = self.get_clock().now().to_msg()
         st = DiagnosticStatus(level=bytes([level]), name=f"{self.get_fully_qualified_name()}",
-                              message=message, hardware_id="ehfls")
+                              message=message)
         st.values = [KeyValue(key="algorithm", value=self.algorithm),
                      KeyValue(key="bad_samples", value=str(self.bad_samples)),
                      KeyValue(key="safe_outputs", value=str(self.safe_outputs))]

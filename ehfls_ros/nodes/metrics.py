@@ -31,9 +31,10 @@ from ..protocol.monitor import LawSwitches, SignalLog, StampGaps
 from ..protocol.timing import Stats
 from ..protocol.writers import SampleGuard
 from ..ros.bus import subscribe_raw
+from ..ros.diagnostics import DiagnosticsOut
 from ..ros.handshake import EndWithPlant, HostProgress
 from ..ros.params import declare_params
-from ..ros.qos import RECORDER_QOS, STATUS_QOS
+from ..ros.qos import RECORDER_QOS
 from ..ros.runner import logger, node_help, run_nodes, write_json
 from ..ros.wire import Vector3, Wrench, decode_vector3, decode_wrench
 from ..ros.writers import WriterWatch
@@ -53,7 +54,7 @@ class MetricsNode(Node):
         self.umax = rig.valve.max_voltage
         self.dt = rig.integration.sample_time
         self.running = RunningMetrics(settle)
-        self.pub = self.create_publisher(DiagnosticArray, "metrics", STATUS_QOS)
+        self.pub = DiagnosticsOut(self, "metrics")
         self.progress = HostProgress(self, True)  # both modes: the plant ends when the hosts have all
         # a monitor needs no wake-up per message: batches (ProcessBus), latency from the
         # middleware's receive times
@@ -148,7 +149,7 @@ class MetricsNode(Node):
             self._rate_mark = (now, self.force_count)
         arr = DiagnosticArray()
         arr.header.stamp = self.get_clock().now().to_msg()
-        st = DiagnosticStatus(name=f"{self.get_namespace().rstrip('/')}/metrics", hardware_id="ehfls")
+        st = DiagnosticStatus(name=f"{self.get_namespace().rstrip('/')}/metrics")
         st.level = DiagnosticStatus.OK if self.lost == 0 else DiagnosticStatus.WARN
         st.message = f"{self.laws.current or 'waiting'}: RMSE {self.running.rmse:.1f} N"
         values: dict[str, Any] = {

@@ -69,9 +69,10 @@ from ..ros.clock import (
     steady_timer,
     timer_summary,
 )
+from ..ros.diagnostics import DiagnosticsOut
 from ..ros.handshake import HostsHeard
 from ..ros.params import declare_params, refuse_invalid, updated
-from ..ros.qos import CLOCK_QOS, SIGNAL_QOS, STATUS_QOS
+from ..ros.qos import CLOCK_QOS, SIGNAL_QOS
 from ..ros.runner import logger, node_help, run_nodes, write_json
 from ..ros.sched import realtime_priority
 from ..ros.wire import (
@@ -120,7 +121,7 @@ class PlantSim(Node):
             design=design_model(self.p.preset, self.p.design_config or None)))
         self.safety, self.faults = self.hw.safety, self.hw.faults
         self.references = ReferenceBuffer()  # for the following-error detector
-        self.pub_status = self.create_publisher(DiagnosticArray, "status", STATUS_QOS)
+        self.pub_status = DiagnosticsOut(self, "status")
         self.create_service(Trigger, "~/reset_faults", self._on_reset)
         self.create_timer(0.5, self._publish_status)
 
@@ -473,7 +474,7 @@ class PlantSim(Node):
         arr.header.stamp = ns_to_stamp(sample_ns(self.k, self.dt, self.origin_ns))
         arr.status = [DiagnosticStatus(
             level=bytes((status.level,)), name=f"{self.get_fully_qualified_name()}/interlocks",
-            message=status.message, hardware_id="ehfls",
+            message=status.message,
             values=[KeyValue(key=k, value=v) for k, v in status.values.items()])]
         self.pub_status.publish(arr)
 
