@@ -119,7 +119,9 @@ def format_holdout(rows: list[dict[str, Any]], holdouts: list[str]) -> str:
         for i, a in enumerate(order):
             ranks[a].append(i + 1)
     for a in laws_:
-        cells = " | ".join(f"{by[(a, h)]['rmse']:.1f} / {by[(a, h)]['peak_error']:.1f}" for h in holdouts)
+        cells = " | ".join(f"{by[(a, h)]['rmse']:.1f} / {by[(a, h)]['peak_error']:.1f}"
+                           + (" (STOPPED)" if by[(a, h)].get("interlock") else "")
+                           for h in holdouts)
         lines.append(f"| {laws.label(a)} | {cells} | {sum(ranks[a]) / len(ranks[a]):.2f} |")
     return "\n".join(lines) + "\n"
 
@@ -134,13 +136,15 @@ def format_table(rows: list[dict[str, Any]]) -> str:
         table = "Table 3" if scenario == "random" else "Table 4"
         lines.append(f"{scenario} disturbance (paper's {table}); errors in N")
         lines.append(f"  {'algorithm':<14}{'peak':>10}{'RMSE':>10}{'paper peak':>12}"
-                     f"{'paper RMSE':>12}{'sat %':>8}{'chatter V/s':>13}")
+                     f"{'paper RMSE':>12}{'sat %':>8}{'chatter V/s':>13}  interlock")
         for r in sel:
             paper = PAPER_TABLES[scenario].get(r["algorithm"], (float("nan"),) * 2)
+            stopped = (f"  STOPPED: {r['interlock']} at sample {r['interlock_sample']}"
+                       if r.get("interlock") else "")
             lines.append(
                 f"  {laws.label(r['algorithm']):<14}{r['peak_error']:>10.1f}"
                 f"{r['rmse']:>10.1f}{paper[0]:>12.1f}{paper[1]:>12.1f}"
-                f"{100 * r['saturation_fraction']:>8.2f}{r['chattering']:>13.1f}")
+                f"{100 * r['saturation_fraction']:>8.2f}{r['chattering']:>13.1f}{stopped}")
         if sel:
             lines.append(f"  window {sel[0]['window_start']:.3f}-{sel[0]['window_end']:.3f} s")
     return "\n".join(lines)
@@ -177,6 +181,9 @@ def cmd_sim(args: argparse.Namespace) -> int:
         print(format_table([r for r in rows if r["scenario"] in ("random", "step")]))
         if holdouts:
             print(format_holdout(rows, holdouts))
+        for r in results:
+            if said := r.what_happened():
+                print(f"{r.algorithm} / {r.scenario}: {said}")
     else:
         m = results[0].metrics
         print(f"{runs[0][0]} / {runs[0][1]} / preset {rig.preset} / seed {args.seed}: "
@@ -184,6 +191,8 @@ def cmd_sim(args: argparse.Namespace) -> int:
               f"peak command {m.peak_command:.2f} V, saturated {100 * m.saturation_fraction:.2f} %, "
               f"chattering {m.chattering:.1f} V/s, command HF RMS {m.command_hf_rms:.3f} V "
               f"(window {m.window_start:.3f}-{m.window_end:.3f} s)")
+        if said := results[0].what_happened():
+            print(said)
     if args.json:
         Path(args.json).write_text(json.dumps({"runs": rows, "rigs": rigs.describe()}, indent=2) + "\n")
     if args.plot:
@@ -397,8 +406,10 @@ def _version() -> str:
 
 
 def cmd_launch(args: argparse.Namespace) -> int:
+    from .core.safety import Event
     from .launch import LaunchOptions, launch
     from .protocol.overload import OverloadReport
+    from .protocol.status import run_events_text
 
     o = LaunchOptions(scenario=args.scenario, algorithm=args.algorithm, duration=args.duration,
                       clock=args.clock, preset=args.preset, seed=args.seed,
@@ -432,6 +443,9 @@ def cmd_launch(args: argparse.Namespace) -> int:
           f"{args.seed}: RMSE {m['rmse']:.1f} N, peak error {m['peak_error']:.1f} N, "
           f"{m['samples']} samples in the window, {s['lost_samples']} lost, "
           f"wall {res.wall_time:.1f} s (logs: {res.out_dir})")
+    if said := run_events_text([Event(**e) for e in
+                                (res.stats.get("plant_sim") or {}).get("safety_events", [])]):
+        print(said)
     if over and over.overloaded:
         print(f"{over.describe()}; the figures above are not a realtime result")
     if res.recording_error:

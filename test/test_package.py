@@ -153,3 +153,28 @@ def test_every_option_of_every_command_shows_its_default():
             d = a.default
             if a.option_strings and not (d is None or d is False or d == [] or d == argparse.SUPPRESS):
                 assert f"default: {d}" in text, (name, a.option_strings, d)
+
+
+def test_a_run_stopped_by_an_interlock_says_so_in_every_result(tmp_path, capsys):
+    """The start gains trip the force limit (action stop) at sample 40: sim used to report
+    it as a plain RMSE."""
+    import json
+
+    from ehfls_ros.cli import main
+
+    start = str(ROOT / "config" / "controllers.start.yaml")
+    out = tmp_path / "r.json"
+    assert main(["sim", "--algorithm", "pid_vf", "--scenario", "step", "--duration", "0.6",
+                 "--controllers", start, "--json", str(out)]) == 0
+    said = capsys.readouterr().out
+    assert "STOPPED: the force interlock latched at sample 40" in said, said
+    run = json.loads(out.read_text())["runs"][0]
+    assert (run["interlock"], run["interlock_sample"]) == ("force", 40)
+    assert run["first_events"]["force"] == 40
+    assert main(["sim", "--all", "--duration", "0.6", "--controllers", start]) == 0
+    table = capsys.readouterr().out
+    assert "STOPPED: force at sample 40" in table  # pid_vf's row of the paper-style table
+    assert "pid_vf / random: STOPPED" in table
+    # a run nothing stopped says nothing more
+    assert main(["sim", "--algorithm", "nafbc", "--duration", "0.6"]) == 0
+    assert "STOPPED" not in capsys.readouterr().out

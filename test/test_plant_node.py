@@ -285,3 +285,17 @@ def test_an_ignored_command_reaches_no_valve_but_the_interlocks_see_it():
             h.actuate(k, 2.0, _dist(), 0.0)
     assert hw.held == ok.held  # the D/A holds the command
     assert abs(hw.true_force) < 0.01 * abs(ok.true_force)  # the spool did not follow
+
+
+def test_a_runs_events_say_what_latched_and_what_else_tripped_first():
+    from ehfls_ros.protocol.status import run_events_text
+
+    assert run_events_text([]) == ""
+    events = [Event(28, "pressure", 8.1e6, 8e6, "indicate"), Event(40, "force", 18.3e3, 18e3, "stop"),
+              Event(41, "force", 18.6e3, 18e3, "stop"), Event(361, "following_error", 2.1e3, 2e3,
+                                                               "indicate")]
+    assert run_events_text(events) == (
+        "STOPPED: the force interlock latched at sample 40 (the metrics are the stopped rig's); "
+        "events: pressure at sample 28, following_error at sample 361")
+    assert run_events_text([Event(5, "watchdog", 5.0, 5.0, "hold")]).startswith(
+        "HELD: the watchdog interlock latched at sample 5")

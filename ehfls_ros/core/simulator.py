@@ -76,7 +76,27 @@ class SimResult:
             "preset": self.preset,
             "seed": self.seed,
             **self.metrics.as_dict(),
+            # what happened besides the tracking: the interlock that latched (its metrics are
+            # then the stopped or held rig's), and every source's first event (detectors
+            # that only indicate included)
+            "interlock": self.latched,
+            "interlock_sample": self.latched_sample,
+            "nonfinite_commands": self.nonfinite_commands,
+            "first_events": dict(self.first_trips),
         }
+
+    def what_happened(self) -> str:
+        """One line of what stopped, held or flagged the run ('' when nothing did)."""
+        parts = []
+        if self.latched:
+            parts.append(f"STOPPED: the {self.latched} interlock latched at sample "
+                         f"{self.latched_sample} (the metrics are the stopped rig's)")
+        others = [f"{src} at sample {k}" for src, k in self.first_trips if src != self.latched]
+        if others:
+            parts.append("events: " + ", ".join(others))
+        if self.nonfinite_commands:
+            parts.append(f"{self.nonfinite_commands} non-finite commands (0 V applied)")
+        return "; ".join(parts)
 
 
 class ClosedLoop:

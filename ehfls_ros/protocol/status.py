@@ -99,3 +99,23 @@ def event_text(ev: Event, t: float) -> str:
 
 def _flag(b: bool) -> str:
     return "true" if b else "false"
+
+
+def run_events_text(events: Sequence[Event]) -> str:
+    """One line of what stopped, held or flagged a run from the plant's interlock events
+    ('' when none): the event that latched (the first hold or stop; the metrics are then the
+    stopped or held rig's) and every other source's first event."""
+    parts = []
+    latched = next((e for e in events if e.action in ("hold", "stop")), None)
+    if latched is not None:
+        what = "STOPPED" if latched.action == "stop" else "HELD"
+        parts.append(f"{what}: the {latched.source} interlock latched at sample "
+                     f"{latched.sample} (the metrics are the {what.lower()} rig's)")
+    first: dict[str, int] = {}
+    for e in events:
+        first.setdefault(e.source, e.sample)
+    others = [f"{src} at sample {k}" for src, k in first.items()
+              if latched is None or src != latched.source]
+    if others:
+        parts.append("events: " + ", ".join(others))
+    return "; ".join(parts)
