@@ -482,6 +482,14 @@ def cmd_fault(args: argparse.Namespace) -> int:
             for k in kinds:
                 print(f"{target:<13}{k:<17}value: {fl.VALUE_MEANING[k]}")
         return 0
+    new = None
+    if args.action == "inject":  # the fault checked here, before the graph is asked
+        if not args.target or not args.kind:
+            raise CliError("fault inject: give TARGET KIND (`ehfls fault kinds`)")
+        try:
+            new = fl.Fault(args.target, args.kind, args.value, args.start, args.duration)
+        except EhflsError as exc:
+            raise CliError(f"inject: {exc} (`ehfls fault kinds`)") from None
     # each node applies the faults of its own sensors
     nodes = {qualify("plant_sim", args.namespace): fl.PLANT_TARGETS,
              qualify("disturbance_actuator", args.namespace): fl.DISTURBANCE_TARGETS}
@@ -490,10 +498,7 @@ def cmd_fault(args: argparse.Namespace) -> int:
         if args.action == "list":
             _print_faults(current)
             return 0
-        if args.action == "inject":
-            if not args.target or not args.kind:
-                raise CliError("fault inject: give TARGET KIND (`ehfls fault kinds`)")
-            new = fl.Fault(args.target, args.kind, args.value, args.start, args.duration)
+        if new is not None:
             node = next(n for n, t in nodes.items() if new.target in t)
             wanted = {node: (*current[node], new)}
         else:

@@ -178,3 +178,26 @@ def test_a_run_stopped_by_an_interlock_says_so_in_every_result(tmp_path, capsys)
     # a run nothing stopped says nothing more
     assert main(["sim", "--algorithm", "nafbc", "--duration", "0.6"]) == 0
     assert "STOPPED" not in capsys.readouterr().out
+
+
+def test_bad_fault_inputs_are_one_line_before_anything_starts(tmp_path):
+    """`fault inject force bogus` used to ask the graph first (6.6 s, then 'no service');
+    `launch --faults notyaml.yaml` printed a 57-line YAMLError traceback."""
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    bad = tmp_path / "notyaml.yaml"
+    bad.write_text("a: [1, 2\n")
+    for args, said in (
+            (["fault", "inject", "force", "bogus"],
+             "fault kind for force must be one of offset, gain"),
+            (["fault", "inject", "spool", "stuck"], "fault target must be one of"),
+            (["launch", "--faults", str(bad), "--duration", "1"],
+             f"--faults {bad}: not valid YAML at line 2")):
+        r = subprocess.run([sys.executable, "-m", "ehfls_ros", *args], capture_output=True,
+                           text=True, env=env, timeout=60)
+        assert r.returncode == 2 and r.stdout == "", (args, r)
+        assert len(r.stderr.strip().splitlines()) == 1 and said in r.stderr, (args, r.stderr)
+        assert "Traceback" not in r.stderr and "no service" not in r.stderr  # graph not asked

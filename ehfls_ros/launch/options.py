@@ -11,6 +11,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import yaml
+
 from ..core.errors import EhflsError
 from ..core.faults import Fault, faults_from
 from ..core.mismatch import Rigs, load_rigs
@@ -190,5 +192,9 @@ def read_faults(path: str) -> tuple[Fault, ...]:
         return faults_from(data, f"--faults {p}")
     except OSError as exc:
         raise LaunchError(f"--faults {p}: cannot be read ({exc.strerror})") from None
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        line = f" at line {mark.line + 1}" if mark is not None else ""
+        raise LaunchError(f"--faults {p}: not valid YAML{line}") from None
     except EhflsError as exc:
         raise LaunchError(str(exc)) from None
