@@ -86,7 +86,7 @@ def _add_truth_args(p: argparse.ArgumentParser) -> None:
                         "(default: the plant config's, config/rig.yaml: paper)")
     g.add_argument("--mismatch", default="nominal", metavar="NAME",
                    help="a named case of config/mismatch.yaml applied to the plant's truth "
-                        "(entrained_air, worn_valve, ...; nominal: none)")
+                        "(entrained_air, worn_valve, worn_rig, ...); nominal scales nothing")
 
 
 def _rigs(args: argparse.Namespace, preset: str) -> Rigs:
