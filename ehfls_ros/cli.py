@@ -580,14 +580,42 @@ def cmd_bag(args: argparse.Namespace) -> int:
     if args.action == "info":
         info = bag_info(Path(args.path))
         print(f"bag {info['path']}: {info['duration_s']:.3f} s")
-        print("  configuration: " + ", ".join(f"{k}={v}" for k, v in info["config"].items()))
+        for line in config_lines(info["config"], info.get("result") or {}):
+            print(f"  {line}")
+        ns = info["config"].get("namespace", "")
+        print(f"  topics{f' (under {ns}; give them as shown or in full)' if ns else ''}:")
         for topic, t in info["topics"].items():
-            print(f"  {topic:<28} {t['type']:<38} {t['count']:>8} messages")
+            print(f"    {topic:<28} {t['type']:<38} {t['count']:>8} messages")
         return 0
     rec = recover(Path(args.path))
     print(f"recovered {rec.path} ({rec.storage}): {rec.messages} messages up to "
           f"t = {rec.last_stamp_ns / 1e9:.3f} s; the damaged files are in {rec.path / 'broken'}")
     return 0
+
+
+def config_lines(config: dict[str, Any], result: dict[str, Any]) -> list[str]:
+    """A bag's run configuration as lines a user reads: the experiment, the plant's truth
+    against the controller's model, the faults, what the run's end recorded."""
+    c = config
+    if not c:
+        return ["configuration: none recorded (not an ehfls bag?)"]
+    lines = [f"experiment: {c.get('algorithm', '?')} on {c.get('scenario', '?')}, "
+             f"{c.get('clock', '?')}, preset {c.get('preset', '?')}, seed {c.get('seed', '?')}, "
+             f"{c.get('duration', '?')} s ({c.get('controller', 'builtin')} controller)"]
+    truth, model = c.get("plant_truth") or {}, c.get("controller_model") or {}
+    differ = [f"{k} {truth[k]:g} (model {model[k]:g})" for k in truth
+              if k in model and isinstance(truth[k], (int, float)) and truth[k] != model[k]]
+    lines.append(f"plant: {c.get('plant_model', 'paper')} model, mismatch "
+                 f"{c.get('mismatch', 'nominal')} ({c.get('mismatch_reason', '')})"
+                 + (f"; truth differs from the controller's model in {', '.join(differ)}"
+                    if differ else "; truth = the controller's model"))
+    faults = c.get("faults") or []
+    lines.append("faults: " + ("; ".join(
+        f"{f.get('target')} {f.get('kind')} {f.get('value')} from {f.get('start')} s"
+        for f in faults) + f" ({c.get('faults_file')})" if faults else "none"))
+    for key, value in result.items():
+        lines.append(f"result: {key}: {value}")
+    return lines
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:

@@ -118,7 +118,8 @@ def resim_bag(path: Path, algorithm: str, preset: str | None = None,
 
 def bag_info(path: Path) -> dict[str, Any]:
     sig = read_signals(Path(path))
-    return {"path": str(path), "config": sig.config, "duration_s": sig.duration_ns / 1e9,
+    return {"path": str(sig.path), "config": sig.config, "result": sig.result,
+            "duration_s": sig.duration_ns / 1e9,
             "topics": {t: {"type": sig.types.get(t, ""), "count": sig.counts.get(t, 0)}
                        for t in sig.counts}}
 

@@ -12,6 +12,9 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 
 from .bag import BagError, open_reader
+from .bag.base import CONFIG_PREFIX
+from .bag.signals import bag_directory, custom_data, namespace_of
+from .interface import qualify
 from .ros.clock import ns_to_stamp
 from .ros.messages import message_class
 from .ros.qos import CLOCK_QOS, SIGNAL_QOS, STATUS_QOS
@@ -23,6 +26,10 @@ def play(path: Path, rate: float = 1.0, topics: list[str] | None = None, clock: 
          loop: bool = False) -> int:
     reader = open_reader(path)
     try:
+        if topics:  # as `bag info` shows them (under the bag's namespace) or in full
+            ns = custom_data(bag_directory(path)).get(f"{CONFIG_PREFIX}namespace") or \
+                namespace_of(c.topic for c in reader.connections)
+            topics = [qualify(t, ns) for t in topics]
         conns = [c for c in reader.connections if not topics or c.topic in topics]
         if topics:
             missing = sorted(set(topics) - {c.topic for c in conns})

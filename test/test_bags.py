@@ -106,6 +106,15 @@ def test_cli_bag_info_evaluate_resim(lockstep_bag, tmp_path):
     rows = json.loads((tmp_path / "e.json").read_text())["runs"]
     assert rows[0]["rmse"] == res.summary["metrics"]["rmse"]
     assert "resim    nafbc" in _cli("resim", str(bag), "--algorithm", "nafbc").stdout
+    # a bag's storage file names the bag, as with `ros2 bag info` (it used to be refused as
+    # "not a rosbag2 bag"); the configuration as lines, not a 600-character dict
+    mcap = next(bag.glob("*.mcap"))
+    info = _cli("bag", "info", str(mcap)).stdout
+    assert f"bag {bag}: " in info and "2000 messages" in info, info
+    assert "  experiment: backstepping on step, lockstep, preset rig, seed 5, 2.0 s" in info
+    assert "  plant: paper model, mismatch nominal" in info and "  faults: none" in info
+    assert "{'" not in info  # no raw dict
+    assert "backstepping" in _cli("evaluate", str(mcap)).stdout
 
 
 def test_bad_bags_give_one_line_errors(tmp_path, lockstep_bag):
@@ -133,6 +142,8 @@ def test_bad_bags_give_one_line_errors(tmp_path, lockstep_bag):
             assert "Traceback" not in p.stderr, (name, cmd, p.stderr)
             assert len(p.stderr.strip().splitlines()) == 1, (name, cmd, p.stderr)
             assert str(path) in p.stderr, (name, cmd, p.stderr)
+            if name in ("truncated", "no metadata"):  # says what repairs it
+                assert "ehfls bag recover" in p.stderr, (name, cmd, p.stderr)
 
 
 def test_a_bag_cut_anywhere_is_recovered_to_its_complete_chunks_or_refused_in_one_line(tmp_path, lockstep_bag):
@@ -150,6 +161,11 @@ def test_a_bag_cut_anywhere_is_recovered_to_its_complete_chunks_or_refused_in_on
         except BagError as exc:
             assert "\n" not in str(exc) and str(d) in str(exc), exc
     assert recovered and recovered == sorted(recovered)  # the later the cut, the more is kept
+    # the storage file `bag info` refused names the bag to recover as well
+    d = tmp_path / "by_file"
+    d.mkdir()
+    (d / f"{bag.name}.mcap").write_bytes(data[: len(data) // 2])
+    assert recover(d / f"{bag.name}.mcap").path == d
 
 
 def test_wrong_type_bag_is_rejected(tmp_path):
@@ -297,8 +313,9 @@ def test_play_feeds_a_metrics_node(lockstep_bag, tmp_path):
                                 env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         try:
             wait_for_status("metrics", "/metrics", "paired_samples", 0, within=60.0)  # it is up
-            _cli("play", str(bag), "--rate", "2.0", "--topics", "/ehfls/reference",
-                 "/ehfls/force", "/ehfls/valve_command", env=env)
+            # the topics as `bag info` shows them, relative to the bag's namespace
+            _cli("play", str(bag), "--rate", "2.0", "--topics", "reference", "force",
+                 "/ehfls/valve_command", env=env)
             # it has taken every played sample (it says so once a second)
             wait_for_status("metrics", "/metrics", "paired_samples", 2000, within=60.0)
         finally:

@@ -117,3 +117,17 @@ def test_a_lockstep_rig_waits_for_the_view_a_realtime_one_does_not(tmp_path):
         tmp_path, "/ehfls/view:\n  ros__parameters:\n    topics: [force]\n"))
     only_force = _counts(node_params(o, tmp_path, 0.0, g))
     assert only_force == ((alone[0][0] + 1, *alone[0][1:]), alone[1], alone[2], alone[3])
+
+
+def test_the_bags_run_configuration_records_the_faults_and_the_mismatch(tmp_path):
+    from ehfls_ros.launch.compose import run_config
+    from ehfls_ros.launch.options import rigs
+
+    faults = tmp_path / "f.yaml"
+    faults.write_text("- {target: force, kind: offset, value: 500.0, start: 1.0}\n")
+    o = LaunchOptions(faults_file=str(faults), mismatch="worn_rig")
+    c = run_config(o, rigs(o))
+    assert c["faults_file"] == str(faults)
+    assert c["faults"] == [{"target": "force", "kind": "offset", "value": 500.0, "start": 1.0}]
+    assert c["mismatch"] == "worn_rig" and c["mismatch_factors"]["bulk_modulus"] == 0.5
+    assert run_config(LaunchOptions(), rigs(LaunchOptions()))["faults"] == []

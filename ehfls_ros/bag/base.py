@@ -19,3 +19,6 @@ def typestore() -> Any:
     from rosbags.typesys import Stores, get_typestore
 
     return get_typestore(Stores.ROS2_JAZZY)
+
+
+STORAGE_SUFFIXES = (".mcap", ".db3")  # a bag's storage file (a bag is its directory)

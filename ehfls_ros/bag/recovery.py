@@ -11,7 +11,7 @@ import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
-from .base import RUN_FILE, BagError
+from .base import RUN_FILE, STORAGE_SUFFIXES, BagError
 from .writer import BagWriter
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
@@ -29,6 +29,8 @@ class Recovery:
 def recover(path: Path) -> Recovery:
     """Rebuild a complete bag from what a killed recorder left in ``path`` (in place)."""
     path = Path(path)
+    if path.is_file() and path.suffix in STORAGE_SUFFIXES:  # what `bag info` names
+        path = path.parent
     if not path.is_dir():
         raise BagError(f"{path}: no such bag directory")
     mcaps, dbs = sorted(path.glob("*.mcap")), sorted(path.glob("*.db3"))

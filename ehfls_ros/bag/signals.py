@@ -17,7 +17,7 @@ from ..interface import (
     TOPIC_TYPES,
     plant_overload,
 )
-from .base import CONFIG_PREFIX, RESULT_PREFIX, RUN_FILE, BagError, typestore
+from .base import CONFIG_PREFIX, RESULT_PREFIX, RUN_FILE, STORAGE_SUFFIXES, BagError, typestore
 
 
 @dataclass
@@ -53,20 +53,34 @@ class BagSignals:
         return found if isinstance(found, dict) else None
 
 
-def open_reader(path: Path) -> Any:
-    """An open ``rosbags`` AnyReader of the bag, or a BagError saying why not."""
-    from rosbags.highlevel import AnyReader
-
+def bag_directory(path: Path) -> Path:
+    """The bag a path names: a bag directory, or one of its storage files (``ros2 bag info``
+    takes either); a BagError saying why not."""
+    path = Path(path)
+    if path.is_file() and path.suffix in STORAGE_SUFFIXES:
+        return path.parent
     if not path.exists():
         raise BagError(f"{path}: no such bag")
+    if path.is_file():
+        raise BagError(f"{path}: not a bag (a bag directory, or its .mcap or .db3 file)")
+    return path
+
+
+def open_reader(path: Path) -> Any:
+    """An open ``rosbags`` AnyReader of the bag (a directory or its storage file), or a
+    BagError saying why not."""
+    from rosbags.highlevel import AnyReader
+
+    path = bag_directory(path)
     if not (path / "metadata.yaml").exists():
-        raise BagError(f"{path}: not a rosbag2 bag (no metadata.yaml; a killed recording? "
-                       f"try `ehfls bag recover {path}`)")
+        raise BagError(f"{path}: not a complete rosbag2 bag (no metadata.yaml: a killed "
+                       f"recording?); `ehfls bag recover {path}` rebuilds it")
     try:
         reader = AnyReader([path], default_typestore=typestore())
         reader.open()
     except Exception as exc:
-        raise BagError(f"{path}: cannot open ({type(exc).__name__}: {exc})") from None
+        raise BagError(f"{path}: cannot open ({type(exc).__name__}: {exc}); if the recording "
+                       f"was cut short, `ehfls bag recover {path}` rebuilds it") from None
     return reader
 
 
@@ -91,14 +105,15 @@ def _extract(topic_rel: str, msg: Any) -> dict[str, float]:
 
 
 def read_signals(path: Path, namespace: str | None = None) -> BagSignals:
-    """Read an experiment bag: values keyed by topic (relative to the rig's namespace)."""
-    path = Path(path)
+    """Read an experiment bag (a directory or its storage file): values keyed by topic
+    (relative to the rig's namespace)."""
+    path = bag_directory(path)
     reader = open_reader(path)
     try:
         custom = custom_data(path)
         config = _config_from(path, custom)
         ns = namespace if namespace is not None else config.get(
-            "namespace", _namespace_of(c.topic for c in reader.connections))
+            "namespace", namespace_of(c.topic for c in reader.connections))
         prefix = ns.rstrip("/") + "/"
         out = BagSignals(path=path, config=config, result=_prefixed(custom, RESULT_PREFIX))
         wanted = {}
@@ -178,7 +193,7 @@ def custom_data(path: Path) -> dict[str, str]:
     return {str(k): str(v) for k, v in data.items()}
 
 
-def _namespace_of(topics: Iterable[str]) -> str:
+def namespace_of(topics: Iterable[str]) -> str:
     """The one namespace the rig's topics are under in a bag that does not say it (recorded
     by another tool); the default namespace if none or several."""
     found = set()

@@ -166,6 +166,9 @@ def run_config(o: LaunchOptions, truth: Rigs) -> dict[str, Any]:
     return {"algorithm": o.algorithm if o.controller == "builtin" else "external",
             "controller": o.controller, "scenario": o.scenario, "preset": o.preset,
             "seed": o.seed, "duration": o.duration, "clock": o.clock, "namespace": o.namespace,
+            # the injected faults: the file given and what it injects (core/faults.py)
+            "faults_file": o.faults_file or "",
+            "faults": [f.as_dict() for f in read_faults(o.faults_file)] if o.faults_file else [],
             **truth.describe()}
 
 
