@@ -89,12 +89,16 @@ def test_the_default_namespace_is_written_once():
 
 
 JOURNAL = re.compile(r"(?i:\bsessions?\b)|\b(?:[Rr]uns?) [A-Z]{1,2}\b|\b[A-Z]{1,2}-[A-Z]{1,2}\b"
-                     r"|\b20\d\d-\d\d-\d\d\b|(?i:\bCI run\b|\bwas tried\b)")
+                     r"|\b20\d\d-\d\d-\d\d\b|(?i:\bCI run\b|\bwas tried\b)"
+                     # how a figure was found or when: an hour, an earlier run, a re-tune
+                     r"|(?i:quiet-hour|quieter (?:hour|one)|\bthis hour\b"
+                     r"|\bbefore the re-?tune\b|\bearlier runs?\b|\blast stop\b)")
 
 
 def _prose() -> list[Path]:
     files = [ROOT / "README.md", ROOT / "bench" / "README.md", *sorted((ROOT / "docs").rglob("*.md"))]
-    return files + _modules()
+    tests = sorted(p for p in (ROOT / "test").glob("*.py") if p.name != "test_architecture.py")
+    return files + _modules() + tests
 
 
 def test_no_line_of_the_docs_or_the_code_tells_the_development_story():
@@ -118,3 +122,10 @@ def test_an_external_controller_is_a_process_of_its_own_the_launcher_does_not_st
     assert ["controller"] not in started(g, external_controller=True)
     # the external controller's process reads the plant's topics as the built-in one's does
     assert expected_readers("force", g) == expected_readers("force", groups(layout, True))
+
+
+@pytest.mark.parametrize("line", ["One quiet-hour run gave 0.87 cores", "That run had the gains "
+                                  "before the re-tune", "a figure from a quieter one",
+                                  "measured in a quieter hour", "as in earlier runs"])
+def test_the_journal_guard_catches_the_phrases_a_reader_objected_to(line):
+    assert JOURNAL.search(line), line

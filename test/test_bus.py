@@ -231,8 +231,8 @@ def test_a_host_says_nothing_until_its_readers_have_matched_a_writer(nodes):
 def test_hosts_given_up_stay_given_up_when_a_queued_message_comes_late(nodes):
     """The plant gives the hosts up when one is gone; a host_progress message the executor
     had queued before the subscription was destroyed used to count that host again, and a
-    lockstep plant then waited at its end for a host it no longer heard (a CI run of a
-    test with a killed recorder did not finish)."""
+    lockstep plant then waited at its end for a host it no longer heard (a test with a
+    killed recorder did not finish)."""
     from sensor_msgs.msg import TimeReference
 
     from ehfls_ros.ros.clock import ns_to_stamp

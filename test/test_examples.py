@@ -38,8 +38,8 @@ def _declared(project: Path) -> dict[str, str]:
 
 
 def test_every_example_is_installed_with_the_entry_points_it_declares():
-    """scripts/bootstrap.sh installs every examples/*/pyproject.toml (the test command and the
-    CI run it first): each is a distribution here whose laws are the ones it declares."""
+    """scripts/bootstrap.sh installs every examples/*/pyproject.toml (the test command and
+    .ci/run call it first): each is a distribution here whose laws are the ones it declares."""
     assert {p.parent.name for p in PROJECTS} == set(EXAMPLES.values())
     for project in PROJECTS:
         name = tomllib.loads(project.read_text())["project"]["name"]
