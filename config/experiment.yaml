@@ -14,6 +14,8 @@ reference:
   random_max_frequency: 15.0
   random_period: 10.0
   csv_file: ""
+  stepped_frequencies: [10.0]  # Hz, kind stepped_sine (frequency-response --graph sets its own)
+  stepped_periods: [10]
 random:                # "random position reference of amplitude 1 mm and frequency 10 Hz"
   scenario: random
   amplitude: 1.0e-3    # m, peak
@@ -21,6 +23,8 @@ random:                # "random position reference of amplitude 1 mm and freque
   random_period: 10.0  # s
   step_frequency: 2.0
   sine_frequency: 10.0
+  stepped_frequencies: [10.0]
+  stepped_periods: [10]
 step:                  # "step position reference of amplitude 0.5 mm and frequency 2 Hz"
   scenario: step
   amplitude: 0.5e-3    # m: square wave between +0.5 and -0.5 mm
@@ -28,3 +32,5 @@ step:                  # "step position reference of amplitude 0.5 mm and freque
   random_period: 10.0
   step_frequency: 2.0  # Hz
   sine_frequency: 10.0 # Hz, the sine profile (`ehfls frequency-response` sets its own)
+  stepped_frequencies: [10.0]  # Hz, the stepped_sine profile (likewise)
+  stepped_periods: [10]

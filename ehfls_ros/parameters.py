@@ -18,6 +18,7 @@ import sys
 from dataclasses import dataclass, field
 from typing import Any
 
+from .core.disturbance import PROFILES
 from .core.errors import ConfigError
 from .core.faults import DISTURBANCE_TARGETS, PLANT_TARGETS, Fault, faults_from
 from .core.mismatch import check_factors
@@ -28,7 +29,6 @@ from .interface import (
     PLANT_MODELS,
     PRESETS,
     RECORDED,
-    SCENARIOS,
     STORAGES,
 )
 
@@ -165,7 +165,9 @@ class DisturbanceParams(SourceParams):
     seed: int = op(0, "", "seed of the profile and the sensor noise", 0, 2**31 - 1)
     rig_config: str = op("", "", "rig YAML file (empty: config/rig.yaml)")
     experiment_config: str = op("", "", "experiment YAML (empty: config/experiment.yaml)")
-    scenario: str = op("random", "", "disturbance position profile", choices=SCENARIOS)
+    scenario: str = op("random", "", "disturbance position profile: a scenario's, or the "
+                       "frequency response's sine or stepped_sine (set by profile.*)",
+                       choices=PROFILES)
     faults: str = op("[]", "", FAULTS + " (target disturbance: its position sensor)",
                      settable=True)
 

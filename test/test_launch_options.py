@@ -79,6 +79,34 @@ def test_an_integer_for_a_float_in_the_params_file_is_taken_as_the_float(tmp_pat
     assert isinstance(params["plant_sim"]["command_timeout"], float)
 
 
+def test_a_reference_and_a_profile_of_the_launch_become_the_sources_parameters(tmp_path):
+    """LaunchOptions.reference/profile (the frequency response's stepped sines): the source
+    nodes' reference.* and scenario/profile.*, in the params file and the bag's record."""
+    import yaml
+
+    from ehfls_ros.core.disturbance import DisturbanceProfileParams
+    from ehfls_ros.core.reference import ReferenceParams
+    from ehfls_ros.launch.compose import node_params, params_document, run_config
+    from ehfls_ros.launch.options import rigs
+    from ehfls_ros.launch.topology import groups
+
+    ref = ReferenceParams(kind="stepped_sine", amplitude=800.0, stepped_frequencies=(5.0, 7.5),
+                          stepped_periods=(3, 4))
+    prof = DisturbanceProfileParams(scenario="stepped_sine", amplitude=2e-4,
+                                    stepped_frequencies=(5.0, 7.5), stepped_periods=(3, 4))
+    o = LaunchOptions(scenario="none", reference=ref, profile=prof)
+    params = node_params(o, tmp_path, 0.0, groups("grouped", recorder=True))
+    gen, dist = params["reference_generator"], params["disturbance_actuator"]
+    assert gen["reference.kind"] == "stepped_sine" and gen["reference.stepped_periods"] == [3, 4]
+    assert dist["scenario"] == "stepped_sine" and dist["profile.amplitude"] == 2e-4
+    assert dist["profile.stepped_frequencies"] == [5.0, 7.5] and "profile.scenario" not in dist
+    doc = yaml.safe_load(params_document(params, "/ehfls"))
+    assert doc["/ehfls/reference_generator"]["ros__parameters"][
+        "reference.stepped_frequencies"] == [5.0, 7.5]
+    recorded = run_config(o, rigs(o))
+    assert recorded["scenario"] == "stepped_sine" and recorded["reference"]["amplitude"] == 800.0
+
+
 def test_the_command_says_one_line_and_exits_non_zero(tmp_path):
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     r = subprocess.run([sys.executable, "-m", "ehfls_ros", "launch", "--namespace", "bad//ns",

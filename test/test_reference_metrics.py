@@ -135,3 +135,79 @@ def test_step_reference():
     p = dataclasses.replace(ReferenceParams(), kind="step", amplitude=2000.0, step_time=0.2)
     r = Reference(p).evaluate(np.array([0.1, 0.2, 0.3]))[0]
     np.testing.assert_array_equal(r, [0.0, 2000.0, 2000.0])
+
+
+STEPPED = {"stepped_frequencies": (4.0, 25.0, 7.3), "stepped_periods": (2, 5, 3)}
+STARTS = (0.0, 0.5, 0.7, 0.7 + 3 / 7.3)  # s: each dwell's start, and the end
+
+
+def test_a_stepped_sine_reference_dwells_whole_periods_in_turn_continuously():
+    ref = Reference(ReferenceParams(kind="stepped_sine", amplitude=1000.0, offset=5.0, **STEPPED))
+    freqs = STEPPED["stepped_frequencies"]
+    for i, f in enumerate(freqs):  # each dwell is its own sine, from a zero of it
+        t = np.linspace(STARTS[i], STARTS[i + 1], 97, endpoint=False)[1:]
+        r = ref.evaluate(t)
+        np.testing.assert_allclose(r[0], 5.0 + 1000.0 * np.sin(2 * np.pi * f * (t - STARTS[i])),
+                                   rtol=0, atol=1e-9)
+        np.testing.assert_allclose(r[1], 1000.0 * 2 * np.pi * f * np.cos(2 * np.pi * f * (
+            t - STARTS[i])), rtol=1e-12, atol=1e-9)
+        _check_derivatives(ref, t[1:-1])
+    # continuous at the switches (the slope steps), the offset from the end on
+    edges = np.array(STARTS)
+    for side in (-1e-9, 1e-9):
+        np.testing.assert_allclose(ref.evaluate(edges + side)[0], 5.0, rtol=0, atol=1e-3)
+    after = ref.evaluate(np.array([STARTS[-1], STARTS[-1] + 1.0]))
+    np.testing.assert_array_equal(after[0], [5.0, 5.0])
+    assert not np.any(np.concatenate(after[1:]))
+
+
+def test_a_stepped_sine_of_one_frequency_is_the_sine_to_the_bit():
+    t = np.arange(2000) * 1e-3  # 20 periods of 10 Hz
+    one = Reference(ReferenceParams(kind="stepped_sine", amplitude=1000.0,
+                                    stepped_frequencies=(10.0,), stepped_periods=(20,)))
+    sine = Reference(ReferenceParams(kind="sine", amplitude=1000.0, frequency=10.0))
+    for a, b in zip(one.evaluate(t), sine.evaluate(t)):
+        np.testing.assert_array_equal(a, b)
+    p = PositionProfile(DisturbanceProfileParams(scenario="stepped_sine", amplitude=5e-4,
+                                                 stepped_frequencies=(10.0,),
+                                                 stepped_periods=(20,)))
+    q = PositionProfile(DisturbanceProfileParams(scenario="sine", amplitude=5e-4,
+                                                 sine_frequency=10.0))
+    for a, b in zip(p.evaluate(t), q.evaluate(t)):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_the_stepped_sine_profile_has_its_analytic_derivatives_and_rests_after():
+    p = PositionProfile(DisturbanceProfileParams(scenario="stepped_sine", amplitude=5e-4,
+                                                 **STEPPED))
+    for i, f in enumerate(STEPPED["stepped_frequencies"]):
+        t = np.linspace(STARTS[i], STARTS[i + 1], 50, endpoint=False)[2:-2]
+        x, v, a = p.evaluate(t)
+        np.testing.assert_allclose(x, 5e-4 * np.sin(2 * np.pi * f * (t - STARTS[i])), rtol=0,
+                                   atol=1e-15)
+        h = 1e-7
+        up, dn = p.evaluate(t + h), p.evaluate(t - h)
+        np.testing.assert_allclose((up[0] - dn[0]) / (2 * h), v, rtol=0,
+                                   atol=1e-6 * np.max(np.abs(v)))
+        np.testing.assert_allclose((up[1] - dn[1]) / (2 * h), a, rtol=0,
+                                   atol=1e-6 * np.max(np.abs(a)))
+    rest = p.evaluate(np.array([STARTS[-1], 5.0]))
+    assert not np.any(np.concatenate(rest))
+
+
+@pytest.mark.parametrize("schedule, says", [
+    ({"stepped_frequencies": (10.0, 20.0), "stepped_periods": (3,)}, "one whole number of periods"),
+    ({"stepped_frequencies": (), "stepped_periods": ()}, "at least one frequency"),
+    ({"stepped_frequencies": (0.0,), "stepped_periods": (3,)}, "must be > 0"),
+    ({"stepped_frequencies": (600.0,), "stepped_periods": (3,)}, "<= 500 Hz"),
+    ({"stepped_frequencies": (10.0,), "stepped_periods": (0,)}, "whole numbers >= 1"),
+])
+def test_a_bad_stepped_schedule_is_one_clear_error(schedule, says):
+    from ehfls_ros.core.errors import ConfigError
+
+    for build in (lambda: ReferenceParams(kind="stepped_sine", **schedule),
+                  lambda: DisturbanceProfileParams(scenario="stepped_sine", **schedule)):
+        with pytest.raises(ConfigError, match=says) as info:
+            build()
+        assert "stepped_frequencies/stepped_periods" in str(info.value)
+        assert "\n" not in str(info.value)

@@ -46,9 +46,10 @@ class ExperimentParams:
             return self.random
         if scenario == "step":
             return self.step
-        if scenario == "none":
-            return dataclasses.replace(self.random, scenario="none")
-        raise ConfigError(f"unknown scenario {scenario!r} (known: random, step, none)")
+        if scenario in ("none", "sine", "stepped_sine"):  # the last two set by profile.*
+            return dataclasses.replace(self.random, scenario=scenario)
+        raise ConfigError(f"unknown scenario {scenario!r} (known: random, step, none, sine, "
+                          f"stepped_sine)")
 
     def with_duration(self, duration: float) -> ExperimentParams:
         settle = min(self.settle_time, 0.5 * duration)

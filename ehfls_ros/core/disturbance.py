@@ -16,13 +16,13 @@ from .errors import ConfigError
 from .params import RigParams
 from .rig import DisturbanceMotion, NoiseSource, SecondOrderDifferentiator, rk4_steps
 from .schema import param, validate_fields
-from .signals import Multisine
+from .signals import Multisine, SteppedSine, stepped_sine_problem
 from .valve import flow_gain, load_flow, quantize, saturate
 
 SCENARIOS = ("random", "step", "none")  # the experiment's scenarios (config/experiment.yaml)
-# the profiles the cylinder tracks: the scenarios' and a sine, which the frequency response
-# (core/frequency.py) excites the loop with
-PROFILES = (*SCENARIOS, "sine")
+# the profiles the cylinder tracks: the scenarios' and a sine and a stepped sine, which the
+# frequency response (core/frequency.py) excites the loop with
+PROFILES = (*SCENARIOS, "sine", "stepped_sine")
 
 
 @dataclass(frozen=True)
@@ -34,9 +34,18 @@ class DisturbanceProfileParams:
     step_frequency: float = param(2.0, "Hz", "square-wave frequency of the step profile", 0.01, 100.0)
     sine_frequency: float = param(10.0, "Hz", "frequency of the sine profile, amplitude sin(2 pi "
                                   "f t)", 0.01, 500.0)
+    stepped_frequencies: tuple[float, ...] = param(
+        (10.0,), "Hz", "stepped_sine: amplitude sin(2 pi f (t - t_i)) at each frequency in "
+        "turn, each from a zero of the sine (core/signals.SteppedSine); at rest after the last")
+    stepped_periods: tuple[int, ...] = param(
+        (10,), "1", "stepped_sine: whole periods at each of stepped_frequencies")
 
     def __post_init__(self) -> None:
         validate_fields(self)
+        problem = stepped_sine_problem(self.stepped_frequencies, self.stepped_periods)
+        if problem is not None:
+            raise ConfigError(f"{type(self).__name__}.stepped_frequencies/stepped_periods: "
+                              f"{problem}")
 
 
 class PositionProfile:
@@ -46,12 +55,17 @@ class PositionProfile:
     to max_frequency, random phases from the seed, scaled so that its peak is the amplitude.
     ``step``: a square wave between +amplitude and -amplitude at step_frequency.
     ``sine``: amplitude sin(2 pi sine_frequency t).
+    ``stepped_sine``: amplitude sin(2 pi f_i (t - t_i)), each of stepped_frequencies for its
+    stepped_periods in turn (core/signals.SteppedSine).
     """
 
     def __init__(self, params: DisturbanceProfileParams, seed: int = 0):
         self.params = params
         self.seed = seed
         self._multisine: Multisine | None = None
+        self._stepped: SteppedSine | None = None
+        if params.scenario == "stepped_sine":
+            self._stepped = SteppedSine(params.stepped_frequencies, params.stepped_periods)
         if params.scenario == "random":
             try:
                 self._multisine = Multisine(
@@ -74,6 +88,9 @@ class PositionProfile:
             w = 2.0 * math.pi * p.sine_frequency
             s, c = np.sin(w * t), np.cos(w * t)
             return p.amplitude * s, p.amplitude * w * c, -p.amplitude * w * w * s
+        if self._stepped is not None:
+            s, c, ws = self._stepped.evaluate(t)
+            return p.amplitude * s, p.amplitude * ws * c, -p.amplitude * ws * ws * s
         z = np.zeros_like(t)
         return z, z.copy(), z.copy()
 

@@ -8,11 +8,11 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import SignalError
+from .errors import ConfigError, SignalError
 from .schema import param, validate_fields
-from .signals import Derivs, Multisine
+from .signals import Derivs, Multisine, SteppedSine, stepped_sine_problem
 
-KINDS = ("sine", "step", "chirp", "random", "csv")
+KINDS = ("sine", "step", "chirp", "random", "csv", "stepped_sine")
 
 
 @dataclass(frozen=True)
@@ -28,9 +28,18 @@ class ReferenceParams:
     random_max_frequency: float = param(15.0, "Hz", "band limit of the random reference", 0.1, 500.0)
     random_period: float = param(10.0, "s", "period of the random multisine", 0.5, 1e4)
     csv_file: str = param("", "", "CSV with columns time (s), force (N) for kind csv")
+    stepped_frequencies: tuple[float, ...] = param(
+        (10.0,), "Hz", "stepped_sine: amplitude sin(2 pi f (t - t_i)) at each frequency in "
+        "turn, each from a zero of the sine (core/signals.SteppedSine); 0 after the last")
+    stepped_periods: tuple[int, ...] = param(
+        (10,), "1", "stepped_sine: whole periods at each of stepped_frequencies")
 
     def __post_init__(self) -> None:
         validate_fields(self)
+        problem = stepped_sine_problem(self.stepped_frequencies, self.stepped_periods)
+        if problem is not None:
+            raise ConfigError(f"{type(self).__name__}.stepped_frequencies/stepped_periods: "
+                              f"{problem}")
 
 
 class Reference:
@@ -40,7 +49,10 @@ class Reference:
         self.params = params
         self._multisine: Multisine | None = None
         self._spline = None
-        if params.kind == "random":
+        self._stepped: SteppedSine | None = None
+        if params.kind == "stepped_sine":
+            self._stepped = SteppedSine(params.stepped_frequencies, params.stepped_periods)
+        elif params.kind == "random":
             self._multisine = Multisine(
                 params.amplitude, params.random_max_frequency, params.random_period, [seed, 29]
             )
@@ -92,6 +104,10 @@ class Reference:
                 a * (-s * d1**2 + c * d2),
                 a * (-c * d1**3 - 3.0 * s * d1 * d2),
             )
+        if self._stepped is not None:
+            s, c, ws = self._stepped.evaluate(t)
+            a = p.amplitude
+            return (p.offset + a * s, a * ws * c, -a * ws**2 * s, -a * ws**3 * c)
         if self._multisine is not None:
             r, r1, r2, r3 = self._multisine.evaluate(t)
             return (p.offset + r, r1, r2, r3)

@@ -146,6 +146,12 @@ def from_mapping(cls: type[T], data: Mapping[str, Any], where: str = "") -> T:
     missing = [n for n in names if n not in data]
     if missing:
         raise ConfigError(f"{prefix}{missing[0]}: missing key")
+    for f in dataclasses.fields(cls):  # type: ignore[arg-type]
+        # a class compiled by mypyc keeps the runtime class of a field's annotation only:
+        # tuple[float, ...] is tuple; its items are of its default's items' type
+        default = f.default
+        if hints[f.name] is tuple and isinstance(default, tuple) and default:
+            hints[f.name] = tuple[type(default[0]), ...]  # type: ignore[misc]
     values = {n: _coerce(data[n], hints[n], f"{prefix}{n}") for n in names}
     try:
         return cls(**values)

@@ -69,3 +69,55 @@ class Multisine:
             return self.evaluate((start + np.arange(count)) * sample_time)
         index = (start + np.arange(count)) % len(table[0])
         return (table[0][index], table[1][index], table[2][index], table[3][index])
+
+
+def stepped_sine_problem(frequencies: tuple[float, ...], periods: tuple[int, ...],
+                         highest: float = 500.0) -> str | None:
+    """Why ``frequencies`` (Hz) and ``periods`` are not a stepped sine's schedule, or None."""
+    if not frequencies:
+        return "needs at least one frequency"
+    if len(periods) != len(frequencies):
+        return (f"needs one whole number of periods per frequency: {len(frequencies)} "
+                f"frequencies, {len(periods)} periods")
+    for f in frequencies:
+        if not (math.isfinite(f) and 0.0 < f <= highest):
+            return f"frequencies must be > 0 and <= {highest:g} Hz, got {f!r}"
+    for n in periods:
+        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+            return f"periods must be whole numbers >= 1, got {n!r}"
+    return None
+
+
+class SteppedSine:
+    """A sine that dwells at each frequency f_i in turn for n_i whole periods:
+    sin(2 pi f_i (t - t_i)) on [t_i, t_(i+1)), t_0 = 0, t_(i+1) = t_i + n_i / f_i; 0 before
+    t = 0 and from the end on. Each dwell starts and ends at a zero of the sine, so the
+    signal is continuous (its slope steps from 2 pi f_i to 2 pi f_(i+1)); with one frequency
+    it is ``sin(2 pi f t)`` over the dwell."""
+
+    def __init__(self, frequencies: tuple[float, ...], periods: tuple[int, ...]):
+        problem = stepped_sine_problem(frequencies, periods)
+        if problem is not None:
+            raise ValueError(f"stepped sine: {problem}")
+        self.frequencies = tuple(float(f) for f in frequencies)
+        self.periods = tuple(periods)
+        self.omega = 2.0 * math.pi * np.asarray(self.frequencies, dtype=float)
+        starts = [0.0]
+        for f, n in zip(self.frequencies, self.periods):
+            starts.append(starts[-1] + n / f)
+        self.starts = np.asarray(starts)  # t_0 .. t_N: the last is the end
+
+    @property
+    def end(self) -> float:
+        return float(self.starts[-1])
+
+    def evaluate(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """sin and cos of the phase 2 pi f_i (t - t_i) and the rate w_i = 2 pi f_i, at ``t``
+        (all three 0 outside the dwells)."""
+        t = np.asarray(t, dtype=float)
+        i = np.searchsorted(self.starts, t, side="right") - 1
+        inside = (i >= 0) & (i < len(self.omega))
+        j = np.clip(i, 0, len(self.omega) - 1)
+        w = np.where(inside, self.omega[j], 0.0)
+        arg = w * (t - self.starts[j])
+        return (np.where(inside, np.sin(arg), 0.0), np.where(inside, np.cos(arg), 0.0), w)

@@ -13,7 +13,7 @@ import yaml
 from ..core.errors import ConfigError
 from ..core.faults import DISTURBANCE_TARGETS, PLANT_TARGETS, Fault
 from ..core.mismatch import Rigs
-from ..core.schema import from_mapping
+from ..core.schema import from_mapping, to_mapping
 from ..interface import (
     CHAMBER_TOPICS,
     PLANT_OUTPUTS,
@@ -102,6 +102,13 @@ def node_params(o: LaunchOptions, out: Path, start_time: float, groups: Groups
     except Exception as exc:  # a ConfigError from a dataclass: a bad option
         raise LaunchError(str(exc)) from None
     params = {name: {**ros_values(value), **extra} for name, (value, extra) in built.items()}
+    if o.reference is not None:  # the reference node declares them under reference.*
+        params["reference_generator"].update(
+            {f"reference.{k}": v for k, v in to_mapping(o.reference).items()})
+    if o.profile is not None:  # its kind is the node's scenario, its fields profile.*
+        params["disturbance_actuator"].update(
+            {"scenario": o.profile.scenario,
+             **{f"profile.{k}": v for k, v in to_mapping(o.profile).items() if k != "scenario"}})
     if o.params_file:
         _merge_user_file(params, Path(o.params_file))
     for name, extra in o.extra.items():
@@ -163,10 +170,16 @@ def _merge_user_file(params: dict[str, dict[str, Any]], path: Path) -> None:
 
 def run_config(o: LaunchOptions, truth: Rigs) -> dict[str, Any]:
     """What a bag records of its run (custom metadata)."""
-    return {"algorithm": o.algorithm if o.controller == "builtin" else "external",
-            "controller": o.controller, "scenario": o.scenario, "preset": o.preset,
-            "seed": o.seed, "duration": o.duration, "clock": o.clock, "namespace": o.namespace,
-            **truth.describe()}
+    out = {"algorithm": o.algorithm if o.controller == "builtin" else "external",
+           "controller": o.controller,
+           "scenario": o.profile.scenario if o.profile is not None else o.scenario,
+           "preset": o.preset, "seed": o.seed, "duration": o.duration, "clock": o.clock,
+           "namespace": o.namespace, **truth.describe()}
+    if o.reference is not None:
+        out["reference"] = to_mapping(o.reference)
+    if o.profile is not None:
+        out["profile"] = to_mapping(o.profile)
+    return out
 
 
 def params_document(params: dict[str, dict[str, Any]], namespace: str) -> str:

@@ -11,9 +11,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from ..core.disturbance import DisturbanceProfileParams
 from ..core.errors import EhflsError
 from ..core.faults import Fault, faults_from
 from ..core.mismatch import Rigs, load_rigs
+from ..core.reference import ReferenceParams
 from ..core.schema import load_yaml_text
 from ..interface import CLOCK_MODES, DEFAULT_LAYOUT, DEFAULT_NAMESPACE, PRESETS, SCENARIOS, STORAGES
 
@@ -51,6 +53,10 @@ class LaunchOptions:
     model_config: str | None = None  # rig YAML of the controller's nominal model
     mismatch: str = "nominal"  # a named case of config/mismatch.yaml, on the plant's truth
     plant_model: str | None = None  # paper or hifi (core/hifi.py); None: the plant config's
+    # the force reference and the disturbance cylinder's profile instead of the experiment's
+    # (config/experiment.yaml) and the scenario's: the frequency response's stepped sines
+    reference: ReferenceParams | None = None
+    profile: DisturbanceProfileParams | None = None
 
 
 @dataclass

@@ -100,7 +100,9 @@ def declare_dataclass(node: Node, prefix: str, value: T, read_only: bool = False
         spec = f.metadata.get("spec")
         d = descriptor(spec, name) if isinstance(spec, ParamSpec) else ParameterDescriptor(name=name)
         d.read_only = read_only
-        changes[f.name] = node.declare_parameter(name, current, d).value
+        got = node.declare_parameter(name, current, d).value
+        # an array parameter comes back a list (from a params file) or as declared
+        changes[f.name] = tuple(got) if isinstance(current, tuple) else got
     return dataclasses.replace(value, **changes)  # type: ignore[type-var]
 
 
