@@ -228,6 +228,13 @@ def cmd_frequency_response(args: argparse.Namespace) -> int:
 
     if args.chirp and args.disturbance:
         raise CliError("--chirp estimates the tracking response; leave out --disturbance")
+    if args.graph and args.stepped:
+        raise CliError("--graph runs the stepped sine through the graph, --stepped offline: "
+                       "give one of them")
+    if args.chirp and (args.graph or args.stepped):
+        raise CliError("--chirp is an offline run of its own; leave out --graph and --stepped")
+    if args.out is not None and not args.graph:
+        raise CliError("--out is where --graph puts its bags and logs; give --graph")
     try:
         settings = fr.ResponseSettings(
             frequencies=tuple(args.frequencies or ()),
@@ -247,20 +254,53 @@ def cmd_frequency_response(args: argparse.Namespace) -> int:
     _, gains, _ = _load(args.preset, None, args.controllers, None)
     rigs = _rigs(args, args.preset)
     settings.check(rigs.truth, chirp=args.chirp)
+    out = Path(args.out if args.out is not None else "out/frequency-response")
+    if args.graph:
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise CliError(f"--out {out}: cannot create it ({exc.strerror})") from None
+        if not os.access(out, os.W_OK | os.X_OK):
+            raise CliError(f"--out {out}: not writable")
     _say_truth(rigs)
     mode = "disturbance" if args.disturbance else "tracking"
     freqs = settings.dwell_frequencies()
-    excitation = (f"{1e3 * settings.disturbance_amplitude:g} mm disturbance sine, reference 0 N"
-                  if args.disturbance else f"{settings.amplitude:g} N reference sine")
+    stepped = args.graph or args.stepped
+    excitation = (f"{1e3 * settings.disturbance_amplitude:g} mm disturbance "
+                  f"{'stepped sine' if stepped else 'sine'}, reference 0 N" if args.disturbance
+                  else f"{settings.amplitude:g} N reference {'stepped sine' if stepped else 'sine'}")
+    dwells = (f"each dwell settling >= {settings.settle:g} s and fitted over >= "
+              f"{settings.measure:g} s and >= {settings.min_periods} periods (whole periods)")
+    if stepped:
+        plan = fr.stepped_plan(settings, rigs.truth.integration.sample_time)
+        where = ("through the ROS graph in lockstep, one launch per law" if args.graph else
+                 "offline, the graph's experiment")
+        runs = (f"{where}: the {len(freqs)} dwell frequencies {freqs[0]:.3g}-{freqs[-1]:.3g} Hz "
+                f"in turn in one run of {plan.duration:.3f} s, {dwells}, seed {settings.seed}; "
+                f"output: the load cell's force as the bag records it (the bag has no true "
+                f"force)")
+    else:
+        runs = (f"{len(freqs)} dwell frequencies {freqs[0]:.3g}-{freqs[-1]:.3g} Hz, a run "
+                f"each, {dwells}, seed {settings.seed}; output: the true force (the load "
+                f"cell's noise and quantization left out)")
     print(f"frequency response ({mode}): preset {rigs.truth.preset}, {rigs.truth.plant_model} "
-          f"plant, {excitation}, {len(freqs)} dwell frequencies {freqs[0]:.3g}-{freqs[-1]:.3g} "
-          f"Hz, each run settling >= {settings.settle:g} s and fitted over >= "
-          f"{settings.measure:g} s and >= {settings.min_periods} periods (whole periods), seed "
-          f"{settings.seed}; output: the true force (the load cell's noise and quantization "
-          f"left out)")
-    responses, chirps = [], []
+          f"plant, {excitation}, {runs}")
+    responses, chirps, bags = [], [], []
     for algorithm in algorithms:
-        response = fr.sine_dwell(algorithm, rigs.truth, gains, rigs.model, settings, mode)
+        if args.graph:
+            from .experiments import graph_response
+
+            response, bag = graph_response(
+                algorithm, settings, mode, out, args.preset, args.controllers, args.mismatch,
+                args.plant_config or args.rig_config, args.model_config or args.rig_config,
+                args.plant_model)
+            bags.append(str(bag))
+            print(f"{laws.label(algorithm)}: bag {bag}")
+        elif args.stepped:
+            response = fr.stepped_dwell(algorithm, rigs.truth, gains, rigs.model, settings, mode,
+                                        output="load cell")
+        else:
+            response = fr.sine_dwell(algorithm, rigs.truth, gains, rigs.model, settings, mode)
         responses.append(response)
         print(fr.format_response(response, laws.label(algorithm)))
         if args.chirp:
@@ -273,8 +313,9 @@ def cmd_frequency_response(args: argparse.Namespace) -> int:
                   f"saturated {100 * chirp.saturation:.1f} % of the samples"
                   + (f"; STOPPED by the {chirp.interlock} interlock" if chirp.interlock else ""))
     if args.json:
-        data = {"mode": mode, "settings": dataclasses.asdict(settings),
-                "rigs": rigs.describe(),
+        data = {"mode": mode, "run": "graph" if args.graph else "stepped" if args.stepped
+                else "dwell", "settings": dataclasses.asdict(settings),
+                "rigs": rigs.describe(), **({"bags": bags} if bags else {}),
                 "laws": [fr.as_dict(r, chirps[i] if chirps else None)
                          for i, r in enumerate(responses)]}
         Path(args.json).write_text(json.dumps(data, indent=1) + "\n")
@@ -282,8 +323,8 @@ def cmd_frequency_response(args: argparse.Namespace) -> int:
         from .plots import bode_figure
 
         bode_figure(responses, chirps, Path(args.plot), laws.label,
-                    f"{mode}, preset {rigs.truth.preset}, {rigs.truth.plant_model} plant, "
-                    f"{excitation}")
+                    f"{mode}{', lockstep graph' if args.graph else ''}, preset "
+                    f"{rigs.truth.preset}, {rigs.truth.plant_model} plant, {excitation}")
     bad = [r for r in responses if r.nonfinite_commands]
     for r in bad:
         print(f"ehfls frequency-response: {r.algorithm} returned a non-finite command at "
@@ -699,8 +740,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     d = RESPONSE_DEFAULTS
     p = sub.add_parser("frequency-response", help="the closed loop's frequency response "
-                       "offline: sine dwell (and a chirp H1), -3 dB, -90 deg and double-ten "
-                       "frequencies (docs/frequency.md)")
+                       "offline or through the lockstep graph (--graph): sine dwell (and a "
+                       "chirp H1), -3 dB, -90 deg and double-ten frequencies (docs/frequency.md)")
     p.add_argument("--algorithm", required=True, nargs="+", metavar="LAW",
                    help="installed laws (`ehfls controllers`), or 'all'")
     p.add_argument("--disturbance", action="store_true",
@@ -709,6 +750,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--chirp", action="store_true",
                    help="also an H1 estimate with its coherence from one run with a repeating "
                         "linear chirp --f-min -> --f-max (tracking)")
+    p.add_argument("--graph", action="store_true",
+                   help="through the ROS graph in lockstep: one launch per law with every dwell "
+                        "frequency in turn (a stepped sine), recorded to a bag and fitted from "
+                        "it: the load cell's force")
+    p.add_argument("--stepped", action="store_true",
+                   help="offline, the experiment and the signals of --graph (equal to it to "
+                        "the bit)")
+    p.add_argument("--out", metavar="DIR", help="with --graph: where the bags (DIR/bags) and "
+                   "the logs go (default out/frequency-response)")
     p.add_argument("--f-min", type=float, default=d["f_min"], metavar="HZ",
                    help="lowest dwell frequency (default: %(default)s)")
     p.add_argument("--f-max", type=float, default=d["f_max"], metavar="HZ",

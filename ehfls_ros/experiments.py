@@ -12,14 +12,16 @@ from typing import Any
 import numpy as np
 
 from .bag import BagError, BagSignals, aligned, read_signals
+from .core import frequency as fr
 from .core import laws
 from .core.config import load_controllers, load_experiment, load_rig
 from .core.metrics import Metrics, compute_metrics
 from .core.mismatch import check_factors, design_model, load_rigs, scaled
 from .core.mismatch import mismatch as load_mismatch
 from .core.paper import PAPER_TABLES
+from .core.params import RigParams
 from .core.simulator import SimResult, simulate_replay
-from .interface import DEFAULT_LAYOUT
+from .interface import DEFAULT_LAYOUT, EXPERIMENT_FINISHED_KEY
 from .interface import PAPER_ALGORITHMS as ALGORITHMS
 from .interface import PAPER_SCENARIOS as SCENARIOS
 
@@ -121,6 +123,88 @@ def bag_info(path: Path) -> dict[str, Any]:
     return {"path": str(path), "config": sig.config, "duration_s": sig.duration_ns / 1e9,
             "topics": {t: {"type": sig.types.get(t, ""), "count": sig.counts.get(t, 0)}
                        for t in sig.counts}}
+
+
+# -- the frequency response through the graph ----------------------------------------------
+def _latched(sig: BagSignals) -> tuple[str, int]:
+    """The interlock the plant latched during a recorded run and the sample of its trip, by
+    the plant's status in the bag ('' and -1: none)."""
+    for _topic, values, _message in sig.status:
+        if EXPERIMENT_FINISHED_KEY not in values or not values.get("latched"):
+            continue
+        source = values["latched"]
+        sample = values.get("event_sample") if values.get("event") == source else None
+        return source, int(sample if sample is not None else values.get("sample", "0"))
+    return "", -1
+
+
+def bag_response(bag: Path, algorithm: str, plan: fr.SteppedPlan, mode: str,
+                 rig: RigParams) -> fr.DwellResponse:
+    """A stepped run's dwell points from its bag alone (core/frequency.fit_stepped): the
+    recorded reference, the load cell's force (the bag has no true force), the law's
+    command and, for the surplus force, the disturbance cylinder's true position as the
+    disturbance actuator published it; ``rig``: the plant's (its sample time and u_max)."""
+    sig = read_signals(Path(bag))
+    topics = ["reference", "force", "valve_command"]
+    if mode == "disturbance":
+        topics.append("disturbance/displacement")
+    for need in topics:
+        if sig.counts.get(need, 0) == 0:
+            raise BagError(f"{bag}: no {need} messages, cannot fit a frequency response")
+    stamps, idx = aligned(sig, *topics)
+    dt = rig.integration.sample_time
+    k = (stamps - stamps[0]) // round(dt * 1e9)
+    if stamps.size == 0 or not np.array_equal(k, np.arange(k.size)) or stamps[0] != 0:
+        raise BagError(f"{bag}: the samples are not every one from sample 0 (a lockstep "
+                       f"run's bag has them all), cannot fit the dwells")
+    t = k * dt
+    if mode == "tracking":
+        x = sig.values["reference"]["value"][idx["reference"]]
+    else:
+        d = "disturbance/displacement"
+        x = sig.values[d]["true_position"][idx[d]]
+    latched, sample = _latched(sig)
+    return fr.fit_stepped(algorithm, mode, plan, dt, t, x,
+                          sig.values["force"]["value"][idx["force"]],
+                          sig.values["valve_command"]["value"][idx["valve_command"]],
+                          rig.valve.max_voltage, latched, sample, output="load cell")
+
+
+def graph_response(algorithm: str, settings: fr.ResponseSettings, mode: str, out: Path,
+                   preset: str = "rig", controllers: str | None = None,
+                   mismatch: str = "nominal", plant_config: str | None = None,
+                   model_config: str | None = None, plant_model: str | None = None,
+                   processes: str = DEFAULT_LAYOUT) -> tuple[fr.DwellResponse, Path]:
+    """The sine-dwell response of ``algorithm`` through the ROS graph in lockstep: one
+    launch that runs the stepped plan (core/frequency.stepped_plan) and records it to
+    ``out/bags/<algorithm>_<mode>``, the dwells fitted from the bag (bag_response). In
+    lockstep the graph is the offline loop to the bit, so this is
+    ``frequency.stepped_dwell(..., output="load cell")``."""
+    import shutil
+
+    from .launch import LaunchError, LaunchOptions, launch
+
+    rigs = load_rigs(preset, plant_config, model_config, mismatch, plant_model)
+    settings.check(rigs.truth)
+    plan = fr.stepped_plan(settings, rigs.truth.integration.sample_time)
+    reference, profile = fr.stepped_excitation(settings, plan, mode)
+    bag = out / "bags" / f"{algorithm}_{mode}"
+    if bag.exists():
+        shutil.rmtree(bag)
+    extra = ({"controller": {"controllers_config": str(Path(controllers).resolve())}}
+             if controllers else {})
+    res = launch(LaunchOptions(
+        scenario="none", algorithm=algorithm, duration=plan.duration, clock="lockstep",
+        preset=preset, seed=settings.seed, bag=str(bag), processes=processes,
+        out_dir=str(out / "logs" / f"{algorithm}_{mode}"), extra=extra, mismatch=mismatch,
+        plant_config=plant_config, model_config=model_config, plant_model=plant_model,
+        reference=reference, profile=profile))
+    if res.failed:
+        raise LaunchError(f"frequency response of {algorithm} ({mode}): {res.failure_log}")
+    if res.recording_error:
+        raise LaunchError(f"frequency response of {algorithm} ({mode}): the recording "
+                          f"stopped: {res.recording_error}")
+    return bag_response(bag, algorithm, plan, mode, rigs.truth), bag
 
 
 # -- the paper reproduction ---------------------------------------------------------------

@@ -29,7 +29,7 @@ def gains():
 # a participant that matches late, can fail one attempt of a realtime or start-up
 # assertion. Each is retried up to twice; every attempt asserts exactly what it asserts
 # (the offline, protocol and lockstep-equality assertions are the same on every attempt).
-GRAPH_MODULES = {"test_bags", "test_bus", "test_design_model", "test_external", "test_graph", "test_mismatch", "test_overload",
+GRAPH_MODULES = {"test_bags", "test_bus", "test_design_model", "test_external", "test_frequency_graph", "test_graph", "test_mismatch", "test_overload",
                  "test_plugins", "test_safety", "test_two_hosts", "test_writers"}
 
 

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 import scipy.signal as sg
 
-from ehfls_ros import cli
+from ehfls_ros import cli, experiments
 from ehfls_ros.core import frequency as fr
 from ehfls_ros.core.disturbance import DisturbanceProfileParams
 
@@ -135,6 +135,29 @@ def test_the_chirp_h1_agrees_with_the_dwell_where_coherent(ideal_rig, gains):
     assert compared == len(grid)
 
 
+def test_the_stepped_run_measures_what_a_run_per_frequency_does_on_a_linear_loop(ideal_rig, gains):
+    """One run dwelling at each frequency in turn (the graph's experiment) against a run of
+    its own per frequency: the first dwell is that run to the bit (both from rest); the
+    later ones start from the dwell before and are within 0.01 dB and 0.05 deg (measured on
+    the 9-point grid: 0.0013 dB, 0.004 deg)."""
+    settings = dataclasses.replace(VALIDATION, frequencies=(2.0, 10.0, 31.6, 100.0))
+    plan = fr.stepped_plan(settings, ideal_rig.integration.sample_time)
+    assert plan.starts[0] == 0.0 and plan.cycles == tuple(
+        s + p for s, p in zip(plan.settle, plan.periods))
+    np.testing.assert_allclose(np.diff(plan.starts), np.array(plan.cycles) / plan.frequencies)
+    for mode in fr.MODES:
+        apart = fr.sine_dwell("pid_vf", ideal_rig, p_law(gains), ideal_rig, settings, mode)
+        stepped = fr.stepped_dwell("pid_vf", ideal_rig, p_law(gains), ideal_rig, settings, mode)
+        assert stepped.points[0] == apart.points[0]
+        for a, b in zip(apart.points, stepped.points):
+            assert abs(a.gain_db - b.gain_db) < 0.01 and abs(a.phase_deg - b.phase_deg) < 0.05
+        # the load cell reads the true force on the ideal preset (no noise, no A/D)
+        cell = fr.stepped_dwell("pid_vf", ideal_rig, p_law(gains), ideal_rig, settings, mode,
+                                output="load cell")
+        assert [p.gain for p in cell.points] == [p.gain for p in stepped.points]
+        assert cell.output == "load cell" and stepped.output == "true"
+
+
 # -- the fitter and the figures --------------------------------------------------------------
 def test_the_fitter_recovers_a_known_sinusoid():
     dt, f = 1e-3, 7.3  # 137 samples a period, not whole
@@ -228,6 +251,11 @@ def test_the_commands_defaults_are_the_settings_defaults():
     (["--plot", "/"], "is a directory"),
     (["--chirp", "--disturbance"], "--chirp estimates the tracking response"),
     (["--chirp", "--f-max", "499.9", "--sweep", "1.3"], "the chirp, made whole cycles"),
+    (["--graph", "--stepped"], "give one of them"),
+    (["--graph", "--chirp"], "leave out --graph and --stepped"),
+    (["--stepped", "--out", "x"], "--out is where --graph puts"),
+    (["--graph", "--out", "{file}/x"], "--out {file}/x: cannot create it"),
+    (["--graph", "--frequencies", "10", "600"], "Nyquist"),
 ])
 def test_bad_input_is_one_line_and_nothing_runs(monkeypatch, capsys, tmp_path, argv, says):
     def must_not_run(*_a, **_k):
@@ -237,10 +265,13 @@ def test_bad_input_is_one_line_and_nothing_runs(monkeypatch, capsys, tmp_path, a
     argv = [a.replace("{file}", str(tmp_path / "a_file")) for a in argv]
     monkeypatch.setattr(fr, "sine_dwell", must_not_run)
     monkeypatch.setattr(fr, "chirp_response", must_not_run)
+    monkeypatch.setattr(fr, "stepped_dwell", must_not_run)
+    monkeypatch.setattr(experiments, "graph_response", must_not_run)
     if "--algorithm" not in argv:
         argv = ["--algorithm", "pid_vf", *argv]
     assert cli.main(["frequency-response", *argv]) == 2
     err = capsys.readouterr().err.strip()
+    says = says.replace("{file}", str(tmp_path / "a_file"))
     assert len(err.splitlines()) == 1 and says in err, err
     assert err.startswith("ehfls frequency-response: ")
 
@@ -259,3 +290,16 @@ def test_the_command_prints_the_table_and_writes_json_and_a_bode_plot(tmp_path, 
     assert set(law["figures"]) == {"bandwidth_hz", "phase_90_hz", "double_ten_hz"}
     assert len(law["chirp"]["coherence"]) == len(law["chirp"]["frequency"]) > 10
     assert data["rigs"]["plant_model"] == "paper" and png.stat().st_size > 10_000
+
+
+def test_stepped_prints_the_load_cells_response_and_says_so(tmp_path, capsys):
+    out = tmp_path / "fr.json"
+    argv = ["frequency-response", "--algorithm", "pid_vf", "--preset", "ideal", "--stepped",
+            "--frequencies", "5", "40", "--settle", "0.5", "--measure", "0.2", "--json",
+            str(out)]
+    assert cli.main(argv) == 0
+    text = capsys.readouterr().out
+    assert "in turn in one run of 2.102 s" in text and "the bag has no true force" in text
+    assert "PID + VF: load cell force / reference" in text
+    data = json.loads(out.read_text())
+    assert data["run"] == "stepped" and data["laws"][0]["output"] == "load cell"

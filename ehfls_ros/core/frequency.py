@@ -12,10 +12,14 @@ Two responses:
 The output is the **true** force at the sample instants (``force_true``: the physics, what the
 specimen carries; the load cell's noise and A/D quantization are not in it), the input the
 reference as sampled (tracking) or the disturbance cylinder's true position (disturbance).
-Each dwell frequency is a run of its own from rest with the same seed; the first whole
-periods (at least ``settle`` s) are discarded, and amplitude and phase are least-squares fits
-of ``a sin + b cos + c`` at the excitation frequency over whole periods. Their uncertainty is
-the standard error of the same ratio fitted per block of whole periods.
+Each dwell frequency is a run of its own from rest with the same seed (``sine_dwell``), or
+every one in turn in one run of a stepped sine (``stepped_dwell``: the experiment
+``ehfls frequency-response --graph`` runs through the ROS graph, fitted there from the bag,
+whose force is the load cell's: ``output="load cell"`` fits the same signals offline). The
+first whole periods of a dwell (at least ``settle`` s) are discarded, and amplitude and phase
+are least-squares fits of ``a sin + b cos + c`` at the excitation frequency over whole
+periods. Their uncertainty is the standard error of the same ratio fitted per block of
+whole periods.
 """
 
 from __future__ import annotations
@@ -34,6 +38,7 @@ from .errors import ConfigError
 from .params import RigParams
 from .reference import ReferenceParams
 from .schema import param, validate_fields
+from .signals import SteppedSine
 from .simulator import simulate
 
 MODES = ("tracking", "disturbance")
@@ -275,6 +280,9 @@ class DwellResponse:
     unit: str  # of gain: "N/N" or "N/m"
     points: tuple[DwellPoint, ...]
     nonfinite_commands: int = 0  # over every run: samples the law returned NaN or inf at
+    # the output fitted: "true" (the specimen's force, offline) or "load cell" (its reading,
+    # with the sensor's noise and quantization, as a bag records it: the graph's)
+    output: str = "true"
 
     def figures(self) -> Figures | None:
         """The three figures (tracking) over the points below the first one an interlock
@@ -357,6 +365,117 @@ def sine_dwell(algorithm: str, rig: RigParams, gains: ControllerConfig, model: R
                      f"{p.phase_deg:+.1f} deg")
     return DwellResponse(algorithm, mode, "N/N" if mode == "tracking" else "N/m",
                          _unwrapped(points), nonfinite)
+
+
+# -- the stepped sine: every dwell frequency in one run (the graph's measurement) ------------
+OUTPUTS = ("true", "load cell")
+
+
+@dataclass(frozen=True)
+class SteppedPlan:
+    """One run that dwells at each frequency in turn (core/signals.SteppedSine, reference
+    kind and disturbance profile ``stepped_sine``), each for the settling and fitted whole
+    periods sine_dwell's run at that frequency has; the next dwell starts where one ends."""
+
+    frequencies: tuple[float, ...]  # Hz
+    settle: tuple[int, ...]  # periods discarded at the start of each dwell
+    periods: tuple[int, ...]  # periods fitted after them
+    blocks: tuple[int, ...]
+    starts: tuple[float, ...]  # s: each dwell's start, and the end of the last
+    duration: float  # s: the run (the last dwell's end and two samples)
+
+    @property
+    def cycles(self) -> tuple[int, ...]:
+        return tuple(a + b for a, b in zip(self.settle, self.periods))
+
+
+def stepped_plan(settings: ResponseSettings, dt: float) -> SteppedPlan:
+    """The stepped run of ``settings``' dwell frequencies, samples ``dt`` s apart."""
+    freqs = settings.dwell_frequencies()
+    runs = [_runs(f, settings, dt) for f in freqs]
+    sine = SteppedSine(freqs, tuple(r[0] + r[1] for r in runs))
+    return SteppedPlan(freqs, tuple(r[0] for r in runs), tuple(r[1] for r in runs),
+                       tuple(r[2] for r in runs), tuple(float(v) for v in sine.starts),
+                       sine.end + 2.0 * dt)
+
+
+def stepped_excitation(settings: ResponseSettings, plan: SteppedPlan, mode: str
+                       ) -> tuple[ReferenceParams, DisturbanceProfileParams | None]:
+    """The force reference and the disturbance profile of a stepped run: a stepped-sine
+    reference with the cylinder at rest (tracking), or a zero reference with the cylinder
+    on a stepped-sine position (disturbance)."""
+    if mode not in MODES:
+        raise ConfigError(f"mode must be one of {', '.join(MODES)}, got {mode!r}")
+    if mode == "tracking":
+        return ReferenceParams(kind="stepped_sine", amplitude=settings.amplitude,
+                               stepped_frequencies=plan.frequencies,
+                               stepped_periods=plan.cycles), None
+    return (ReferenceParams(kind="sine", amplitude=0.0, frequency=plan.frequencies[0]),
+            DisturbanceProfileParams(scenario="stepped_sine",
+                                     amplitude=settings.disturbance_amplitude,
+                                     stepped_frequencies=plan.frequencies,
+                                     stepped_periods=plan.cycles))
+
+
+def fit_stepped(algorithm: str, mode: str, plan: SteppedPlan, dt: float, t: np.ndarray,
+                x: np.ndarray, y: np.ndarray, u: np.ndarray, umax: float, latched: str = "",
+                latched_sample: int = -1, nonfinite: int = 0, output: str = "true",
+                progress: Progress | None = None) -> DwellResponse:
+    """The dwell points of a stepped run from its per-sample signals (sample k at t = k dt):
+    ``x`` the input (the reference, or the disturbance cylinder's true position), ``y`` the
+    force, ``u`` the valve command; each dwell fitted over its periods after its settling,
+    as sine_dwell fits a run of its own. A point whose fitted samples end after the
+    ``latched`` interlock's sample is the stopped rig's."""
+    if output not in OUTPUTS:
+        raise ConfigError(f"output must be one of {', '.join(OUTPUTS)}, got {output!r}")
+    points = []
+    for i, f in enumerate(plan.frequencies):
+        i0 = math.ceil((plan.starts[i] + plan.settle[i] / f) / dt - 1e-6)
+        n = round(plan.periods[i] / f / dt)
+        if i0 + n > len(t):
+            raise ConfigError(f"the run has {len(t)} samples; the dwell at {f:g} Hz needs "
+                              f"{i0 + n}")
+        sel = slice(i0, i0 + n)
+        sat = float(np.mean(np.abs(u[sel]) >= umax * (1 - 1e-9)))
+        stopped = bool(latched) and latched_sample < i0 + n
+        points.append(dwell_point(t[sel], x[sel], y[sel], f, plan.periods[i], plan.blocks[i],
+                                  sat, latched if stopped else "",
+                                  latched_sample * dt if stopped else math.nan))
+        if progress is not None:
+            p = points[-1]
+            progress(f"{algorithm} {mode} {f:.3g} Hz: {p.gain_db:+.2f} dB, "
+                     f"{p.phase_deg:+.1f} deg")
+    return DwellResponse(algorithm, mode, "N/N" if mode == "tracking" else "N/m",
+                         _unwrapped(points), nonfinite, output)
+
+
+def stepped_dwell(algorithm: str, rig: RigParams, gains: ControllerConfig, model: RigParams,
+                  settings: ResponseSettings, mode: str = "tracking", output: str = "true",
+                  progress: Progress | None = None) -> DwellResponse:
+    """The sine-dwell response from one run of the stepped plan (core/simulator.simulate),
+    the experiment ``ehfls frequency-response --graph`` runs through the graph. ``output``
+    "true": the true force and the applied valve voltage; "load cell": the load cell's
+    reading and the law's command, the signals a bag records (then the response is, to the
+    bit, the graph's in lockstep)."""
+    settings.check(rig)
+    if output not in OUTPUTS:
+        raise ConfigError(f"output must be one of {', '.join(OUTPUTS)}, got {output!r}")
+    dt = rig.integration.sample_time
+    plan = stepped_plan(settings, dt)
+    reference, profile = stepped_excitation(settings, plan, mode)
+    first = plan.settle[0] / plan.frequencies[0]
+    experiment = ExperimentParams(duration=plan.duration, settle_time=first,
+                                  reference=reference)
+    res = simulate(algorithm, "none", rig, gains, experiment, settings.seed, model=model,
+                   profile=profile)
+    tr = res.trace
+    x = tr["reference"] if mode == "tracking" else tr["dist_position_true"]
+    measured = output == "load cell"
+    return fit_stepped(algorithm, mode, plan, dt, tr["t"], x,
+                       tr["force"] if measured else tr["force_true"],
+                       tr["command"] if measured else tr["valve_voltage"],
+                       rig.valve.max_voltage, res.latched, res.latched_sample,
+                       res.nonfinite_commands, output, progress)
 
 
 @dataclass(frozen=True)
@@ -443,7 +562,7 @@ def as_dict(response: DwellResponse, chirp: ChirpResponse | None = None) -> dict
     """A law's response as JSON data (SI; None where a figure is not reached or a value is
     not defined: the dB and phase of a zero output)."""
     out: dict[str, Any] = {"algorithm": response.algorithm, "mode": response.mode,
-                           "unit": response.unit,
+                           "unit": response.unit, "output": response.output,
                            "nonfinite_commands": response.nonfinite_commands,
                            "dwell": [dataclasses.asdict(p) for p in response.points]}
     figs = response.figures()
@@ -465,7 +584,7 @@ def format_response(response: DwellResponse, label: str) -> str:
     """A law's dwell table and, for tracking, its three figures."""
     lines = []
     if response.mode == "tracking":
-        lines.append(f"{label}: true force / reference")
+        lines.append(f"{label}: {response.output} force / reference")
         lines.append(f"  {'f (Hz)':>8}{'gain':>9}{'dB':>9}{'+-dB':>7}{'phase':>9}{'+-deg':>7}"
                      f"{'dist %':>8}{'sat %':>7}")
         for p in response.points:
@@ -478,7 +597,8 @@ def format_response(response: DwellResponse, label: str) -> str:
                      f"{figs.phase_90.text()}; double ten (10 %, 10 deg): "
                      f"{figs.double_ten.text()}")
     else:
-        lines.append(f"{label}: surplus force / disturbance position (reference 0 N)")
+        lines.append(f"{label}: {response.output} force / disturbance position: the surplus "
+                     f"force (reference 0 N)")
         lines.append(f"  {'f (Hz)':>8}{'x_ex mm':>9}{'F N':>9}{'N/mm':>9}{'dB':>8}{'+-dB':>7}"
                      f"{'phase':>9}{'+-deg':>7}{'dist %':>8}{'sat %':>7}")
         for p in response.points:
