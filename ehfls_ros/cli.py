@@ -650,15 +650,17 @@ def cmd_resim(args: argparse.Namespace) -> int:
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
-    from .experiments import report_tables, reproduce
+    from .experiments import FrequencyPlan, frequency_report, report_tables, reproduce
 
     result = reproduce(Path(args.out), args.clock, args.duration, args.seed,
                        progress=lambda m: print(m, flush=True),
                        algorithms=_laws(args.algorithms), mismatch=args.mismatch,
                        plant_config=args.plant_config, model_config=args.model_config,
-                       plant_model=args.plant_model)
+                       plant_model=args.plant_model,
+                       frequency=None if args.no_frequency_response else FrequencyPlan())
     print()
     print(report_tables(result["runs"]))
+    print(frequency_report(result["frequency_response"]))
     return 0
 
 
@@ -968,6 +970,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--algorithms", nargs="+", default=list(PAPER_ALGORITHMS), metavar="NAME",
                    help="laws to run (default the paper's four; 'all': every installed one)")
+    p.add_argument("--no-frequency-response", action="store_true",
+                   help="leave out the offline frequency response of the five built-in laws "
+                        "and the run's others (Bode and surplus-force figures, about 15 s)")
     _add_truth_args(p)
     p.set_defaults(func=cmd_reproduce)
 

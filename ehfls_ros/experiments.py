@@ -3,6 +3,7 @@ paper reproduction (four controllers x two disturbance scenarios through the ROS
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import time
 from dataclasses import dataclass
@@ -16,7 +17,7 @@ from .core import frequency as fr
 from .core import laws
 from .core.config import load_controllers, load_experiment, load_rig
 from .core.metrics import Metrics, compute_metrics
-from .core.mismatch import check_factors, design_model, load_rigs, scaled
+from .core.mismatch import Rigs, check_factors, design_model, load_rigs, scaled
 from .core.mismatch import mismatch as load_mismatch
 from .core.paper import PAPER_TABLES
 from .core.params import RigParams
@@ -208,11 +209,58 @@ def graph_response(algorithm: str, settings: fr.ResponseSettings, mode: str, out
 
 
 # -- the paper reproduction ---------------------------------------------------------------
+@dataclass(frozen=True)
+class FrequencyPlan:
+    """The offline frequency responses ``ehfls reproduce`` adds to its report: the tracking
+    response and the surplus force at one or more disturbance amplitudes, with
+    docs/results.md's settings (its table at 1000 N and its surplus-force table)."""
+
+    tracking: fr.ResponseSettings = fr.ResponseSettings(points=40)
+    surplus: tuple[fr.ResponseSettings, ...] = (
+        fr.ResponseSettings(frequencies=(1.0, 5.0, 10.0, 20.0, 30.0, 40.0)),
+        fr.ResponseSettings(frequencies=(50.0, 100.0), disturbance_amplitude=1e-4))
+
+
+def frequency_section(out: Path, algorithms: list[str], rigs: Rigs, seed: int,
+                      plan: FrequencyPlan, progress: Any = print) -> dict[str, Any]:
+    """The plan's responses of ``algorithms`` offline (core/frequency.sine_dwell, the true
+    force) on the reproduction's plant and model, the Bode and surplus-force figures in
+    ``out/figures``; JSON data for results.json and the report."""
+    from .plots import bode_figure, surplus_figure
+
+    t0 = time.monotonic()
+    gains = load_controllers()
+    tracking_settings = dataclasses.replace(plan.tracking, seed=seed)
+    surplus_settings = [dataclasses.replace(s, seed=seed) for s in plan.surplus]
+    tracking, surplus = [], []
+    for a in algorithms:
+        tracking.append(fr.sine_dwell(a, rigs.truth, gains, rigs.model, tracking_settings))
+        for s in surplus_settings:
+            surplus.append((fr.sine_dwell(a, rigs.truth, gains, rigs.model, s, "disturbance"),
+                            s.disturbance_amplitude))
+    plant = f"preset {rigs.truth.preset}, {rigs.truth.plant_model} plant"
+    figures = {
+        "bode": bode_figure(tracking, [], out / "figures" / "bode.png", laws.label,
+                            f"tracking, {plant}, {tracking_settings.amplitude:g} N reference "
+                            f"sine, true force"),
+        "surplus": surplus_figure(surplus, out / "figures" / "surplus.png", laws.label,
+                                  f"surplus force, {plant}, reference 0 N, true force")}
+    wall = time.monotonic() - t0
+    progress(f"      {len(algorithms)} laws in {wall:.0f} s")
+    return {"wall_time_s": wall, "algorithms": algorithms,
+            "tracking_settings": dataclasses.asdict(tracking_settings),
+            "surplus_settings": [dataclasses.asdict(s) for s in surplus_settings],
+            "tracking": [fr.as_dict(r) for r in tracking],
+            "surplus": [{"amplitude_m": a, **fr.as_dict(r)} for r, a in surplus],
+            "figures": {k: str(v.relative_to(out)) for k, v in figures.items()}}
+
+
 def reproduce(out: Path, clock: str = "lockstep", duration: float = 5.0, seed: int = 0,
               processes: str = DEFAULT_LAYOUT, progress: Any = print,
               algorithms: tuple[str, ...] | list[str] = ALGORITHMS, mismatch: str = "nominal",
               plant_config: str | None = None, model_config: str | None = None,
-              robustness_draws: int = 20, plant_model: str | None = None) -> dict[str, Any]:
+              robustness_draws: int = 20, plant_model: str | None = None,
+              frequency: FrequencyPlan | None = FrequencyPlan()) -> dict[str, Any]:
     from .launch import LaunchOptions, launch
     from .plots import tracking_figure
 
@@ -267,8 +315,16 @@ def reproduce(out: Path, clock: str = "lockstep", duration: float = 5.0, seed: i
         robustness = {"report": study_markdown(study, laws.label),
                       "summary": study.summary, "wall_time_s": study.wall_time_s}
         progress(f"      {len(study.outcomes)} runs in {study.wall_time_s:.0f} s")
+    response = None
+    if frequency is not None:  # the frequency responses beside them (offline)
+        with_builtin = list(laws.BUILTIN) + [a for a in algorithms if a not in laws.BUILTIN]
+        progress(f"frequency response: {len(with_builtin)} laws, tracking at "
+                 f"{len(frequency.tracking.dwell_frequencies())} frequencies and the surplus "
+                 f"force at {sum(len(s.dwell_frequencies()) for s in frequency.surplus)}, "
+                 f"offline ...")
+        response = frequency_section(out, with_builtin, rigs, seed, frequency, progress)
     result = {"clock": clock, "duration": duration, "seed": seed, "preset": "rig",
-              "robustness": robustness,
+              "robustness": robustness, "frequency_response": response,
               "settle_time": load_experiment().settle_time,
               "rigs": rigs.describe(), "runs": runs,
               "total_time_s": time.monotonic() - t0}
@@ -321,6 +377,52 @@ def _robustness_section(robustness: dict[str, Any] | None) -> str:
             + body.replace("\n## ", "\n### ") + "\n")
 
 
+def _figure_cell(figure: dict[str, Any]) -> str:
+    return f"{figure['value']:.1f}" if figure.get("value") is not None else str(figure["note"])
+
+
+def frequency_report(response: dict[str, Any] | None) -> str:
+    """The report's frequency-response section from frequency_section's data."""
+    if not response:
+        return ""
+    t = response["tracking_settings"]
+    lines = ["", "## Frequency response (offline, `ehfls frequency-response`)", "",
+             f"Sine dwell of the closed loop on the plant above (docs/frequency.md), a run per "
+             f"frequency, fitted on the true force; computed in {response['wall_time_s']:.0f} s. "
+             f"Tracking: a {t['amplitude']:g} N reference sine at {t['points']} frequencies "
+             f"log-spaced over {t['f_min']:g}-{t['f_max']:g} Hz, each run settling "
+             f"{t['settle']:g} s and fitted over {t['measure']:g} s (whole periods). The "
+             f"figures in Hz:", "",
+             "| law | −3 dB bandwidth | −90° | double ten (10 %, 10°) |", "|---|---|---|---|"]
+    for r in response["tracking"]:
+        f = r["figures"]
+        lines.append(f"| {laws.label(r['algorithm'])} | {_figure_cell(f['bandwidth_hz'])} | "
+                     f"{_figure_cell(f['phase_90_hz'])} | {_figure_cell(f['double_ten_hz'])} |")
+    amplitudes = [s["disturbance_amplitude"] for s in response["surplus_settings"]]
+    columns = [(a, p["frequency"]) for a, s in zip(amplitudes, response["surplus_settings"])
+               for p in next(r for r in response["surplus"]
+                             if r["amplitude_m"] == a)["dwell"]]
+    head = " | ".join(f"{f:g} Hz" + (f" ({1e3 * a:g} mm)" if a != amplitudes[0] else "")
+                      for a, f in columns)
+    lines += ["", f"Surplus force, N/mm of the disturbance cylinder's true position, force "
+              f"reference 0 N, the cylinder commanded to {1e3 * amplitudes[0]:g} mm"
+              + "".join(f" ({1e3 * a:g} mm where marked)" for a in amplitudes[1:])
+              + "; stopped: an interlock (config/safety.yaml) stopped the run:", "",
+              f"| law | {head} |", "|---|" + "---|" * len(columns)]
+    for algorithm in response["algorithms"]:
+        cells = []
+        for a, f in columns:
+            r = next(x for x in response["surplus"]
+                     if x["algorithm"] == algorithm and x["amplitude_m"] == a)
+            p = next(q for q in r["dwell"] if q["frequency"] == f)
+            cells.append("stopped" if p["interlock"] else f"{p['gain'] / 1e3:.0f}")
+        lines.append(f"| {laws.label(algorithm)} | {' | '.join(cells)} |")
+    figs = response["figures"]
+    lines += ["", f"- Bode plot: ![]({figs['bode']})", f"- surplus force: ![]({figs['surplus']})",
+              ""]
+    return "\n".join(lines)
+
+
 def report_markdown(result: dict[str, Any]) -> str:
     runs = result["runs"]
     figs = "\n".join(f"- {laws.label(r['algorithm'])}, {r['scenario']}: ![]({r['figure']})"
@@ -341,4 +443,4 @@ What this does and does not show: `docs/results.md` in the ehfls_ros repository.
 ## Figures (like the paper's Figs. 6-13)
 
 {figs}
-{_robustness_section(result.get("robustness"))}"""
+{frequency_report(result.get("frequency_response"))}{_robustness_section(result.get("robustness"))}"""

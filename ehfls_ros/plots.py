@@ -147,3 +147,43 @@ def bode_figure(responses: Sequence[Any], chirps: Sequence[Any], path: Path, lab
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def surplus_figure(series: Sequence[tuple[Any, float]], path: Path, label: Any = str,
+                   title: str = "") -> Path:
+    """The surplus force in N/mm of the disturbance cylinder's true position over frequency,
+    every law in one figure: ``series`` of (core/frequency.DwellResponse of mode
+    disturbance, the commanded amplitude in m), a law's responses at several amplitudes one
+    marker each. Points an interlock stopped are crosses (the stopped rig's, not the law's)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(8, 5), constrained_layout=True)
+    colors: dict[str, str] = {}
+    amplitudes = sorted({a for _, a in series}, reverse=True)
+    for r, amplitude in series:
+        new = r.algorithm not in colors
+        color = colors.setdefault(r.algorithm, f"C{len(colors) % 10}")
+        marker = "os^dv"[amplitudes.index(amplitude) % 5]
+        ran = [p for p in r.points if not p.interlock and p.gain > 0]
+        stopped = [p for p in r.points if p.interlock and p.gain > 0]
+        ax.plot([p.frequency for p in ran], [p.gain / 1e3 for p in ran], marker=marker, ms=4,
+                lw=1.0, color=color, label=label(r.algorithm) if new else None)
+        ax.plot([p.frequency for p in stopped], [p.gain / 1e3 for p in stopped], "x", ms=6,
+                color=color)
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("frequency (Hz)")
+    ax.set_ylabel("surplus force (N/mm)")
+    shapes = ", ".join(f"{'os^dv'[i % 5]} {1e3 * a:g} mm" for i, a in enumerate(amplitudes))
+    ax.set_title(title or "surplus force per mm of the disturbance cylinder's true position")
+    ax.text(0.01, 0.99, f"markers: {shapes}; x: an interlock stopped the run",
+            transform=ax.transAxes, va="top", fontsize=8)
+    ax.legend(fontsize=8, loc="lower right")
+    ax.grid(True, which="both", alpha=0.3)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

@@ -310,11 +310,17 @@ def test_play_feeds_a_metrics_node(lockstep_bag, tmp_path):
 
 
 def test_short_reproduce_writes_results_report_and_figures(tmp_path):
-    from ehfls_ros.experiments import reproduce
+    from ehfls_ros.core.frequency import ResponseSettings
+    from ehfls_ros.experiments import FrequencyPlan, reproduce
 
+    short = dict(settle=0.3, measure=0.2, blocks=2)  # a short frequency response
+    plan = FrequencyPlan(ResponseSettings(f_min=5.0, f_max=100.0, points=3, **short),
+                         (ResponseSettings(frequencies=(5.0,), **short),
+                          ResponseSettings(frequencies=(50.0,), disturbance_amplitude=1e-4,
+                                           **short)))
     with ros_domain(125):
         result = reproduce(tmp_path / "rep", duration=1.0, progress=lambda _m: None,
-                           robustness_draws=3)
+                           robustness_draws=3, frequency=plan)
     runs = result["runs"]
     assert {(r["algorithm"], r["scenario"]) for r in runs} == {
         (a, s) for a in ("pid_vf", "backstepping", "abc", "nafbc") for s in ("random", "step")}
@@ -330,6 +336,15 @@ def test_short_reproduce_writes_results_report_and_figures(tmp_path):
     assert "## Robustness: the same laws on drawn plants" in report
     assert result["robustness"]["summary"]["per"]["step"]["nafbc"]["runs"] == 3
     assert "The plant's true parameters are the controllers' model" in report
+    # the five built-in laws' frequency response, offline
+    response = saved["frequency_response"]
+    assert [r["algorithm"] for r in response["tracking"]] == [
+        "pid_vf", "backstepping", "abc", "nafbc", "abc_beta"]
+    assert "| law | −3 dB bandwidth | −90° | double ten (10 %, 10°) |" in report
+    assert "| law | 5 Hz | 50 Hz (0.1 mm) |" in report and "| ABC + beta |" in report
+    for figure in response["figures"].values():
+        assert (tmp_path / "rep" / figure).stat().st_size > 10_000
+        assert f"![]({figure})" in report
 
 
 def _node_pids(out_dir: Path) -> list[int]:

@@ -82,7 +82,8 @@ def test_the_example_in_lockstep_is_its_offline_run_and_resim_takes_it(tmp_path)
     out = _cli("resim", str(tmp_path / "bag"), "--algorithm", SMC)
     assert out.returncode == 0 and "resim    sliding_mode" in out.stdout, out.stderr
     rep = _cli("reproduce", "--out", str(tmp_path / "rep"), "--duration", "1.0",
-               "--algorithms", SMC, env={**os.environ, "ROS_DOMAIN_ID": "172"})
+               "--algorithms", SMC, "--no-frequency-response",
+               env={**os.environ, "ROS_DOMAIN_ID": "172"})
     assert rep.returncode == 0, rep.stderr
     runs = json.loads((tmp_path / "rep" / "results.json").read_text())["runs"]
     assert [(r["algorithm"], r["scenario"]) for r in runs] == [(SMC, "random"), (SMC, "step")]
