@@ -972,7 +972,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="laws to run (default the paper's four; 'all': every installed one)")
     p.add_argument("--no-frequency-response", action="store_true",
                    help="leave out the offline frequency response of the five built-in laws "
-                        "and the run's others (Bode and surplus-force figures, about 15 s)")
+                        "and the run's others (Bode and surplus-force figures, 11-19 s)")
     _add_truth_args(p)
     p.set_defaults(func=cmd_reproduce)
 
