@@ -682,7 +682,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("sim", help="run the closed loop offline (no ROS) and print its metrics")
     p.add_argument("--algorithm", help="an installed law (`ehfls controllers`)")
     p.add_argument("--scenario", default="random",
-                   help="random, step, none, or a holdout scenario of config/holdout.yaml")
+                   help="random, step, none, or a named scenario of config/scenarios.yaml "
+                        "(identify: docs/identify.md) or config/holdout.yaml")
     p.add_argument("--all", action="store_true", help="the paper-style table: --algorithms "
                    "(default the paper's four) on both scenarios")
     p.add_argument("--holdout", action="store_true",
@@ -775,8 +776,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="installed laws (default the built-in five: the paper's four and "
                         "abc_beta; 'all')")
     p.add_argument("--scenarios", nargs="+", default=["random", "step"], metavar="NAME",
-                   help="the paper's random and step (default) or holdout scenarios "
-                        "(config/holdout.yaml)")
+                   help="the paper's random and step (default) or named scenarios "
+                        "(config/holdout.yaml, config/scenarios.yaml)")
     p.add_argument("--draws", type=int, default=100, help="plants drawn from the uncertainty")
     p.add_argument("--uncertainty", metavar="FILE",
                    help="distributions of the plant's factors (default config/uncertainty.yaml)")
@@ -804,7 +805,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("launch", help="run one experiment on the whole ROS graph")
-    p.add_argument("--scenario", choices=("random", "step", "none"), default="random")
+    p.add_argument("--scenario", default="random",
+                   help="random, step, none, or a named scenario of config/scenarios.yaml "
+                        "(identify: docs/identify.md) or config/holdout.yaml")
     p.add_argument("--algorithm", default="nafbc", help="an installed law (`ehfls controllers`)")
     p.add_argument("--controller", choices=("builtin", "external"), default="builtin",
                    help="external: run no controller node; wait for one that follows "

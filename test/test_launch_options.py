@@ -25,7 +25,8 @@ def _bad_params(tmp_path, text):
     ({"namespace": "/rig/2nd"}, "is not a ROS namespace"),
     ({"duration": 0.0}, r"--duration must be a number of seconds in \(0, 1e6\], got 0.0"),
     ({"duration": float("nan")}, "--duration must be"),
-    ({"scenario": "sine"}, "--scenario must be one of random, step, none, got 'sine'"),
+    ({"scenario": "sine"}, "--scenario must be one of random, step, none, identify, sine_8hz, "
+                           ".*, got 'sine'"),
     ({"preset": "real"}, "--preset must be one of"),
     ({"seed": -1}, "--seed must be 0 to 2147483647"),
     ({"storage": "db3"}, "--storage must be one of mcap, sqlite3"),

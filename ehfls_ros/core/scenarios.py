@@ -1,9 +1,10 @@
-"""Scenarios: the paper's two (``random``, ``step``, and ``none``) and the holdout variants of
+"""Scenarios: the paper's two (``random``, ``step``, and ``none``), the holdout variants of
 ``config/holdout.yaml``, for evaluation only: the tuning never runs them (core/tuning.py
-evaluates the paper's two), so a ranking on them is out of sample.
+evaluates the paper's two), so a ranking on them is out of sample; and the named experiments
+of ``config/scenarios.yaml`` for other purposes (``identify``: docs/identify.md).
 
-A holdout scenario is the paper's experiment with its reference and one disturbance profile
-replaced; it runs as that profile's scenario kind.
+A named scenario, holdout or not, is the paper's experiment with its reference and one
+disturbance profile replaced; it runs as that profile's scenario kind.
 """
 
 from __future__ import annotations
@@ -27,6 +28,8 @@ BASE = ("random", "step", "none")
 
 @dataclass(frozen=True)
 class Holdout:
+    """A named variant of the paper's experiment (a holdout, or another named experiment)."""
+
     name: str
     reason: str
     kind: str  # the disturbance scenario it runs as: random or step
@@ -49,6 +52,33 @@ def load_holdouts(path: Path | None = None) -> dict[str, Holdout]:
     return dict(_read_holdouts(path or config_dir() / "holdout.yaml"))
 
 
+def load_named(path: Path | None = None) -> dict[str, Holdout]:
+    """The named experiments of ``config/scenarios.yaml`` (or ``path``) that are not
+    holdouts (``identify``), by name."""
+    return dict(_read_holdouts(path or config_dir() / "scenarios.yaml"))
+
+
+def named(name: str) -> Holdout | None:
+    """The named scenario ``name`` (config/scenarios.yaml, then config/holdout.yaml); None for
+    the base scenarios; a ConfigError for an unknown name."""
+    if name in BASE:
+        return None
+    valid = names()
+    if name not in valid:
+        raise ConfigError(f"scenario must be one of {', '.join(valid)}, got {name!r}")
+    return {**load_holdouts(), **load_named()}[name]
+
+
+def names() -> tuple[str, ...]:
+    """Every scenario a run accepts: the base ones, the named experiments, the holdouts."""
+    extra, holdouts = load_named(), load_holdouts()
+    clash = sorted(set(extra) & (set(holdouts) | set(BASE)))
+    if clash:
+        raise ConfigError(f"config/scenarios.yaml: {', '.join(clash)} already named in "
+                          "config/holdout.yaml or a base scenario")
+    return BASE + tuple(extra) + tuple(holdouts)
+
+
 @functools.lru_cache(maxsize=4)
 def _read_holdouts(path: Path) -> tuple[tuple[str, Holdout], ...]:
     """Read and checked once per file and process (a study resolves one per run)."""
@@ -68,10 +98,7 @@ def _read_holdouts(path: Path) -> tuple[tuple[str, Holdout], ...]:
 
 def resolve(name: str, experiment: ExperimentParams) -> tuple[ExperimentParams, str]:
     """The experiment a scenario runs and the disturbance kind it runs as."""
-    if name in BASE:
+    h = named(name)
+    if h is None:
         return experiment, name
-    holdouts = load_holdouts()
-    if name not in holdouts:
-        raise ConfigError(f"scenario must be one of {', '.join(BASE + tuple(holdouts))}, got {name!r}")
-    h = holdouts[name]
     return h.experiment(experiment), h.kind

@@ -10,9 +10,11 @@ from typing import Any
 
 import yaml
 
+from ..core.config import load_experiment
 from ..core.errors import ConfigError
 from ..core.faults import DISTURBANCE_TARGETS, PLANT_TARGETS, Fault
 from ..core.mismatch import Rigs
+from ..core.scenarios import named
 from ..core.schema import from_mapping
 from ..interface import (
     CHAMBER_TOPICS,
@@ -58,6 +60,7 @@ def node_params(o: LaunchOptions, out: Path, start_time: float, groups: Groups
     faults = read_faults(o.faults_file) if o.faults_file else ()
     plant_rig = str(Path(o.plant_config).resolve()) if o.plant_config else ""
     model_rig = str(Path(o.model_config).resolve()) if o.model_config else ""
+    kind, reference, profile = scenario_params(o.scenario)
     try:
         built: dict[str, tuple[Any, dict[str, Any]]] = {
             # lockstep: paced by the host's readers so that their queues never overflow
@@ -69,16 +72,16 @@ def node_params(o: LaunchOptions, out: Path, start_time: float, groups: Groups
                 plant_model=truth.truth.plant_model, design_config=model_rig,
                 mismatch=json.dumps(dict(truth.mismatch.factors))), {}),
             "disturbance_actuator": (DisturbanceParams(
-                clock_mode=o.clock, preset=o.preset, seed=o.seed, scenario=o.scenario,
+                clock_mode=o.clock, preset=o.preset, seed=o.seed, scenario=kind,
                 duration=o.duration, expected_subscribers=readers["disturbance/displacement"],
                 expected_hosts=n_hosts, stats_file=str(out / "disturbance_actuator.stats.json"),
                 start_time=start, faults=_faults(faults, DISTURBANCE_TARGETS), rig_config=plant_rig),
-                sim_time),
+                {**sim_time, **profile}),
             "reference_generator": (ReferenceParams(
                 clock_mode=o.clock, seed=o.seed, duration=o.duration,
                 expected_subscribers=readers["reference"], expected_hosts=n_hosts,
                 stats_file=str(out / "reference_generator.stats.json"), start_time=start),
-                sim_time),
+                {**sim_time, **reference}),
             "controller": (ControllerParams(
                 clock_mode=o.clock, algorithm=o.algorithm, exclusive_check=0.0, rig_config=model_rig,
                 preset=o.preset, chamber_pressures=truth.truth.plant_model == "hifi",
@@ -109,6 +112,21 @@ def node_params(o: LaunchOptions, out: Path, start_time: float, groups: Groups
     for name, values in params.items():
         _check_node(name, values, o.params_file)
     return params
+
+
+def scenario_params(scenario: str) -> tuple[str, dict[str, Any], dict[str, Any]]:
+    """A scenario as the nodes take it: the disturbance kind it runs as, and a named
+    scenario's (core/scenarios.py) replaced fields as the reference generator's
+    ``reference.*`` and the disturbance actuator's ``profile.*`` parameters (none for the
+    base scenarios: the nodes' experiment config gives them)."""
+    h = named(scenario)
+    if h is None:
+        return scenario, {}, {}
+    exp = h.experiment(load_experiment())
+    ref, prof = exp.reference, exp.disturbance(h.kind)
+    # typed as the nodes declare them: from_mapping made a float of a number given as 3000
+    return (h.kind, {f"reference.{k}": getattr(ref, k) for k in h.reference},
+            {f"profile.{k}": getattr(prof, k) for k in h.disturbance if k != "scenario"})
 
 
 def _check_node(name: str, values: dict[str, Any], params_file: str | None) -> None:

@@ -14,8 +14,9 @@ from typing import Any
 from ..core.errors import EhflsError
 from ..core.faults import Fault, faults_from
 from ..core.mismatch import Rigs, load_rigs
+from ..core.scenarios import names as scenario_names
 from ..core.schema import load_yaml_text
-from ..interface import CLOCK_MODES, DEFAULT_LAYOUT, DEFAULT_NAMESPACE, PRESETS, SCENARIOS, STORAGES
+from ..interface import CLOCK_MODES, DEFAULT_LAYOUT, DEFAULT_NAMESPACE, PRESETS, STORAGES
 
 
 class LaunchError(EhflsError):
@@ -130,8 +131,12 @@ def check(o: LaunchOptions, layouts: tuple[str, ...]) -> None:
     if not (math.isfinite(o.duration) and 0.0 < o.duration <= 1e6):
         raise LaunchError(f"--duration must be a number of seconds in (0, 1e6], got "
                           f"{o.duration!r}")
-    if o.scenario not in SCENARIOS:
-        raise LaunchError(f"--scenario must be one of {', '.join(SCENARIOS)}, got {o.scenario!r}")
+    try:  # the base scenarios and the named ones (config/scenarios.yaml, config/holdout.yaml)
+        scenarios = scenario_names()
+    except EhflsError as exc:
+        raise LaunchError(f"--scenario: {exc}") from None
+    if o.scenario not in scenarios:
+        raise LaunchError(f"--scenario must be one of {', '.join(scenarios)}, got {o.scenario!r}")
     if o.preset not in PRESETS:
         raise LaunchError(f"--preset must be one of {', '.join(PRESETS)}, got {o.preset!r}")
     if not 0 <= o.seed <= 2**31 - 1:
