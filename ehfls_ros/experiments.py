@@ -14,6 +14,7 @@ import numpy as np
 from .bag import BagError, BagSignals, aligned, read_signals
 from .core import laws
 from .core.config import load_controllers, load_experiment, load_rig
+from .core.identify import Record
 from .core.metrics import Metrics, compute_metrics
 from .core.mismatch import check_factors, design_model, load_rigs, scaled
 from .core.mismatch import mismatch as load_mismatch
@@ -114,6 +115,70 @@ def resim_bag(path: Path, algorithm: str, preset: str | None = None,
     res = simulate_replay(algorithm, truth, load_controllers(), _settle_time(sig.config), seed,
                           ref, true, sensed, model=model)
     return res, sig
+
+
+# the topics `ehfls identify` regresses on (the chamber pressures are read where recorded)
+IDENTIFY_TOPICS = ("force", "displacement", "pressure", "disturbance/displacement",
+                   "valve_command")
+
+
+@dataclass
+class IdentifyBag:
+    record: Record
+    signals: BagSignals
+    preset: str
+    left_out: int  # paired samples outside the longest run of consecutive ones
+
+
+def identify_record(path: Path, sample_time: float) -> IdentifyBag:
+    """What ``ehfls identify`` takes from a bag: the sensed signals and the commands of the
+    longest run of consecutive samples every needed topic has (the disturbance cylinder's
+    LVDT, never its true motion); a BagError in one line saying why the bag cannot be
+    identified from."""
+    path = Path(path)
+    sig = read_signals(path)
+    missing = [t for t in IDENTIFY_TOPICS if sig.counts.get(t, 0) == 0]
+    if missing:
+        raise BagError(f"{path}: no {', '.join(missing)} messages; identifying needs "
+                       f"{', '.join(IDENTIFY_TOPICS)} (a bag of `ehfls launch --bag`)")
+    for _topic, values, _message in sig.status:
+        if values.get("latched"):
+            raise BagError(f"{path}: the {values['latched']} interlock latched during the run: "
+                           "the valve did not follow the commands after it; record again")
+        if values.get("faults_active"):
+            raise BagError(f"{path}: faults were injected ({values['faults_active']}): the "
+                           "signals are not the rig's own")
+        if int(values.get("missed_commands") or 0):
+            raise BagError(f"{path}: the plant held its last command at "
+                           f"{values['missed_commands']} samples (commands late): the valve's "
+                           "commands are not the recorded ones; record in lockstep")
+    chambers = all(sig.counts.get(t, 0) for t in ("pressure_a", "pressure_b"))
+    topics = IDENTIFY_TOPICS + (("pressure_a", "pressure_b") if chambers else ())
+    stamps, idx = aligned(sig, *topics)
+    v = sig.values
+
+    def col(topic: str, key: str) -> np.ndarray:
+        return np.asarray(v[topic][key][idx[topic]], dtype=float)
+
+    cols = {"force": col("force", "value"), "position": col("displacement", "position"),
+            "pressure": col("pressure", "value"),
+            "dist_position": col("disturbance/displacement", "position"),
+            "command": col("valve_command", "value")}
+    if chambers:
+        cols["pressure_a"] = col("pressure_a", "value")
+        cols["pressure_b"] = col("pressure_b", "value")
+    finite = np.logical_and.reduce([np.isfinite(a) for a in cols.values()]) if stamps.size \
+        else np.zeros(0, dtype=bool)
+    # runs of consecutive samples (a missing or non-finite sample ends one)
+    period = sample_time * 1e9
+    good = np.flatnonzero(finite)
+    if good.size < 2:
+        raise BagError(f"{path}: fewer than 2 samples with every needed topic")
+    breaks = np.flatnonzero(np.abs(np.diff(stamps[good]) - period) > 0.5 * period) + 1
+    runs = np.split(good, breaks)
+    run = max(runs, key=len)
+    record = Record(sample_time, name=str(path), **{k: a[run] for k, a in cols.items()})
+    return IdentifyBag(record, sig, str(sig.config.get("preset", "rig")), stamps.size - run.size)
 
 
 def bag_info(path: Path) -> dict[str, Any]:
