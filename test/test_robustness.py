@@ -165,7 +165,7 @@ def test_holdout_scenarios_vary_the_paper_experiment_and_the_tuning_never_runs_t
 
 @pytest.mark.parametrize("args, message", [
     (["--draws", "0"], "--draws must be at least 1, got 0"),
-    (["--scenarios", "sine_9hz"], "scenario must be one of random, step, none, sine_8hz"),
+    (["--scenarios", "sine_9hz"], "scenario must be one of random, step, none, identify, sine_8hz"),
     (["--uncertainty", "/nonexistent.yaml"], "/nonexistent.yaml: cannot read"),
     (["--jobs", "0"], "--jobs must be at least 1"),
 ])
