@@ -172,7 +172,7 @@ def test_bad_inputs_give_one_line_and_exit_2_before_any_work(synthetic, capsys, 
     (tmp_path / "file").write_text("")
     cases = [
         ((str(tmp_path / "nope"), "--out", out), "no such bag"),
-        ((str(tmp_path), "--out", out), "not a rosbag2 bag"),
+        ((str(tmp_path), "--out", out), "not a complete rosbag2 bag"),
         ((str(force_only), "--out", out), "no displacement, pressure, disturbance/displacement,"
                                           " valve_command messages"),
         ((str(short), "--out", out), "0.700 s after leaving out 0.1 s at each end; identifying "
