@@ -30,9 +30,15 @@ class BuildPyWithCompiledCore(build_py):
         print(f"ehfls_ros: {message}", file=sys.stderr)
 # A colcon build (setup.py install / develop) installs the console scripts into lib/ehfls_ros
 # (setup.cfg), where `ros2 run` finds the nodes; `ehfls` is also put in bin/, which a sourced
-# install puts on the PATH. A pip install (a wheel) puts the console scripts in bin/ itself.
-COLCON_BIN = ([("bin", ["resource/bin/ehfls"])]
-              if {"install", "develop"} & set(sys.argv[1:]) else [])
+# install puts on the PATH. A pip install (a wheel, or editable) puts its console scripts in
+# bin/ itself, on the PATH, where nodes named `view`, `controller` and `metrics` would shadow
+# other commands (vim's `view`): there only `ehfls` is installed, and a node is `ehfls run
+# NODE`.
+COLCON = bool({"install", "develop"} & set(sys.argv[1:]))
+COLCON_BIN = [("bin", ["resource/bin/ehfls"])] if COLCON else []
+NODE_SCRIPTS = [f"{name} = ehfls_ros.nodes.{name}:main" for name in (
+    "plant_sim", "view", "disturbance_actuator", "reference_generator", "controller", "metrics",
+    "bag_recorder")]
 
 
 class PlatformDistribution(Distribution):
@@ -68,17 +74,8 @@ setup(
     description="Emulated electro-hydraulic force loading test rig on ROS 2",
     license="Apache-2.0",
     entry_points={
-        "console_scripts": [
-            "ehfls = ehfls_ros.cli:main",
-            # the nodes, for `ros2 run ehfls_ros NODE` (installed into lib/ehfls_ros)
-            "plant_sim = ehfls_ros.nodes.plant_sim:main",
-            "view = ehfls_ros.nodes.view:main",
-            "disturbance_actuator = ehfls_ros.nodes.disturbance_actuator:main",
-            "reference_generator = ehfls_ros.nodes.reference_generator:main",
-            "controller = ehfls_ros.nodes.controller:main",
-            "metrics = ehfls_ros.nodes.metrics:main",
-            "bag_recorder = ehfls_ros.nodes.bag_recorder:main",
-        ],
+        # the nodes, for `ros2 run ehfls_ros NODE`, in a colcon build only (lib/ehfls_ros)
+        "console_scripts": ["ehfls = ehfls_ros.cli:main", *(NODE_SCRIPTS if COLCON else [])],
         # the force control laws: the paper's four and abc_beta register as any plugin does
         # (core/laws.py)
         "ehfls_ros.controllers": [

@@ -104,6 +104,9 @@ def test_a_runtime_only_install_runs_the_first_commands(tmp_path):
     assert own.returncode == 0, own.stderr[-2000:]
     assert "ehfls_ros: compiled the per-sample core with mypyc" in own.stdout + own.stderr
     ehfls = str(venv / "bin" / "ehfls")
+    # on the PATH: `ehfls` alone; the nodes (`ehfls run NODE`) shadow no command (vim's view)
+    assert not [n for n in NODES if (venv / "bin" / n).exists()], sorted(
+        p.name for p in (venv / "bin").iterdir())
     work = tmp_path / "work"
     work.mkdir()
     version = _run([ehfls, "--version"], work)
