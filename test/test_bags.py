@@ -151,20 +151,21 @@ def test_a_bag_cut_anywhere_is_recovered_to_its_complete_chunks_or_refused_in_on
 
     bag, _ = lockstep_bag
     data = next(bag.glob("*.mcap")).read_bytes()
-    recovered = []
+    recovered, recoverable = [], 0
     for i, cut in enumerate(range(9, len(data), len(data) // 23)):  # 24 cuts, in every kind of record
         d = tmp_path / f"cut{i}"
         d.mkdir()
         (d / f"{bag.name}.mcap").write_bytes(data[:cut])
         try:
             recovered.append(recover(d).messages)
+            recoverable = cut
         except BagError as exc:
             assert "\n" not in str(exc) and str(d) in str(exc), exc
     assert recovered and recovered == sorted(recovered)  # the later the cut, the more is kept
     # the storage file `bag info` refused names the bag to recover as well
     d = tmp_path / "by_file"
     d.mkdir()
-    (d / f"{bag.name}.mcap").write_bytes(data[: len(data) // 2])
+    (d / f"{bag.name}.mcap").write_bytes(data[:recoverable])
     assert recover(d / f"{bag.name}.mcap").path == d
 
 

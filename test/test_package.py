@@ -19,10 +19,15 @@ def test_every_subpackage_is_packaged():
 
 
 def test_every_node_is_an_executable_for_ros2_run():
+    """In a colcon build (lib/ehfls_ros, test_install runs each); a pip install has `ehfls`."""
     setup = (ROOT / "setup.py").read_text()
-    scripts = dict(re.findall(r'"(\w+) = (ehfls_ros[\w.]+:main)"', setup))
+    m = re.search(r'NODE_SCRIPTS = \[f"\{name\} = ehfls_ros\.nodes\.\{name\}:main" for name '
+                  r'in \((.*?)\)\]', setup, re.S)
+    assert m, "setup.py: NODE_SCRIPTS"
+    listed = re.findall(r'"(\w+)"', m.group(1))
     for name, (module, _cls) in NODES.items():
-        assert scripts.get(name) == f"{module}:main", name
+        assert name in listed and module == f"ehfls_ros.nodes.{name}", name
+    assert '"ehfls = ehfls_ros.cli:main"' in setup
     assert "install_scripts=$base/lib/ehfls_ros" in (ROOT / "setup.cfg").read_text()
     assert (ROOT / "resource" / "ehfls_ros").exists()
 
