@@ -170,6 +170,9 @@ def cmd_sim(args: argparse.Namespace) -> int:
         if not args.algorithm:
             raise CliError("give --algorithm NAME or --all")
         runs = [(_laws([args.algorithm])[0], args.scenario)]
+    for option, path in (("--json", args.json), ("--plot", args.plot)):
+        if path:
+            _check_writable(path, option)
     results = []
     for algorithm, scenario in runs:
         exp, kind = resolve(scenario, experiment)
@@ -206,39 +209,29 @@ def cmd_sim(args: argparse.Namespace) -> int:
     return 1 if bad else 0
 
 
-def _check_writable(path: str, option: str) -> None:
-    """A one-line error now, before anything runs, when ``path`` cannot be written."""
-    target = Path(path)
-    if target.is_dir():
-        raise CliError(f"{option} {path}: is a directory")
-    if target.exists():
-        if not os.access(target, os.W_OK):
-            raise CliError(f"{option} {path}: not writable")
-        return
-    parent = target.parent
-    while not parent.exists():  # created on writing
-        parent = parent.parent
-    if not (parent.is_dir() and os.access(parent, os.W_OK | os.X_OK)):
-        raise CliError(f"{option} {path}: cannot create it in {parent}")
-
-
-def _check_creatable(path: str, option: str) -> None:
-    """:func:`_check_writable`, and the file opened or created there now (as root,
-    os.access says yes to what the filesystem refuses: /proc, a read-only mount)."""
+def _check_writable(path: str, option: str, directory: bool = False) -> None:
+    """A one-line error now, before anything runs, when ``path`` (a file, or with
+    ``directory`` a directory of outputs) cannot be written: the file opened, or a file made
+    in the nearest existing directory (as root, os.access says yes to what the filesystem
+    refuses: /proc, a read-only mount)."""
     import tempfile
 
-    _check_writable(path, option)
     target = Path(path)
+    if target.is_dir() != directory and target.exists():
+        raise CliError(f"{option} {path}: " + ("not a directory" if directory
+                                                else "is a directory"))
+    existing = target if directory or not target.exists() else None
     try:
-        if target.exists():
+        if existing is None:
             with target.open("a"):
                 pass
-        else:
-            parent = target.parent
-            while not parent.exists():
-                parent = parent.parent
-            with tempfile.TemporaryFile(dir=parent):
-                pass
+            return
+        while not existing.exists():  # created on writing
+            existing = existing.parent
+        if not existing.is_dir():
+            raise CliError(f"{option} {path}: cannot create it in {existing} (not a directory)")
+        with tempfile.TemporaryFile(dir=existing):
+            pass
     except OSError as exc:
         raise CliError(f"{option} {path}: cannot be written ({exc.strerror})") from None
 
@@ -286,12 +279,7 @@ def cmd_frequency_response(args: argparse.Namespace) -> int:
     settings.check(rigs.truth, chirp=args.chirp)
     out = Path(args.out if args.out is not None else "out/frequency-response")
     if args.graph:
-        try:
-            out.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise CliError(f"--out {out}: cannot create it ({exc.strerror})") from None
-        if not os.access(out, os.W_OK | os.X_OK):
-            raise CliError(f"--out {out}: not writable")
+        _check_writable(str(out), "--out", directory=True)
     _say_truth(rigs)
     mode = "disturbance" if args.disturbance else "tracking"
     freqs = settings.dwell_frequencies()
@@ -372,11 +360,11 @@ def cmd_identify(args: argparse.Namespace) -> int:
     from .core.schema import read_yaml
     from .experiments import identify_record
 
-    _check_creatable(args.out, "--out")
+    _check_writable(args.out, "--out")
     side = args.json or str(Path(args.out).with_name(Path(args.out).stem + ".identify.json"))
     if Path(side).resolve() == Path(args.out).resolve():
         raise CliError(f"--json {side}: the same file as --out")
-    _check_creatable(side, "--json")
+    _check_writable(side, "--json")
     try:
         settings = ident_.IdentifySettings(cutoff=args.cutoff, block=args.block,
                                            resamples=args.resamples, seed=args.seed)
@@ -755,6 +743,10 @@ def config_lines(config: dict[str, Any], result: dict[str, Any]) -> list[str]:
 def cmd_evaluate(args: argparse.Namespace) -> int:
     from .experiments import evaluate_bag
 
+    if args.json:
+        _check_writable(args.json, "--json")
+    if args.plot:  # a directory of figures, one a bag
+        _check_writable(args.plot, "--plot", directory=True)
     rows = []
     for path in args.bags:
         ev = evaluate_bag(Path(path))
@@ -784,6 +776,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
               f"{r['peak_error']:>10.1f}{r['samples']:>9}  {flag}")
     if args.json:
         Path(args.json).write_text(json.dumps({"runs": rows}, indent=2) + "\n")
+    if args.plot:
+        print(f"figures: {args.plot}/<bag>.png")
     return 0
 
 

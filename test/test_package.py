@@ -206,3 +206,22 @@ def test_bad_fault_inputs_are_one_line_before_anything_starts(tmp_path):
         assert r.returncode == 2 and r.stdout == "", (args, r)
         assert len(r.stderr.strip().splitlines()) == 1 and said in r.stderr, (args, r.stderr)
         assert "Traceback" not in r.stderr and "no service" not in r.stderr  # graph not asked
+
+
+def test_an_output_path_that_cannot_be_written_is_one_line_before_the_run(tmp_path, capsys):
+    """sim --json/--plot to an unwritable path printed a traceback after the run; as root,
+    os.access says /proc is writable, so the check makes the file (or one in its directory)."""
+    from ehfls_ros.cli import main
+
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+    for args, said in (
+            (["sim", "--algorithm", "pid_vf", "--json", "/proc/ehfls.json"],
+             "--json /proc/ehfls.json: cannot be written"),
+            (["sim", "--algorithm", "pid_vf", "--plot", str(tmp_path)], "is a directory"),
+            (["evaluate", "nope", "--plot", str(blocker)], "not a directory"),
+            (["frequency-response", "--algorithm", "pid_vf", "--json", "/proc/x.json"],
+             "cannot be written")):
+        assert main(args) == 2, args
+        err = capsys.readouterr().err
+        assert said in err and len(err.strip().splitlines()) == 1, (args, err)
