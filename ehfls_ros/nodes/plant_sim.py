@@ -78,7 +78,6 @@ class PlantSim(Node):
         self.p = declare_params(self, PlantParams)
         refuse_invalid(self, lambda: self.p)
         self.add_post_set_parameters_callback(self._after_set)
-        self.lockstep = self.p.clock_mode == "lockstep"
         # the plant's truth: rig_config's rig, scaled by the mismatch (the controller's model
         # is its own rig_config's, unscaled)
         base = load_rig(self.p.preset, Path(self.p.rig_config) if self.p.rig_config else None)
@@ -137,7 +136,8 @@ class PlantSim(Node):
         self.started = False
         # the disturbance cylinder's true motion (the coupling) and what its sensors read
         self.last_dist = DisturbanceSample(DisturbanceMotion(0.0, 0.0, 0.0), 0.0, 0.0, 0.0)
-        self.mode = LockstepClock(self) if self.lockstep else RealtimeClock(self)
+        self.mode = (LockstepClock(self) if self.p.clock_mode == "lockstep"
+                     else RealtimeClock(self))
         self.gate = StartGate(time.monotonic(), self.p.peer_timeout)
         self._ready_timer = self.create_timer(0.05, self._check_peers)
         if self.p.faults != "[]":
@@ -154,7 +154,7 @@ class PlantSim(Node):
 
     @property
     def clock_mode(self) -> str:
-        return self.p.clock_mode
+        return self.mode.name
 
     def _after_set(self, params: list[Any]) -> None:
         old = self.p.faults
@@ -296,7 +296,8 @@ class PlantSim(Node):
         limit = self.p.command_timeout
         d = self.waits.check(time.monotonic(), limit, self.mode.waiting_host or self.end.draining,
                              self.hosts.table, lambda: self.count_publishers(
-                                 self.resolve_topic_name("host_progress")), self.lockstep)
+                                 self.resolve_topic_name("host_progress")),
+                             self.mode.name == "lockstep")
         at = f"at sample {self.k}"
         if d.hosts == "slow":
             logger(self).warn(f"{self.clock_mode}: the host's readers are {limit:.1f} s behind "
@@ -318,7 +319,7 @@ class PlantSim(Node):
 
     # -- safety ------------------------------------------------------------------------------
     def apply(self, k: int, command: float | None, silent: float | None = None,
-               lag: float | None = None) -> None:
+              lag: float | None = None) -> None:
         """The command for sample k through the interlocks, and the sample integrated."""
         ref = self.references.at(sample_ns(k, self.dt, self.origin_ns))
         for ev in self.hw.actuate(k, command, self.last_dist, ref, silent, lag):
