@@ -15,7 +15,6 @@ import pytest
 
 from ehfls_ros.core.config import load_controllers, load_experiment, load_rig
 from ehfls_ros.core.simulator import simulate
-from ehfls_ros.launch import LaunchError
 
 from .rosutil import Background, machine_overloaded, opts, plant_log, ros_domain, wait_for_sample
 from .test_sched import fifo_permitted
@@ -295,8 +294,3 @@ def test_nodes_started_by_hand_stamp_on_one_grid(tmp_path):
         assert plant["rt_priority"] == controller["rt_priority"] == 50
 
 
-def test_launch_reports_a_bad_params_file(tmp_path):
-    bad = tmp_path / "p.yaml"
-    bad.write_text("plant_sim:\n  seed: 3\n")
-    with ros_domain(115), pytest.raises(LaunchError, match="ros__parameters"):
-        Background(opts(tmp_path, params_file=str(bad), duration=0.5)).join()

@@ -57,16 +57,58 @@ def test_an_existing_bag_is_refused_before_anything_starts(tmp_path):
 
 @pytest.mark.parametrize("text, match", [
     ("/ehfls/plant_sim:\n  ros__parameters:\n    overload_action: stop\n",
-     r"p.yaml: plant_sim: PlantParams.overload_action must be one of continue, halt"),
+     r"p.yaml:3: plant_sim: PlantParams.overload_action must be one of continue, halt"),
     ("/ehfls/controller:\n  ros__parameters:\n    stale_timeout: fast\n",
-     r"p.yaml: controller.stale_timeout: expected a number, got 'fast'"),
+     r"p.yaml:3: controller.stale_timeout: expected a number, got 'fast'"),
     ("/ehfls/metrics:\n  ros__parameters:\n    publish_rate: 1000.0\n",
-     r"MetricsParams.publish_rate must be"),
+     r"p.yaml:3: metrics: MetricsParams.publish_rate must be"),
+    # a law's gain, checked against its schema (it failed in the controller's process)
+    ("/ehfls/controller:\n  ros__parameters:\n    abc.k2: -1.0\n",
+     r"p.yaml:3: controller.abc: BacksteppingGains.k2 must be >= 0.001"),
+    ("/ehfls/controller:\n  ros__parameters:\n    stale_timeout: 0.03\n    nafbc:\n      k1: fast\n",
+     r"p.yaml:5: controller.nafbc.k1: expected a number, got 'fast'"),
+    ("/ehfls/reference_generator:\n  ros__parameters:\n    reference.amplitude: -5.0\n",
+     r"p.yaml:3: reference_generator.reference: ReferenceParams.amplitude must be >= 0"),
+    # names no node has (they were silently ignored)
+    ("/ehfls/controller:\n  ros__parameters:\n    stale_timout: 0.05\n",
+     r"p.yaml:3: controller: unknown parameter 'stale_timout' \(did you mean 'stale_timeout'\?\)"),
+    ("/**:\n  ros__parameters:\n    no_such_param: 1\n",
+     r"p.yaml:3: /\*\*: unknown parameter 'no_such_param'"),
+    ("/ehfls/controller:\n  ros__parameters:\n    nafbc:\n      kk2: 3.0\n",
+     r"p.yaml:4: controller: unknown parameter 'nafbc.kk2' \(did you mean 'nafbc.k2'\?\)"),
+    ("/ehfls/disturbance_actuator:\n  ros__parameters:\n    profile.amplitud: 0.001\n",
+     r"did you mean 'profile.amplitude'"),
+    ("/ehfls/controller:\n  ros__parameters:\n    profile.amplitude: 0.001\n",
+     r"p.yaml:3: controller: unknown parameter 'profile.amplitude'"),
+    # a file that is not a params file
+    ("plant_sim:\n  seed: 3\n", r"p.yaml:1: plant_sim: the section has no ros__parameters"),
+    ("plant_sim:\n  ros__parameters:\n    seed: [\n", r"p.yaml:4: expected the node content"),
+    ("/other/plant_sim:\n  ros__parameters:\n    seed: 3\n",
+     r"p.yaml:1: /other/plant_sim: the section is for namespace '/other'"),
+    ("/ehfls/no_node:\n  ros__parameters:\n    seed: 3\n", r"p.yaml:3: no node 'no_node'"),
 ])
 def test_a_bad_value_in_the_params_file_is_refused_before_anything_starts(tmp_path, text, match):
-    with pytest.raises(LaunchError, match=match):
+    with pytest.raises(LaunchError, match=match) as info:
         launch(LaunchOptions(out_dir=str(tmp_path / "out"), params_file=_bad_params(tmp_path, text)))
-    assert not list((tmp_path / "out").glob("*.log"))
+    assert "\n" not in str(info.value)
+    assert not list((tmp_path / "out").glob("*.log"))  # no process was started
+
+
+def test_the_params_file_reaches_the_nodes_typed_as_they_declare_it(tmp_path):
+    """A /** name lands on every node that has it; a nested mapping is a dotted name; an
+    integer given for a double (a gain) becomes the double rclpy would otherwise refuse."""
+    from ehfls_ros.launch.compose import node_params
+    from ehfls_ros.launch.topology import groups
+
+    o = LaunchOptions(params_file=_bad_params(tmp_path, (
+        "/ehfls/controller:\n  ros__parameters:\n    nafbc:\n      k1: 2\n"
+        "/**:\n  ros__parameters:\n    seed: 4\n    stale_timeout: 0.03\n")))
+    params = node_params(o, tmp_path, 0.0, groups("grouped", recorder=False))
+    assert params["controller"]["nafbc.k1"] == 2.0
+    assert isinstance(params["controller"]["nafbc.k1"], float)
+    assert params["plant_sim"]["seed"] == params["disturbance_actuator"]["seed"] == 4
+    assert params["controller"]["stale_timeout"] == 0.03
+    assert "stale_timeout" not in params["plant_sim"] and "seed" not in params["controller"]
 
 
 def test_an_integer_for_a_float_in_the_params_file_is_taken_as_the_float(tmp_path):

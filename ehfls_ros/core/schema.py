@@ -44,6 +44,11 @@ def load_yaml_text(text: str) -> Any:
     return yaml.load(text, Loader=_Loader)
 
 
+def compose_yaml_text(text: str) -> Any:
+    """The node tree of ``load_yaml_text``'s document: keys with their lines (start_mark)."""
+    return yaml.compose(text, Loader=_Loader)
+
+
 @dataclass(frozen=True)
 class ParamSpec:
     unit: str

@@ -3,7 +3,6 @@ nodes' parameter dataclasses (``parameters.py``) and merged with the user's file
 
 from __future__ import annotations
 
-import dataclasses
 import json
 from pathlib import Path
 from typing import Any
@@ -11,11 +10,10 @@ from typing import Any
 import yaml
 
 from ..core.config import load_experiment
-from ..core.errors import ConfigError
 from ..core.faults import DISTURBANCE_TARGETS, PLANT_TARGETS, Fault
 from ..core.mismatch import Rigs
 from ..core.scenarios import named
-from ..core.schema import from_mapping, to_mapping
+from ..core.schema import to_mapping
 from ..interface import (
     CHAMBER_TOPICS,
     PLANT_OUTPUTS,
@@ -25,7 +23,6 @@ from ..interface import (
     VIEWER,
 )
 from ..parameters import (
-    NODE_PARAMS,
     ControllerParams,
     DisturbanceParams,
     MetricsParams,
@@ -37,6 +34,7 @@ from ..parameters import (
 )
 from .options import LaunchError, LaunchOptions, read_faults, rigs
 from .topology import Groups, expected_readers, hosts
+from .user_params import EVERY_NODE, UserParam, apply, options_params, read_params_file
 
 
 def node_params(o: LaunchOptions, out: Path, start_time: float, groups: Groups
@@ -112,12 +110,7 @@ def node_params(o: LaunchOptions, out: Path, start_time: float, groups: Groups
         params["disturbance_actuator"].update(
             {"scenario": o.profile.scenario,
              **{f"profile.{k}": v for k, v in to_mapping(o.profile).items() if k != "scenario"}})
-    if o.params_file:
-        _merge_user_file(params, Path(o.params_file))
-    for name, extra in o.extra.items():
-        params.setdefault(name, {}).update(extra)
-    for name, values in params.items():
-        _check_node(name, values, o.params_file)
+    apply(params, user_params(o) + options_params(o.extra))
     return params
 
 
@@ -136,22 +129,6 @@ def scenario_params(scenario: str) -> tuple[str, dict[str, Any], dict[str, Any]]
             {f"profile.{k}": getattr(prof, k) for k in h.disturbance if k != "scenario"})
 
 
-def _check_node(name: str, values: dict[str, Any], params_file: str | None) -> None:
-    """A node's operating parameters after the user's file is merged, checked against its
-    schema (parameters.py) before any process starts; written back typed as the node
-    declares them (an integer given for a float becomes a float)."""
-    cls = NODE_PARAMS.get(name)
-    if cls is None:
-        return
-    names = [f.name for f in dataclasses.fields(cls)]
-    where = f"{params_file}: {name}" if params_file else name
-    try:
-        built: Any = from_mapping(cls, {n: values[n] for n in names if n in values}, where)
-    except ConfigError as exc:
-        raise LaunchError(str(exc)) from None
-    values.update(ros_values(built))
-
-
 def _faults(faults: tuple[Fault, ...], targets: tuple[str, ...]) -> str:
     """The faults of ``targets`` (one node's), as its parameter's JSON."""
     return json.dumps([f.as_dict() for f in faults if f.target in targets])
@@ -159,31 +136,16 @@ def _faults(faults: tuple[Fault, ...], targets: tuple[str, ...]) -> str:
 
 def _viewed(view: ViewParams, o: LaunchOptions) -> tuple[str, ...]:
     """The topics the view reads: its own, or those the user's params file gives it."""
-    if not o.params_file:
-        return view.topics
-    scratch: dict[str, dict[str, Any]] = {n: {} for n in NODE_PARAMS}
-    _merge_user_file(scratch, Path(o.params_file))
-    return tuple(str(t) for t in scratch.get(VIEWER, {}).get("topics", view.topics))
+    topics: Any = view.topics
+    for p in user_params(o):
+        if p.name == "topics" and p.node in (VIEWER, EVERY_NODE):
+            topics = p.value
+    return tuple(str(t) for t in topics) if isinstance(topics, (list, tuple)) else view.topics
 
 
-def _merge_user_file(params: dict[str, dict[str, Any]], path: Path) -> None:
-    try:
-        user = yaml.safe_load(path.read_text()) or {}
-    except (OSError, yaml.YAMLError) as exc:
-        raise LaunchError(f"{path}: cannot read the params file ({exc})") from None
-    if not isinstance(user, dict):
-        raise LaunchError(f"{path}: expected node sections with ros__parameters")
-    for key, section in user.items():
-        name = str(key).rsplit("/", 1)[-1]
-        if not isinstance(section, dict) or "ros__parameters" not in section:
-            raise LaunchError(f"{path}: section {key!r} has no ros__parameters")
-        if name == "**":
-            for p in params.values():
-                p.update(section["ros__parameters"])
-        elif name in params:
-            params[name].update(section["ros__parameters"])
-        else:
-            raise LaunchError(f"{path}: unknown node {key!r} (known: {', '.join(params)})")
+def user_params(o: LaunchOptions) -> list[UserParam]:
+    """The parameters of the user's params file (none without one)."""
+    return read_params_file(Path(o.params_file), o.namespace) if o.params_file else []
 
 
 def run_config(o: LaunchOptions, truth: Rigs) -> dict[str, Any]:

@@ -1,0 +1,222 @@
+"""The user's parameters of a launch (``--params-file``, and options given per node), checked
+against every node's schema before any process starts.
+
+A node takes its own fields (``parameters.NODE_PARAMS``), the groups it declares under a
+prefix (the controller's ``<law>.<gain>`` for every installed law, the reference generator's
+``reference.*``, the disturbance actuator's ``profile.*``) and the parameters rclpy declares
+itself. A name none of them has is refused with the file, its line and the nearest known
+name; a value is checked where it lands, so that the error names the line that gave it.
+Nested mappings under ``ros__parameters`` are dotted names, as rclpy reads them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from ..core import laws
+from ..core.config import load_controllers, load_experiment
+from ..core.disturbance import DisturbanceProfileParams
+from ..core.errors import EhflsError
+from ..core.reference import ReferenceParams
+from ..core.schema import compose_yaml_text, from_mapping, load_yaml_text, to_mapping
+from ..parameters import NODE_PARAMS, ros_values
+from .options import LaunchError
+
+# declared by rclpy in every node (rclpy.node.Node; Jazzy)
+ROS_OWN = ("use_sim_time", "start_type_description_service")
+EVERY_NODE = "**"  # a section that applies to every node (/** in a params file)
+
+
+@dataclass(frozen=True)
+class UserParam:
+    """One parameter the user gave: the node it is for (``**``: every node that has it),
+    its name and value, and where it was given (``file:line``, or ``options``) for errors."""
+
+    node: str
+    name: str
+    value: Any
+    where: str
+
+
+def read_params_file(path: Path, namespace: str) -> list[UserParam]:
+    """The parameters of a ROS 2 params file, in file order; a one-line LaunchError naming
+    the file and line of what is not one (a section without ``ros__parameters``, a section
+    of another namespace, YAML that does not parse)."""
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise LaunchError(f"--params-file {path}: cannot be read ({exc.strerror})") from None
+    try:
+        root = compose_yaml_text(text)
+        data = load_yaml_text(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        line = f":{mark.line + 1}" if mark is not None else ""
+        problem = getattr(exc, "problem", None) or "not valid YAML"
+        raise LaunchError(f"--params-file {path}{line}: {problem}") from None
+    if data is None:
+        return []
+    if not isinstance(data, dict) or not isinstance(root, yaml.MappingNode):
+        raise LaunchError(f"--params-file {path}: expected node sections with ros__parameters")
+    out: list[UserParam] = []
+    for key_node, section_node in root.value:
+        key = str(key_node.value)
+        where = f"{path}:{key_node.start_mark.line + 1}: {key}"
+        node = _section_node(key, namespace, where)
+        section = data.get(key_node.value)
+        params_node = _child(section_node, "ros__parameters")
+        if not isinstance(section, dict) or params_node is None:
+            raise LaunchError(f"{where}: the section has no ros__parameters")
+        values = section["ros__parameters"]
+        if values is None:
+            continue
+        if not isinstance(values, dict) or not isinstance(params_node, yaml.MappingNode):
+            raise LaunchError(f"{where}: ros__parameters must be a mapping of names to values")
+        out += [UserParam(node, name, value, f"{path}:{line}")
+                for name, value, line in _flattened(values, params_node, "")]
+    return out
+
+
+def options_params(extra: Mapping[str, Mapping[str, Any]]) -> list[UserParam]:
+    """Parameters given per node by a launch's options (``LaunchOptions.extra``)."""
+    return [UserParam(node, name, value, "options")
+            for node, values in extra.items() for name, value in values.items()]
+
+
+def known_names(node: str) -> tuple[str, ...]:
+    """Every parameter name ``node`` declares: its fields, its prefixed groups, rclpy's."""
+    names = [f.name for f in dataclasses.fields(NODE_PARAMS[node])]
+    for prefix, cls, skip in _GROUPS.get(node, ()):
+        names += [f"{prefix}{f.name}" for f in dataclasses.fields(cls) if f.name not in skip]
+    if node == "controller":
+        names += [f"{law}.{g.name}" for law, spec in laws.installed().items()
+                  for g in dataclasses.fields(spec.gains)]
+    return (*names, *ROS_OWN)
+
+
+def apply(params: dict[str, dict[str, Any]], given: Iterable[UserParam]) -> None:
+    """Merge ``given`` into the nodes' ``params`` (built by the launcher), each name checked
+    against the schema of every node it lands on and each value where it lands, typed as
+    the node declares it; a one-line LaunchError naming where the first bad one was given."""
+    given = list(given)
+    known = {node: set(known_names(node)) for node in params if node in NODE_PARAMS}
+    for p in given:
+        targets = list(known) if p.node == EVERY_NODE else [p.node]
+        if p.node != EVERY_NODE and p.node not in params:
+            raise LaunchError(f"{p.where}: no node {p.node!r} in this launch (its nodes: "
+                              f"{', '.join(params)})")
+        if not any(p.name in known.get(t, ()) for t in targets):
+            pool = set().union(*(known.get(t, set()) for t in targets))
+            raise LaunchError(f"{p.where}: {'/**' if p.node == EVERY_NODE else p.node}: "
+                              f"unknown parameter {p.name!r}{_did_you_mean(p.name, pool, p.node)}")
+    # the nodes' own fields first: the groups' defaults depend on them (the gains file, the
+    # experiment file, the disturbance scenario)
+    for own in (True, False):
+        for p in given:
+            targets = list(known) if p.node == EVERY_NODE else [p.node]
+            for node in targets:
+                if p.name not in known.get(node, ()) or _is_field(node, p.name) != own:
+                    continue
+                params[node][p.name] = p.value
+                _check(node, params[node], p.name, p.where)
+    for node, values in params.items():  # what the launcher built, typed the same way:
+        firsts = {"" if _is_field(node, n) else n.split(".", 1)[0]: n  # one name per group
+                  for n in values if n in known.get(node, ()) and n not in ROS_OWN}
+        for name in firsts.values():
+            _check(node, values, name, "launch")
+
+
+def _check(node: str, values: dict[str, Any], name: str, where: str) -> None:
+    """Check the field or group ``name`` belongs to with ``values``; write it back typed."""
+    if name in ROS_OWN:
+        if not isinstance(values[name], bool):
+            raise LaunchError(f"{where}: {name}: expected true/false, got {values[name]!r}")
+        return
+    try:
+        if _is_field(node, name):
+            cls = NODE_PARAMS[node]
+            fields = [f.name for f in dataclasses.fields(cls)]
+            given = {n: values[n] for n in fields if n in values}
+            defaults = to_mapping(cls())
+            built: Any = from_mapping(cls, {**defaults, **given}, f"{where}: {node}")
+            values.update({n: v for n, v in ros_values(built).items() if n in given})
+            return
+        prefix, group = _group(node, name, values)
+        names = [f.name for f in dataclasses.fields(group)]
+        given = {n: values[prefix + n] for n in names if prefix + n in values}
+        made = from_mapping(type(group), {**to_mapping(group), **given},
+                            f"{where}: {node}.{prefix[:-1]}")
+        values.update({prefix + n: v for n, v in ros_values(made).items() if n in given})
+    except EhflsError as exc:
+        raise LaunchError(str(exc)) from None
+
+
+def _is_field(node: str, name: str) -> bool:
+    return name in {f.name for f in dataclasses.fields(NODE_PARAMS[node])}
+
+
+def _group(node: str, name: str, values: Mapping[str, Any]) -> tuple[str, Any]:
+    """The prefix of ``name``'s group and the group's defaults as the node takes them."""
+    prefix = name.split(".", 1)[0] + "."
+    if node == "controller":
+        path = values.get("controllers_config") or None
+        return prefix, load_controllers(Path(path) if path else None).gains(prefix[:-1])
+    path = values.get("experiment_config") or None
+    experiment = load_experiment(Path(path) if path else None)
+    if node == "reference_generator":
+        return prefix, experiment.reference
+    # the disturbance actuator: its scenario gives the kind (profile.scenario is no name)
+    return prefix, experiment.disturbance(str(values.get("scenario", "random")))
+
+
+_GROUPS: dict[str, tuple[tuple[str, type, tuple[str, ...]], ...]] = {
+    "reference_generator": (("reference.", ReferenceParams, ()),),
+    "disturbance_actuator": (("profile.", DisturbanceProfileParams, ("scenario",)),),
+}
+
+
+def _did_you_mean(name: str, pool: Iterable[str], node: str) -> str:
+    close = difflib.get_close_matches(name, sorted(pool), n=1, cutoff=0.6)
+    if close:
+        return f" (did you mean {close[0]!r}?)"
+    return (" (no node has it: `ehfls run NODE --help` lists a node's)" if node == EVERY_NODE
+            else f" (`ehfls run {node} --help` lists them)")
+
+
+def _section_node(key: str, namespace: str, where: str) -> str:
+    """The node a section's key names: ``controller``, ``<namespace>/controller``,
+    ``/**/controller``, or ``/**`` (every node)."""
+    head, _, name = key.rpartition("/")
+    if key in ("**", "/**"):
+        return EVERY_NODE
+    if head not in ("", "/**", namespace.rstrip("/")):
+        raise LaunchError(f"{where}: the section is for namespace {head!r}, the launch's is "
+                          f"{namespace!r} (--namespace)")
+    return name
+
+
+def _child(node: Any, key: str) -> Any:
+    if isinstance(node, yaml.MappingNode):
+        for k, v in node.value:
+            if k.value == key:
+                return v
+    return None
+
+
+def _flattened(values: dict[str, Any], node: yaml.MappingNode, prefix: str
+               ) -> list[tuple[str, Any, int]]:
+    out: list[tuple[str, Any, int]] = []
+    for k, v in node.value:
+        name, value = prefix + str(k.value), values.get(k.value)
+        if isinstance(value, dict) and isinstance(v, yaml.MappingNode):
+            out += _flattened(value, v, name + ".")
+        else:
+            out.append((name, value, k.start_mark.line + 1))
+    return out
