@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 import time
 from pathlib import Path
 
@@ -9,6 +10,7 @@ import rclpy
 import rclpy.utilities
 from rclpy.duration import Duration
 from rclpy.node import Node
+from rosbags.interfaces import Connection
 from rosgraph_msgs.msg import Clock
 
 from .bag import BagError, open_reader
@@ -20,6 +22,23 @@ from .ros.messages import message_class
 from .ros.qos import CLOCK_QOS, SIGNAL_QOS, STATUS_QOS
 from .ros.runner import use_middleware_profile
 from .tools import DISCOVERY_WAIT
+
+
+def matched_text(topics: int, unread: list[str], messages: int, span: float, rate: float
+                 ) -> str:
+    """What play says once it has waited for its subscribers: whom it found, what it plays."""
+    found = ("every topic has a subscriber" if not unread else
+             f"{topics - len(unread)} of {topics} topics have a subscriber (none yet: "
+             f"{', '.join(unread)}; their messages go out unread)")
+    return f"{found}; playing {messages} messages, {span:.3f} s of the bag at rate {rate:g}"
+
+
+def _messages(conns: list[Connection]) -> int:
+    return sum(c.msgcount for c in conns)
+
+
+def _say(text: str) -> None:
+    print(f"play: {text}", file=sys.stderr, flush=True)
 
 
 def play(path: Path, rate: float = 1.0, topics: list[str] | None = None, clock: bool = False,
@@ -46,9 +65,14 @@ def play(path: Path, rate: float = 1.0, topics: list[str] | None = None, clock: 
         # volatile topics deliver nothing published before a subscription matches: wait until
         # every publisher has one (or the discovery time has passed), then a moment more for
         # the subscriber's side of the match
+        names = {c.id: c.topic for c in conns}
+        _say(f"waiting up to {2 * DISCOVERY_WAIT:g} s for a subscriber of each of "
+             f"{len(pubs)} topics ({', '.join(sorted(set(names.values())))})")
         end = time.monotonic() + 2 * DISCOVERY_WAIT
         while time.monotonic() < end and not all(p.get_subscription_count() for p in pubs.values()):
             rclpy.spin_once(node, timeout_sec=0.05)
+        unread = sorted({names[i] for i, p in pubs.items() if not p.get_subscription_count()})
+        _say(matched_text(len(pubs), unread, _messages(conns), reader.duration / 1e9, rate))
         end = time.monotonic() + 1.5  # the reader's side of the match can lag the writer's
         while time.monotonic() < end:
             rclpy.spin_once(node, timeout_sec=0.05)

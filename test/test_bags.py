@@ -6,6 +6,7 @@ from __future__ import annotations
 import itertools
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -16,7 +17,7 @@ import numpy as np
 import pytest
 
 from ehfls_ros.bag import SIGNAL_TOPICS, BagError, read_signals, recover
-from ehfls_ros.experiments import evaluate_bag, resim_bag
+from ehfls_ros.experiments import bag_info, evaluate_bag, resim_bag
 from ehfls_ros.launch.topology import groups
 
 from .rosutil import (
@@ -315,8 +316,17 @@ def test_play_feeds_a_metrics_node(lockstep_bag, tmp_path):
         try:
             wait_for_status("metrics", "/metrics", "paired_samples", 0, within=60.0)  # it is up
             # the topics as `bag info` shows them, relative to the bag's namespace
-            _cli("play", str(bag), "--rate", "2.0", "--topics", "reference", "force",
-                 "/ehfls/valve_command", env=env)
+            played = _cli("play", str(bag), "--rate", "2.0", "--topics", "reference", "force",
+                          "/ehfls/valve_command", env=env)
+            # it says what it waits for, and what it found, before the first message
+            counts = bag_info(bag)["topics"]
+            n = sum(counts[t]["count"] for t in ("reference", "force", "valve_command"))
+            assert played.stderr.splitlines()[0] == (
+                "play: waiting up to 5 s for a subscriber of each of 3 topics (/ehfls/force, "
+                "/ehfls/reference, /ehfls/valve_command)"), played.stderr
+            assert re.fullmatch(rf"play: every topic has a subscriber; playing {n} messages, "
+                                r"\d+\.\d{3} s of the bag at rate 2",
+                                played.stderr.splitlines()[1]), played.stderr
             # it has taken every played sample (it says so once a second)
             wait_for_status("metrics", "/metrics", "paired_samples", 2000, within=60.0)
         finally:
