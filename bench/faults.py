@@ -26,6 +26,7 @@ from ehfls_ros.bag import BagError, read_signals, recover
 from ehfls_ros.core.faults import FAULT_TABLE, Fault
 from ehfls_ros.core.params import config_dir
 from ehfls_ros.launch import LaunchOptions, launch
+from ehfls_ros.ros.sched import RIG_PRIORITY
 from test.rosutil import Background as Run  # the tests' helpers: one pgrep loop, one launch thread
 from test.rosutil import pid_of, wait_for_recording, wait_for_sample_0
 
@@ -71,7 +72,7 @@ def kill_controller(tmp: Path) -> dict[str, Any]:
     time.sleep(2.0)
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     again = subprocess.Popen([sys.executable, "-m", "ehfls_ros", "run", "controller+reference_generator",
-                              "--ros-args", "--params-file", str(tmp / "kc" / "params.yaml"), "-r",
+                              "--rt-priority", str(RIG_PRIORITY), "--ros-args", "--params-file", str(tmp / "kc" / "params.yaml"), "-r",
                               "__ns:=/ehfls"], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     time.sleep(2.5)
     reset = subprocess.run([sys.executable, "-m", "ehfls_ros", "rig", "reset"], env=env,
@@ -261,7 +262,7 @@ def second_controller(tmp: Path) -> list[dict[str, Any]]:
     """A second controller started by hand for 8 s of a 20 s realtime run: as it starts by
     default (it looks for another writer first), and made to start anyway at normal
     priority (the plant's command source conflict)."""
-    res, second, bag = _second_controller_run(tmp, "sc1")
+    res, second, bag = _second_controller_run(tmp, "sc1", priority=str(RIG_PRIORITY))
     refused = second.returncode == 2 and "already has a writer" in second.stderr
     rows = [{"fault": "a second controller (pid_vf) started by hand for 8 s of a 20 s realtime "
                       "NAFBC run",

@@ -469,7 +469,7 @@ def cmd_robustness(args: argparse.Namespace) -> int:
     from .plots import robustness_figures
 
     if args.jobs < 1:
-        raise CliError(f"robustness: --jobs must be at least 1, got {args.jobs}")
+        raise CliError(f"--jobs must be at least 1, got {args.jobs}")
     model, gains, experiment = _load(args.preset, args.model_config, args.controllers,
                                      args.experiment)
     experiment = experiment.with_duration(args.duration)
@@ -492,14 +492,14 @@ def cmd_robustness(args: argparse.Namespace) -> int:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from .interface import VIEWER
-    from .nodes.registry import HOST_NODES, NODES, node_factory
+    from .nodes.registry import NODES, node_factory
     from .ros.runner import run_nodes
+    from .ros.sched import RT_PRIORITY_ENV
 
     names = args.node.split("+")
     for n in names:
         if n not in NODES:
-            raise CliError(f"run: unknown node {n!r} (known: {', '.join(NODES)})")
+            raise CliError(f"unknown node {n!r} (known: {', '.join(NODES)})")
     own = args.ros_args[:args.ros_args.index("--ros-args")] if "--ros-args" in args.ros_args \
         else args.ros_args
     if "-h" in own or "--help" in own:  # the node's parameters; nothing starts
@@ -508,8 +508,31 @@ def cmd_run(args: argparse.Namespace) -> int:
         print("\n\n".join(describe(n) if n in NODE_PARAMS else f"{n}: no parameters"
                           for n in names))
         return 0
-    return run_nodes([node_factory(n) for n in names], ["ehfls", *args.ros_args],
-                     rig_side=any(n not in (*HOST_NODES, VIEWER) for n in names))
+    priority = _run_priority(args.rt_priority, own)
+    if priority is not None:  # before rclpy.init, read by run_nodes
+        os.environ[RT_PRIORITY_ENV] = str(priority)
+    return run_nodes([node_factory(n) for n in names], ["ehfls", *args.ros_args[len(own):]])
+
+
+def _run_priority(given: int | None, own: list[str]) -> int | None:
+    """``ehfls run``'s --rt-priority, before the node or after it (``own``: the arguments
+    after the node and before --ros-args, of which it is the only one)."""
+    rest = list(own)
+    for i, a in enumerate(rest):
+        if a == "--rt-priority" or a.startswith("--rt-priority="):
+            value = a.partition("=")[2] if "=" in a else (rest[i + 1] if i + 1 < len(rest) else "")
+            del rest[i:i + (1 if "=" in a else 2)]
+            try:
+                given = int(value)
+            except ValueError:
+                raise CliError(f"--rt-priority must be an integer, got {value!r}") from None
+            break
+    if rest:
+        raise CliError(f"unknown option {rest[0]!r} (the nodes' parameters go after "
+                       "--ros-args: -p NAME:=VALUE)")
+    if given is not None and not 0 <= given <= 99:
+        raise CliError(f"--rt-priority must be 0 (off) to 99, got {given}")
+    return given
 
 
 def _node_names() -> list[str]:
@@ -559,7 +582,7 @@ def cmd_launch(args: argparse.Namespace) -> int:
     s = res.summary
     m = s.get("metrics")
     if m is None:
-        raise CliError(f"launch: the run produced no evaluation window (logs in {res.out_dir})")
+        raise CliError(f"the run produced no evaluation window (logs in {res.out_dir})")
     who = args.algorithm if args.controller == "builtin" else f"external ({s.get('algorithm')})"
     print(f"{who} / {args.scenario} / {args.clock} / preset {args.preset} / seed "
           f"{args.seed}: RMSE {m['rmse']:.1f} N, peak error {m['peak_error']:.1f} N, "
@@ -578,9 +601,9 @@ def cmd_launch(args: argparse.Namespace) -> int:
 
 def cmd_view(args: argparse.Namespace) -> int:
     if not 1 <= args.port <= 65535:
-        raise CliError(f"view: --port must be 1 to 65535, got {args.port}")
+        raise CliError(f"--port must be 1 to 65535, got {args.port}")
     if not 1 <= args.decimation <= 1000:
-        raise CliError(f"view: --decimation must be 1 to 1000, got {args.decimation}")
+        raise CliError(f"--decimation must be 1 to 1000, got {args.decimation}")
     if args.bag:
         from .nodes.view import serve_bag
 
@@ -607,7 +630,7 @@ def cmd_fault(args: argparse.Namespace) -> int:
     new = None
     if args.action == "inject":  # the fault checked here, before the graph is asked
         if not args.target or not args.kind:
-            raise CliError("fault inject: give TARGET KIND (`ehfls fault kinds`)")
+            raise CliError("inject: give TARGET KIND (`ehfls fault kinds`)")
         try:
             new = fl.Fault(args.target, args.kind, args.value, args.start, args.duration)
         except EhflsError as exc:
@@ -658,11 +681,11 @@ def cmd_param(args: argparse.Namespace) -> int:
                 print(name)
         elif args.action == "get":
             if not args.name:
-                raise CliError("param get: give NODE NAME")
+                raise CliError("get: give NODE NAME")
             print(g.param_get(node, args.name))
         else:
             if not args.name or args.value is None:
-                raise CliError("param set: give NODE NAME VALUE")
+                raise CliError("set: give NODE NAME VALUE")
             ok, reason = g.param_set(node, args.name, parse_value(args.value))
             if not ok:
                 print(f"ehfls param set: rejected: {reason}", file=sys.stderr)
@@ -1056,8 +1079,14 @@ def build_parser() -> argparse.ArgumentParser:
         description="Run one node, or several in one process joined by '+' (for example "
                     "controller+reference_generator), in the namespace /ehfls unless "
                     "remapped (-r __ns:=/rig2) and the domain of ROS_DOMAIN_ID. "
-                    "`ehfls run NODE --help` prints the node's parameters and starts nothing.",
+                    "`ehfls run NODE --help` prints the node's parameters and starts nothing. "
+                    "The process runs at normal priority unless --rt-priority (or "
+                    "EHFLS_RT_PRIORITY) asks for SCHED_FIFO, as the launcher does for the "
+                    "rig's processes (50).",
         epilog="nodes: " + ", ".join(_node_names()))
+    p.add_argument("--rt-priority", type=int, metavar="N",
+                   help="run the process under SCHED_FIFO at N (1-99; 0: normal scheduling; "
+                        "unset: EHFLS_RT_PRIORITY, else normal)")
     p.add_argument("node", help="NODE or NODE+NODE...")
     p.add_argument("ros_args", nargs=argparse.REMAINDER)
     p.set_defaults(func=cmd_run)

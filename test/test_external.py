@@ -19,6 +19,7 @@ from ehfls_ros.core.config import load_controllers, load_experiment, load_rig
 from ehfls_ros.core.params import config_dir
 from ehfls_ros.core.simulator import simulate
 from ehfls_ros.launch import STARTUP_MARGIN, LaunchOptions
+from ehfls_ros.ros.sched import RIG_PRIORITY
 
 from .conformance_controller import DEFAULTS, PiLaw
 from .rosutil import Background, machine_overloaded, plant_log, ros_domain, wait_for_sample
@@ -315,9 +316,10 @@ def _whole(tmp_path: Path, res: object) -> object:
 
 
 def test_a_second_controller_started_by_hand_does_not_start(tmp_path):
-    """It looks before it takes the rig's real-time priority, says why in one line, and
-    never writes on the valve; the run loses nothing."""
-    res, second = _second_controller_run(tmp_path, 192)
+    """Started at the rig's real-time priority, as one that would contend with the rig's, it
+    looks before it writes, says why in one line, and never writes on the valve; the run
+    loses nothing."""
+    res, second = _second_controller_run(tmp_path, 192, rt_priority=str(RIG_PRIORITY))
     if second.returncode in (130, -2) and (why := machine_overloaded(res)):
         # still starting when it was stopped: the check it is about never ran
         pytest.skip(f"the second controller did not get through its start-up ({why})")

@@ -241,8 +241,10 @@ def test_nodes_started_by_hand_stamp_on_one_grid(tmp_path):
             for group in ("metrics+bag_recorder", "disturbance_actuator", "plant_sim",
                           "controller+reference_generator"):
                 with open(tmp_path / f"{group}.log", "wb") as log:
+                    # the rig's processes ask for the launcher's priority, the host's do not
+                    asked = [] if group.startswith("metrics") else ["--rt-priority", "50"]
                     procs.append(subprocess.Popen(
-                        [sys.executable, "-m", "ehfls_ros", "run", group, "--ros-args",
+                        [sys.executable, "-m", "ehfls_ros", "run", group, *asked, "--ros-args",
                          "--params-file", str(params_file)], env=env,
                         stdout=log, stderr=subprocess.STDOUT))
                 time.sleep(1.5)  # one after the other, each with its own start-up
@@ -290,7 +292,7 @@ def test_nodes_started_by_hand_stamp_on_one_grid(tmp_path):
     # the sources run two samples ahead: only a late one (a stall) is answered inexactly
     assert controller["inexact_inputs"] < 0.05 * controller["samples"], controller
     assert monitor["samples"] > 0.5 * controller["samples"], (monitor["samples"], controller)
-    if fifo_permitted():  # the rig's side at the launcher's priority without being asked
+    if fifo_permitted():  # the rig's side at the priority it asked for
         assert plant["rt_priority"] == controller["rt_priority"] == 50
 
 

@@ -26,6 +26,7 @@ from ehfls_ros.core.safety import (
     SafetySupervisor,
     load_safety,
 )
+from ehfls_ros.ros.sched import RIG_PRIORITY
 
 ROOT = Path(__file__).resolve().parents[1]
 OK = Readings(0.0, 0.0, 0.0, 0.0)
@@ -394,8 +395,9 @@ def _restart_target(params: Path) -> tuple[subprocess.Popen[bytes], dict[str, st
     """Start the target's process (controller and reference) again with the run's parameters;
     it is this test's child and must not outlive it."""
     env = dict(os.environ, PYTHONPATH=str(ROOT), EHFLS_PARENT_PID=str(os.getpid()))
+    # at the priority the launcher gave it
     return subprocess.Popen([sys.executable, "-m", "ehfls_ros", "run", "controller+reference_generator",
-                             "--ros-args", "--params-file", str(params), "-r", "__ns:=/ehfls"],
+                             "--rt-priority", str(RIG_PRIORITY), "--ros-args", "--params-file", str(params), "-r", "__ns:=/ehfls"],
                             env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL), env
 
 

@@ -1,4 +1,5 @@
-"""Real-time priority of the rig's processes (SCHED_FIFO): through the launcher, and by hand."""
+"""Real-time priority of the rig's processes (SCHED_FIFO): through the launcher, and by hand
+(only when asked)."""
 
 from __future__ import annotations
 
@@ -34,15 +35,39 @@ def test_a_node_process_runs_at_the_priority_it_is_given():
 
 
 @pytest.mark.skipif(not fifo_permitted(), reason="SCHED_FIFO is not permitted here")
-def test_a_rig_process_started_by_hand_takes_the_rig_priority_unless_told_otherwise():
-    probe = ("from ehfls_ros.ros.sched import RIG_PRIORITY, apply_realtime_priority, "
-             "realtime_priority; print(apply_realtime_priority(RIG_PRIORITY), realtime_priority())")
+def test_a_node_started_by_hand_runs_at_normal_priority_unless_asked():
+    """Unasked, a process keeps normal scheduling (it took SCHED_FIFO 50 before); asked by
+    EHFLS_RT_PRIORITY (which ``ehfls run --rt-priority`` and the launcher set), it takes it."""
     env = {k: v for k, v in os.environ.items() if k != "EHFLS_RT_PRIORITY"}
-    for extra, expected in (({}, ["50", "50"]), ({"EHFLS_RT_PRIORITY": "0"}, ["0", "0"]),
+    for extra, expected in (({}, ["0", "0"]), ({"EHFLS_RT_PRIORITY": "0"}, ["0", "0"]),
                             ({"EHFLS_RT_PRIORITY": "12"}, ["12", "12"])):
-        done = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
+        done = subprocess.run([sys.executable, "-c", PROBE], capture_output=True, text=True,
                               env={**env, **extra}, timeout=60)
         assert done.stdout.split() == expected, (extra, done.stderr)
+
+
+@pytest.mark.parametrize("own, given, expected", [
+    ([], None, None), (["--rt-priority", "50"], None, 50), (["--rt-priority=7"], None, 7),
+    ([], 0, 0), (["--rt-priority", "3"], 9, 3)])
+def test_ehfls_run_takes_the_priority_before_or_after_the_node(own, given, expected):
+    from ehfls_ros.cli import _run_priority
+
+    assert _run_priority(given, own) == expected
+
+
+@pytest.mark.parametrize("args, match", [
+    (["plant_sim", "--rt-priority", "120"], "--rt-priority must be 0 (off) to 99, got 120"),
+    (["--rt-priority", "-1", "plant_sim"], "--rt-priority must be 0 (off) to 99, got -1"),
+    (["plant_sim", "--rt-priority"], "--rt-priority must be an integer, got ''"),
+    (["plant_sim", "--bogus"], "unknown option '--bogus' (the nodes' parameters go after "
+                               "--ros-args"),
+])
+def test_ehfls_run_refuses_a_bad_option_in_one_line_before_the_node_starts(args, match):
+    done = subprocess.run([sys.executable, "-m", "ehfls_ros", "run", *args], capture_output=True,
+                          text=True, timeout=60)
+    assert done.returncode == 2
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"ehfls run: {match}"), done.stderr
 
 
 @pytest.mark.parametrize("value", ["high", "120", "-3"])

@@ -125,4 +125,4 @@ def test_view_refuses_a_bad_port_in_one_line():
     r = subprocess.run([sys.executable, "-m", "ehfls_ros", "view", "--port", "70000"],
                        capture_output=True, text=True, env=env, timeout=60)
     assert r.returncode == 2 and r.stderr.strip() == (
-        "ehfls view: view: --port must be 1 to 65535, got 70000"), r.stderr
+        "ehfls view: --port must be 1 to 65535, got 70000"), r.stderr

@@ -221,4 +221,4 @@ class BagRecorderNode(Node):
 def main(args: list[str] | None = None) -> int:
     if node_help("bag_recorder", args):
         return 0
-    return run_nodes([BagRecorderNode], args, rig_side=False)
+    return run_nodes([BagRecorderNode], args)

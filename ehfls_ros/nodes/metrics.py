@@ -197,4 +197,4 @@ class MetricsNode(Node):
 def main(args: list[str] | None = None) -> int:
     if node_help("metrics", args):
         return 0
-    return run_nodes([MetricsNode], args, rig_side=False)
+    return run_nodes([MetricsNode], args)

@@ -31,6 +31,7 @@ from ..protocol.timing import LockstepTiming, Stats, TickTimer
 from ..ros.clock import grid_now_ns, realtime_origin_ns, shared_grid_tick, timer_summary
 from ..ros.qos import CLOCK_QOS
 from ..ros.runner import logger
+from ..ros.sched import RIG_PRIORITY, RT_PRIORITY_ENV, realtime_priority
 from ..ros.wire import TimeEncoder
 
 if TYPE_CHECKING:
@@ -211,6 +212,11 @@ class RealtimeClock:
             logger(p).warn(text)
         else:
             logger(p).info(text)
+        if realtime_priority() == 0:
+            logger(p).warn("realtime at normal scheduling: a loaded machine delays the ticks "
+                           f"(`ehfls run --rt-priority {RIG_PRIORITY}` or {RT_PRIORITY_ENV}="
+                           f"{RIG_PRIORITY} asks for SCHED_FIFO, as the launcher's rig has; "
+                           "docs/decisions/006-priorities.md)")
         p.publish_status()  # says sample 0's stamp: the sources started by hand follow
         self._start_timer = p.create_timer(delay, self._start_ticks)
 

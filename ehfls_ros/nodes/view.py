@@ -152,4 +152,4 @@ def serve_bag(path: Path, host: str = "127.0.0.1", port: int = 8765, rate: float
 def main(args: list[str] | None = None) -> int:
     if node_help("view", args):
         return 0
-    return run_nodes([ViewNode], args, rig_side=False)
+    return run_nodes([ViewNode], args)

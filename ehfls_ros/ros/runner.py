@@ -23,7 +23,7 @@ from ..interface import DEFAULT_NAMESPACE
 from ..parameters import describe
 from .bus import process_bus, reset_process_bus
 from .clock import reset_shared_ticks, spin_once_on_grid
-from .sched import RIG_PRIORITY, apply_realtime_priority
+from .sched import apply_realtime_priority
 
 
 def logger(node: Node) -> Any:
@@ -94,14 +94,14 @@ def node_help(node: str, args: list[str] | None = None) -> bool:
     return False
 
 
-def run_nodes(factories: list[Callable[[list[str] | None], Node]], args: list[str] | None = None,
-              rig_side: bool = True) -> int:
+def run_nodes(factories: list[Callable[[list[str] | None], Node]], args: list[str] | None = None
+              ) -> int:
     """Create the nodes, spin them on one executor until shutdown (SIGINT), clean up.
 
     A configuration error prints one line and returns 2 (no traceback). Without a namespace
-    remap the nodes run in the default namespace ``/ehfls``. ``rig_side``: a process with a
-    rig node (plant, sources, controller) runs at SCHED_FIFO RIG_PRIORITY unless
-    EHFLS_RT_PRIORITY says otherwise; the host's (monitor, recorder) at normal priority.
+    remap the nodes run in the default namespace ``/ehfls``. The process runs at normal
+    priority unless EHFLS_RT_PRIORITY asks for SCHED_FIFO (the launcher sets it for the
+    rig's processes; ``ehfls run --rt-priority N`` by hand).
     """
     args = list(sys.argv if args is None else args)
     if not any(a.startswith("__ns:=") for a in args):
@@ -116,7 +116,7 @@ def run_nodes(factories: list[Callable[[list[str] | None], Node]], args: list[st
                     print(f"ehfls: {exc}", file=sys.stderr)
                     return 2
     # before rclpy.init: the middleware's threads inherit it
-    apply_realtime_priority(RIG_PRIORITY if rig_side else 0)
+    apply_realtime_priority()
     use_middleware_profile()
     # SIGINT and SIGTERM end the loop, and the nodes close with rclpy still up: rclpy's own
     # SIGINT handler shuts the context down at once, and a timer already queued then fails

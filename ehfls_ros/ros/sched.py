@@ -2,8 +2,9 @@
 
 The rig's processes run under SCHED_FIFO, as the xPC target ran its model at real-time
 priority: then neither the host side (monitor, recorder) nor anything else on the machine
-delays a tick (docs/decisions/006-priorities.md). The launcher sets the priority of each process;
-a rig node started by hand takes RIG_PRIORITY unless EHFLS_RT_PRIORITY says otherwise.
+delays a tick (docs/decisions/006-priorities.md). The launcher sets the priority of each process
+(RIG_PRIORITY for the rig's unless ``--rt-priority`` says otherwise); a node started by hand runs
+at normal priority unless asked (``EHFLS_RT_PRIORITY``, or ``ehfls run --rt-priority N``).
 """
 
 from __future__ import annotations
@@ -12,8 +13,8 @@ import os
 import sys
 
 RT_PRIORITY_ENV = "EHFLS_RT_PRIORITY"
-# the rig's processes, as ros2_control's default: the launcher's default and that of a rig
-# node started by hand (which, at normal priority, ended NAFBC runs in the force limit here)
+# the rig's processes under the launcher, as ros2_control's default (at normal priority, NAFBC
+# runs started by hand ended in the force limit here)
 RIG_PRIORITY = 50
 
 
