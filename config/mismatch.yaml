@@ -1,7 +1,8 @@
 # Named mismatch cases: the plant's true parameters scaled by these factors, while the
 # controller's model keeps the nominal ones (config/rig.yaml). `ehfls sim|launch|reproduce|
-# tune|resim --mismatch NAME` (core/mismatch.py; the parameters: bulk_modulus, sensor_stiffness,
-# flow_gain, leakage, mass, damping, volume).
+# tune|resim --mismatch NAME` (core/mismatch.py: PARAMETERS are factors on config/rig.yaml's
+# value; SETTINGS, which the model has none of, are values: command_delay in samples,
+# bulk_modulus_drift as a relative amplitude, late_start in samples).
 entrained_air:
   reason: "air entrained in the oil (a cold start, a leaking suction line) halves the effective bulk modulus"
   factors: {bulk_modulus: 0.5}
@@ -23,3 +24,9 @@ heavy_fixture:
 worn_rig:
   reason: "the three wear cases at once: air in the oil, a worn valve, leaking seals"
   factors: {bulk_modulus: 0.5, flow_gain: 0.8, leakage: 3.0}
+late_command:
+  reason: "a slower target or a network hop: the command answering sample k reaches the D/A one sample later"
+  factors: {command_delay: 1}
+warming_oil:
+  reason: "oil warming over a run and air coming out of solution: beta_e changes by +-30 % during it"
+  factors: {bulk_modulus_drift: 0.3}

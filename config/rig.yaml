@@ -56,6 +56,10 @@ effects:
   damping_period: 30.0         # ... over 30 s (oil temperature, seal wear)
   leakage_variation: 0.5       # C_t varies by +-50 % ...
   leakage_period: 45.0         # ... over 45 s
+  bulk_modulus_variation: 0.0  # beta_e's change during a run (air out of solution, temperature)
+  bulk_modulus_period: 60.0    # s, over which it changes
+  command_delay: 0             # samples between the command's sample and its D/A
+  command_start: 0             # samples before the controller's first command is in time
   joint_clearance: true
   clearance: 20.0e-6           # m, total dead band of the spherical hinges
 integration:

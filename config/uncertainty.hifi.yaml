@@ -1,7 +1,9 @@
 # The uncertainty of the hifi plant's truth (`ehfls robustness --plant-model hifi
 # --uncertainty config/uncertainty.hifi.yaml`): config/uncertainty.yaml's factors and what a
-# design model leaves out, each a factor on config/rig.yaml's value with its physical reason.
-# The controllers' model stays the paper's, nominal.
+# design model leaves out, each a factor on config/rig.yaml's value with its physical reason,
+# and, last, three the model has none of, drawn as values (core/mismatch.SETTINGS): beta_e's
+# change during a run, the command's delay and a late start. The controllers' model stays the
+# paper's, nominal.
 bulk_modulus:        # air in the oil lowers it, down to half; a stiffer hose raises it a little
   distribution: uniform
   low: 0.5
@@ -72,3 +74,15 @@ pressure_noise:
   distribution: uniform
   low: 0.5
   high: 3.0
+bulk_modulus_drift:  # beta_e changing during a run (oil warming, air coming out of solution
+  distribution: uniform  # at low pressure): its relative amplitude over a run, a value
+  low: 0.0
+  high: 0.3
+command_delay:       # the target's computation and transport: the command answering sample
+  distribution: uniform  # k reaches the D/A at k + n, n whole samples (a value)
+  low: 0
+  high: 2
+late_start:          # the controller's first commands late, as in a realtime start (a value
+  distribution: uniform  # in samples; the valve has no command until then)
+  low: 0
+  high: 20

@@ -25,9 +25,10 @@ DURATION = 0.4  # s: a model difference shows in the first samples (abc_beta's s
 LAWS = ("pid_vf", "backstepping", "abc", "nafbc", "abc_beta", "sliding_mode", "pi")
 # a covering design: each law under each preset, each scenario, with and without the
 # mismatch and with and without a model config, in four runs (the full product is 24 runs a
-# law; each factor reaches the model through its own option)
+# law; each factor reaches the model through its own option); late_command: the truth's
+# command delay (core/hardware.py), which the lockstep plant takes as the offline loop does
 CASES = (("step", "rig", "nominal", False), ("random", "ideal", "entrained_air", False),
-         ("step", "ideal", "nominal", True), ("random", "rig", "entrained_air", True))
+         ("step", "ideal", "nominal", True), ("random", "rig", "late_command", True))
 
 
 def _model_config(tmp: Path) -> str:

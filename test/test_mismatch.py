@@ -12,7 +12,7 @@ import pytest
 from ehfls_ros.core.config import load_controllers, load_experiment, load_rig
 from ehfls_ros.core.errors import ConfigError
 from ehfls_ros.core.mismatch import (
-    PARAMETERS,
+    UNCERTAIN,
     check_factors,
     load_mismatches,
     load_rigs,
@@ -36,11 +36,43 @@ def test_a_factor_scales_exactly_its_parameter():
     assert out.disturbance_cylinder == rig.disturbance_cylinder  # the load side only
 
 
+def test_a_setting_is_set_to_its_value_not_scaled():
+    """A property the model has none of (nominal 0) is given as a value: the command delay
+    in whole samples, beta_e's change during a run as its relative amplitude."""
+    rig = load_rig("rig")
+    out = scaled(rig, {"command_delay": 2.0, "bulk_modulus_drift": 0.3, "late_start": 12.0})
+    assert out.effects.command_delay == 2 and isinstance(out.effects.command_delay, int)
+    assert out.effects.command_start == 12 and out.effects.bulk_modulus_variation == 0.3
+    assert {k for k, v in values(out).items() if v != values(rig)[k]} == {
+        "command_delay", "bulk_modulus_drift", "late_start"}
+    assert dataclasses.replace(out.effects, command_delay=0, command_start=0,
+                               bulk_modulus_variation=0.0) == rig.effects
+    case = load_mismatches()["late_command"]
+    assert case.apply(rig).effects.command_delay == 1
+    assert case.describe().startswith("late_command (command_delay = 1: ")
+
+
+def test_beta_e_changes_during_a_run_within_its_amplitude_and_not_without_one():
+    from ehfls_ros.core.rig import LoadRig
+
+    rig = load_rig("rig")
+    assert {LoadRig(rig, 3).bulk_modulus_factor(t) for t in (0.0, 7.3, 30.0)} == {1.0}
+    drift = scaled(rig, {"bulk_modulus_drift": 0.3})
+    f = np.array([LoadRig(drift, 3).bulk_modulus_factor(t) for t in np.arange(0.0, 60.0, 0.05)])
+    assert f.min() == pytest.approx(0.7, abs=1e-3) and f.max() == pytest.approx(1.3, abs=1e-3)
+    # the seed sets its phase; the effects switch (preset ideal) removes it
+    assert LoadRig(drift, 4).bulk_modulus_factor(1.0) != LoadRig(drift, 3).bulk_modulus_factor(1.0)
+    assert LoadRig(drift.with_preset("ideal"), 3).bulk_modulus_factor(1.0) == 1.0
+
+
 @pytest.mark.parametrize("factors, match", [
     ({"beta": 0.5}, "unknown parameter 'beta'"),
-    ({"mass": float("nan")}, "mass must be a finite factor"),
+    ({"mass": float("nan")}, "mass must be a finite number"),
     ({"mass": 0.0}, "mass factor 0.0 outside 0.05-20.0"),
-    ({"leakage": True}, "leakage must be a finite factor"),
+    ({"leakage": True}, "leakage must be a finite number"),
+    ({"command_delay": 1.5}, "command_delay must be a whole number of samples, got 1.5"),
+    ({"command_delay": 11}, "command_delay 11 outside 0-10"),
+    ({"bulk_modulus_drift": 0.95}, "bulk_modulus_drift 0.95 outside 0-0.9"),
 ])
 def test_bad_factors_are_named(factors, match):
     with pytest.raises(ConfigError, match=match):
@@ -53,7 +85,7 @@ def test_every_named_case_has_a_reason_and_makes_a_valid_rig():
             "leaking_seals", "heavy_fixture"} <= set(cases)
     for case in cases.values():
         assert case.reason
-        assert set(dict(case.factors)) <= set(PARAMETERS)
+        assert set(dict(case.factors)) <= set(UNCERTAIN)
         case.apply(load_rig("rig"))
 
 

@@ -237,8 +237,9 @@ def test_the_reference_of_a_sample_is_its_stamps_else_the_last_one_had():
 
 
 # -- the load side's hardware ---------------------------------------------------------------
-def _hardware(faults=()):
+def _hardware(faults=(), **effects):
     rig = load_rig("rig")
+    rig = dataclasses.replace(rig, effects=dataclasses.replace(rig.effects, **effects))
     hw = LoadHardware(rig, 0, SafetySupervisor(load_safety(),
                                                piston_area=rig.load_cylinder.piston_area))
     hw.faults.replace(faults)
@@ -261,6 +262,35 @@ def test_the_hardware_starts_at_rest_and_integrates_the_held_command():
     assert hw.held == pytest.approx(1.0, abs=0.01)  # the D/A's quantisation
     assert hw.true_force > 100.0  # +V drives the force up
     assert hw.peak_true_force == 0.0  # kept only while faults are injected
+
+
+@pytest.mark.parametrize("delay", [1, 2])
+def test_a_command_delay_of_n_samples_puts_sample_ks_answer_on_the_valve_at_k_plus_n(delay):
+    """effects.command_delay: the D/A takes the answer to sample k - n at sample k, nothing
+    before sample n (the valve stays at null), so the integration is the undelayed one's
+    shifted by n samples."""
+    late, now = _hardware(command_delay=delay), _hardware()
+    commands = [0.1 * (k + 1) for k in range(12)]
+    held_late, held_now = [], []
+    for k, u in enumerate(commands):
+        for hw, out in ((late, held_late), (now, held_now)):
+            hw.sample(k, _dist().true)
+            hw.actuate(k, u, _dist(), 0.0)
+            out.append(hw.held)
+    assert held_late[:delay] == [0.0] * delay
+    assert held_late[delay:] == held_now[:-delay]
+
+
+def test_before_the_command_start_no_command_reaches_the_valve():
+    """effects.command_start: a realtime run's late start, the first answers not in time (no
+    command: the D/A holds null; the watchdog, not yet armed, does not count them)."""
+    hw = _hardware(command_start=5)
+    held = []
+    for k in range(8):
+        hw.sample(k, _dist().true)
+        assert hw.actuate(k, 1.0, _dist(), 0.0) == ()
+        held.append(hw.held)
+    assert held[:5] == [0.0] * 5 and held[5] == held[7] == pytest.approx(1.0, abs=0.01)
 
 
 def test_a_dropped_reading_is_no_message_and_the_interlocks_keep_the_last():

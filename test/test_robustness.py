@@ -66,6 +66,19 @@ def test_a_drawn_factor_stays_in_its_bounds_and_a_bad_distribution_is_named():
         Uncertainty((Distribution("mass", "uniform", 0.9, 1.1),) * 2)
 
 
+def test_a_delay_is_drawn_in_whole_samples_both_bounds_included():
+    rng = np.random.default_rng(0)
+    d = Distribution("command_delay", "uniform", 0, 2)
+    xs = [d.draw(rng) for _ in range(600)]
+    assert set(xs) == {0.0, 1.0, 2.0} and all(170 < xs.count(v) < 230 for v in (0.0, 1.0, 2.0))
+    with pytest.raises(ConfigError, match="a number of samples is drawn uniform"):
+        Distribution("command_delay", "normal", 0, 2, mean=1.0, std=0.5)
+    with pytest.raises(ConfigError, match=r"command_delay 12(\.0)? outside 0-10"):
+        Distribution("command_delay", "uniform", 0, 12)
+    drift = Distribution("bulk_modulus_drift", "uniform", 0.0, 0.3)
+    assert all(0.0 <= drift.draw(rng) <= 0.3 for _ in range(100))
+
+
 def test_the_statistics_are_exact_on_known_outcomes():
     rows = []
     for draw, (a, b, factor) in enumerate([(100.0, 90.0, 0.5), (200.0, 150.0, 0.7),

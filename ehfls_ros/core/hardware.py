@@ -30,6 +30,11 @@ class LoadHardware:
         self.held = 0.0  # V, what the D/A holds (the interlocks' output)
         self.true_force = 0.0  # N, what the specimen takes at the last sample
         self.peak_true_force = 0.0  # N, its largest magnitude while faults were injected
+        # the command's computation and transport delay (effects.command_delay): the commands
+        # on their way, oldest first; and the sample before which none arrives in time
+        fx = rig.effects
+        self._in_transit: list[float | None] = [None] * fx.command_delay
+        self._first_in_time = fx.command_start
 
     @property
     def started(self) -> bool:
@@ -61,9 +66,16 @@ class LoadHardware:
                 silent: float | None = None, lag: float | None = None) -> tuple[Event, ...]:
         """The command answering sample k (V; None: none came) through the D/A and the
         interlocks, held over [t_k, t_(k+1)) while the sample integrates through the valve's
-        and the cylinder's injected faults; the interlocks' events. ``reference``: sample k's
+        and the cylinder's injected faults; the interlocks' events. With a command delay of
+        n samples the D/A takes the command that answered sample k - n (none for the first
+        n); before ``command_start`` none arrives. ``reference``: sample k's
         force reference (N, for the following-error detector); ``silent``, ``lag``: the
         watchdog's accounting in realtime (SafetySupervisor.step)."""
+        if k < self._first_in_time:
+            command = None
+        if self._in_transit:
+            self._in_transit.append(command)
+            command = self._in_transit.pop(0)
         m = self.reading
         readings = sensed = None
         if m is not None:

@@ -155,7 +155,8 @@ class HifiLoadRig(LoadRig):
         c_ex = 2.0 * self._f_ex * ct
         c_in = ct - 0.5 * c_ex
         xe0, ve0, ae0 = dist.position, dist.velocity, dist.acceleration
-        kf, area, mass, beta = self._kf, self._area, self._mass, self._beta
+        kf, area, mass = self._kf, self._area, self._mass
+        beta = self._beta * self.bulk_modulus_factor(self.t)
         gap, fc, vs = self._half_gap, self._fc, self._vs
         f_break, v_st = self._f_break, self._v_stribeck
         spool, wn2, zw = self._spool, self._wn2, self._2zwn

@@ -44,40 +44,83 @@ PARAMETERS: dict[str, tuple[str, str]] = {
 FACTOR_RANGE = (0.05, 20.0)  # a factor outside it is a typo, not a rig
 
 
+@dataclass(frozen=True)
+class Setting:
+    """An uncertain property of the truth given as a value, not a factor: its nominal is
+    zero (the controllers' model has none of it), so no factor could scale it."""
+
+    path: str  # field path in RigParams
+    description: str
+    low: float
+    high: float
+    integer: bool  # a whole number of samples
+
+
+SETTINGS: dict[str, Setting] = {
+    "bulk_modulus_drift": Setting(
+        "effects.bulk_modulus_variation", "relative amplitude of beta_e's slow change during a "
+        "run (air coming out of solution, oil temperature)", 0.0, 0.9, False),
+    "command_delay": Setting(
+        "effects.command_delay", "the command's computation and transport delay [samples]",
+        0, 10, True),
+    "late_start": Setting(
+        "effects.command_start", "samples before the controller's first command is in time "
+        "(the late start of a realtime run)", 0, 1000, True),
+}
+UNCERTAIN = (*PARAMETERS, *SETTINGS)  # every name a mismatch or a draw may give
+
+
 def check_factors(factors: Mapping[str, float], where: str) -> dict[str, float]:
-    """Factors by parameter name, checked: known names, finite, within FACTOR_RANGE."""
+    """Factors by parameter name (values for SETTINGS' names), checked: known names,
+    finite, within FACTOR_RANGE (a setting: within its range, whole where it counts
+    samples)."""
     out: dict[str, float] = {}
     for name, value in factors.items():
-        if name not in PARAMETERS:
-            raise ConfigError(f"{where}: unknown parameter {name!r} (known: {', '.join(PARAMETERS)})")
+        if name not in UNCERTAIN:
+            raise ConfigError(f"{where}: unknown parameter {name!r} (known: {', '.join(UNCERTAIN)})")
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-            raise ConfigError(f"{where}: {name} must be a finite factor, got {value!r}")
-        if not FACTOR_RANGE[0] <= value <= FACTOR_RANGE[1]:
+            raise ConfigError(f"{where}: {name} must be a finite number, got {value!r}")
+        setting = SETTINGS.get(name)
+        if setting is None and not FACTOR_RANGE[0] <= value <= FACTOR_RANGE[1]:
             raise ConfigError(f"{where}: {name} factor {value} outside {FACTOR_RANGE[0]}-{FACTOR_RANGE[1]}")
+        if setting is not None and not setting.low <= value <= setting.high:
+            raise ConfigError(f"{where}: {name} {value} outside {setting.low:g}-{setting.high:g}")
+        if setting is not None and setting.integer and value != int(value):
+            raise ConfigError(f"{where}: {name} must be a whole number of samples, got {value!r}")
         out[name] = float(value)
     return out
 
 
 def scaled(rig: RigParams, factors: Mapping[str, float]) -> RigParams:
-    """``rig`` with each named parameter multiplied by its factor (the rig validates the
-    result: a factor that takes a parameter out of its range is a ConfigError)."""
+    """``rig`` with each named parameter multiplied by its factor, and each setting set to
+    its value (the rig validates the result: a factor that takes a parameter out of its
+    range is a ConfigError)."""
     out = rig
     for name, factor in factors.items():
-        path = PARAMETERS[name][0].split(".")
-        out = _replace(out, path, factor)
+        setting = SETTINGS.get(name)
+        if setting is None:
+            out = _replace(out, PARAMETERS[name][0].split("."), factor, None)
+        else:
+            out = _replace(out, setting.path.split("."), None,
+                           int(factor) if setting.integer else float(factor))
     return out
 
 
-def _replace(obj: Any, path: list[str], factor: float) -> Any:
+def _replace(obj: Any, path: list[str], factor: float | None, value: float | None) -> Any:
+    """``obj`` with the field at ``path`` multiplied by ``factor``, or set to ``value``."""
     if len(path) == 1:
-        return dataclasses.replace(obj, **{path[0]: getattr(obj, path[0]) * factor})
-    return dataclasses.replace(obj, **{path[0]: _replace(getattr(obj, path[0]), path[1:], factor)})
+        new = getattr(obj, path[0]) * factor if factor is not None else value
+        return dataclasses.replace(obj, **{path[0]: new})
+    return dataclasses.replace(obj, **{path[0]: _replace(getattr(obj, path[0]), path[1:],
+                                                         factor, value)})
 
 
 def values(rig: RigParams) -> dict[str, float]:
-    """The uncertain parameters' values of a rig (SI), for reports and bags."""
+    """The uncertain parameters' values of a rig (SI, settings as given), for reports and
+    bags."""
     out = {}
-    for name, (path, _) in PARAMETERS.items():
+    paths = [(n, p) for n, (p, _) in PARAMETERS.items()] + [(n, s.path) for n, s in SETTINGS.items()]
+    for name, path in paths:
         obj: Any = rig
         for part in path.split("."):
             obj = getattr(obj, part)
@@ -102,7 +145,8 @@ class Mismatch:
         return scaled(rig, dict(self.factors))
 
     def describe(self) -> str:
-        parts = ", ".join(f"{n} x{f:g}" for n, f in self.factors)
+        parts = ", ".join(f"{n} = {f:g}" if n in SETTINGS else f"{n} x{f:g}"
+                          for n, f in self.factors)
         return f"{self.name} ({parts}: {self.reason})"
 
 

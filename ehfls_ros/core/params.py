@@ -125,6 +125,16 @@ class EffectParams:
     damping_period: float = param(30.0, "s", "period of the B variation", 0.1, 1e6)
     leakage_variation: float = param(0.5, "1", "relative amplitude of the C_t variation", 0.0, 0.9)
     leakage_period: float = param(45.0, "s", "period of the C_t variation", 0.1, 1e6)
+    bulk_modulus_variation: float = param(
+        0.0, "1", "relative amplitude of a slow change of beta_e during a run (air coming out "
+        "of solution, oil temperature)", 0.0, 0.9)
+    bulk_modulus_period: float = param(60.0, "s", "period of the beta_e change", 0.1, 1e6)
+    command_delay: int = param(
+        0, "samples", "computation and transport delay of the command: the D/A applies the "
+        "command answering sample k at sample k + command_delay", 0, 10)
+    command_start: int = param(
+        0, "samples", "the controller's first commands arrive too late until this sample (the "
+        "late start of a realtime run): before it the valve has no command", 0, 1000)
     joint_clearance: bool = True
     clearance: float = param(
         20e-6, "m", "total clearance (dead band) of the spherical joints", 0.0, 1e-3

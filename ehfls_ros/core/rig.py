@@ -166,6 +166,7 @@ class LoadRig:
         self._b_extra = fx.extra_viscous_damping if fx.friction else 0.0
         phase_rng = np.random.default_rng([seed, 71])
         self._phase_b, self._phase_c = [float(p) for p in phase_rng.uniform(0, 2 * np.pi, 2)]
+        self._phase_beta = float(np.random.default_rng([seed, 72]).uniform(0, 2 * np.pi))
         self._noise = [NoiseSource([seed, 100 + i]) for i in range(3)]
         sens = params.sensors
         self._vel_filter = SecondOrderDifferentiator(sens.velocity_filter_cutoff, self._dt)
@@ -185,6 +186,14 @@ class LoadRig:
         fx = self.params.effects
         return self._drift(self.params.load_cylinder.leakage_coefficient, fx.leakage_variation,
                            fx.leakage_period, self._phase_c, t)
+
+    def bulk_modulus_factor(self, t: float) -> float:
+        """beta_e at ``t`` over its nominal value (1.0 exactly without a variation)."""
+        fx = self.params.effects
+        if fx.bulk_modulus_variation == 0.0:
+            return 1.0
+        return self._drift(1.0, fx.bulk_modulus_variation, fx.bulk_modulus_period,
+                           self._phase_beta, t)
 
     def _drift(self, nominal: float, amplitude: float, period: float, phase: float,
                t: float) -> float:
@@ -235,7 +244,8 @@ class LoadRig:
         b = self.true_damping(self.t) + self._b_extra
         ct = self.true_leakage(self.t) * self.leak_factor
         xe0, ve0, ae0 = dist.position, dist.velocity, dist.acceleration
-        kf, area, mass, ps, kq, chyd = self._kf, self._area, self._mass, self._ps, self._kq, self._c_hyd
+        kf, area, mass, ps, kq = self._kf, self._area, self._mass, self._ps, self._kq
+        chyd = self._c_hyd * self.bulk_modulus_factor(self.t)
         gap, fc, vs = self._half_gap, self._fc, self._vs
         spool, wn2, zw = self._spool, self._wn2, self._2zwn
         h = self._h

@@ -29,7 +29,7 @@ import numpy as np
 from .config import ControllerConfig, ExperimentParams
 from .errors import ConfigError
 from .laws import law
-from .mismatch import PARAMETERS, check_factors, scaled
+from .mismatch import SETTINGS, UNCERTAIN, check_factors, scaled
 from .params import RigParams, config_dir
 from .safety import CHANNELS
 from .scenarios import resolve
@@ -66,8 +66,18 @@ class Distribution:
             raise ConfigError(f"{where}: a {self.kind} distribution needs std > 0")
         if self.kind != "uniform" and not self.low <= self.mean <= self.high:
             raise ConfigError(f"{where}: mean {self.mean} outside [{self.low}, {self.high}]")
+        if self.whole and self.kind != "uniform":
+            raise ConfigError(f"{where}: a number of samples is drawn uniform, got {self.kind}")
+
+    @property
+    def whole(self) -> bool:
+        """A whole number of samples (drawn uniformly from low to high, both included)."""
+        setting = SETTINGS.get(self.parameter)
+        return setting is not None and setting.integer
 
     def draw(self, rng: np.random.Generator) -> float:
+        if self.whole:
+            return float(rng.integers(int(self.low), int(self.high), endpoint=True))
         if self.kind == "uniform":
             return float(rng.uniform(self.low, self.high))
         for _ in range(10_000):
@@ -103,8 +113,8 @@ def load_uncertainty(path: Path | None = None) -> Uncertainty:
     data = read_yaml(path)
     out = []
     for name, spec in data.items():
-        if name not in PARAMETERS:
-            raise ConfigError(f"{path}: unknown parameter {name!r} (known: {', '.join(PARAMETERS)})")
+        if name not in UNCERTAIN:
+            raise ConfigError(f"{path}: unknown parameter {name!r} (known: {', '.join(UNCERTAIN)})")
         if not isinstance(spec, dict):
             raise ConfigError(f"{path}: {name}: expected distribution, low, high")
         try:
