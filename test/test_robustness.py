@@ -79,6 +79,21 @@ def test_a_delay_is_drawn_in_whole_samples_both_bounds_included():
     assert all(0.0 <= drift.draw(rng) <= 0.3 for _ in range(100))
 
 
+def test_the_runs_are_grouped_by_a_whole_sample_setting_exactly():
+    rows = [{"algorithm": "a", "scenario": "s", "draw": i, "rmse": rmse, "peak_error": 0.0,
+             "factors": {"command_delay": float(n), "mass": 1.0}, "limit_hit": False,
+             "diverged": div}
+            for i, (n, rmse, div) in enumerate([(0, 100.0, False), (0, 300.0, False),
+                                                (1, 500.0, True), (2, math.inf, True)])]
+    by = summarize(rows, ["command_delay", "mass"], seed=0)["by_setting"]
+    assert list(by) == ["command_delay"]  # a factor is not grouped
+    assert by["command_delay"]["s"]["a"] == {
+        "0": {"runs": 2, "rmse_median": 200.0, "diverged_fraction": 0.0},
+        "1": {"runs": 1, "rmse_median": 500.0, "diverged_fraction": 1.0},
+        "2": {"runs": 1, "rmse_median": pytest.approx(math.nan, nan_ok=True),
+              "diverged_fraction": 1.0}}
+
+
 def test_the_statistics_are_exact_on_known_outcomes():
     rows = []
     for draw, (a, b, factor) in enumerate([(100.0, 90.0, 0.5), (200.0, 150.0, 0.7),

@@ -352,8 +352,32 @@ def summarize(outcomes: Iterable[Mapping[str, Any]], parameters: Sequence[str], 
                                "difference_of_medians_ci": [mlo, mhi],
                                "a_better_fraction": float(np.mean(d < 0))})
     return {"algorithms": algorithms, "scenarios": scenarios, "parameters": list(parameters),
-            "per": per, "paired": paired, "confidence": CONFIDENCE,
-            "bootstrap_resamples": BOOTSTRAP_RESAMPLES}
+            "per": per, "paired": paired, "by_setting": _by_setting(by, parameters),
+            "confidence": CONFIDENCE, "bootstrap_resamples": BOOTSTRAP_RESAMPLES}
+
+
+def _by_setting(by: Mapping[tuple[str, str], list[Mapping[str, Any]]], parameters: Sequence[str]
+                ) -> dict[str, Any]:
+    """For each whole-sample setting drawn (the command delay, a late start), each law's
+    runs grouped by its value: their number, median RMSE and the fraction that diverged."""
+    out: dict[str, Any] = {}
+    for p in parameters:
+        setting = SETTINGS.get(p)
+        if setting is None or not setting.integer:
+            continue
+        table: dict[str, Any] = {}
+        for (s, a), rows in by.items():
+            groups: dict[int, list[Mapping[str, Any]]] = {}
+            for r in rows:
+                groups.setdefault(int(r["factors"][p]), []).append(r)
+            table.setdefault(s, {})[a] = {
+                str(v): {"runs": len(g),
+                         "rmse_median": _q(np.array([r["rmse"] for r in g], float)[
+                             np.isfinite([r["rmse"] for r in g])], 0.5),
+                         "diverged_fraction": float(np.mean([r["diverged"] for r in g]))}
+                for v, g in sorted(groups.items())}
+        out[p] = table
+    return out
 
 
 @dataclass(frozen=True)
@@ -447,6 +471,21 @@ def report_markdown(study: Study, labels: Callable[[str], str], figures: Sequenc
                      f"{d['difference_of_medians']:+.0f} [{mlo:+.0f}, {mhi:+.0f}]{msure} | "
                      f"{d['median_difference']:+.0f} | {100 * d['a_better_fraction']:.0f} % |")
     lines.append("")
+    for param, table in s.get("by_setting", {}).items():
+        if param == "late_start":  # tens of values: the sensitivity column says it
+            continue
+        values = sorted({int(v) for per_law in table.values() for cells in per_law.values()
+                         for v in cells}, key=int)
+        lines += [f"## By {param} (RMSE median, N; diverged; runs)", "",
+                  "| scenario | law | " + " | ".join(f"{param} = {v}" for v in values) + " |",
+                  "|---|---|" + "---|" * len(values)]
+        for scen in study.scenarios:
+            for a in study.algorithms:
+                cells = table.get(scen, {}).get(a, {})
+                lines.append(f"| {scen} | {labels(a)} | " + " | ".join(
+                    (f"{c['rmse_median']:.0f}; {100 * c['diverged_fraction']:.0f} %; {c['runs']}"
+                     if (c := cells.get(str(v))) else "-") for v in values) + " |")
+        lines.append("")
     if figures:
         lines += ["## Figures", ""] + [f"![]({f})" for f in figures] + [""]
     return "\n".join(lines)
