@@ -8,7 +8,7 @@ import math
 import pytest
 
 from ehfls_ros.core.errors import ConfigError
-from ehfls_ros.core.faults import Fault, FaultSet, faults_from
+from ehfls_ros.core.faults import KINDS, Fault, FaultSet, faults_from, value_meaning
 from ehfls_ros.parameters import PlantParams, parse_faults
 
 
@@ -61,6 +61,20 @@ def test_valve_faults_act_on_the_held_voltage():
     assert _set(Fault("displacement", "gain", 2.0)).velocity(0.0, 0.1) == 0.2
     assert _set(Fault("displacement", "stuck")).velocity(0.0, 0.1) == 0.0
     assert _set(Fault("displacement", "offset", 1.0)).velocity(0.0, 0.1) == 0.1
+
+
+def test_a_faults_value_says_its_unit_on_its_target():
+    """`ehfls fault kinds` and a fault's description give the target's own SI unit (it said
+    "[sensor unit]")."""
+    assert value_meaning("force", "offset") == "added to the reading [N]"
+    assert value_meaning("pressure", "drift") == "added per second since the start [Pa/s]"
+    assert value_meaning("displacement", "saturation") == "the reading clipped to +-value [m]"
+    assert value_meaning("valve", "dead_band") == "half-width [V]"
+    assert value_meaning("force", "gain") == "factor on the reading [1]"
+    assert value_meaning("force", "stuck") == "unused"
+    assert not [(t, k) for t, ks in KINDS.items() for k in ks if "unit" in value_meaning(t, k)]
+    assert Fault("pressure", "drift", 2e5).describe() == "pressure drift 200000 Pa/s from 0 s"
+    assert Fault("cylinder", "leak", 3.0).describe() == "cylinder leak 3 from 0 s"
 
 
 def test_replacing_the_list_keeps_a_stuck_faults_held_reading():

@@ -44,16 +44,34 @@ CYLINDER_KINDS = ("leak",)
 KINDS: dict[str, tuple[str, ...]] = {**dict.fromkeys(SENSORS, SENSOR_KINDS),
                                      "valve": VALVE_KINDS, "cylinder": CYLINDER_KINDS}
 SENSOR_UNITS = {"force": "N", "displacement": "m", "pressure": "Pa", "disturbance": "m"}
-# the value each kind needs, and what it means (for docs and the CLI's help)
-VALUE_MEANING = {
-    "offset": "added to the reading [sensor unit]", "gain": "factor on the reading [1]",
-    "drift": "added per second since the start [sensor unit/s]", "stuck": "unused",
-    "dropout": "unused", "noise": "standard deviation [sensor unit]",
-    "saturation": "the reading clipped to +-value [sensor unit]", "stuck_spool": "unused",
-    "dead_band": "half-width [V]", "flow_loss": "fraction of the flow gain lost, 0-1 [1]",
-    "command_ignored": "unused", "leak": "factor on the leakage coefficient C_t [1]",
-}
 NEEDS_VALUE = ("offset", "gain", "drift", "noise", "saturation", "dead_band", "flow_loss", "leak")
+# the value each kind needs, and what it means (for docs and the CLI's help); its unit is
+# value_unit's
+VALUE_MEANING = {
+    "offset": "added to the reading", "gain": "factor on the reading",
+    "drift": "added per second since the start", "stuck": "unused",
+    "dropout": "unused", "noise": "standard deviation",
+    "saturation": "the reading clipped to +-value", "stuck_spool": "unused",
+    "dead_band": "half-width", "flow_loss": "fraction of the flow gain lost, 0-1",
+    "command_ignored": "unused", "leak": "factor on the leakage coefficient C_t",
+}
+
+
+def value_unit(target: str, kind: str) -> str:
+    """The SI unit of a fault's value on ``target`` ("1": a factor; "": none needed)."""
+    if kind not in NEEDS_VALUE:
+        return ""
+    if kind in ("offset", "noise", "saturation"):
+        return SENSOR_UNITS[target]
+    if kind == "drift":
+        return SENSOR_UNITS[target] + "/s"
+    return "V" if kind == "dead_band" else "1"
+
+
+def value_meaning(target: str, kind: str) -> str:
+    """What a fault's value means on ``target``, with its unit: ``added to the reading [N]``."""
+    unit = value_unit(target, kind)
+    return f"{VALUE_MEANING[kind]} [{unit}]" if unit else VALUE_MEANING[kind]
 AT_ONCE = -1.0  # a start < 0: the moment the fault is injected (FaultSet.replace fills it in)
 # The fault table's injections (target, kind, value): one of each kind, the value a rig's
 # fault of that kind could have; bench/faults.py puts each 1 s into a 3 s lockstep run for
@@ -110,10 +128,8 @@ class Fault:
         return self.start <= t < self.start + self.duration
 
     def describe(self) -> str:
-        unit = (SENSOR_UNITS.get(self.target, "") if self.kind in
-                ("offset", "noise", "saturation") else
-                SENSOR_UNITS.get(self.target, "") + "/s" if self.kind == "drift" else
-                "V" if self.kind == "dead_band" else "")
+        unit = value_unit(self.target, self.kind)
+        unit = "" if unit == "1" else unit  # a factor: the number alone
         value = f" {self.value:g}{(' ' + unit) if unit else ''}" if self.kind in NEEDS_VALUE else ""
         until = "" if math.isinf(self.duration) else f" for {self.duration:g} s"
         return f"{self.target} {self.kind}{value} from {self.start:g} s{until}"
