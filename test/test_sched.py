@@ -50,7 +50,7 @@ def test_a_node_started_by_hand_runs_at_normal_priority_unless_asked():
     ([], None, None), (["--rt-priority", "50"], None, 50), (["--rt-priority=7"], None, 7),
     ([], 0, 0), (["--rt-priority", "3"], 9, 3)])
 def test_ehfls_run_takes_the_priority_before_or_after_the_node(own, given, expected):
-    from ehfls_ros.cli import _run_priority
+    from ehfls_ros.cli.graph import _run_priority
 
     assert _run_priority(given, own) == expected
 
