@@ -48,6 +48,25 @@ def test_a_bad_option_is_one_line_before_anything_starts(tmp_path, change, match
     assert not out.exists() or not list(out.glob("*.log"))  # no process was started
 
 
+def test_the_commands_options_are_the_launch_options_fields():
+    """`ehfls launch`'s arguments are LaunchOptions' fields by name, and its defaults theirs."""
+    import dataclasses
+
+    from ehfls_ros.cli import build_parser
+    from ehfls_ros.cli.graph import launch_options
+
+    parser = build_parser()
+    args = parser.parse_args(["launch"])
+    fields = {f.name for f in dataclasses.fields(LaunchOptions)}
+    assert set(vars(args)) - fields == {"command", "func"}
+    assert launch_options(args) == LaunchOptions()
+    args = parser.parse_args(["launch", "--out", "o", "--faults", "f.yaml", "--processes",
+                              "grouped", "--view-port", "9000", "--mismatch", "worn_rig"])
+    assert launch_options(args) == LaunchOptions(out_dir="o", faults_file="f.yaml",
+                                                 processes="grouped", view_port=9000,
+                                                 mismatch="worn_rig")
+
+
 def test_an_existing_bag_is_refused_before_anything_starts(tmp_path):
     (tmp_path / "bag").mkdir()
     with pytest.raises(LaunchError, match="already exists"):

@@ -4,12 +4,14 @@ on the whole ROS graph, the graph's topics served to Foxglove."""
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from ..interface import DEFAULT_LAYOUT, DEFAULT_NAMESPACE, LAYOUTS
+from ..interface import DEFAULT_NAMESPACE, LAYOUTS
+from ..launch.options import LaunchOptions
 from . import CliError
 from .common import add_truth_args, positive
 
@@ -35,37 +37,40 @@ def add_parsers(sub: Subparsers) -> None:
     p.add_argument("ros_args", nargs=argparse.REMAINDER)
     p.set_defaults(func=cmd_run)
 
+    d = LaunchOptions()  # the options of a launch are its fields: their dest, their default
     p = sub.add_parser("launch", help="run one experiment on the whole ROS graph")
-    p.add_argument("--scenario", default="random",
+    p.add_argument("--scenario", default=d.scenario,
                    help="random, step, none, or a named scenario of config/scenarios.yaml "
                         "(identify: docs/identify.md) or config/holdout.yaml")
-    p.add_argument("--algorithm", default="nafbc", help="an installed law (`ehfls controllers`)")
-    p.add_argument("--controller", choices=("builtin", "external"), default="builtin",
+    p.add_argument("--algorithm", default=d.algorithm,
+                   help="an installed law (`ehfls controllers`)")
+    p.add_argument("--controller", choices=("builtin", "external"), default=d.controller,
                    help="external: run no controller node; wait for one that follows "
                         "docs/interface.md")
-    p.add_argument("--duration", type=positive, default=5.0)
-    p.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep")
-    p.add_argument("--preset", choices=("rig", "ideal"), default="rig")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--duration", type=positive, default=d.duration)
+    p.add_argument("--clock", choices=("lockstep", "realtime"), default=d.clock)
+    p.add_argument("--preset", choices=("rig", "ideal"), default=d.preset)
+    p.add_argument("--seed", type=int, default=d.seed)
     p.add_argument("--params-file", metavar="FILE")
     p.add_argument("--bag", metavar="DIR")
-    p.add_argument("--storage", choices=("mcap", "sqlite3"), default="mcap")
-    p.add_argument("--namespace", default=DEFAULT_NAMESPACE)
-    p.add_argument("--processes", choices=LAYOUTS, default=DEFAULT_LAYOUT,
+    p.add_argument("--storage", choices=("mcap", "sqlite3"), default=d.storage)
+    p.add_argument("--namespace", default=d.namespace)
+    p.add_argument("--processes", choices=LAYOUTS, default=d.processes,
                    help="the rig's nodes in one real-time process and the host's in another "
                         "(composed), as the real rig's boxes with plant and controller apart "
                         "(grouped), or one process per node (default: %(default)s)")
-    p.add_argument("--out", metavar="DIR", help="where logs, stats and the summary go")
+    p.add_argument("--out", dest="out_dir", metavar="DIR",
+                   help="where logs, stats and the summary go")
     p.add_argument("--rt-priority", type=int, metavar="N",
                    help="SCHED_FIFO priority of the rig's processes (plant, disturbance, "
                         "controller, reference), 0 = off; default 50")
     p.add_argument("--view", action="store_true",
                    help="serve the topics live to Foxglove (ehfls view) during the run")
-    p.add_argument("--view-port", type=int, default=8765, metavar="PORT")
-    p.add_argument("--faults", metavar="FILE",
+    p.add_argument("--view-port", type=int, default=d.view_port, metavar="PORT")
+    p.add_argument("--faults", dest="faults_file", metavar="FILE",
                    help="faults to inject: a YAML list of {target, kind, value, start, "
                         "duration} (docs/safety.md)")
-    p.add_argument("--part", choices=("all", "rig", "host"), default="all",
+    p.add_argument("--part", choices=("all", "rig", "host"), default=d.part,
                    help="the rig's processes only, or the host PC's (monitor, recorder, view) "
                         "only, for two machines; give both the same options "
                         "(docs/architecture.md, two hosts)")
@@ -137,22 +142,22 @@ def _node_names() -> list[str]:
     return list(NODES)
 
 
+def launch_options(args: argparse.Namespace) -> LaunchOptions:
+    """The launch options of ``ehfls launch``'s arguments: each field the argument of its
+    name (each option's dest is its field), the fields no option sets (extra, quiet, the
+    reference and profile of a stepped sine) at their defaults."""
+    given = vars(args)
+    return LaunchOptions(**{f.name: given[f.name] for f in dataclasses.fields(LaunchOptions)
+                            if f.name in given})
+
+
 def cmd_launch(args: argparse.Namespace) -> int:
     from ..core.safety import Event
-    from ..launch import LaunchOptions, launch
+    from ..launch import launch
     from ..protocol.overload import OverloadReport
     from ..protocol.status import run_events_text
 
-    o = LaunchOptions(scenario=args.scenario, algorithm=args.algorithm, duration=args.duration,
-                      clock=args.clock, preset=args.preset, seed=args.seed,
-                      namespace=args.namespace, processes=args.processes,
-                      params_file=args.params_file, bag=args.bag, storage=args.storage,
-                      out_dir=args.out, rt_priority=args.rt_priority,
-                      controller=args.controller, faults_file=args.faults,
-                      view=args.view, view_port=args.view_port, part=args.part,
-                      plant_config=args.plant_config, model_config=args.model_config,
-                      mismatch=args.mismatch, plant_model=args.plant_model)
-    res = launch(o)
+    res = launch(launch_options(args))
     if res.failed:
         print(f"ehfls launch: processes failed: {res.failure_log}", file=sys.stderr)
     if res.forced:
