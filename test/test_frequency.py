@@ -14,7 +14,7 @@ import pytest
 import scipy.signal as sg
 
 from ehfls_ros import cli, experiments
-from ehfls_ros.cli.frequency import RESPONSE_DEFAULTS
+from ehfls_ros.cli.frequency import SETTINGS
 from ehfls_ros.core import frequency as fr
 from ehfls_ros.core.disturbance import DisturbanceProfileParams
 
@@ -234,11 +234,14 @@ def test_the_simulator_reports_the_interlock_that_stopped_a_run(real_rig, gains)
 
 
 # -- the command -------------------------------------------------------------------------------
-def test_the_commands_defaults_are_the_settings_defaults():
-    defaults = fr.ResponseSettings()
-    assert {k: getattr(defaults, k) for k in RESPONSE_DEFAULTS} == RESPONSE_DEFAULTS
+def test_the_commands_options_set_the_settings_fields_and_default_to_theirs():
+    import dataclasses
+
+    fields = {f.name for f in dataclasses.fields(fr.ResponseSettings)}
+    assert set(SETTINGS) == fields - {"frequencies"}
     args = cli.build_parser().parse_args(["frequency-response", "--algorithm", "pid_vf"])
-    assert {k: getattr(args, k) for k in RESPONSE_DEFAULTS} == RESPONSE_DEFAULTS
+    assert args.frequencies is None
+    assert fr.ResponseSettings(**{k: getattr(args, k) for k in SETTINGS}) == fr.ResponseSettings()
 
 
 @pytest.mark.parametrize("argv, says", [

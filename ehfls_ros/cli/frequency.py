@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from ..core import frequency as fr
 from ..core import laws
 from . import CliError
 from .common import (
@@ -25,15 +26,13 @@ from .common import (
 if TYPE_CHECKING:
     from .common import Subparsers
 
-# `ehfls frequency-response`'s defaults: core/frequency.ResponseSettings's (test_frequency.py
-# keeps them equal; the parser does not import the simulator)
-RESPONSE_DEFAULTS = {"f_min": 1.0, "f_max": 200.0, "points": 20, "amplitude": 1000.0,
-                     "disturbance_amplitude": 5e-4, "settle": 2.0, "measure": 1.0,
-                     "min_periods": 4, "blocks": 8, "sweep": 4.0, "sweeps": 4, "seed": 0}
+# the options that set the ResponseSettings field of their name, defaulting to its default
+# (--frequencies, the explicit dwell frequencies instead of the grid, has none)
+SETTINGS = tuple(f.name for f in dataclasses.fields(fr.ResponseSettings) if f.name != "frequencies")
 
 
 def add_parsers(sub: Subparsers) -> None:
-    d = RESPONSE_DEFAULTS
+    d = fr.ResponseSettings()
     p = sub.add_parser("frequency-response", help="the closed loop's frequency response "
                        "offline or through the lockstep graph (--graph): sine dwell (and a "
                        "chirp H1), -3 dB, -90 deg and double-ten frequencies (docs/frequency.md)")
@@ -54,35 +53,35 @@ def add_parsers(sub: Subparsers) -> None:
                         "the bit)")
     p.add_argument("--out", metavar="DIR", help="with --graph: where the bags (DIR/bags) and "
                    "the logs go (default out/frequency-response)")
-    p.add_argument("--f-min", type=float, default=d["f_min"], metavar="HZ",
+    p.add_argument("--f-min", type=float, default=d.f_min, metavar="HZ",
                    help="lowest dwell frequency (default: %(default)s)")
-    p.add_argument("--f-max", type=float, default=d["f_max"], metavar="HZ",
+    p.add_argument("--f-max", type=float, default=d.f_max, metavar="HZ",
                    help="highest dwell frequency, below the Nyquist frequency (default: "
                         "%(default)s)")
-    p.add_argument("--points", type=int, default=d["points"],
+    p.add_argument("--points", type=int, default=d.points,
                    help="dwell frequencies, log-spaced (default: %(default)s)")
     p.add_argument("--frequencies", type=float, nargs="+", metavar="HZ",
                    help="these dwell frequencies instead of --f-min/--f-max/--points")
-    p.add_argument("--amplitude", type=float, default=d["amplitude"], metavar="N",
+    p.add_argument("--amplitude", type=float, default=d.amplitude, metavar="N",
                    help="the force reference's amplitude (default: %(default)s)")
-    p.add_argument("--disturbance-amplitude", type=float, default=d["disturbance_amplitude"],
+    p.add_argument("--disturbance-amplitude", type=float, default=d.disturbance_amplitude,
                    metavar="M", help="with --disturbance: the disturbance cylinder's commanded "
                    "amplitude in metres (default: %(default)s)")
-    p.add_argument("--settle", type=float, default=d["settle"], metavar="S",
+    p.add_argument("--settle", type=float, default=d.settle, metavar="S",
                    help="discarded at the start of each run, whole periods (default: "
                         "%(default)s)")
-    p.add_argument("--measure", type=float, default=d["measure"], metavar="S",
+    p.add_argument("--measure", type=float, default=d.measure, metavar="S",
                    help="fitted per frequency, at least, whole periods (default: %(default)s)")
-    p.add_argument("--min-periods", type=int, default=d["min_periods"], metavar="N",
+    p.add_argument("--min-periods", type=int, default=d.min_periods, metavar="N",
                    help="periods fitted per frequency, at least (default: %(default)s)")
-    p.add_argument("--blocks", type=int, default=d["blocks"], metavar="N",
+    p.add_argument("--blocks", type=int, default=d.blocks, metavar="N",
                    help="blocks of periods the standard errors come from, at most (default: "
                         "%(default)s)")
-    p.add_argument("--sweep", type=float, default=d["sweep"], metavar="S",
+    p.add_argument("--sweep", type=float, default=d.sweep, metavar="S",
                    help="with --chirp: one sweep's duration (default: %(default)s)")
-    p.add_argument("--sweeps", type=int, default=d["sweeps"], metavar="N",
+    p.add_argument("--sweeps", type=int, default=d.sweeps, metavar="N",
                    help="with --chirp: sweeps averaged (default: %(default)s)")
-    p.add_argument("--seed", type=int, default=d["seed"], help="(default: %(default)s)")
+    p.add_argument("--seed", type=int, default=d.seed, help="(default: %(default)s)")
     p.add_argument("--json", metavar="FILE", help="the responses and figures as data")
     p.add_argument("--plot", metavar="FILE.png", help="Bode plot of every law")
     add_config_args(p, experiment=False)
@@ -93,7 +92,6 @@ def add_parsers(sub: Subparsers) -> None:
 def cmd_frequency_response(args: argparse.Namespace) -> int:
     import re
 
-    from ..core import frequency as fr
     from ..core.errors import ConfigError
 
     if args.chirp and args.disturbance:
@@ -108,7 +106,7 @@ def cmd_frequency_response(args: argparse.Namespace) -> int:
     try:
         settings = fr.ResponseSettings(
             frequencies=tuple(args.frequencies or ()),
-            **{k: getattr(args, k) for k in RESPONSE_DEFAULTS})
+            **{k: getattr(args, k) for k in SETTINGS})
     except ConfigError as exc:  # named as the option that set it
         raise CliError(re.sub(r"ResponseSettings\.(\w+)",
                               lambda m: "--" + m.group(1).replace("_", "-"), str(exc))) from None

@@ -8,6 +8,7 @@ import json
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from ..core import identify as ident_
 from . import CliError
 from .common import check_writable
 
@@ -16,6 +17,7 @@ if TYPE_CHECKING:
 
 
 def add_parsers(sub: Subparsers) -> None:
+    d = ident_.IdentifySettings()  # the defaults of the options that set its fields
     p = sub.add_parser("identify", help="estimate the design model's parameters from "
                        "experiment bags and write a --model-config (docs/identify.md)")
     p.add_argument("bags", nargs="+", metavar="BAG",
@@ -30,14 +32,14 @@ def add_parsers(sub: Subparsers) -> None:
                    "values; default config/rig.yaml)")
     p.add_argument("--json", metavar="FILE", help="the estimates, intervals and validation "
                    "(default: beside --out, NAME.identify.json)")
-    p.add_argument("--cutoff", type=float, default=40.0, metavar="HZ",
+    p.add_argument("--cutoff", type=float, default=d.cutoff, metavar="HZ",
                    help="the zero-phase low-pass of the dynamic regressions (default: "
                         "%(default)s)")
-    p.add_argument("--block", type=float, default=0.25, metavar="S",
+    p.add_argument("--block", type=float, default=d.block, metavar="S",
                    help="the bootstrap's block length (default: %(default)s)")
-    p.add_argument("--resamples", type=int, default=1000,
+    p.add_argument("--resamples", type=int, default=d.resamples,
                    help="bootstrap resamples (default: %(default)s)")
-    p.add_argument("--seed", type=int, default=0, help="the bootstrap's seed (default: "
+    p.add_argument("--seed", type=int, default=d.seed, help="the bootstrap's seed (default: "
                    "%(default)s)")
     p.set_defaults(func=cmd_identify)
 
@@ -45,7 +47,6 @@ def add_parsers(sub: Subparsers) -> None:
 def cmd_identify(args: argparse.Namespace) -> int:
     import re
 
-    from ..core import identify as ident_
     from ..core.errors import ConfigError
     from ..core.mismatch import design_model
     from ..core.params import config_dir, load_rig
