@@ -88,6 +88,16 @@ def test_the_default_namespace_is_written_once():
     assert hits == ["ehfls_ros/interface.py"], hits
 
 
+def test_tunes_robust_statistics_are_the_tunings():
+    """cli/tuning.py restates them: their home, core/tuning.py, imports scipy (1 s)."""
+    from ehfls_ros.cli import build_parser
+    from ehfls_ros.core.tuning import ROBUST_STATISTICS
+
+    sub = next(a for a in build_parser()._actions if a.choices and "tune" in a.choices)
+    (option,) = [a for a in sub.choices["tune"]._actions if "--robust-statistic" in a.option_strings]
+    assert tuple(option.choices) == ROBUST_STATISTICS
+
+
 JOURNAL = re.compile(r"(?i:\bsessions?\b)|\b(?:[Rr]uns?) [A-Z]{1,2}\b|\b[A-Z]{1,2}-[A-Z]{1,2}\b"
                      r"|\b20\d\d-\d\d-\d\d\b|(?i:\bCI run\b|\bwas tried\b)"
                      # how a figure was found or when: an hour, an earlier run, a re-tune

@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, TypeAlias
 
 from ..core import laws
-from ..interface import PLANT_MODELS
+from ..core.params import PLANT_MODELS, PRESETS
 from . import CliError
 
 if TYPE_CHECKING:
@@ -28,6 +28,12 @@ def positive(text: str) -> float:
     if not value > 0:
         raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
     return value
+
+
+def default_first(choices: Sequence[str], default: str) -> tuple[str, ...]:
+    """An option's choices as its help lists them, the default first, from their home (which
+    may order them otherwise: interface.CLOCK_MODES is realtime, lockstep)."""
+    return (default, *(c for c in choices if c != default))
 
 
 def load_config(preset: str, rig_file: str | None, controllers_file: str | None,
@@ -53,7 +59,7 @@ def law_names(names: Sequence[str]) -> list[str]:
 
 
 def add_config_args(p: argparse.ArgumentParser, experiment: bool = True) -> None:
-    p.add_argument("--preset", choices=("rig", "ideal"), default="rig",
+    p.add_argument("--preset", choices=default_first(PRESETS, "rig"), default="rig",
                    help="rig: the effects the controllers do not know; ideal: the paper's model "
                         "exactly (docs/model.md; default: %(default)s)")
     p.add_argument("--rig-config", metavar="FILE", help="rig YAML of both the plant and the "

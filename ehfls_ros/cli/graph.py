@@ -10,10 +10,11 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from ..interface import DEFAULT_NAMESPACE, LAYOUTS
-from ..launch.options import LaunchOptions
+from ..core.params import PRESETS
+from ..interface import CLOCK_MODES, DEFAULT_NAMESPACE, LAYOUTS, STORAGES
+from ..launch.options import CONTROLLER_KINDS, PARTS, LaunchOptions
 from . import CliError
-from .common import add_truth_args, positive
+from .common import add_truth_args, default_first, positive
 
 if TYPE_CHECKING:
     from .common import Subparsers
@@ -44,16 +45,16 @@ def add_parsers(sub: Subparsers) -> None:
                         "(identify: docs/identify.md) or config/holdout.yaml")
     p.add_argument("--algorithm", default=d.algorithm,
                    help="an installed law (`ehfls controllers`)")
-    p.add_argument("--controller", choices=("builtin", "external"), default=d.controller,
+    p.add_argument("--controller", choices=CONTROLLER_KINDS, default=d.controller,
                    help="external: run no controller node; wait for one that follows "
                         "docs/interface.md")
     p.add_argument("--duration", type=positive, default=d.duration)
-    p.add_argument("--clock", choices=("lockstep", "realtime"), default=d.clock)
-    p.add_argument("--preset", choices=("rig", "ideal"), default=d.preset)
+    p.add_argument("--clock", choices=default_first(CLOCK_MODES, d.clock), default=d.clock)
+    p.add_argument("--preset", choices=default_first(PRESETS, d.preset), default=d.preset)
     p.add_argument("--seed", type=int, default=d.seed)
     p.add_argument("--params-file", metavar="FILE")
     p.add_argument("--bag", metavar="DIR")
-    p.add_argument("--storage", choices=("mcap", "sqlite3"), default=d.storage)
+    p.add_argument("--storage", choices=STORAGES, default=d.storage)
     p.add_argument("--namespace", default=d.namespace)
     p.add_argument("--processes", choices=LAYOUTS, default=d.processes,
                    help="the rig's nodes in one real-time process and the host's in another "
@@ -70,7 +71,7 @@ def add_parsers(sub: Subparsers) -> None:
     p.add_argument("--faults", dest="faults_file", metavar="FILE",
                    help="faults to inject: a YAML list of {target, kind, value, start, "
                         "duration} (docs/safety.md)")
-    p.add_argument("--part", choices=("all", "rig", "host"), default=d.part,
+    p.add_argument("--part", choices=PARTS, default=d.part,
                    help="the rig's processes only, or the host PC's (monitor, recorder, view) "
                         "only, for two machines; give both the same options "
                         "(docs/architecture.md, two hosts)")

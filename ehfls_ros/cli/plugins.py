@@ -8,9 +8,9 @@ import dataclasses
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from ..interface import DEFAULT_NAMESPACE
+from ..interface import CLOCK_MODES, DEFAULT_NAMESPACE
 from . import CliError
-from .common import positive
+from .common import default_first, positive
 
 if TYPE_CHECKING:
     from .common import Subparsers
@@ -23,7 +23,7 @@ def add_parsers(sub: Subparsers) -> None:
     p = sub.add_parser("check-controller", help="run the rig against the controller running in "
                        "the namespace and report its violations of docs/interface.md")
     p.add_argument("--duration", type=positive, default=2.0)
-    p.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep")
+    p.add_argument("--clock", choices=default_first(CLOCK_MODES, "lockstep"), default="lockstep")
     p.add_argument("--namespace", default=DEFAULT_NAMESPACE)
     p.add_argument("--out", metavar="DIR", help="where the run's logs and bag go")
     p.set_defaults(func=cmd_check_controller)

@@ -7,7 +7,8 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from ..core.paper import PAPER_ALGORITHMS
-from .common import add_truth_args, law_names, positive
+from ..interface import CLOCK_MODES
+from .common import add_truth_args, default_first, law_names, positive
 
 if TYPE_CHECKING:
     from .common import Subparsers
@@ -16,7 +17,7 @@ if TYPE_CHECKING:
 def add_parsers(sub: Subparsers) -> None:
     p = sub.add_parser("reproduce", help="the paper's experiment end to end through the graph")
     p.add_argument("--out", default="out/reproduce")
-    p.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep")
+    p.add_argument("--clock", choices=default_first(CLOCK_MODES, "lockstep"), default="lockstep")
     p.add_argument("--duration", type=positive, default=5.0)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--algorithms", nargs="+", default=list(PAPER_ALGORITHMS), metavar="NAME",

@@ -9,7 +9,7 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from ..core import laws
+from ..core import laws, scenarios
 from ..core.paper import PAPER_ALGORITHMS, PAPER_TABLES
 from . import CliError
 from .common import (
@@ -71,7 +71,7 @@ def format_holdout(rows: list[dict[str, Any]], holdouts: list[str]) -> str:
 def format_table(rows: list[dict[str, Any]]) -> str:
     """Paper-style table: per scenario, peak error and RMSE beside the paper's."""
     lines = []
-    for scenario in ("random", "step"):
+    for scenario in scenarios.PAPER:
         sel = [r for r in rows if r["scenario"] == scenario]
         if not sel:
             continue
@@ -101,13 +101,11 @@ def cmd_sim(args: argparse.Namespace) -> int:
     say_truth(rigs)
     if args.duration is not None:
         experiment = experiment.with_duration(args.duration)
-    from ..core.scenarios import load_holdouts, resolve
-
-    holdouts = list(load_holdouts()) if args.holdout else []
+    holdouts = list(scenarios.load_holdouts()) if args.holdout else []
     if args.holdout and not args.all:
         raise CliError("--holdout goes with --all")
     if args.all:
-        runs = [(a, s) for s in ("random", "step", *holdouts) for a in law_names(args.algorithms)]
+        runs = [(a, s) for s in (*scenarios.PAPER, *holdouts) for a in law_names(args.algorithms)]
     else:
         if not args.algorithm:
             raise CliError("give --algorithm NAME or --all")
@@ -117,13 +115,13 @@ def cmd_sim(args: argparse.Namespace) -> int:
             check_writable(path, option)
     results = []
     for algorithm, scenario in runs:
-        exp, kind = resolve(scenario, experiment)
+        exp, kind = scenarios.resolve(scenario, experiment)
         res = simulate(algorithm, kind, rig, gains, exp, args.seed, model=rigs.model)
         results.append(dataclasses.replace(res, scenario=scenario))
     rows = [r.row() for r in results]
     bad = [r for r in results if r.nonfinite_commands]
     if args.all:
-        print(format_table([r for r in rows if r["scenario"] in ("random", "step")]))
+        print(format_table([r for r in rows if r["scenario"] in scenarios.PAPER]))
         if holdouts:
             print(format_holdout(rows, holdouts))
         for r in results:

@@ -11,10 +11,18 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from ..core import laws
-from ..interface import PLANT_MODELS
+from ..core import laws, scenarios
+from ..core.params import PLANT_MODELS, PRESETS
 from . import CliError
-from .common import add_truth_args, law_names, load_config, positive, rigs_of, say_truth
+from .common import (
+    add_truth_args,
+    default_first,
+    law_names,
+    load_config,
+    positive,
+    rigs_of,
+    say_truth,
+)
 
 if TYPE_CHECKING:
     from .common import Subparsers
@@ -37,6 +45,8 @@ def add_parsers(sub: Subparsers) -> None:
     p.add_argument("--robust", type=int, default=0, metavar="K",
                    help="tune for K plants drawn from --uncertainty (with the tuning seed) "
                         "instead of the nominal plant alone; every law the same K")
+    # core/tuning.ROBUST_STATISTICS, which imports scipy (1 s at every start of ehfls):
+    # test_architecture keeps the two equal
     p.add_argument("--robust-statistic", choices=("mean", "p90"), default="mean",
                    help="with --robust: the objective is this statistic over the K plants")
     p.add_argument("--uncertainty", metavar="FILE",
@@ -51,7 +61,7 @@ def add_parsers(sub: Subparsers) -> None:
     p.add_argument("--algorithms", nargs="+", default=list(laws.BUILTIN), metavar="NAME",
                    help="installed laws (default the built-in five: the paper's four and "
                         "abc_beta; 'all')")
-    p.add_argument("--scenarios", nargs="+", default=["random", "step"], metavar="NAME",
+    p.add_argument("--scenarios", nargs="+", default=list(scenarios.PAPER), metavar="NAME",
                    help="the paper's random and step (default) or named scenarios "
                         "(config/holdout.yaml, config/scenarios.yaml)")
     p.add_argument("--draws", type=int, default=100, help="plants drawn from the uncertainty")
@@ -67,7 +77,7 @@ def add_parsers(sub: Subparsers) -> None:
     p.add_argument("--plant-model", choices=PLANT_MODELS, default="paper",
                    help="the drawn plants' load side: paper or hifi (docs/model.md); the "
                         "controllers' model is the paper's either way")
-    p.add_argument("--preset", choices=("rig", "ideal"), default="rig")
+    p.add_argument("--preset", choices=default_first(PRESETS, "rig"), default="rig")
     p.add_argument("--controllers", metavar="FILE")
     p.add_argument("--experiment", metavar="FILE")
     p.add_argument("--model-config", metavar="FILE",
