@@ -29,8 +29,8 @@ from pathlib import Path
 import numpy as np
 
 from bench.timer_floor import run_floor
-from ehfls_ros.bag import SIGNAL_TOPICS, read_signals
-from ehfls_ros.interface import DEFAULT_LAYOUT, LAYOUTS
+from ehfls_ros.bag import read_signals
+from ehfls_ros.interface import DEFAULT_LAYOUT, LAYOUTS, SIGNAL_TOPICS
 from ehfls_ros.launch import LaunchOptions, LaunchResult, launch
 from ehfls_ros.launch.topology import DEFAULT_RT_PRIORITY
 

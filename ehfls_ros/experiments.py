@@ -14,18 +14,16 @@ import numpy as np
 
 from .bag import BagError, BagSignals, aligned, read_signals
 from .core import frequency as fr
-from .core import laws
+from .core import laws, scenarios
 from .core.config import load_controllers, load_experiment, load_rig
 from .core.identify import Record
 from .core.metrics import Metrics, compute_metrics
 from .core.mismatch import Rigs, check_factors, design_model, load_rigs, scaled
 from .core.mismatch import mismatch as load_mismatch
-from .core.paper import PAPER_TABLES
+from .core.paper import PAPER_ALGORITHMS, PAPER_TABLES
 from .core.params import RigParams
 from .core.simulator import SimResult, simulate_replay
 from .interface import DEFAULT_LAYOUT, EXPERIMENT_FINISHED_KEY
-from .interface import PAPER_ALGORITHMS as ALGORITHMS
-from .interface import PAPER_SCENARIOS as SCENARIOS
 
 
 @dataclass
@@ -323,7 +321,7 @@ def frequency_section(out: Path, algorithms: list[str], rigs: Rigs, seed: int,
 
 def reproduce(out: Path, clock: str = "lockstep", duration: float = 5.0, seed: int = 0,
               processes: str = DEFAULT_LAYOUT, progress: Any = print,
-              algorithms: tuple[str, ...] | list[str] = ALGORITHMS, mismatch: str = "nominal",
+              algorithms: tuple[str, ...] | list[str] = PAPER_ALGORITHMS, mismatch: str = "nominal",
               plant_config: str | None = None, model_config: str | None = None,
               robustness_draws: int = 20, plant_model: str | None = None,
               frequency: FrequencyPlan | None = FrequencyPlan()) -> dict[str, Any]:
@@ -335,9 +333,9 @@ def reproduce(out: Path, clock: str = "lockstep", duration: float = 5.0, seed: i
     (out / "figures").mkdir(exist_ok=True)
     runs = []
     t0 = time.monotonic()
-    total = len(algorithms) * len(SCENARIOS)
+    total = len(algorithms) * len(scenarios.PAPER)
     for i, (scenario, algorithm) in enumerate(
-            (s, a) for s in SCENARIOS for a in algorithms):
+            (s, a) for s in scenarios.PAPER for a in algorithms):
         bag = out / "bags" / f"{algorithm}_{scenario}"
         if bag.exists():
             import shutil
@@ -372,9 +370,9 @@ def reproduce(out: Path, clock: str = "lockstep", duration: float = 5.0, seed: i
         from .core.robustness import load_uncertainty, run_study
         from .core.robustness import report_markdown as study_markdown
 
-        progress(f"robustness: {len(algorithms)} laws x {len(SCENARIOS)} scenarios x "
+        progress(f"robustness: {len(algorithms)} laws x {len(scenarios.PAPER)} scenarios x "
                  f"{robustness_draws} drawn plants, offline ...")
-        study = run_study(list(algorithms), list(SCENARIOS), robustness_draws, load_uncertainty(),
+        study = run_study(list(algorithms), list(scenarios.PAPER), robustness_draws, load_uncertainty(),
                           rigs.model, load_controllers(),
                           load_experiment().with_duration(duration), seed,
                           plant_model=rigs.truth.plant_model)
@@ -410,7 +408,7 @@ def report_tables(runs: list[dict[str, Any]]) -> str:
         lines += [f"**{table}: {scenario} position disturbance** (errors in N)", "",
                   "| controller | peak error | RMSE | paper peak | paper RMSE "
                   "| RMSE reduction vs PID+VF | paper's reduction |", "|---|---|---|---|---|---|---|"]
-        order = [a for a in ALGORITHMS if a in sel] + [a for a in sel if a not in ALGORITHMS]
+        order = [a for a in PAPER_ALGORITHMS if a in sel] + [a for a in sel if a not in PAPER_ALGORITHMS]
         for a in order:
             r = sel[a]
             ppk, prm = PAPER_TABLES[scenario].get(a, (float("nan"), float("nan")))

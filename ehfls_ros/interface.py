@@ -12,12 +12,9 @@ from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from .core.disturbance import SCENARIOS
-from .core.paper import PAPER_ALGORITHMS
-from .core.params import PLANT_MODELS, PRESETS
-
-__all__ = ["PAPER_ALGORITHMS", "PLANT_MODELS", "PRESETS", "SCENARIOS"]
-# the force control laws are plugins: core.laws.names() lists the installed ones
+# the experiment's other names are the core's: the scenarios (core/scenarios.py), the
+# presets and plant models (core/params.py), the paper's four laws (core/paper.py); the
+# force control laws are plugins: core.laws.names() lists the installed ones
 
 DEFAULT_NAMESPACE = "/ehfls"
 CLOCK_MODES = ("realtime", "lockstep")
@@ -26,8 +23,6 @@ STORAGES = ("mcap", "sqlite3")  # rosbag2 storage plugins the recorder writes
 LAYOUTS = ("composed", "grouped", "per-node")
 DEFAULT_LAYOUT = "composed"
 OVERLOAD_ACTIONS = ("continue", "halt")  # realtime: what a stall over the threshold does
-# the scenarios of the paper's Tables 3 and 4 (SCENARIOS also has "none")
-PAPER_SCENARIOS = ("random", "step")
 # lockstep: /clock goes out every this many samples, not every sample (each /clock costs
 # every use_sim_time node a reception); the sources run this much further ahead
 CLOCK_EVERY = 10

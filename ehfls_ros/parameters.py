@@ -22,15 +22,9 @@ from .core.disturbance import PROFILES
 from .core.errors import ConfigError
 from .core.faults import DISTURBANCE_TARGETS, PLANT_TARGETS, Fault, faults_from
 from .core.mismatch import check_factors
+from .core.params import PLANT_MODELS, PRESETS
 from .core.schema import ParamSpec, validate_fields
-from .interface import (
-    CLOCK_MODES,
-    OVERLOAD_ACTIONS,
-    PLANT_MODELS,
-    PRESETS,
-    RECORDED,
-    STORAGES,
-)
+from .interface import CLOCK_MODES, OVERLOAD_ACTIONS, RECORDED, STORAGES
 
 
 def op(default: Any, unit: str, description: str, low: float | None = None,

@@ -16,8 +16,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ehfls_ros.bag import SIGNAL_TOPICS, BagError, read_signals, recover
+from ehfls_ros.bag import BagError, read_signals, recover
 from ehfls_ros.experiments import bag_info, evaluate_bag, resim_bag
+from ehfls_ros.interface import SIGNAL_TOPICS
 from ehfls_ros.launch.topology import groups
 
 from .rosutil import (

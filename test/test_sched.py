@@ -9,7 +9,8 @@ import sys
 
 import pytest
 
-from ehfls_ros.launch import GROUPED, PER_NODE, LaunchError, LaunchOptions, launch, priority
+from ehfls_ros.launch import LaunchError, LaunchOptions, launch, priority
+from ehfls_ros.launch.topology import GROUPED, PER_NODE
 
 PROBE = ("from ehfls_ros.ros.sched import apply_realtime_priority, realtime_priority; "
          "print(apply_realtime_priority(), realtime_priority())")

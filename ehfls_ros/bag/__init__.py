@@ -6,12 +6,10 @@ flushes an MCAP chunk (or commits the sqlite3 transaction) every ``flush_period`
 recorder left into a complete bag.
 """
 
-from ..interface import SIGNAL_TOPICS, STORAGES, TOPIC_TYPES
 from .base import RUN_FILE, BagError
 from .recovery import Recovery, recover
 from .signals import BagSignals, aligned, custom_data, open_reader, read_signals
 from .writer import BagWriter, QosInfo
 
-__all__ = ["RUN_FILE", "SIGNAL_TOPICS", "STORAGES", "TOPIC_TYPES", "BagError", "BagSignals",
-           "BagWriter", "QosInfo", "Recovery", "aligned", "custom_data", "open_reader",
-           "read_signals", "recover"]
+__all__ = ["RUN_FILE", "BagError", "BagSignals", "BagWriter", "QosInfo", "Recovery", "aligned",
+           "custom_data", "open_reader", "read_signals", "recover"]

@@ -23,10 +23,9 @@ from ..ros.sched import RT_PRIORITY_ENV
 from .compose import node_params, params_document
 from .options import LaunchError, LaunchOptions, LaunchResult, check, normalized
 from .supervise import command, stop_all, tail, wait_for
-from .topology import GROUPED, PER_NODE, groups, priority, started
+from .topology import groups, priority, started
 
-__all__ = ["GROUPED", "PER_NODE", "STARTUP_MARGIN", "LaunchError", "LaunchOptions",
-           "LaunchResult", "launch", "priority"]
+__all__ = ["STARTUP_MARGIN", "LaunchError", "LaunchOptions", "LaunchResult", "launch", "priority"]
 
 STARTUP_MARGIN = 6.0  # s between launching and sample 0 in realtime (imports + discovery)
 PART_WAIT = 120.0  # s the host's part waits beyond a run's own time for the rig's to start

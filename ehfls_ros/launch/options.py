@@ -17,10 +17,11 @@ from ..core.disturbance import DisturbanceProfileParams
 from ..core.errors import EhflsError
 from ..core.faults import Fault, faults_from
 from ..core.mismatch import Rigs, load_rigs
+from ..core.params import PRESETS
 from ..core.reference import ReferenceParams
 from ..core.scenarios import names as scenario_names
 from ..core.schema import load_yaml_text
-from ..interface import CLOCK_MODES, DEFAULT_LAYOUT, DEFAULT_NAMESPACE, PRESETS, STORAGES
+from ..interface import CLOCK_MODES, DEFAULT_LAYOUT, DEFAULT_NAMESPACE, STORAGES
 
 
 class LaunchError(EhflsError):

@@ -24,9 +24,9 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 
-from ..bag import TOPIC_TYPES, BagError, BagWriter, QosInfo
+from ..bag import BagError, BagWriter, QosInfo
 from ..core.errors import ConfigError
-from ..interface import plant_overload, plant_status
+from ..interface import TOPIC_TYPES, plant_overload, plant_status
 from ..parameters import RecorderParams
 from ..protocol.timing import Stats
 from ..protocol.writers import SampleGuard
