@@ -24,7 +24,19 @@ from .core.faults import DISTURBANCE_TARGETS, PLANT_TARGETS, Fault, faults_from
 from .core.mismatch import check_factors
 from .core.params import PLANT_MODELS, PRESETS
 from .core.schema import ParamSpec, validate_fields
-from .interface import CLOCK_MODES, OVERLOAD_ACTIONS, RECORDED, STORAGES
+from .interface import (
+    CLOCK_MODES,
+    CONTROLLER,
+    DISTURBANCE,
+    MONITOR,
+    OVERLOAD_ACTIONS,
+    PLANT,
+    RECORDED,
+    RECORDER,
+    REFERENCE,
+    STORAGES,
+    VIEWER,
+)
 
 
 def op(default: Any, unit: str, description: str, low: float | None = None,
@@ -253,9 +265,9 @@ class ViewParams:
 
 
 NODE_PARAMS: dict[str, type] = {
-    "plant_sim": PlantParams, "disturbance_actuator": DisturbanceParams,
-    "reference_generator": ReferenceParams, "controller": ControllerParams,
-    "metrics": MetricsParams, "bag_recorder": RecorderParams, "view": ViewParams,
+    PLANT: PlantParams, DISTURBANCE: DisturbanceParams, REFERENCE: ReferenceParams,
+    CONTROLLER: ControllerParams, MONITOR: MetricsParams, RECORDER: RecorderParams,
+    VIEWER: ViewParams,
 }
 
 

@@ -16,12 +16,10 @@ from pathlib import Path
 
 import pytest
 
-from ehfls_ros.interface import SIGNAL_TOPICS
+from ehfls_ros.interface import NODES, SIGNAL_TOPICS
 
 ROOT = Path(__file__).resolve().parents[1]
 VENV_BIN = Path(sys.executable).parent
-NODES = ("plant_sim", "disturbance_actuator", "reference_generator", "controller", "metrics",
-         "bag_recorder", "view")
 # what `colcon test` runs here: the tests of the model, the protocols and the interface
 # contract, which need no ROS graph (a plain `colcon test` runs the whole suite)
 COLCON_SUBSET = ("test/test_protocol.py", "test/test_reference_metrics.py", "test/test_valve_sensors.py")

@@ -1,4 +1,5 @@
-"""The node executables by name (``ros2 run ehfls_ros NAME`` / ``ehfls run NAME``)."""
+"""The node executables by name (``ros2 run ehfls_ros NAME`` / ``ehfls run NAME``): each of
+the interface's nodes is the module ``ehfls_ros.nodes.NAME`` with its node class."""
 
 from __future__ import annotations
 
@@ -6,19 +7,15 @@ import importlib
 from collections.abc import Callable
 from typing import Any
 
-from ..interface import HOST_NODES
+from .. import interface
 
-__all__ = ["HOST_NODES", "NODES", "node_factory"]
-
-NODES: dict[str, tuple[str, str]] = {
-    "plant_sim": ("ehfls_ros.nodes.plant_sim", "PlantSim"),
-    "disturbance_actuator": ("ehfls_ros.nodes.disturbance_actuator", "DisturbanceNode"),
-    "reference_generator": ("ehfls_ros.nodes.reference_generator", "ReferenceNode"),
-    "controller": ("ehfls_ros.nodes.controller", "ControllerNode"),
-    "metrics": ("ehfls_ros.nodes.metrics", "MetricsNode"),
-    "bag_recorder": ("ehfls_ros.nodes.bag_recorder", "BagRecorderNode"),
-    "view": ("ehfls_ros.nodes.view", "ViewNode"),
-}
+_CLASSES = {interface.PLANT: "PlantSim", interface.DISTURBANCE: "DisturbanceNode",
+            interface.REFERENCE: "ReferenceNode", interface.CONTROLLER: "ControllerNode",
+            interface.MONITOR: "MetricsNode", interface.RECORDER: "BagRecorderNode",
+            interface.VIEWER: "ViewNode"}
+# name -> (module, class), in the order of interface.NODES
+NODES: dict[str, tuple[str, str]] = {name: (f"ehfls_ros.nodes.{name}", _CLASSES[name])
+                                     for name in interface.NODES}
 
 
 def node_factory(name: str) -> Callable[[list[str] | None], Any]:
