@@ -88,6 +88,47 @@ def test_the_default_namespace_is_written_once():
     assert hits == ["ehfls_ros/interface.py"], hits
 
 
+def _name_lists() -> dict[frozenset[str], set[str]]:
+    """Every literal tuple, list or set of two or more strings in the package, and every
+    dict literal's keys of that kind: the modules that write each set of names."""
+    found: dict[frozenset[str], set[str]] = {}
+    for path in _modules():
+        for node in ast.walk(ast.parse(path.read_text())):
+            elts = (node.elts if isinstance(node, (ast.Tuple, ast.List, ast.Set))
+                    else node.keys if isinstance(node, ast.Dict) else [])
+            if len(elts) >= 2 and all(isinstance(e, ast.Constant) and isinstance(e.value, str)
+                                      for e in elts):
+                names = frozenset(e.value for e in elts if isinstance(e, ast.Constant))
+                found.setdefault(names, set()).add(str(path.relative_to(ROOT)))
+    return found
+
+
+def _homes() -> list[tuple[tuple[str, ...], set[str]]]:
+    from ehfls_ros.core import scenarios
+    from ehfls_ros.core.params import PLANT_MODELS, PRESETS
+    from ehfls_ros.core.tuning import ROBUST_STATISTICS
+    from ehfls_ros.launch.options import CONTROLLER_KINDS, PARTS
+
+    i, core = "ehfls_ros/interface.py", "ehfls_ros/core/"
+    return [(interface.CLOCK_MODES, {i}), (interface.STORAGES, {i}), (interface.LAYOUTS, {i}),
+            (interface.OVERLOAD_ACTIONS, {i}), (interface.NODES, {i}),
+            (PRESETS, {core + "params.py"}), (PLANT_MODELS, {core + "params.py"}),
+            (CONTROLLER_KINDS, {"ehfls_ros/launch/options.py"}),
+            (PARTS, {"ehfls_ros/launch/options.py"}),
+            # the core's own copies: disturbance.SCENARIOS, tuning's objective, paper's tables
+            (scenarios.BASE, {core + "scenarios.py", core + "disturbance.py"}),
+            (scenarios.PAPER, {core + "scenarios.py", core + "tuning.py", core + "paper.py"}),
+            (ROBUST_STATISTICS, {core + "tuning.py", "ehfls_ros/cli/tuning.py"})]
+
+
+def test_each_list_of_names_is_written_in_its_home_only():
+    """The clock modes, storages, layouts, nodes, presets, ... are imported from their home,
+    not restated (the CLI's choices, the parameters' keys, the registry's)."""
+    found = _name_lists()
+    for names, homes in _homes():
+        assert found.get(frozenset(names), set()) <= homes, (names, found[frozenset(names)])
+
+
 def test_tunes_robust_statistics_are_the_tunings():
     """cli/tuning.py restates them: their home, core/tuning.py, imports scipy (1 s)."""
     from ehfls_ros.cli import build_parser

@@ -67,7 +67,7 @@ def recover(path: Path) -> Recovery:
         if f.name != "broken":
             shutil.move(str(f), str(broken / f.name))
     for f in tmp.iterdir():
-        new = f.name.replace(tmp.name, path.name) if f.suffix in (".mcap", ".db3") else f.name
+        new = f.name.replace(tmp.name, path.name) if f.suffix in STORAGE_SUFFIXES else f.name
         shutil.move(str(f), str(path / new))
     shutil.rmtree(tmp.parent, ignore_errors=True)
     _fix_metadata_paths(path)
@@ -81,7 +81,7 @@ def _fix_metadata_paths(path: Path) -> None:
     meta = path / "metadata.yaml"
     data = yaml.safe_load(meta.read_text())
     info = data["rosbag2_bagfile_information"]
-    files = sorted(p.name for p in path.iterdir() if p.suffix in (".mcap", ".db3"))
+    files = sorted(p.name for p in path.iterdir() if p.suffix in STORAGE_SUFFIXES)
     info["relative_file_paths"] = files
     for f in info.get("files", []):
         f["path"] = files[0]

@@ -4,9 +4,11 @@ how many readers each writer is to wait for. Pure (no ROS, no processes)."""
 from __future__ import annotations
 
 from ..interface import (
+    CLOCK_MODES,
     CONTROLLER,
     DISTURBANCE,
     HOST_NODES,
+    LAYOUTS,
     MONITOR,
     PLANT,
     PUBLISHER,
@@ -30,7 +32,11 @@ GROUPED = ((PLANT, DISTURBANCE), (CONTROLLER, REFERENCE), (MONITOR,))
 PER_NODE = ((PLANT,), (DISTURBANCE,), (REFERENCE,), (CONTROLLER,), (MONITOR,))
 # SCHED_FIFO of the rig's processes by clock mode: 50, as ros2_control's default, in both
 # (docs/decisions/006-priorities.md)
-DEFAULT_RT_PRIORITY = {"realtime": RIG_PRIORITY, "lockstep": RIG_PRIORITY}
+DEFAULT_RT_PRIORITY = dict.fromkeys(CLOCK_MODES, RIG_PRIORITY)
+
+# interface.LAYOUTS' processes, in its order: composed, grouped, per-node
+LAYOUT_GROUPS: dict[str, tuple[tuple[str, ...], ...]] = dict(
+    zip(LAYOUTS, (COMPOSED, GROUPED, PER_NODE), strict=True))
 
 Groups = list[list[str]]
 
@@ -39,8 +45,7 @@ def groups(layout: str, recorder: bool, external_controller: bool = False) -> Gr
     """The processes of a layout, each a list of node names; the recorder with the host's
     monitor (grouped) or in a process of its own (per-node). An external controller is a
     process of its own (``[controller]``), counted as a reader but not started here."""
-    out = [list(g) for g in {"composed": COMPOSED, "grouped": GROUPED,
-                             "per-node": PER_NODE}[layout]]
+    out = [list(g) for g in LAYOUT_GROUPS[layout]]
     if recorder:
         if layout == "per-node":
             out.append([RECORDER])
