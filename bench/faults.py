@@ -72,8 +72,9 @@ def kill_controller(tmp: Path) -> dict[str, Any]:
     time.sleep(2.0)
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     again = subprocess.Popen([sys.executable, "-m", "ehfls_ros", "run", "controller+reference_generator",
-                              "--rt-priority", str(RIG_PRIORITY), "--ros-args", "--params-file", str(tmp / "kc" / "params.yaml"), "-r",
-                              "__ns:=/ehfls"], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                              "--rt-priority", str(RIG_PRIORITY), "--ros-args", "--params-file",
+                              str(tmp / "kc" / "params.yaml"), "-r", "__ns:=/ehfls"], env=env,
+                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     time.sleep(2.5)
     reset = subprocess.run([sys.executable, "-m", "ehfls_ros", "rig", "reset"], env=env,
                            capture_output=True, text=True)
