@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING
 from ..core.params import PRESETS
 from ..interface import CLOCK_MODES, DEFAULT_NAMESPACE, LAYOUTS, STORAGES
 from ..launch.options import CONTROLLER_KINDS, PARTS, LaunchOptions
+from ..nodes.registry import NODES, node_factory
 from . import CliError
 from .common import add_truth_args, default_first, positive
 
@@ -30,7 +31,7 @@ def add_parsers(sub: Subparsers) -> None:
                     "The process runs at normal priority unless --rt-priority (or "
                     "EHFLS_RT_PRIORITY) asks for SCHED_FIFO, as the launcher does for the "
                     "rig's processes (50).",
-        epilog="nodes: " + ", ".join(_node_names()))
+        epilog="nodes: " + ", ".join(NODES))
     p.add_argument("--rt-priority", type=int, metavar="N",
                    help="run the process under SCHED_FIFO at N (1-99; 0: normal scheduling; "
                         "unset: EHFLS_RT_PRIORITY, else normal)")
@@ -38,7 +39,7 @@ def add_parsers(sub: Subparsers) -> None:
     p.add_argument("ros_args", nargs=argparse.REMAINDER)
     p.set_defaults(func=cmd_run)
 
-    d = LaunchOptions()  # the options of a launch are its fields: their dest, their default
+    d = LaunchOptions()  # each option sets the field its dest names, and has its default
     p = sub.add_parser("launch", help="run one experiment on the whole ROS graph")
     p.add_argument("--scenario", default=d.scenario,
                    help="random, step, none, or a named scenario of config/scenarios.yaml "
@@ -94,7 +95,6 @@ def add_parsers(sub: Subparsers) -> None:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from ..nodes.registry import NODES, node_factory
     from ..ros.runner import run_nodes
     from ..ros.sched import RT_PRIORITY_ENV
 
@@ -135,12 +135,6 @@ def _run_priority(given: int | None, own: list[str]) -> int | None:
     if given is not None and not 0 <= given <= 99:
         raise CliError(f"--rt-priority must be 0 (off) to 99, got {given}")
     return given
-
-
-def _node_names() -> list[str]:
-    from ..nodes.registry import NODES
-
-    return list(NODES)
 
 
 def launch_options(args: argparse.Namespace) -> LaunchOptions:

@@ -45,8 +45,8 @@ def add_parsers(sub: Subparsers) -> None:
     p.add_argument("--robust", type=int, default=0, metavar="K",
                    help="tune for K plants drawn from --uncertainty (with the tuning seed) "
                         "instead of the nominal plant alone; every law the same K")
-    # core/tuning.ROBUST_STATISTICS, which imports scipy (1 s at every start of ehfls):
-    # test_architecture keeps the two equal
+    # core/tuning.ROBUST_STATISTICS: that module imports scipy, a second at every start of
+    # ehfls if the parser took them from it (test_architecture keeps the two equal)
     p.add_argument("--robust-statistic", choices=("mean", "p90"), default="mean",
                    help="with --robust: the objective is this statistic over the K plants")
     p.add_argument("--uncertainty", metavar="FILE",
