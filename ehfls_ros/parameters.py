@@ -22,14 +22,20 @@ from .core.disturbance import PROFILES
 from .core.errors import ConfigError
 from .core.faults import DISTURBANCE_TARGETS, PLANT_TARGETS, Fault, faults_from
 from .core.mismatch import check_factors
+from .core.params import PLANT_MODELS, PRESETS
 from .core.schema import ParamSpec, validate_fields
 from .interface import (
     CLOCK_MODES,
+    CONTROLLER,
+    DISTURBANCE,
+    MONITOR,
     OVERLOAD_ACTIONS,
-    PLANT_MODELS,
-    PRESETS,
+    PLANT,
     RECORDED,
+    RECORDER,
+    REFERENCE,
     STORAGES,
+    VIEWER,
 )
 
 
@@ -259,9 +265,9 @@ class ViewParams:
 
 
 NODE_PARAMS: dict[str, type] = {
-    "plant_sim": PlantParams, "disturbance_actuator": DisturbanceParams,
-    "reference_generator": ReferenceParams, "controller": ControllerParams,
-    "metrics": MetricsParams, "bag_recorder": RecorderParams, "view": ViewParams,
+    PLANT: PlantParams, DISTURBANCE: DisturbanceParams, REFERENCE: ReferenceParams,
+    CONTROLLER: ControllerParams, MONITOR: MetricsParams, RECORDER: RecorderParams,
+    VIEWER: ViewParams,
 }
 
 
