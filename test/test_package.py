@@ -158,6 +158,10 @@ def test_every_option_of_every_command_shows_its_default():
             d = a.default
             if a.option_strings and not (d is None or d is False or d == [] or d == argparse.SUPPRESS):
                 assert f"default: {d}" in text, (name, a.option_strings, d)
+            # said once: a help that names its default in words too reads it twice
+            own = (p.formatter_class(prog=name)._get_help_string(a) or "").replace(
+                "%(default)s", "")
+            assert own.count("default") <= 1, (name, a.option_strings, own)
 
 
 def test_a_run_stopped_by_an_interlock_says_so_in_every_result(tmp_path, capsys):

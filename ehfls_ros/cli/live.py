@@ -9,6 +9,7 @@ import sys
 from typing import TYPE_CHECKING, Any
 
 from ..core.errors import EhflsError
+from ..core.faults import KINDS
 from ..interface import DEFAULT_NAMESPACE
 from . import CliError
 from .common import positive
@@ -20,12 +21,12 @@ if TYPE_CHECKING:
 def add_parsers(sub: Subparsers) -> None:
     p = sub.add_parser("fault", help="list, inject or clear faults on the running plant")
     p.add_argument("action", choices=("list", "inject", "clear", "kinds"))
-    p.add_argument("target", nargs="?", help="force, displacement, pressure, valve, cylinder")
+    p.add_argument("target", nargs="?", help=", ".join(KINDS))
     p.add_argument("kind", nargs="?", help="`ehfls fault kinds` lists them")
     p.add_argument("--value", type=float, default=0.0, help="the kind's value (SI unit)")
     p.add_argument("--start", type=float, default=-1.0,
-                   help="s of the experiment; < 0 (default): at once")
-    p.add_argument("--duration", type=float, default=float("inf"), help="s; default: until cleared")
+                   help="s of the experiment; < 0: at once")
+    p.add_argument("--duration", type=float, default=float("inf"), help="s; inf: until cleared")
     p.add_argument("--namespace", default=DEFAULT_NAMESPACE)
     p.set_defaults(func=cmd_fault)
 
@@ -59,7 +60,7 @@ def cmd_fault(args: argparse.Namespace) -> int:
     if args.action == "kinds":
         for target, kinds in fl.KINDS.items():
             for k in kinds:
-                print(f"{target:<13}{k:<17}value: {fl.VALUE_MEANING[k]}")
+                print(f"{target:<13}{k:<17}value: {fl.value_meaning(target, k)}")
         return 0
     new = None
     if args.action == "inject":  # the fault checked here, before the graph is asked

@@ -21,7 +21,7 @@ def add_parsers(sub: Subparsers) -> None:
     p.add_argument("--duration", type=positive, default=5.0)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--algorithms", nargs="+", default=list(PAPER_ALGORITHMS), metavar="NAME",
-                   help="laws to run (default the paper's four; 'all': every installed one)")
+                   help="laws to run ('all': every installed one)")
     p.add_argument("--no-frequency-response", action="store_true",
                    help="leave out the offline frequency response of the five built-in laws "
                         "and the run's others (Bode and surplus-force figures, 11-19 s)")

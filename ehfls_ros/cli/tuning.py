@@ -59,10 +59,10 @@ def add_parsers(sub: Subparsers) -> None:
     p = sub.add_parser("robustness", help="Monte-Carlo study: every law on the same drawn "
                        "plants (docs/results.md, robustness)")
     p.add_argument("--algorithms", nargs="+", default=list(laws.BUILTIN), metavar="NAME",
-                   help="installed laws (default the built-in five: the paper's four and "
-                        "abc_beta; 'all')")
+                   help="installed laws, or 'all': every one; unless given the built-in "
+                        "five, the paper's four and abc_beta")
     p.add_argument("--scenarios", nargs="+", default=list(scenarios.PAPER), metavar="NAME",
-                   help="the paper's random and step (default) or named scenarios "
+                   help="the paper's random and step, or named scenarios "
                         "(config/holdout.yaml, config/scenarios.yaml)")
     p.add_argument("--draws", type=int, default=100, help="plants drawn from the uncertainty")
     p.add_argument("--uncertainty", metavar="FILE",
@@ -70,7 +70,7 @@ def add_parsers(sub: Subparsers) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--duration", type=positive, default=5.0, help="seconds per run")
     p.add_argument("--jobs", type=int, default=os.cpu_count() or 1,
-                   help="local worker processes (default: every core)")
+                   help="local worker processes (unless given, one per core)")
     p.add_argument("--scheduler", metavar="ADDRESS",
                    help="run on this Dask cluster (dask.distributed) instead of local processes")
     p.add_argument("--out", default="out/robustness", metavar="DIR")
