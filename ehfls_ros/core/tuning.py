@@ -112,6 +112,22 @@ class Robust:
         return float(np.quantile(values, 0.9))
 
 
+def objective_text(plant_model: str, robust: Robust | None) -> str:
+    """What a tuning minimised, as its report and gains file say it."""
+    return (f"mean RMSE (N) of random and step on the rig preset, {plant_model} plant"
+            + ("" if robust is None else
+               f", {robust.statistic} over {len(robust.plants)} drawn plants"))
+
+
+def gains_header(budget: int, duration: float, plant_model: str, robust: Robust | None) -> str:
+    """The comment a tuned gains file starts with: how its gains were found."""
+    return ("# Controller gains, SI units (see the schema in ehfls_ros/core/controllers.py).\n"
+            "# Written by `ehfls tune` (docs/tuning.md): every controller tuned by the same "
+            f"procedure\n# and budget ({budget} evaluations of {duration:g} s runs, tuning seed "
+            f"{TUNING_SEED}); objective:\n# {objective_text(plant_model, robust)}.\n"
+            "# Table 2 mapping: docs/controllers.md.\n")
+
+
 def robust_plants(uncertainty: Uncertainty, count: int, statistic: str = "mean") -> Robust:
     """``count`` plants of ``uncertainty`` drawn with the tuning seed."""
     return Robust(tuple(uncertainty.draw(TUNING_SEED, i) for i in range(count)), statistic)
@@ -275,18 +291,13 @@ def run_tuning(rig: RigParams, base: ControllerConfig, experiment: ExperimentPar
     cfg = base
     for r in results:
         cfg = cfg.with_gains(r.algorithm, **r.best_gains)
-    header = (
-        "# Controller gains, SI units (see the schema in ehfls_ros/core/controllers.py).\n"
-        "# Written by `ehfls tune` (docs/tuning.md): every controller tuned by the same procedure\n"
-        f"# and budget ({budget} evaluations of {duration:g} s random + step runs on the rig preset,\n"
-        f"# tuning seed {TUNING_SEED}). Table 2 mapping: docs/controllers.md.\n"
-    )
-    out.write_text(header + yaml.safe_dump(cfg.to_mapping(), sort_keys=False))
+    out.write_text(gains_header(budget, duration, rig.plant_model, robust)
+                   + yaml.safe_dump(cfg.to_mapping(), sort_keys=False))
     report.write_text(json.dumps({
         "procedure": {"budget": budget, "duration": duration, "seed": TUNING_SEED,
-                      "objective": "mean RMSE (N) of random and step on the rig preset"
-                      + ("" if robust is None else f", {robust.statistic} over {len(robust.plants)} "
-                         "drawn plants"),
+                      "objective": objective_text(rig.plant_model, robust),
+                      "plant_model": rig.plant_model,
+                      "robust_plants": [] if robust is None else [dict(p) for p in robust.plants],
                       "nested": {a: NESTED[a][0] for a in algorithms if a in NESTED
                                  and NESTED[a][0] in algorithms},
                       "search": ("128 scrambled Sobol points in a log10 box (start point first), then "

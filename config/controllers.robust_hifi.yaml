@@ -1,0 +1,116 @@
+# Controller gains, SI units (see the schema in ehfls_ros/core/controllers.py).
+# Written by `ehfls tune` (docs/tuning.md): every controller tuned by the same procedure
+# and budget (600 evaluations of 2 s runs, tuning seed 1000); objective:
+# mean RMSE (N) of random and step on the rig preset, hifi plant, mean over 8 drawn plants.
+# Table 2 mapping: docs/controllers.md.
+pid_vf:
+  kp: 1.545299566830682e-07
+  ki: 3.469168000447777e-06
+  kd: 4.890810281446112e-08
+  derivative_cutoff: 100.0
+  kvf: 27.705015653538222
+  krf: 2.48488431412957e-06
+backstepping:
+  k1: 188.6484178101441
+  k2: 235.13908317071366
+  k3: 130.66879398751902
+  c2: 0.1
+  c3: 2.13469908302558
+  f1: 3.099757529892384
+  f2: 1013.9099578363775
+  f3: 16168306030.868256
+  eps1: 50.0
+  eps2: 5000.0
+  eps3: 500000.0
+  rate_theta2: 0.1
+  rate_theta4: 0.1
+  rate_theta5: 0.1
+  rate_theta6: 0.1
+  theta_low: 0.25
+  theta_high: 4.0
+  identification_rate: 10.0
+  rate_xi1: 0.001
+  rate_xi2: 0.001
+  rate_xi3: 0.001
+  fuzzy_sets: 7
+  fuzzy_weight_bound: 3.0
+  fuzzy_leakage: 1.0
+  blend_time: 0.1
+abc:
+  k1: 264.40436649835004
+  k2: 59.76528500903959
+  k3: 27.267246934176896
+  c2: 441.1259099559662
+  c3: 69221.29792796657
+  f1: 1667.6293221718176
+  f2: 8014121.771623732
+  f3: 9286912945.668316
+  eps1: 50.0
+  eps2: 5000.0
+  eps3: 500000.0
+  rate_theta2: 1.4030091738634356
+  rate_theta4: 0.015221138122897914
+  rate_theta5: 0.7257756694490566
+  rate_theta6: 0.1
+  theta_low: 0.25
+  theta_high: 4.0
+  identification_rate: 10.0
+  rate_xi1: 0.001
+  rate_xi2: 0.001
+  rate_xi3: 0.001
+  fuzzy_sets: 7
+  fuzzy_weight_bound: 3.0
+  fuzzy_leakage: 1.0
+  blend_time: 0.1
+nafbc:
+  k1: 254.23898437685534
+  k2: 59.140579944010625
+  k3: 22.3697345274222
+  c2: 754.3324322638789
+  c3: 66906.20710961512
+  f1: 637.2282016436494
+  f2: 7329432.317742003
+  f3: 11408383516.739141
+  eps1: 50.0
+  eps2: 5000.0
+  eps3: 500000.0
+  rate_theta2: 2.2738075228346646
+  rate_theta4: 0.011305638946181298
+  rate_theta5: 1.217837051766183
+  rate_theta6: 0.1
+  theta_low: 0.25
+  theta_high: 4.0
+  identification_rate: 10.0
+  rate_xi1: 0.00010405586129663521
+  rate_xi2: 0.0001
+  rate_xi3: 0.00014040791644159928
+  fuzzy_sets: 7
+  fuzzy_weight_bound: 3.0
+  fuzzy_leakage: 1.0
+  blend_time: 0.1
+abc_beta:
+  k1: 297.869850641543
+  k2: 55.048276621481584
+  k3: 31.13496742126439
+  c2: 550.5023926166805
+  c3: 70481.73399623977
+  f1: 587.7339644487499
+  f2: 6275579.890095458
+  f3: 9177622929.989685
+  eps1: 50.0
+  eps2: 5000.0
+  eps3: 500000.0
+  rate_theta2: 1.6738784821894033
+  rate_theta4: 0.01995193582138201
+  rate_theta5: 0.9816996687562302
+  rate_theta6: 0.00015234123936815427
+  theta_low: 0.25
+  theta_high: 4.0
+  identification_rate: 0.01586424322910172
+  rate_xi1: 0.001
+  rate_xi2: 0.001
+  rate_xi3: 0.001
+  fuzzy_sets: 7
+  fuzzy_weight_bound: 3.0
+  fuzzy_leakage: 1.0
+  blend_time: 0.1
