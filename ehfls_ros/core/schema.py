@@ -44,6 +44,12 @@ def load_yaml_text(text: str) -> Any:
     return yaml.load(text, Loader=_Loader)
 
 
+def yaml_error_line(exc: yaml.YAMLError) -> int | None:
+    """The line (from 1) a YAML parser error points at, if it says one."""
+    mark = getattr(exc, "problem_mark", None)
+    return mark.line + 1 if mark is not None else None
+
+
 def compose_yaml_text(text: str) -> Any:
     """The node tree of ``load_yaml_text``'s document: keys with their lines (start_mark)."""
     return yaml.compose(text, Loader=_Loader)
@@ -186,8 +192,8 @@ def read_yaml(path: Path) -> dict[str, Any]:
     try:
         data = load_yaml_text(text)
     except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        line = f" at line {mark.line + 1}" if mark is not None else ""
+        n = yaml_error_line(exc)
+        line = f" at line {n}" if n is not None else ""
         raise ConfigError(f"{path}: not valid YAML{line}") from None
     if not isinstance(data, dict):
         raise ConfigError(f"{path}: expected a mapping at the top level")

@@ -20,7 +20,7 @@ from ..core.mismatch import Rigs, load_rigs
 from ..core.params import PRESETS
 from ..core.reference import ReferenceParams
 from ..core.scenarios import names as scenario_names
-from ..core.schema import load_yaml_text
+from ..core.schema import load_yaml_text, yaml_error_line
 from ..interface import CLOCK_MODES, DEFAULT_LAYOUT, DEFAULT_NAMESPACE, STORAGES
 
 
@@ -205,8 +205,8 @@ def read_faults(path: str) -> tuple[Fault, ...]:
     except OSError as exc:
         raise LaunchError(f"--faults {p}: cannot be read ({exc.strerror})") from None
     except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        line = f" at line {mark.line + 1}" if mark is not None else ""
+        n = yaml_error_line(exc)
+        line = f" at line {n}" if n is not None else ""
         raise LaunchError(f"--faults {p}: not valid YAML{line}") from None
     except EhflsError as exc:
         raise LaunchError(str(exc)) from None

@@ -25,7 +25,13 @@ from ..core.config import load_controllers, load_experiment
 from ..core.disturbance import DisturbanceProfileParams
 from ..core.errors import EhflsError
 from ..core.reference import ReferenceParams
-from ..core.schema import compose_yaml_text, from_mapping, load_yaml_text, to_mapping
+from ..core.schema import (
+    compose_yaml_text,
+    from_mapping,
+    load_yaml_text,
+    to_mapping,
+    yaml_error_line,
+)
 from ..parameters import NODE_PARAMS, ros_values
 from .options import LaunchError
 
@@ -57,8 +63,8 @@ def read_params_file(path: Path, namespace: str) -> list[UserParam]:
         root = compose_yaml_text(text)
         data = load_yaml_text(text)
     except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        line = f":{mark.line + 1}" if mark is not None else ""
+        n = yaml_error_line(exc)
+        line = f":{n}" if n is not None else ""
         problem = getattr(exc, "problem", None) or "not valid YAML"
         raise LaunchError(f"--params-file {path}{line}: {problem}") from None
     if data is None:
