@@ -32,6 +32,7 @@ from ..core.schema import (
     to_mapping,
     yaml_error_line,
 )
+from ..interface import CONTROLLER, DISTURBANCE, REFERENCE
 from ..parameters import NODE_PARAMS, ros_values
 from .options import LaunchError
 
@@ -101,7 +102,7 @@ def known_names(node: str) -> tuple[str, ...]:
     names = [f.name for f in dataclasses.fields(NODE_PARAMS[node])]
     for prefix, cls, skip in _GROUPS.get(node, ()):
         names += [f"{prefix}{f.name}" for f in dataclasses.fields(cls) if f.name not in skip]
-    if node == "controller":
+    if node == CONTROLLER:
         names += [f"{law}.{g.name}" for law, spec in laws.installed().items()
                   for g in dataclasses.fields(spec.gains)]
     return (*names, *ROS_OWN)
@@ -171,20 +172,20 @@ def _is_field(node: str, name: str) -> bool:
 def _group(node: str, name: str, values: Mapping[str, Any]) -> tuple[str, Any]:
     """The prefix of ``name``'s group and the group's defaults as the node takes them."""
     prefix = name.split(".", 1)[0] + "."
-    if node == "controller":
+    if node == CONTROLLER:
         path = values.get("controllers_config") or None
         return prefix, load_controllers(Path(path) if path else None).gains(prefix[:-1])
     path = values.get("experiment_config") or None
     experiment = load_experiment(Path(path) if path else None)
-    if node == "reference_generator":
+    if node == REFERENCE:
         return prefix, experiment.reference
     # the disturbance actuator: its scenario gives the kind (profile.scenario is no name)
     return prefix, experiment.disturbance(str(values.get("scenario", "random")))
 
 
 _GROUPS: dict[str, tuple[tuple[str, type, tuple[str, ...]], ...]] = {
-    "reference_generator": (("reference.", ReferenceParams, ()),),
-    "disturbance_actuator": (("profile.", DisturbanceProfileParams, ("scenario",)),),
+    REFERENCE: (("reference.", ReferenceParams, ()),),
+    DISTURBANCE: (("profile.", DisturbanceProfileParams, ("scenario",)),),
 }
 
 
