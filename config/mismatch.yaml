@@ -28,5 +28,5 @@ late_command:
   reason: "a slower target or a network hop: the command answering sample k reaches the D/A one sample later"
   factors: {command_delay: 1}
 warming_oil:
-  reason: "oil warming over a run and air coming out of solution: beta_e changes by +-30 % during it"
+  reason: "oil warming over a run and air coming out of solution: beta_e off by up to +-30 %, drifting with a 60 s period"
   factors: {bulk_modulus_drift: 0.3}

@@ -18,7 +18,7 @@ from .core import laws, scenarios
 from .core.config import load_controllers, load_experiment, load_rig
 from .core.identify import Record
 from .core.metrics import Metrics, compute_metrics
-from .core.mismatch import Rigs, check_factors, design_model, load_rigs, scaled
+from .core.mismatch import Rigs, check_factors, design_model, factor_text, load_rigs, scaled
 from .core.mismatch import mismatch as load_mismatch
 from .core.paper import PAPER_ALGORITHMS, PAPER_TABLES
 from .core.params import RigParams
@@ -426,7 +426,7 @@ def _truth_line(rigs: dict[str, Any]) -> str:
     name = rigs.get("mismatch", "nominal")
     if name == "nominal" and rigs.get("plant_config") == rigs.get("model_config"):
         return "The plant's true parameters are the controllers' model (no mismatch)."
-    factors = ", ".join(f"{k} x{v:g}" for k, v in (rigs.get("mismatch_factors") or {}).items())
+    factors = ", ".join(factor_text(k, v) for k, v in (rigs.get("mismatch_factors") or {}).items())
     return (f"The plant's truth differs from the controllers' model: mismatch `{name}` "
             f"({factors or 'no factors'}; {rigs.get('mismatch_reason', '')}), plant config "
             f"`{rigs.get('plant_config') or 'config/rig.yaml'}`, model config "

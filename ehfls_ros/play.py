@@ -30,7 +30,7 @@ def matched_text(topics: int, unread: list[str], messages: int, span: float, rat
     found = ("every topic has a subscriber" if not unread else
              f"{topics - len(unread)} of {topics} topics have a subscriber (none yet: "
              f"{', '.join(unread)}; their messages go out unread)")
-    return f"{found}; playing {messages} messages, {span:.3f} s of the bag at rate {rate:g}"
+    return f"{found}; playing {messages} messages of a {span:.3f} s bag at rate {rate:g}"
 
 
 def _messages(conns: list[Connection]) -> int:
@@ -66,13 +66,14 @@ def play(path: Path, rate: float = 1.0, topics: list[str] | None = None, clock: 
         # every publisher has one (or the discovery time has passed), then a moment more for
         # the subscriber's side of the match
         names = {c.id: c.topic for c in conns}
+        played = sorted(set(names.values()))
         _say(f"waiting up to {2 * DISCOVERY_WAIT:g} s for a subscriber of each of "
-             f"{len(pubs)} topics ({', '.join(sorted(set(names.values())))})")
+             f"{len(played)} topics ({', '.join(played)})")
         end = time.monotonic() + 2 * DISCOVERY_WAIT
         while time.monotonic() < end and not all(p.get_subscription_count() for p in pubs.values()):
             rclpy.spin_once(node, timeout_sec=0.05)
         unread = sorted({names[i] for i, p in pubs.items() if not p.get_subscription_count()})
-        _say(matched_text(len(pubs), unread, _messages(conns), reader.duration / 1e9, rate))
+        _say(matched_text(len(played), unread, _messages(conns), reader.duration / 1e9, rate))
         end = time.monotonic() + 1.5  # the reader's side of the match can lag the writer's
         while time.monotonic() < end:
             rclpy.spin_once(node, timeout_sec=0.05)

@@ -325,8 +325,8 @@ def test_play_feeds_a_metrics_node(lockstep_bag, tmp_path):
             assert played.stderr.splitlines()[0] == (
                 "play: waiting up to 5 s for a subscriber of each of 3 topics (/ehfls/force, "
                 "/ehfls/reference, /ehfls/valve_command)"), played.stderr
-            assert re.fullmatch(rf"play: every topic has a subscriber; playing {n} messages, "
-                                r"\d+\.\d{3} s of the bag at rate 2",
+            assert re.fullmatch(rf"play: every topic has a subscriber; playing {n} messages of a "
+                                r"\d+\.\d{3} s bag at rate 2",
                                 played.stderr.splitlines()[1]), played.stderr
             # it has taken every played sample (it says so once a second)
             wait_for_status("metrics", "/metrics", "paired_samples", 2000, within=60.0)

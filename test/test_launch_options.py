@@ -104,13 +104,44 @@ def test_an_existing_bag_is_refused_before_anything_starts(tmp_path):
     ("plant_sim:\n  ros__parameters:\n    seed: [\n", r"p.yaml:4: expected the node content"),
     ("/other/plant_sim:\n  ros__parameters:\n    seed: 3\n",
      r"p.yaml:1: /other/plant_sim: the section is for namespace '/other'"),
-    ("/ehfls/no_node:\n  ros__parameters:\n    seed: 3\n", r"p.yaml:3: no node 'no_node'"),
+    ("/ehfls/no_node:\n  ros__parameters:\n    seed: 3\n", r"p.yaml:1: /ehfls/no_node: no node 'no_node'"),
+    ("/ehfls/no_node:\n  ros__parameters: {}\n", r"p.yaml:1: /ehfls/no_node: no node 'no_node'"),
+    # a section given twice took the second's values for the first's names
+    ("/ehfls/plant_sim:\n  ros__parameters:\n    seed: 3\n/ehfls/plant_sim:\n"
+     "  ros__parameters:\n    duration: 2.0\n",
+     r"p.yaml:4: /ehfls/plant_sim: given twice \(first at line 1\)"),
+    ("/ehfls/controller:\n  ros__parameters:\n    controllers_config: /nonexistent.yaml\n",
+     r"p.yaml:3: controller.controllers_config: no such file /nonexistent.yaml"),
+    ("/ehfls/controller:\n  ros__parameters:\n    algorithm: bogus\n",
+     r"p.yaml:3: controller: unknown algorithm 'bogus'"),
 ])
 def test_a_bad_value_in_the_params_file_is_refused_before_anything_starts(tmp_path, text, match):
     with pytest.raises(LaunchError, match=match) as info:
         launch(LaunchOptions(out_dir=str(tmp_path / "out"), params_file=_bad_params(tmp_path, text)))
     assert "\n" not in str(info.value)
     assert not list((tmp_path / "out").glob("*.log"))  # no process was started
+
+
+@pytest.mark.parametrize("text", [
+    # a rule over two fields sees both (it refused the first line alone)
+    "/ehfls/reference_generator:\n  ros__parameters:\n    reference.kind: stepped_sine\n"
+    "    reference.stepped_frequencies: [5.0, 7.5, 10.0]\n    reference.stepped_periods: [3, 4, 5]\n",
+    # section keys as rcl reads them: no leading slash, wildcards, nested namespaces
+    "ehfls/plant_sim:\n  ros__parameters:\n    seed: 3\n",
+    "/*/plant_sim:\n  ros__parameters:\n    seed: 3\n",
+    "/ehfls/*:\n  ros__parameters:\n    seed: 3\n",
+    "ehfls:\n  plant_sim:\n    ros__parameters:\n      seed: 3\n",
+])
+def test_a_valid_params_file_of_each_form_is_taken(tmp_path, text):
+    from ehfls_ros.launch.compose import node_params
+    from ehfls_ros.launch.topology import groups
+
+    o = LaunchOptions(params_file=_bad_params(tmp_path, text))
+    params = node_params(o, tmp_path, 0.0, groups("grouped", recorder=False))
+    if "seed" in text:
+        assert params["plant_sim"]["seed"] == 3
+    else:
+        assert params["reference_generator"]["reference.stepped_periods"] == [3, 4, 5]
 
 
 def test_the_params_file_reaches_the_nodes_typed_as_they_declare_it(tmp_path):

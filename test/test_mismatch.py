@@ -52,6 +52,15 @@ def test_a_setting_is_set_to_its_value_not_scaled():
     assert case.describe().startswith("late_command (command_delay = 1: ")
 
 
+def test_the_ideal_preset_has_no_delay_and_a_mismatch_on_it_does():
+    rig = load_rig("rig")
+    delayed = dataclasses.replace(rig, effects=dataclasses.replace(
+        rig.effects, command_delay=2, command_start=7))
+    ideal = delayed.with_preset("ideal").effects
+    assert (ideal.command_delay, ideal.command_start) == (0, 0)
+    assert load_rigs("ideal", mismatch_name="late_command").truth.effects.command_delay == 1
+
+
 def test_beta_e_changes_during_a_run_within_its_amplitude_and_not_without_one():
     from ehfls_ros.core.rig import LoadRig
 

@@ -267,8 +267,8 @@ def test_the_hardware_starts_at_rest_and_integrates_the_held_command():
 @pytest.mark.parametrize("delay", [1, 2])
 def test_a_command_delay_of_n_samples_puts_sample_ks_answer_on_the_valve_at_k_plus_n(delay):
     """effects.command_delay: the D/A takes the answer to sample k - n at sample k, nothing
-    before sample n (the valve stays at null), so the integration is the undelayed one's
-    shifted by n samples."""
+    before sample n (the valve stays at null): the valve sees the undelayed valve's commands
+    n samples late."""
     late, now = _hardware(command_delay=delay), _hardware()
     commands = [0.1 * (k + 1) for k in range(12)]
     held_late, held_now = [], []
@@ -279,6 +279,16 @@ def test_a_command_delay_of_n_samples_puts_sample_ks_answer_on_the_valve_at_k_pl
             out.append(hw.held)
     assert held_late[:delay] == [0.0] * delay
     assert held_late[delay:] == held_now[:-delay]
+
+
+def test_the_late_start_counts_the_answered_sample_and_the_delay_follows_it():
+    hw = _hardware(command_start=3, command_delay=2)
+    held = []
+    for k in range(8):
+        hw.sample(k, _dist().true)
+        hw.actuate(k, 1.0, _dist(), 0.0)
+        held.append(hw.held)
+    assert held[:5] == [0.0] * 5 and held[5] == pytest.approx(1.0, abs=0.01)  # 3 + 2
 
 
 def test_before_the_command_start_no_command_reaches_the_valve():

@@ -35,12 +35,25 @@ def test_a_node_process_runs_at_the_priority_it_is_given():
     assert _probe("0").stdout.split() == ["0", "0"]
 
 
-@pytest.mark.skipif(not fifo_permitted(), reason="SCHED_FIFO is not permitted here")
-def test_a_node_started_by_hand_runs_at_normal_priority_unless_asked():
-    """Unasked, a process keeps normal scheduling (it took SCHED_FIFO 50 before); asked by
-    EHFLS_RT_PRIORITY (which ``ehfls run --rt-priority`` and the launcher set), it takes it."""
+def test_a_node_process_takes_sched_fifo_only_when_asked():
+    """What run_nodes calls before rclpy.init: unasked, a process keeps normal scheduling (it
+    took SCHED_FIFO 50); run_nodes asks for nothing of its own."""
+    import inspect
+
+    from ehfls_ros.ros import runner
+
     env = {k: v for k, v in os.environ.items() if k != "EHFLS_RT_PRIORITY"}
-    for extra, expected in (({}, ["0", "0"]), ({"EHFLS_RT_PRIORITY": "0"}, ["0", "0"]),
+    done = subprocess.run([sys.executable, "-c", PROBE], capture_output=True, text=True,
+                          env=env, timeout=60)
+    assert done.stdout.split() == ["0", "0"], done.stderr
+    assert "apply_realtime_priority()" in inspect.getsource(runner.run_nodes)
+
+
+@pytest.mark.skipif(not fifo_permitted(), reason="SCHED_FIFO is not permitted here")
+def test_asked_by_the_environment_a_node_process_takes_the_priority():
+    """EHFLS_RT_PRIORITY, which ``ehfls run --rt-priority`` and the launcher set."""
+    env = {k: v for k, v in os.environ.items() if k != "EHFLS_RT_PRIORITY"}
+    for extra, expected in (({"EHFLS_RT_PRIORITY": "0"}, ["0", "0"]),
                             ({"EHFLS_RT_PRIORITY": "12"}, ["12", "12"])):
         done = subprocess.run([sys.executable, "-c", PROBE], capture_output=True, text=True,
                               env={**env, **extra}, timeout=60)
@@ -49,7 +62,7 @@ def test_a_node_started_by_hand_runs_at_normal_priority_unless_asked():
 
 @pytest.mark.parametrize("own, given, expected", [
     ([], None, None), (["--rt-priority", "50"], None, 50), (["--rt-priority=7"], None, 7),
-    ([], 0, 0), (["--rt-priority", "3"], 9, 3)])
+    ([], 0, 0), (["--rt-priority", "3"], 9, 3), (["--rt-priority", "5", "--rt-priority=6"], None, 6)])
 def test_ehfls_run_takes_the_priority_before_or_after_the_node(own, given, expected):
     from ehfls_ros.cli.graph import _run_priority
 
@@ -60,7 +73,7 @@ def test_ehfls_run_takes_the_priority_before_or_after_the_node(own, given, expec
     (["plant_sim", "--rt-priority", "120"], "--rt-priority must be 0 (off) to 99, got 120"),
     (["--rt-priority", "-1", "plant_sim"], "--rt-priority must be 0 (off) to 99, got -1"),
     (["plant_sim", "--rt-priority"], "--rt-priority must be an integer, got ''"),
-    (["plant_sim", "--bogus"], "unknown option '--bogus' (the nodes' parameters go after "
+    (["plant_sim", "--bogus"], "unknown argument '--bogus' (the nodes' parameters go after "
                                "--ros-args"),
 ])
 def test_ehfls_run_refuses_a_bad_option_in_one_line_before_the_node_starts(args, match):

@@ -118,19 +118,21 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 def _run_priority(given: int | None, own: list[str]) -> int | None:
     """``ehfls run``'s --rt-priority, before the node or after it (``own``: the arguments
-    after the node and before --ros-args, of which it is the only one)."""
-    rest = list(own)
-    for i, a in enumerate(rest):
+    after the node and before --ros-args, of which it is the only one; given twice, the
+    last counts, as argparse's)."""
+    rest: list[str] = []
+    args = iter(own)
+    for a in args:
         if a == "--rt-priority" or a.startswith("--rt-priority="):
-            value = a.partition("=")[2] if "=" in a else (rest[i + 1] if i + 1 < len(rest) else "")
-            del rest[i:i + (1 if "=" in a else 2)]
+            value = a.partition("=")[2] if "=" in a else next(args, "")
             try:
                 given = int(value)
             except ValueError:
                 raise CliError(f"--rt-priority must be an integer, got {value!r}") from None
-            break
+        else:
+            rest.append(a)
     if rest:
-        raise CliError(f"unknown option {rest[0]!r} (the nodes' parameters go after "
+        raise CliError(f"unknown argument {rest[0]!r} (the nodes' parameters go after "
                        "--ros-args: -p NAME:=VALUE)")
     if given is not None and not 0 <= given <= 99:
         raise CliError(f"--rt-priority must be 0 (off) to 99, got {given}")

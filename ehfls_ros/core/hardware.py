@@ -68,7 +68,8 @@ class LoadHardware:
         interlocks, held over [t_k, t_(k+1)) while the sample integrates through the valve's
         and the cylinder's injected faults; the interlocks' events. With a command delay of
         n samples the D/A takes the command that answered sample k - n (none for the first
-        n); before ``command_start`` none arrives. ``reference``: sample k's
+        n); the answers to the samples before ``command_start`` never arrive, so the first
+        reaches the D/A at command_start + n. ``reference``: sample k's
         force reference (N, for the following-error detector); ``silent``, ``lag``: the
         watchdog's accounting in realtime (SafetySupervisor.step)."""
         if k < self._first_in_time:

@@ -156,7 +156,9 @@ class HifiLoadRig(LoadRig):
         c_in = ct - 0.5 * c_ex
         xe0, ve0, ae0 = dist.position, dist.velocity, dist.acceleration
         kf, area, mass = self._kf, self._area, self._mass
-        beta = self._beta * self.bulk_modulus_factor(self.t)
+        # the chambers' oil drifts; the supply line's (accumulator_capacitance) is the
+        # pump's side, at the nominal beta_e
+        beta = self._beta if self._beta_var == 0.0 else self._beta * self.bulk_modulus_factor(self.t)
         gap, fc, vs = self._half_gap, self._fc, self._vs
         f_break, v_st = self._f_break, self._v_stribeck
         spool, wn2, zw = self._spool, self._wn2, self._2zwn

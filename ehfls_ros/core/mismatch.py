@@ -54,6 +54,7 @@ class Setting:
     low: float
     high: float
     integer: bool  # a whole number of samples
+    tabulated: bool = False  # a study's report has a table by its value (a few values)
 
 
 SETTINGS: dict[str, Setting] = {
@@ -62,12 +63,17 @@ SETTINGS: dict[str, Setting] = {
         "run (air coming out of solution, oil temperature)", 0.0, 0.9, False),
     "command_delay": Setting(
         "effects.command_delay", "the command's computation and transport delay [samples]",
-        0, 10, True),
+        0, 10, True, tabulated=True),
     "late_start": Setting(
         "effects.command_start", "samples before the controller's first command is in time "
         "(the late start of a realtime run)", 0, 1000, True),
 }
 UNCERTAIN = (*PARAMETERS, *SETTINGS)  # every name a mismatch or a draw may give
+
+
+def factor_text(name: str, value: float) -> str:
+    """A factor or a setting as a report says it: ``bulk_modulus x0.5``, ``command_delay = 1``."""
+    return f"{name} = {value:g}" if name in SETTINGS else f"{name} x{value:g}"
 
 
 def check_factors(factors: Mapping[str, float], where: str) -> dict[str, float]:
@@ -145,8 +151,7 @@ class Mismatch:
         return scaled(rig, dict(self.factors))
 
     def describe(self) -> str:
-        parts = ", ".join(f"{n} = {f:g}" if n in SETTINGS else f"{n} x{f:g}"
-                          for n, f in self.factors)
+        parts = ", ".join(factor_text(n, f) for n, f in self.factors)
         return f"{self.name} ({parts}: {self.reason})"
 
 

@@ -133,8 +133,9 @@ class EffectParams:
         0, "samples", "computation and transport delay of the command: the D/A applies the "
         "command answering sample k at sample k + command_delay", 0, 10)
     command_start: int = param(
-        0, "samples", "the controller's first commands arrive too late until this sample (the "
-        "late start of a realtime run): before it the valve has no command", 0, 1000)
+        0, "samples", "the answers to the samples before this one never arrive (the late start "
+        "of a realtime run): the first command that does answers this sample, and reaches "
+        "the D/A command_delay samples later", 0, 1000)
     joint_clearance: bool = True
     clearance: float = param(
         20e-6, "m", "total clearance (dead band) of the spherical joints", 0.0, 1e-3
@@ -144,8 +145,10 @@ class EffectParams:
         validate_fields(self)
 
     def all_off(self) -> EffectParams:
+        """Every effect off (the ``ideal`` preset): the flags, and the command's delay and
+        late start (beta_e's drift is off with time_varying_parameters)."""
         flags = {f.name: False for f in dataclasses.fields(self) if f.type in (bool, "bool")}
-        return dataclasses.replace(self, **flags)
+        return dataclasses.replace(self, **flags, command_delay=0, command_start=0)
 
 
 @dataclass(frozen=True)

@@ -167,6 +167,9 @@ class LoadRig:
         phase_rng = np.random.default_rng([seed, 71])
         self._phase_b, self._phase_c = [float(p) for p in phase_rng.uniform(0, 2 * np.pi, 2)]
         self._phase_beta = float(np.random.default_rng([seed, 72]).uniform(0, 2 * np.pi))
+        # beta_e's drift amplitude, 0 where it is off (none, or no time-varying parameters)
+        self._beta_var = fx.bulk_modulus_variation if fx.time_varying_parameters else 0.0
+        self._beta_period = fx.bulk_modulus_period
         self._noise = [NoiseSource([seed, 100 + i]) for i in range(3)]
         sens = params.sensors
         self._vel_filter = SecondOrderDifferentiator(sens.velocity_filter_cutoff, self._dt)
@@ -189,11 +192,10 @@ class LoadRig:
 
     def bulk_modulus_factor(self, t: float) -> float:
         """beta_e at ``t`` over its nominal value (1.0 exactly without a variation)."""
-        fx = self.params.effects
-        if fx.bulk_modulus_variation == 0.0:
+        if self._beta_var == 0.0:
             return 1.0
-        return self._drift(1.0, fx.bulk_modulus_variation, fx.bulk_modulus_period,
-                           self._phase_beta, t)
+        return 1.0 + self._beta_var * math.sin(2.0 * math.pi * t / self._beta_period
+                                               + self._phase_beta)
 
     def _drift(self, nominal: float, amplitude: float, period: float, phase: float,
                t: float) -> float:
@@ -245,7 +247,8 @@ class LoadRig:
         ct = self.true_leakage(self.t) * self.leak_factor
         xe0, ve0, ae0 = dist.position, dist.velocity, dist.acceleration
         kf, area, mass, ps, kq = self._kf, self._area, self._mass, self._ps, self._kq
-        chyd = self._c_hyd * self.bulk_modulus_factor(self.t)
+        chyd = self._c_hyd if self._beta_var == 0.0 else \
+            self._c_hyd * self.bulk_modulus_factor(self.t)
         gap, fc, vs = self._half_gap, self._fc, self._vs
         spool, wn2, zw = self._spool, self._wn2, self._2zwn
         h = self._h

@@ -472,7 +472,7 @@ def report_markdown(study: Study, labels: Callable[[str], str], figures: Sequenc
                      f"{d['median_difference']:+.0f} | {100 * d['a_better_fraction']:.0f} % |")
     lines.append("")
     for param, table in s.get("by_setting", {}).items():
-        if param == "late_start":  # tens of values: the sensitivity column says it
+        if not SETTINGS[param].tabulated:  # tens of values: the sensitivity column says it
             continue
         values = sorted({int(v) for per_law in table.values() for cells in per_law.values()
                          for v in cells}, key=int)

@@ -50,6 +50,15 @@ def yaml_error_line(exc: yaml.YAMLError) -> int | None:
     return mark.line + 1 if mark is not None else None
 
 
+def construct_yaml_node(node: Any) -> Any:
+    """The value of one node of :func:`compose_yaml_text`'s tree, as load_yaml_text reads it."""
+    loader = _Loader("")
+    try:
+        return loader.construct_document(node)
+    finally:
+        loader.dispose()
+
+
 def compose_yaml_text(text: str) -> Any:
     """The node tree of ``load_yaml_text``'s document: keys with their lines (start_mark)."""
     return yaml.compose(text, Loader=_Loader)

@@ -112,19 +112,20 @@ class Robust:
         return float(np.quantile(values, 0.9))
 
 
-def objective_text(plant_model: str, robust: Robust | None) -> str:
+def objective_text(preset: str, plant_model: str, robust: Robust | None) -> str:
     """What a tuning minimised, as its report and gains file say it."""
-    return (f"mean RMSE (N) of random and step on the rig preset, {plant_model} plant"
+    return (f"mean RMSE (N) of random and step on the {preset} preset, {plant_model} plant"
             + ("" if robust is None else
                f", {robust.statistic} over {len(robust.plants)} drawn plants"))
 
 
-def gains_header(budget: int, duration: float, plant_model: str, robust: Robust | None) -> str:
+def gains_header(budget: int, duration: float, preset: str, plant_model: str,
+                 robust: Robust | None) -> str:
     """The comment a tuned gains file starts with: how its gains were found."""
     return ("# Controller gains, SI units (see the schema in ehfls_ros/core/controllers.py).\n"
             "# Written by `ehfls tune` (docs/tuning.md): every controller tuned by the same "
             f"procedure\n# and budget ({budget} evaluations of {duration:g} s runs, tuning seed "
-            f"{TUNING_SEED}); objective:\n# {objective_text(plant_model, robust)}.\n"
+            f"{TUNING_SEED}); objective:\n# {objective_text(preset, plant_model, robust)}.\n"
             "# Table 2 mapping: docs/controllers.md.\n")
 
 
@@ -291,11 +292,11 @@ def run_tuning(rig: RigParams, base: ControllerConfig, experiment: ExperimentPar
     cfg = base
     for r in results:
         cfg = cfg.with_gains(r.algorithm, **r.best_gains)
-    out.write_text(gains_header(budget, duration, rig.plant_model, robust)
+    out.write_text(gains_header(budget, duration, rig.preset, rig.plant_model, robust)
                    + yaml.safe_dump(cfg.to_mapping(), sort_keys=False))
     report.write_text(json.dumps({
         "procedure": {"budget": budget, "duration": duration, "seed": TUNING_SEED,
-                      "objective": objective_text(rig.plant_model, robust),
+                      "objective": objective_text(rig.preset, rig.plant_model, robust),
                       "plant_model": rig.plant_model,
                       "robust_plants": [] if robust is None else [dict(p) for p in robust.plants],
                       "nested": {a: NESTED[a][0] for a in algorithms if a in NESTED

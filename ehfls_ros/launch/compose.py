@@ -48,7 +48,8 @@ def node_params(o: LaunchOptions, out: Path, start_time: float, groups: Groups
     # A view is waited for in lockstep only: a lockstep run, faster than real time, would
     # otherwise be over before the view's process is up; it paces nothing after sample 0.
     view = ViewParams(port=o.view_port) if o.view else None
-    viewed = _viewed(view, o) if view is not None and o.clock == "lockstep" else ()
+    user = user_params(o)  # checked against the schemas once the launcher's are built
+    viewed = _viewed(view, user) if view is not None and o.clock == "lockstep" else ()
     sensors = tuple(sum(expected_readers(t, groups, viewed)) for t in PLANT_OUTPUTS)
     sources = tuple(expected_readers(t, groups, viewed)[0] for t in SOURCE_OUTPUTS)
     # the other publishers hold their first samples until their own readers are matched
@@ -110,7 +111,7 @@ def node_params(o: LaunchOptions, out: Path, start_time: float, groups: Groups
         params["disturbance_actuator"].update(
             {"scenario": o.profile.scenario,
              **{f"profile.{k}": v for k, v in to_mapping(o.profile).items() if k != "scenario"}})
-    apply(params, user_params(o) + options_params(o.extra))
+    apply(params, user + options_params(o.extra))
     return params
 
 
@@ -134,10 +135,10 @@ def _faults(faults: tuple[Fault, ...], targets: tuple[str, ...]) -> str:
     return json.dumps([f.as_dict() for f in faults if f.target in targets])
 
 
-def _viewed(view: ViewParams, o: LaunchOptions) -> tuple[str, ...]:
+def _viewed(view: ViewParams, user: list[UserParam]) -> tuple[str, ...]:
     """The topics the view reads: its own, or those the user's params file gives it."""
     topics: Any = view.topics
-    for p in user_params(o):
+    for p in user:
         if p.name == "topics" and p.node in (VIEWER, EVERY_NODE):
             topics = p.value
     return tuple(str(t) for t in topics) if isinstance(topics, (list, tuple)) else view.topics

@@ -27,8 +27,8 @@ from ..core.errors import EhflsError
 from ..core.reference import ReferenceParams
 from ..core.schema import (
     compose_yaml_text,
+    construct_yaml_node,
     from_mapping,
-    load_yaml_text,
     to_mapping,
     yaml_error_line,
 )
@@ -55,40 +55,67 @@ class UserParam:
 def read_params_file(path: Path, namespace: str) -> list[UserParam]:
     """The parameters of a ROS 2 params file, in file order; a one-line LaunchError naming
     the file and line of what is not one (a section without ``ros__parameters``, a section
-    of another namespace, YAML that does not parse)."""
+    of another namespace, a name given twice, YAML that does not parse). Section keys as
+    rcl reads them: ``node``, ``/ns/node``, ``ns/node``, nested ``ns: {node: ...}``, with
+    ``*`` (one token) and ``**`` (any) wildcards."""
     try:
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise LaunchError(f"--params-file {path}: cannot be read ({exc.strerror})") from None
     try:
         root = compose_yaml_text(text)
-        data = load_yaml_text(text)
     except yaml.YAMLError as exc:
         n = yaml_error_line(exc)
-        line = f":{n}" if n is not None else ""
+        at = f":{n}" if n is not None else ""
         problem = getattr(exc, "problem", None) or "not valid YAML"
-        raise LaunchError(f"--params-file {path}{line}: {problem}") from None
-    if data is None:
+        raise LaunchError(f"--params-file {path}{at}: {problem}") from None
+    if root is None:
         return []
-    if not isinstance(data, dict) or not isinstance(root, yaml.MappingNode):
+    if not isinstance(root, yaml.MappingNode):
         raise LaunchError(f"--params-file {path}: expected node sections with ros__parameters")
     out: list[UserParam] = []
-    for key_node, section_node in root.value:
-        key = str(key_node.value)
-        where = f"{path}:{key_node.start_mark.line + 1}: {key}"
+    for key, line, params_node in _sections(root, "", path):
+        where = f"{path}:{line}: {key}"
         node = _section_node(key, namespace, where)
-        section = data.get(key_node.value)
-        params_node = _child(section_node, "ros__parameters")
-        if not isinstance(section, dict) or params_node is None:
-            raise LaunchError(f"{where}: the section has no ros__parameters")
-        values = section["ros__parameters"]
-        if values is None:
+        if node != EVERY_NODE and node not in NODE_PARAMS:
+            raise LaunchError(f"{where}: no node {node!r} (the nodes: {', '.join(NODE_PARAMS)})")
+        if params_node is None or (isinstance(params_node, yaml.ScalarNode)
+                                   and params_node.tag.endswith(":null")):
             continue
-        if not isinstance(values, dict) or not isinstance(params_node, yaml.MappingNode):
+        if not isinstance(params_node, yaml.MappingNode):
             raise LaunchError(f"{where}: ros__parameters must be a mapping of names to values")
-        out += [UserParam(node, name, value, f"{path}:{line}")
-                for name, value, line in _flattened(values, params_node, "")]
+        out += [UserParam(node, name, value, f"{path}:{n}")
+                for name, value, n in _flattened(params_node, "", path)]
     return out
+
+
+def _sections(mapping: yaml.MappingNode, prefix: str, path: Path
+              ) -> list[tuple[str, int, Any]]:
+    """(key, line, its ros__parameters node) of every section, nested keys joined by /."""
+    out: list[tuple[str, int, Any]] = []
+    for k, v in _unique(mapping, path, prefix):
+        key, line = prefix + str(k.value), k.start_mark.line + 1
+        params = _child(v, "ros__parameters")
+        if params is not None:
+            out.append((key, line, params))
+        elif isinstance(v, yaml.MappingNode) and v.value and all(
+                isinstance(c, yaml.MappingNode) for _, c in v.value):  # ns: {node: ...}
+            out += _sections(v, key + "/", path)
+        else:
+            raise LaunchError(f"{path}:{line}: {key}: the section has no ros__parameters")
+    return out
+
+
+def _unique(mapping: yaml.MappingNode, path: Path, prefix: str) -> list[tuple[Any, Any]]:
+    """A mapping's (key, value) nodes; a key given twice is refused at its second line."""
+    seen: dict[str, int] = {}
+    for k, _ in mapping.value:
+        name, line = str(k.value), k.start_mark.line + 1
+        if name in seen:
+            raise LaunchError(f"{path}:{line}: {prefix}{name}: given twice (first at line "
+                              f"{seen[name]})")
+        seen[name] = line
+    return list(mapping.value)
 
 
 def options_params(extra: Mapping[str, Mapping[str, Any]]) -> list[UserParam]:
@@ -110,8 +137,10 @@ def known_names(node: str) -> tuple[str, ...]:
 
 def apply(params: dict[str, dict[str, Any]], given: Iterable[UserParam]) -> None:
     """Merge ``given`` into the nodes' ``params`` (built by the launcher), each name checked
-    against the schema of every node it lands on and each value where it lands, typed as
-    the node declares it; a one-line LaunchError naming where the first bad one was given."""
+    against the schema of every node it lands on and each field or group it lands in checked
+    once, with all of the user's values in it (a rule over two fields, as a stepped sine's
+    frequencies and periods, sees both), typed as the node declares it; a one-line
+    LaunchError naming where the first bad one was given (for a group, its last value)."""
     given = list(given)
     known = {node: set(known_names(node)) for node in params if node in NODE_PARAMS}
     for p in given:
@@ -123,21 +152,33 @@ def apply(params: dict[str, dict[str, Any]], given: Iterable[UserParam]) -> None
             pool = set().union(*(known.get(t, set()) for t in targets))
             raise LaunchError(f"{p.where}: {'/**' if p.node == EVERY_NODE else p.node}: "
                               f"unknown parameter {p.name!r}{_did_you_mean(p.name, pool, p.node)}")
+    # (node, group: "" for its own fields, else the prefix) -> (a name in it, where its last
+    # value was given)
+    touched: dict[tuple[str, str], tuple[str, str]] = {}
+    for p in given:
+        for node in (list(known) if p.node == EVERY_NODE else [p.node]):
+            if p.name in known.get(node, ()):
+                params[node][p.name] = p.value
+                touched[(node, _group_key(node, p.name))] = (p.name, p.where)
     # the nodes' own fields first: the groups' defaults depend on them (the gains file, the
     # experiment file, the disturbance scenario)
-    for own in (True, False):
-        for p in given:
-            targets = list(known) if p.node == EVERY_NODE else [p.node]
-            for node in targets:
-                if p.name not in known.get(node, ()) or _is_field(node, p.name) != own:
-                    continue
-                params[node][p.name] = p.value
-                _check(node, params[node], p.name, p.where)
-    for node, values in params.items():  # what the launcher built, typed the same way:
-        firsts = {"" if _is_field(node, n) else n.split(".", 1)[0]: n  # one name per group
-                  for n in values if n in known.get(node, ()) and n not in ROS_OWN}
-        for name in firsts.values():
-            _check(node, values, name, "launch")
+    for (node, _), (name, where) in sorted(touched.items(), key=lambda kv: kv[0][1] != ""):
+        _check(node, params[node], name, where)
+    for node, values in params.items():  # what the launcher built, typed the same way
+        firsts = {_group_key(node, n): n for n in values
+                  if n in known.get(node, ()) and n not in ROS_OWN}
+        for (group, name) in firsts.items():
+            if (node, group) not in touched:
+                _check(node, values, name, "launch")
+
+
+def _group_key(node: str, name: str) -> str:
+    return "" if name in ROS_OWN or _is_field(node, name) else name.split(".", 1)[0]
+
+
+# fields naming a file the node reads at start-up (empty: its default)
+CONFIG_FIELDS = ("controllers_config", "rig_config", "design_config", "experiment_config",
+                 "safety_config")
 
 
 def _check(node: str, values: dict[str, Any], name: str, where: str) -> None:
@@ -154,6 +195,12 @@ def _check(node: str, values: dict[str, Any], name: str, where: str) -> None:
             defaults = to_mapping(cls())
             built: Any = from_mapping(cls, {**defaults, **given}, f"{where}: {node}")
             values.update({n: v for n, v in ros_values(built).items() if n in given})
+            for n in CONFIG_FIELDS:
+                file = given.get(n)
+                if isinstance(file, str) and file and not Path(file).is_file():
+                    raise LaunchError(f"{where}: {node}.{n}: no such file {file}")
+            if node == CONTROLLER and "algorithm" in given:
+                laws.law(str(given["algorithm"]))
             return
         prefix, group = _group(node, name, values)
         names = [f.name for f in dataclasses.fields(group)]
@@ -162,7 +209,8 @@ def _check(node: str, values: dict[str, Any], name: str, where: str) -> None:
                             f"{where}: {node}.{prefix[:-1]}")
         values.update({prefix + n: v for n, v in ros_values(made).items() if n in given})
     except EhflsError as exc:
-        raise LaunchError(str(exc)) from None
+        raise LaunchError(f"{where}: {node}: {exc}" if not str(exc).startswith(where)
+                          else str(exc)) from None
 
 
 def _is_field(node: str, name: str) -> bool:
@@ -198,15 +246,26 @@ def _did_you_mean(name: str, pool: Iterable[str], node: str) -> str:
 
 
 def _section_node(key: str, namespace: str, where: str) -> str:
-    """The node a section's key names: ``controller``, ``<namespace>/controller``,
-    ``/**/controller``, or ``/**`` (every node)."""
-    head, _, name = key.rpartition("/")
-    if key in ("**", "/**"):
-        return EVERY_NODE
-    if head not in ("", "/**", namespace.rstrip("/")):
-        raise LaunchError(f"{where}: the section is for namespace {head!r}, the launch's is "
-                          f"{namespace!r} (--namespace)")
-    return name
+    """The node a section's key names (EVERY_NODE for a wildcard node), its namespace part
+    matched against the launch's (a bare node name matches any, as in rcl)."""
+    tokens = [t for t in key.split("/") if t]
+    if not tokens:
+        raise LaunchError(f"{where}: a section key names a node")
+    *ns, node = tokens
+    if ns and not _matches(ns, [t for t in namespace.split("/") if t]):
+        raise LaunchError(f"{where}: the section is for namespace {'/' + '/'.join(ns)!r}, the "
+                          f"launch's is {namespace!r} (--namespace)")
+    return EVERY_NODE if node in ("*", "**") else node
+
+
+def _matches(pattern: list[str], tokens: list[str]) -> bool:
+    """rcl's namespace wildcards: ``*`` one token, ``**`` any number of them."""
+    if not pattern:
+        return not tokens
+    head, rest = pattern[0], pattern[1:]
+    if head == "**":
+        return any(_matches(rest, tokens[i:]) for i in range(len(tokens) + 1))
+    return bool(tokens) and (head in ("*", tokens[0])) and _matches(rest, tokens[1:])
 
 
 def _child(node: Any, key: str) -> Any:
@@ -217,13 +276,14 @@ def _child(node: Any, key: str) -> Any:
     return None
 
 
-def _flattened(values: dict[str, Any], node: yaml.MappingNode, prefix: str
+def _flattened(node: yaml.MappingNode, prefix: str, path: Path
                ) -> list[tuple[str, Any, int]]:
+    """(dotted name, value, line) of every parameter, nested mappings as rclpy reads them."""
     out: list[tuple[str, Any, int]] = []
-    for k, v in node.value:
-        name, value = prefix + str(k.value), values.get(k.value)
-        if isinstance(value, dict) and isinstance(v, yaml.MappingNode):
-            out += _flattened(value, v, name + ".")
+    for k, v in _unique(node, path, prefix):
+        name = prefix + str(k.value)
+        if isinstance(v, yaml.MappingNode):
+            out += _flattened(v, name + ".", path)
         else:
-            out.append((name, value, k.start_mark.line + 1))
+            out.append((name, construct_yaml_node(v), k.start_mark.line + 1))
     return out

@@ -7,6 +7,7 @@ run) and hands each input to its mode.
 
 from __future__ import annotations
 
+import os
 import time
 from typing import TYPE_CHECKING, Any
 
@@ -212,7 +213,8 @@ class RealtimeClock:
             logger(p).warn(text)
         else:
             logger(p).info(text)
-        if realtime_priority() == 0:
+        if realtime_priority() == 0 and not os.environ.get(RT_PRIORITY_ENV, "").strip():
+            # unasked (asked for 0, or refused, it has said so already)
             logger(p).warn("realtime at normal scheduling: a loaded machine delays the ticks "
                            f"(`ehfls run --rt-priority {RIG_PRIORITY}` or {RT_PRIORITY_ENV}="
                            f"{RIG_PRIORITY} asks for SCHED_FIFO, as the launcher's rig has; "
