@@ -315,7 +315,7 @@ def summarize(outcomes: Iterable[Mapping[str, Any]], parameters: Sequence[str], 
             sel = sorted(by.get((s, a), []), key=lambda r: int(r["draw"]))
             rmse = np.array([r["rmse"] for r in sel], float)
             peak = np.array([r["peak_error"] for r in sel], float)
-            finite = rmse[np.isfinite(rmse)]
+            finite = _finite(sel, "rmse")
             per[s][a] = {
                 "runs": len(sel),
                 "rmse": {"median": _q(finite, 0.5), "p90": _q(finite, 0.9),
@@ -356,6 +356,14 @@ def summarize(outcomes: Iterable[Mapping[str, Any]], parameters: Sequence[str], 
             "confidence": CONFIDENCE, "bootstrap_resamples": BOOTSTRAP_RESAMPLES}
 
 
+def _finite(rows: Sequence[Mapping[str, Any]], key: str) -> np.ndarray:
+    """The finite values of ``key`` over ``rows`` (a diverged run's RMSE may be inf or NaN;
+    it is counted apart, never in a quantile)."""
+    x = np.array([r[key] for r in rows], float)
+    finite: np.ndarray = x[np.isfinite(x)]
+    return finite
+
+
 def _by_setting(by: Mapping[tuple[str, str], list[Mapping[str, Any]]], parameters: Sequence[str]
                 ) -> dict[str, Any]:
     """For each whole-sample setting drawn (the command delay, a late start), each law's
@@ -372,8 +380,7 @@ def _by_setting(by: Mapping[tuple[str, str], list[Mapping[str, Any]]], parameter
                 groups.setdefault(int(r["factors"][p]), []).append(r)
             table.setdefault(s, {})[a] = {
                 str(v): {"runs": len(g),
-                         "rmse_median": _q(np.array([r["rmse"] for r in g], float)[
-                             np.isfinite([r["rmse"] for r in g])], 0.5),
+                         "rmse_median": _q(_finite(g, "rmse"), 0.5),
                          "diverged_fraction": float(np.mean([r["diverged"] for r in g]))}
                 for v, g in sorted(groups.items())}
         out[p] = table
