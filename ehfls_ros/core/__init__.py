@@ -17,8 +17,8 @@ import os
 import sys
 from pathlib import Path
 
-NATIVE_MODULES = ("valve", "rig", "hifi", "disturbance", "reference", "controllers", "detectors",
-                  "safety", "hardware", "simulator")
+NATIVE_MODULES = ("records", "valve", "rig", "hifi", "disturbance", "reference", "controllers",
+                  "detectors", "safety", "hardware", "simulator")
 NATIVE_GROUP = "native"  # the shared library mypyc builds: ehfls_ros.core.native__mypyc
 
 

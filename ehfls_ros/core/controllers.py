@@ -22,12 +22,13 @@ from typing import NamedTuple, Protocol
 
 from .errors import ControllerError
 from .params import RigParams
-from .rig import rk4_steps
+from .records import Record
+from .rig import Rk4System, State5
 from .schema import param, validate_fields
 from .valve import flow_gain, load_flow, saturate, voltage_for_flow
 
 
-class ControlSample(NamedTuple):
+class ControlSample(Record):
     """One sensor sample as the controller sees it, with the reference and its derivatives;
     SI units, every field a float.
 
@@ -37,40 +38,47 @@ class ControlSample(NamedTuple):
     flow, a positive P_L and a positive piston velocity: it drives F up (docs/interface.md).
     On the graph each field comes from a topic of docs/interface.md (named below)."""
 
-    # s: the sample's instant k * sample_time from the run's start (0 at sample 0); the
-    # graph's header.stamp less the run's origin
-    t: float
-    # N: the load cell's force F, + in compression (force: wrench.force.x)
-    force: float
-    # m: the load piston's position x_L from its LVDT, + towards the specimen, 0 at mid
-    # stroke (displacement: position[0])
-    position: float
-    # m/s: the load piston's velocity, + towards the specimen, from a filtered
-    # differentiator of the LVDT (sensors.velocity_filter_cutoff; displacement: velocity[0])
-    velocity: float
-    # Pa: the load pressure P_L = P_A - P_B, + pushes the piston towards the specimen
-    # (pressure: fluid_pressure)
-    pressure: float
-    # m: the disturbance cylinder's position x_ex from its LVDT, + towards the specimen, so
-    # + raises F (disturbance/displacement, joint disturbance_cylinder: position)
-    dist_position: float
-    # m/s: its velocity, + raises F (the same joint's velocity)
-    dist_velocity: float
-    # m/s^2: its acceleration from its accelerometer, + as the velocity (the joint's effort)
-    dist_acceleration: float
-    # N: the reference force r, the sign of F (reference: wrench.force.x)
-    ref: float
-    # N/s: dr/dt (reference: wrench.torque.x)
-    ref_d1: float
-    # N/s^2: d^2 r/dt^2 (wrench.torque.y)
-    ref_d2: float
-    # N/s^3: d^3 r/dt^3 (wrench.torque.z)
-    ref_d3: float
-    # Pa: the chamber pressures P_A (the chamber whose pressure pushes the piston towards the
-    # specimen) and P_B, where the plant has the two transducers (plant_model hifi; topics
-    # pressure_a, pressure_b); NaN where it has P_L alone (the paper's model)
-    pressure_a: float = math.nan
-    pressure_b: float = math.nan
+    FIELDS = ('t', 'force', 'position', 'velocity', 'pressure', 'dist_position', 'dist_velocity',
+              'dist_acceleration', 'ref', 'ref_d1', 'ref_d2', 'ref_d3', 'pressure_a', 'pressure_b')
+
+    def __init__(self, t: float, force: float, position: float, velocity: float, pressure: float,
+                 dist_position: float, dist_velocity: float, dist_acceleration: float, ref: float,
+                 ref_d1: float, ref_d2: float, ref_d3: float, pressure_a: float = math.nan,
+                 pressure_b: float = math.nan) -> None:
+        # s: the sample's instant k * sample_time from the run's start (0 at sample 0); the
+        # graph's header.stamp less the run's origin
+        self.t = t
+        # N: the load cell's force F, + in compression (force: wrench.force.x)
+        self.force = force
+        # m: the load piston's position x_L from its LVDT, + towards the specimen, 0 at mid
+        # stroke (displacement: position[0])
+        self.position = position
+        # m/s: the load piston's velocity, + towards the specimen, from a filtered
+        # differentiator of the LVDT (sensors.velocity_filter_cutoff; displacement: velocity[0])
+        self.velocity = velocity
+        # Pa: the load pressure P_L = P_A - P_B, + pushes the piston towards the specimen
+        # (pressure: fluid_pressure)
+        self.pressure = pressure
+        # m: the disturbance cylinder's position x_ex from its LVDT, + towards the specimen, so
+        # + raises F (disturbance/displacement, joint disturbance_cylinder: position)
+        self.dist_position = dist_position
+        # m/s: its velocity, + raises F (the same joint's velocity)
+        self.dist_velocity = dist_velocity
+        # m/s^2: its acceleration from its accelerometer, + as the velocity (the joint's effort)
+        self.dist_acceleration = dist_acceleration
+        # N: the reference force r, the sign of F (reference: wrench.force.x)
+        self.ref = ref
+        # N/s: dr/dt (reference: wrench.torque.x)
+        self.ref_d1 = ref_d1
+        # N/s^2: d^2 r/dt^2 (wrench.torque.y)
+        self.ref_d2 = ref_d2
+        # N/s^3: d^3 r/dt^3 (wrench.torque.z)
+        self.ref_d3 = ref_d3
+        # Pa: the chamber pressures P_A (the chamber whose pressure pushes the piston towards the
+        # specimen) and P_B, where the plant has the two transducers (plant_model hifi; topics
+        # pressure_a, pressure_b); NaN where it has P_L alone (the paper's model)
+        self.pressure_a = pressure_a
+        self.pressure_b = pressure_b
 
 
 @dataclass(frozen=True)
@@ -222,17 +230,19 @@ class PidVf:
         self._de = 0.0
         self._e_prev: float | None = None
         self._filter_pole = math.exp(-2.0 * math.pi * gains.derivative_cutoff * self.dt)
+        # the gains as plain attributes (compiled: C fields, not dataclass lookups)
+        self._kp, self._ki, self._kd = gains.kp, gains.ki, gains.kd
+        self._kvf, self._krf = gains.kvf, gains.krf
 
     def _terms(self, s: ControlSample) -> tuple[float, float, float]:
-        g = self.gains
         e = s.ref - s.force
         if self._e_prev is None:
             de = 0.0
         else:
             a = self._filter_pole
             de = a * self._de + (1.0 - a) * (e - self._e_prev) / self.dt
-        ff = -g.kvf * s.dist_velocity + g.krf * s.ref_d1
-        return e, de, g.kp * e + g.kd * de + ff
+        ff = -self._kvf * s.dist_velocity + self._krf * s.ref_d1
+        return e, de, self._kp * e + self._kd * de + ff
 
     def activate(self, sample: ControlSample | None, previous_command: float) -> None:
         self._de = 0.0
@@ -243,15 +253,15 @@ class PidVf:
             self.integral = (previous_command - rest) / self.gains.ki
 
     def update(self, s: ControlSample) -> float:
-        g = self.gains
+        ki = self._ki
         e, de, rest = self._terms(s)
         self._de, self._e_prev = de, e
         self.integral += e * self.dt
-        u = rest + g.ki * self.integral
-        if g.ki > 0.0 and abs(u) > self.umax:
+        u = rest + ki * self.integral
+        if ki > 0.0 and abs(u) > self.umax:
             # anti-windup by clamping: the integrator holds exactly what keeps u at the limit
             limit = self.umax if u > 0 else -self.umax
-            self.integral = (limit - rest) / g.ki
+            self.integral = (limit - rest) / ki
             u = limit
         return saturate(u, self.umax)
 
@@ -269,6 +279,7 @@ class _TanhTerm:
 
 
 Vec = list[float]
+_NONE: Vec = []  # an order basis() did not compute (never written)
 
 
 def _dot(a: Vec, b: Vec) -> float:
@@ -297,22 +308,25 @@ class _FuzzyTerm:
         self.xi = list(self.xi0)
         self.limit = max(bound * gain, 1e-300)
         self.rate, self.weight, self.leakage = rate, weight, leakage
+        # basis()'s buffers
+        self._d, self._d2, self._g, self._psi = [0.0] * n, [0.0] * n, [0.0] * n, [0.0] * n
+        self._gp, self._dpsi, self._gpp, self._ddpsi = [0.0] * n, [0.0] * n, [0.0] * n, [0.0] * n
 
     def reset(self) -> None:
         self.xi = list(self.xi0)
 
     def basis(self, z: float, order: int) -> tuple[Vec, Vec, Vec]:
-        """psi(z) and its derivatives in z up to ``order`` (the others empty).
+        """psi(z) and its derivatives in z up to ``order`` (the others empty): the term's
+        own buffers, overwritten by its next call.
 
         With g_l = exp(-d_l^2 / 2), d_l = (z - c_l) / sigma and S = sum g_l: psi = g / S and
-        the quotient rule for psi' and psi''. Plain indexed loops: this runs three times per
-        sample, and compiled (mypyc) they stay unboxed floats.
+        the quotient rule for psi' and psi''. Plain indexed loops into lists allocated once:
+        this runs three times per sample, and compiled (mypyc) they stay unboxed floats.
         """
         sig = self.sigma
         centres = self.centres
         n = len(centres)
-        d = [0.0] * n
-        d2 = [0.0] * n
+        d, d2, g, psi = self._d, self._d2, self._g, self._psi
         m = math.inf
         for i in range(n):
             x = (z - centres[i]) / sig
@@ -320,34 +334,34 @@ class _FuzzyTerm:
             d2[i] = x * x
             if x * x < m:
                 m = x * x
-        g = [0.0] * n
         s = 0.0
         for i in range(n):
             y = math.exp(-0.5 * (d2[i] - m))  # the common factor exp(-m/2) cancels in psi
             g[i] = y
             s += y
-        psi = [g[i] / s for i in range(n)]
+        for i in range(n):
+            psi[i] = g[i] / s
         if order == 0:
-            return psi, [], []
-        gp = [0.0] * n
+            return psi, _NONE, _NONE
+        gp, dpsi = self._gp, self._dpsi
         sp = 0.0
         for i in range(n):
             y = -d[i] / sig * g[i]
             gp[i] = y
             sp += y
-        dpsi = [(gp[i] - g[i] * sp / s) / s for i in range(n)]
+        for i in range(n):
+            dpsi[i] = (gp[i] - g[i] * sp / s) / s
         if order == 1:
-            return psi, dpsi, []
-        gpp = [0.0] * n
+            return psi, dpsi, _NONE
+        gpp, ddpsi = self._gpp, self._ddpsi
         spp = 0.0
         for i in range(n):
             y = (d2[i] - 1.0) / (sig * sig) * g[i]
             gpp[i] = y
             spp += y
-        ddpsi = [
-            (gpp[i] - 2.0 * gp[i] * sp / s - g[i] * spp / s + 2.0 * g[i] * sp * sp / (s * s)) / s
-            for i in range(n)
-        ]
+        for i in range(n):
+            ddpsi[i] = (gpp[i] - 2.0 * gp[i] * sp / s - g[i] * spp / s
+                        + 2.0 * g[i] * sp * sp / (s * s)) / s
         return psi, dpsi, ddpsi
 
     def xi_rate(self, z: float, psi: Vec) -> Vec:
@@ -364,13 +378,22 @@ class _FuzzyTerm:
         return out
 
     def step(self, rate: Vec, dt: float) -> None:
+        """The weights one sample on at ``rate``, in place."""
         lim = self.limit
         xi = self.xi
-        new = [0.0] * len(xi)
         for i in range(len(xi)):
             x = xi[i] + dt * rate[i]
-            new[i] = lim if x > lim else (-lim if x < -lim else x)
-        self.xi = new
+            xi[i] = lim if x > lim else (-lim if x < -lim else x)
+
+
+class _SpoolModel(Rk4System):
+    """The servo-valve's second-order spool as a state [s, s_dot, u, 0, 0] (V, V/s, V held)."""
+
+    def __init__(self, wn: float, damping: float):
+        self.wn2, self.zw = wn * wn, 2.0 * damping * wn
+
+    def deriv(self, tau: float, x: float, v: float, p: float, s: float, sd: float) -> State5:
+        return (v, self.wn2 * (p - x) - self.zw * v, 0.0, 0.0, 0.0)
 
 
 class _PressureEquation:
@@ -395,17 +418,12 @@ class _PressureEquation:
         self.supply = rig.load_cylinder.supply_pressure
         self.kq = flow_gain(rig.valve)
         self.spool = rig.effects.spool_dynamics
-        # the spool model is linear: one RK4 substep (core/rig.rk4_steps, the plant's
+        # the spool model is linear: one RK4 substep (core/rig.Rk4System, the plant's
         # integrator) is an affine map of (s, s_dot, u), taken from the unit states
-        wn = 2.0 * math.pi * rig.valve.spool_natural_frequency
-        wn2, zw = wn * wn, 2.0 * rig.valve.spool_damping_ratio * wn
-
-        def spool(tau: float, s: float, sd: float, u: float, _a: float, _b: float
-                  ) -> tuple[float, ...]:
-            return (sd, wn2 * (u - s) - zw * sd, 0.0, 0.0, 0.0)
-
+        spool = _SpoolModel(2.0 * math.pi * rig.valve.spool_natural_frequency,
+                            rig.valve.spool_damping_ratio)
         h = self.dt / self.SUBSTEPS
-        cols = [rk4_steps(spool, unit, h, 1) for unit in
+        cols = [spool.rk4(unit, h, 1) for unit in
                 ((1.0, 0.0, 0.0, 0.0, 0.0), (0.0, 1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 1.0, 0.0, 0.0))]
         self.step_s = (cols[0][0], cols[1][0], cols[2][0])
         self.step_sd = (cols[0][1], cols[1][1], cols[2][1])
@@ -457,23 +475,24 @@ class _PressureEquation:
         return self.theta5 * k * psi5, self.theta6 * k * psi6
 
 
-class LawOutput(NamedTuple):
-    """Everything one evaluation of the backstepping law computes (for update and for tests)."""
+class LawOutput:
+    """Everything one evaluation of the backstepping law computes (for update and for tests).
 
-    flow: float
-    z1: float
-    z2: float
-    z3: float
-    r1: float
-    r2: float
-    r3: float
-    theta2_rate: float
-    theta4_rate: float
-    theta5_rate: float
-    theta6_rate: float
-    theta5_identification: float  # the parts of theta5_rate and theta6_rate from the
-    theta6_identification: float  # pressure equation (abc_beta)
-    xi_rates: list[Vec]
+    A plain class, not a NamedTuple: compiled, it is built with a C call, where a
+    NamedTuple's constructor runs as interpreted Python (docs/performance.md)."""
+
+    def __init__(self, flow: float, z1: float, z2: float, z3: float, r1: float, r2: float,
+                 r3: float, theta2_rate: float, theta4_rate: float, theta5_rate: float,
+                 theta6_rate: float, theta5_identification: float, theta6_identification: float,
+                 xi_rates: list[Vec]):
+        self.flow, self.z1, self.z2, self.z3 = flow, z1, z2, z3
+        self.r1, self.r2, self.r3 = r1, r2, r3
+        self.theta2_rate, self.theta4_rate = theta2_rate, theta4_rate
+        self.theta5_rate, self.theta6_rate = theta5_rate, theta6_rate
+        # the parts of theta5_rate and theta6_rate from the pressure equation (abc_beta)
+        self.theta5_identification = theta5_identification
+        self.theta6_identification = theta6_identification
+        self.xi_rates = xi_rates
 
 
 class Backstepping:
@@ -523,6 +542,10 @@ class Backstepping:
             raise ControllerError(f"identification_rate {gains.identification_rate:g} 1/s is "
                                   f"above 1/sample_time = {1.0 / self.dt:g} 1/s")
         self._pressure_eq = _PressureEquation(rig, self.nom, gains.identification_rate)
+        # what law() and update() read each sample, as plain attributes (compiled: C fields,
+        # where the gains' and the rig's dataclasses are Python lookups)
+        self._k1, self._k2, self._k3, self._c2, self._c3 = g.k1, g.k2, g.k3, g.c2, g.c3
+        self._umax = rig.valve.max_voltage
 
     # -- life cycle -----------------------------------------------------------------------
     def activate(self, sample: ControlSample | None, previous_command: float) -> None:
@@ -553,7 +576,7 @@ class Backstepping:
     def law(self, s: ControlSample, theta: list[float] | None = None,
             xis: list[Vec] | None = None) -> LawOutput:
         """Evaluate the law at one sample without changing any state."""
-        n, g = self.nom, self.gains
+        n = self.nom
         th2, th4, th5, th6 = self.theta if theta is None else theta
         if self.stiffness:
             th4 = self._area * th6  # theta_4 = A_p theta_6: the piston area is geometry
@@ -562,7 +585,7 @@ class Backstepping:
             for f, xi in zip(self._fuzzy, xis):
                 f.xi = list(xi)
         kf, t1, t3 = n.kf, n.theta1, n.theta3
-        k1, k2, k3, c2, c3 = g.k1, g.k2, g.k3, g.c2, g.c3
+        k1, k2, k3, c2, c3 = self._k1, self._k2, self._k3, self._c2, self._c3
         F, v, P = s.force, s.velocity, s.pressure
         ve, ae = s.dist_velocity, s.dist_acceleration
         z1 = F - s.ref
@@ -644,8 +667,8 @@ class Backstepping:
         load flow delivered (the law's, or the flow of the saturated command)."""
         if not self.stiffness:
             return 0.0
-        n, g = self.nom, self.gains
-        rate = self.gamma[3] * n.kf * n.theta1 * flow * z3 / (g.c2 * g.c3) + ident
+        n = self.nom
+        rate = self.gamma[3] * n.kf * n.theta1 * flow * z3 / (self._c2 * self._c3) + ident
         return self._project(3, th6, rate)
 
     def lyapunov(self, out: LawOutput, true_theta: tuple[float, float, float, float],
@@ -672,11 +695,11 @@ class Backstepping:
         if blending:
             u += self._offset * self._blend_left / self._blend_total
             self._blend_left -= 1
-            u = saturate(u, self.rig.valve.max_voltage)
+            u = saturate(u, self._umax)
         dt = self.dt
         if self.adaptive:
             th6_rate = out.theta6_rate
-            if self.stiffness and (blending or abs(u) >= self.rig.valve.max_voltage):
+            if self.stiffness and (blending or abs(u) >= self._umax):
                 # the valve delivers the flow of the command sent, not the law's
                 delivered = load_flow(u, s.pressure, self.nom.supply_pressure,
                                       self._pressure_eq.kq)

@@ -38,11 +38,11 @@ docs/safety.md): no trip over the robustness study's plants and laws.
 from __future__ import annotations
 
 import math
-from collections import deque
 from dataclasses import dataclass
 from typing import NamedTuple
 
 from .params import RigParams
+from .records import Record
 from .schema import param, validate_fields
 from .valve import flow_gain
 
@@ -94,19 +94,25 @@ class DetectorParams:
         validate_fields(self)
 
 
-class Sensed(NamedTuple):
+class Sensed(Record):
     """What the rig's controller reads at a sample (SI units): the force reference, the load
     cell, the load LVDT, P_L, the chamber pressures (NaN without their transducers), the
     disturbance LVDT and accelerometer."""
 
-    reference: float
-    force: float
-    position: float
-    pressure: float
-    pressure_a: float
-    pressure_b: float
-    dist_position: float
-    dist_acceleration: float
+    FIELDS = ('reference', 'force', 'position', 'pressure', 'pressure_a', 'pressure_b',
+              'dist_position', 'dist_acceleration')
+
+    def __init__(self, reference: float, force: float, position: float, pressure: float,
+                 pressure_a: float, pressure_b: float, dist_position: float,
+                 dist_acceleration: float) -> None:
+        self.reference = reference
+        self.force = force
+        self.position = position
+        self.pressure = pressure
+        self.pressure_a = pressure_a
+        self.pressure_b = pressure_b
+        self.dist_position = dist_position
+        self.dist_acceleration = dist_acceleration
 
 
 class Trip(NamedTuple):
@@ -143,25 +149,34 @@ class _Ring:
 
 class _Sustained:
     """The largest value a statistic kept for ``n`` samples running: the max over time of
-    the min over the last ``n`` (a monotonic queue), the band a band-for-time check would
-    have needed not to trip."""
+    the min over the last ``n`` (a monotonic queue, in two fixed rings: no object per
+    sample), the band a band-for-time check would have needed not to trip."""
 
     def __init__(self, n: int):
         self.n = max(1, n)
-        self.q: deque[tuple[int, float]] = deque()
+        self.cap = self.n + 1  # the queue holds at most n + 1 entries, for one push
+        self.idx = [0] * self.cap
+        self.val = [0.0] * self.cap
+        self.head = self.size = 0
         self.i = 0
         self.peak = 0.0
 
     def push(self, x: float) -> None:
-        q = self.q
-        while q and q[-1][1] >= x:
-            q.pop()
-        q.append((self.i, x))
-        if q[0][0] <= self.i - self.n:
-            q.popleft()
+        cap, val, idx = self.cap, self.val, self.idx
+        head, size = self.head, self.size
+        while size and val[(head + size - 1) % cap] >= x:
+            size -= 1
+        tail = (head + size) % cap
+        idx[tail] = self.i
+        val[tail] = x
+        size += 1
+        if idx[head] <= self.i - self.n:
+            head = (head + 1) % cap
+            size -= 1
+        self.head, self.size = head, size
         self.i += 1
-        if self.i >= self.n and q[0][1] > self.peak:
-            self.peak = q[0][1]
+        if self.i >= self.n and val[head] > self.peak:
+            self.peak = val[head]
 
 
 class ErrorDetectors:
@@ -169,6 +184,18 @@ class ErrorDetectors:
 
     def __init__(self, params: DetectorParams, design: RigParams):
         self.p = p = params
+        # the bands and actions step() reads each sample, as plain attributes (compiled: C
+        # fields, where the parameter dataclass's are Python lookups)
+        self._p_accel_action = p.accel_action
+        self._p_accel_band = p.accel_band
+        self._p_consistency_action = p.consistency_action
+        self._p_consistency_band = p.consistency_band
+        self._p_flow_action = p.flow_action
+        self._p_flow_band = p.flow_band
+        self._p_following_action = p.following_action
+        self._p_following_band = p.following_band
+        self._p_noise_action = p.noise_action
+        self._p_noise_band = p.noise_band
         dt = design.integration.sample_time
         self.dt = dt
         cyl, valve = design.load_cylinder, design.valve
@@ -193,6 +220,7 @@ class ErrorDetectors:
         self.last_r: float | None = None
         self.noise_ms = 0.0
         self.noise_alpha = min(1.0, dt / p.noise_window)
+        self.noise_warmup = 2 * round(1.0 / self.noise_alpha)  # samples before it is checked
         self.noisy = False
         # pressure flow: window sums
         self.n_win = max(2, round(p.flow_window / dt))
@@ -235,14 +263,13 @@ class ErrorDetectors:
     def step(self, s: Sensed, valve: float) -> list[Trip]:
         """The trips of this sample: ``s`` what is read now, ``valve`` the voltage the valve
         was given over the interval that led here (V)."""
-        p = self.p
         out: list[Trip] = []
         if not (_finite(s.dist_position) and _finite(s.dist_acceleration)):
             # the disturbance LVDT or accelerometer reads nothing: inconsistent beyond any
             # band; nothing is learnt from the sample
-            if p.accel_band > 0.0 and not self.acc_bad:
-                out.append(Trip("disturbance_consistency", math.inf, p.accel_band,
-                                p.accel_action))
+            if self._p_accel_band > 0.0 and not self.acc_bad:
+                out.append(Trip("disturbance_consistency", math.inf, self._p_accel_band,
+                                self._p_accel_action))
             self.acc_bad = True
             return out
         if not (_finite(s.reference) and _finite(s.force) and _finite(s.position)
@@ -255,10 +282,10 @@ class ErrorDetectors:
         if self.n_follow:
             e = s.reference - s.force
             self._follow_peak.push(abs(e))
-            if abs(e) > p.following_band:
+            if abs(e) > self._p_following_band:
                 self.c_follow += 1
                 if self.c_follow == self.n_follow:
-                    out.append(Trip("following_error", e, p.following_band, p.following_action))
+                    out.append(Trip("following_error", e, self._p_following_band, self._p_following_action))
             else:
                 self.c_follow = 0
         # -- load cell against the LVDTs
@@ -268,19 +295,19 @@ class ErrorDetectors:
             var = self.sdd / self.w - md * md
             cov = self.sdf / self.w - md * mf
             # the stiffness estimate needs excitation: a tenth of the band's displacement
-            lim = 0.1 * p.consistency_band / self.kf_nominal
+            lim = 0.1 * self._p_consistency_band / self.kf_nominal
             k = cov / var if var > lim * lim else self.kf_nominal
             r = s.force - mf - k * (d - md)
         else:
             r = 0.0
-        inside = abs(r) <= p.consistency_band
+        inside = abs(r) <= self._p_consistency_band
         if self.n_cons and self.w >= 100.0:
             self._cons_peak.push(abs(r))
             if not inside:
                 self.c_cons += 1
                 if self.c_cons == self.n_cons:
-                    out.append(Trip("force_consistency", r, p.consistency_band,
-                                    p.consistency_action))
+                    out.append(Trip("force_consistency", r, self._p_consistency_band,
+                                    self._p_consistency_action))
             else:
                 self.c_cons = 0
         if inside or self.c_cons > self.n_cons + self.mem or self.w < 100.0:
@@ -292,17 +319,17 @@ class ErrorDetectors:
             self.sdd = a * self.sdd + d * d
             self.sf = a * self.sf + s.force
             self.sdf = a * self.sdf + d * s.force
-        if p.noise_band > 0.0 and self.last_r is not None:
+        if self._p_noise_band > 0.0 and self.last_r is not None:
             dr = r - self.last_r
             self.noise_ms += self.noise_alpha * (dr * dr - self.noise_ms)
             rms = math.sqrt(self.noise_ms)
-            if self.k > 2 * round(1.0 / self.noise_alpha) and rms > self._noise_peak:
+            if self.k > self.noise_warmup and rms > self._noise_peak:
                 self._noise_peak = rms
-            if rms > p.noise_band:
-                if not self.noisy and self.k > 2 * round(1.0 / self.noise_alpha):
-                    out.append(Trip("force_noise", rms, p.noise_band, p.noise_action))
+            if rms > self._p_noise_band:
+                if not self.noisy and self.k > self.noise_warmup:
+                    out.append(Trip("force_noise", rms, self._p_noise_band, self._p_noise_action))
                 self.noisy = True
-            elif rms < 0.8 * p.noise_band:
+            elif rms < 0.8 * self._p_noise_band:
                 self.noisy = False
         self.last_r = r
         # -- the pressure equation over a window
@@ -320,7 +347,7 @@ class ErrorDetectors:
             self.x_hist.buf = [s.position] * self.x_hist.n
             self.pl_hist.buf = [s.pressure] * self.pl_hist.n
         # -- the disturbance LVDT against its accelerometer
-        if p.accel_band > 0.0:
+        if self._p_accel_band > 0.0:
             n = self.n_acc
             a = s.dist_acceleration
             self.b1 += a - self.a_ring.push(a)
@@ -334,10 +361,10 @@ class ErrorDetectors:
                 err = second - b2_prev * self.dt * self.dt
                 if abs(err) > self._acc_peak:
                     self._acc_peak = abs(err)
-                if abs(err) > p.accel_band:
+                if abs(err) > self._p_accel_band:
                     if not self.acc_bad:
-                        out.append(Trip("disturbance_consistency", err, p.accel_band,
-                                        p.accel_action))
+                        out.append(Trip("disturbance_consistency", err, self._p_accel_band,
+                                        self._p_accel_action))
                     self.acc_bad = True
                 else:
                     self.acc_bad = False
@@ -349,7 +376,6 @@ class ErrorDetectors:
         estimated on line (least squares over ``flow_memory``, drawn to the design values
         by a weak prior) so that a rig with more air in its oil or a worn valve is no
         fault, while a sudden change of what the valve passes is."""
-        p = self.p
         qw = self.q_sum
         y = self.area * dx + self.leakage * self.p_sum
         f = self.floor
@@ -360,13 +386,13 @@ class ErrorDetectors:
         g, c = ((a22 * b1 - a12 * b2) / det, (a11 * b2 - a12 * b1) / det) if det > 0.0 else (
             1.0, self.compliance)
         rel = (g * qw - c * dp - y) / (abs(g) * self.qabs_sum + f)
-        inside = abs(rel) <= p.flow_band
+        inside = abs(rel) <= self._p_flow_band
         if self.f_w >= self.flow_warmup:
             self._flow_peak.push(abs(rel))
             if not inside:
                 self.c_flow += 1
                 if self.c_flow == self.n_flow:
-                    out.append(Trip("pressure_flow", rel, p.flow_band, p.flow_action))
+                    out.append(Trip("pressure_flow", rel, self._p_flow_band, self._p_flow_action))
             else:
                 self.c_flow = 0
         if inside or self.c_flow > self.n_flow + self.flow_mem or self.f_w < self.flow_warmup:

@@ -8,13 +8,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import NamedTuple
 
 import numpy as np
 
 from .errors import ConfigError
 from .params import RigParams
-from .rig import DisturbanceMotion, NoiseSource, SecondOrderDifferentiator, rk4_steps
+from .records import Record
+from .rig import DisturbanceMotion, NoiseSource, Rk4System, SecondOrderDifferentiator, State5
 from .schema import param, validate_fields
 from .signals import Multisine, SteppedSine, stepped_sine_problem
 from .valve import flow_gain, load_flow, quantize, saturate
@@ -103,16 +103,20 @@ class PositionProfile:
         return self.evaluate((start + np.arange(count)) * sample_time)
 
 
-class DisturbanceSample(NamedTuple):
+class DisturbanceSample(Record):
     """The disturbance cylinder at a sample instant: true motion and what its sensors give."""
 
-    true: DisturbanceMotion
-    position: float
-    velocity: float
-    acceleration: float
+    FIELDS = ('true', 'position', 'velocity', 'acceleration')
+
+    def __init__(self, true: DisturbanceMotion, position: float, velocity: float,
+                 acceleration: float) -> None:
+        self.true = true
+        self.position = position
+        self.velocity = velocity
+        self.acceleration = acceleration
 
 
-class DisturbanceActuator:
+class DisturbanceActuator(Rk4System):
     """Valve + cylinder + position loop with pressure feedback and feedforward, at 1 kHz.
 
     The loop computes u = K_p (x_ref - x_meas) + K_P (P_ref - P_L) + v_ref / K_v at each
@@ -136,8 +140,22 @@ class DisturbanceActuator:
         self._spool = rig.effects.spool_dynamics
         wn = 2.0 * math.pi * valve.spool_natural_frequency
         self._wn2, self._2zwn = wn * wn, 2.0 * valve.spool_damping_ratio * wn
-        self._noise = [NoiseSource([seed, 200 + i]) for i in range(2)]
+        self._noise_pos = NoiseSource([seed, 200])
+        self._noise_acc = NoiseSource([seed, 201])
         self._diff = SecondOrderDifferentiator(rig.sensors.velocity_filter_cutoff, self._dt)
+        # what sample() reads each sample, as plain attributes (compiled: C fields)
+        fx, sens, servo = rig.effects, rig.sensors, rig.disturbance_servo
+        self._noisy, self._adc, self._dac = (fx.sensor_noise, fx.adc_quantization,
+                                             fx.dac_quantization)
+        self._sd_pos = sens.disturbance_position.noise_std
+        self._sd_acc = sens.disturbance_acceleration.noise_std
+        self._fs_pos, self._bits_pos = (sens.disturbance_position.full_scale,
+                                        sens.disturbance_position.bits)
+        self._fs_acc, self._bits_acc = (sens.disturbance_acceleration.full_scale,
+                                        sens.disturbance_acceleration.bits)
+        self._dac_bits = sens.dac_bits
+        self._kp, self._kpf = servo.position_gain, servo.pressure_feedback
+        self._vff = servo.velocity_feedforward
         self._k = 0
         self._block_start = -1
         self._block: tuple[list[float], list[float], list[float]] = ([], [], [])
@@ -167,51 +185,42 @@ class DisturbanceActuator:
 
     def sample(self) -> DisturbanceSample:
         """Measure the current instant and compute (and hold) the servo's valve command."""
-        rig, fx = self.rig, self.rig.effects
-        sens = rig.sensors
         acc = self._accel(self.x, self.v, self.p)
         true = DisturbanceMotion(self.x, self.v, acc)
         pos, meas_acc = self.x, acc
-        if fx.sensor_noise:
-            pos += sens.disturbance_position.noise_std * self._noise[0]()
-            meas_acc += sens.disturbance_acceleration.noise_std * self._noise[1]()
-        if fx.adc_quantization:
-            ch = sens.disturbance_position
-            pos = quantize(pos, ch.full_scale, ch.bits)
-            ch = sens.disturbance_acceleration
-            meas_acc = quantize(meas_acc, ch.full_scale, ch.bits)
-        vel = self._diff(pos) if (fx.sensor_noise or fx.adc_quantization) else self.v
+        if self._noisy:
+            pos += self._sd_pos * self._noise_pos.draw()
+            meas_acc += self._sd_acc * self._noise_acc.draw()
+        if self._adc:
+            pos = quantize(pos, self._fs_pos, self._bits_pos)
+            meas_acc = quantize(meas_acc, self._fs_acc, self._bits_acc)
+        vel = self._diff.filter(pos) if (self._noisy or self._adc) else self.v
         x_ref, v_ref, a_ref = self._reference(self._k)
-        servo = rig.disturbance_servo
         # the pressure feedback uses the load pressure the reference motion needs as its set
         # point, so it damps the hydraulic mode without a static tracking error
         p_ref = (self._mass * a_ref + self._b * v_ref) / self._area
-        u = servo.position_gain * (x_ref - pos) + servo.pressure_feedback * (p_ref - self.p)
-        if servo.velocity_feedforward:
+        u = self._kp * (x_ref - pos) + self._kpf * (p_ref - self.p)
+        if self._vff:
             u += v_ref / self._kv
         u = saturate(u, self._umax)
-        if fx.dac_quantization:
-            u = quantize(u, self._umax, sens.dac_bits)
+        if self._dac:
+            u = quantize(u, self._umax, self._dac_bits)
         self.u = u
         return DisturbanceSample(true, pos, vel, meas_acc)
 
     def advance(self) -> None:
         """Integrate one sample with the held command (RK4, the rig's substeps)."""
-        u, h = self.u, self._dt / self._n
-        area, mass, b, ct, ps, kq, chyd = (
-            self._area, self._mass, self._b, self._ct, self._ps, self._kq, self._c_hyd
-        )
-        spool, wn2, zw = self._spool, self._wn2, self._2zwn
-
-        def deriv(tau: float, x: float, v: float, p: float, s: float, sd: float) -> tuple[float, ...]:
-            acc = (p * area - b * v) / mass
-            q = load_flow(s if spool else u, p, ps, kq)
-            pd = chyd * (q - area * v - ct * p)
-            if spool:
-                return (v, acc, pd, sd, wn2 * (u - s) - zw * sd)
-            return (v, acc, pd, 0.0, 0.0)
-
-        self.x, self.v, self.p, self.s, self.sd = rk4_steps(
-            deriv, (self.x, self.v, self.p, self.s, self.sd), h, self._n
-        )
+        self.x, self.v, self.p, self.s, self.sd = self.rk4(
+            (self.x, self.v, self.p, self.s, self.sd), self._dt / self._n, self._n)
         self._k += 1
+
+    def deriv(self, tau: float, x: float, v: float, p: float, s: float, sd: float) -> State5:
+        """The cylinder, its valve (and spool) with the held command ``u``."""
+        area = self._area
+        acc = (p * area - self._b * v) / self._mass
+        spool, u = self._spool, self.u
+        q = load_flow(s if spool else u, p, self._ps, self._kq)
+        pd = self._c_hyd * (q - area * v - self._ct * p)
+        if spool:
+            return (v, acc, pd, sd, self._wn2 * (u - s) - self._2zwn * sd)
+        return (v, acc, pd, 0.0, 0.0)

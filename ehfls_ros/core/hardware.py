@@ -15,7 +15,7 @@ from .disturbance import DisturbanceSample
 from .faults import FaultSet
 from .hifi import load_side
 from .params import RigParams
-from .rig import DisturbanceMotion, LoadMeasurement, LoadRig, dac_output
+from .rig import Dac, DisturbanceMotion, LoadMeasurement, LoadRig
 from .safety import Event, Readings, SafetySupervisor
 
 
@@ -24,6 +24,7 @@ class LoadHardware:
         self.rig = rig
         self.dt = rig.integration.sample_time
         self.plant: LoadRig = load_side(rig, seed)
+        self.dac = Dac(rig)
         self.safety = safety
         self.faults = FaultSet(seed=seed)  # on the readings, the valve and the cylinder
         self.reading: LoadMeasurement | None = None  # the last readings (a dropped one held)
@@ -84,7 +85,7 @@ class LoadHardware:
             sensed = Sensed(reference, m.force, m.position, m.pressure, m.pressure_a,
                             m.pressure_b, dist.position, dist.acceleration)
         self.held, events = self.safety.step(
-            k, None if command is None else dac_output(command, self.rig), self.held, readings,
+            k, None if command is None else self.dac.output(command), self.held, readings,
             silent, lag, sensed)
         u = self.held
         if self.faults.faults:

@@ -72,6 +72,8 @@ class HifiLoadRig(LoadRig):
         self.u_play = 0.0  # the command as the spool sees it, after the play
         self.has_chambers = True
         self._noise_b = NoiseSource([seed, 103])  # chamber B's transducer
+        self._c_ex_now = self._c_in_now = 0.0  # over the sample being integrated
+        self._beta_now = self._beta
 
     def reset(self, dist: DisturbanceMotion, force: float = 0.0, t: float = 0.0) -> None:
         super().reset(dist, force, t)
@@ -124,21 +126,20 @@ class HifiLoadRig(LoadRig):
     def measure(self) -> LoadMeasurement:
         """The transducers at the current instant: force, LVDT, and the two chamber pressure
         transducers; P_L is their difference, as the rig's controller computes it."""
-        sens, fx = self.params.sensors, self.params.effects
         force = self.true_force()
         pos, pa, pb = self.x, self.pa, self.pb
-        if fx.sensor_noise:
+        if self._noisy:
             # the pressure channel's noise is P_L's (rig.yaml): each transducer 1/sqrt(2)
-            force += sens.force.noise_std * self._noise[0]()
-            pos += sens.position.noise_std * self._noise[1]()
-            pa += sens.pressure.noise_std * SQRT_HALF * self._noise[2]()
-            pb += sens.pressure.noise_std * SQRT_HALF * self._noise_b()
-        if fx.adc_quantization:
-            force = quantize(force, sens.force.full_scale, sens.force.bits)
-            pos = quantize(pos, sens.position.full_scale, sens.position.bits)
-            pa = quantize(pa, sens.pressure.full_scale, sens.pressure.bits)
-            pb = quantize(pb, sens.pressure.full_scale, sens.pressure.bits)
-        vel = self._vel_filter(pos) if (fx.adc_quantization or fx.sensor_noise) else self.v
+            force += self._sd_force * self._noise_force.draw()
+            pos += self._sd_pos * self._noise_pos.draw()
+            pa += self._sd_pres * SQRT_HALF * self._noise_pres.draw()
+            pb += self._sd_pres * SQRT_HALF * self._noise_b.draw()
+        if self._adc:
+            force = quantize(force, self._fs_force, self._bits_force)
+            pos = quantize(pos, self._fs_pos, self._bits_pos)
+            pa = quantize(pa, self._fs_pres, self._bits_pres)
+            pb = quantize(pb, self._fs_pres, self._bits_pres)
+        vel = self._vel_filter.filter(pos) if (self._adc or self._noisy) else self.v
         return LoadMeasurement(force, pos, vel, pa - pb, pa, pb)
 
     def advance(self, u: float, dist: DisturbanceMotion) -> None:
@@ -149,80 +150,84 @@ class HifiLoadRig(LoadRig):
             self.u_play = u - play
         elif u < self.u_play - play:
             self.u_play = u + play
-        ue = self.u_play
-        b = self.true_damping(self.t) + self._b_extra + self._b_seal
+        self._b_now = self.true_damping(self.t) + self._b_extra + self._b_seal
         ct = self.true_leakage(self.t) * self.leak_factor
-        c_ex = 2.0 * self._f_ex * ct
-        c_in = ct - 0.5 * c_ex
-        xe0, ve0, ae0 = dist.position, dist.velocity, dist.acceleration
-        kf, area, mass = self._kf, self._area, self._mass
+        self._c_ex_now = 2.0 * self._f_ex * ct
+        self._c_in_now = ct - 0.5 * self._c_ex_now
+        self._xe0, self._ve0, self._ae0 = dist.position, dist.velocity, dist.acceleration
         # the chambers' oil drifts; the supply line's (accumulator_capacitance) is the
         # pump's side, at the nominal beta_e
-        beta = self._beta if self._beta_var == 0.0 else self._beta * self.bulk_modulus_factor(self.t)
-        gap, fc, vs = self._half_gap, self._fc, self._vs
-        f_break, v_st = self._f_break, self._v_stribeck
-        spool, wn2, zw = self._spool, self._wn2, self._2zwn
-        smax, rate = self._smax, self._rate
-        supply, q_pump, k_relief, ps_set = self._supply, self._q_pump, self._k_relief, self._ps
+        self._beta_now = self._beta if self._beta_var == 0.0 else \
+            self._beta * self.bulk_modulus_factor(self.t)
+        spool, smax = self._spool, self._smax
         h = self._h
-        tanh, exp = math.tanh, math.exp
-
-        def deriv(tau: float, x: float, v: float, pa: float, pb: float, s: float, sd: float,
-                  ps: float) -> State7:
-            force = kf * dead_band(x + xe0 + ve0 * tau + 0.5 * ae0 * tau * tau, gap)
-            if fc or f_break:
-                r = v / v_st
-                fr = (fc + f_break * exp(-r * r)) * tanh(v / vs)
-            else:
-                fr = 0.0
-            acc = (area * (pa - pb) - b * v - force - fr) / mass
-            drive = s if spool else ue
-            qa, qb, qs = self.valve_flows(drive, pa, pb, ps)
-            va, vb = self.chamber_volumes(x)
-            leak = c_in * (pa - pb)
-            dpa = beta / va * (qa - area * v - leak - c_ex * pa)
-            dpb = beta / vb * (area * v - qb + leak - c_ex * pb)
-            if spool:
-                ds = rate if sd > rate else (-rate if sd < -rate else sd)
-                if (s >= smax and ds > 0.0) or (s <= -smax and ds < 0.0):
-                    ds = 0.0
-                dsd = wn2 * (ue - s) - zw * sd
-            else:
-                ds = dsd = 0.0
-            if supply:
-                relief = q_pump + k_relief * (ps - ps_set)
-                dps = (q_pump - qs - (relief if relief > 0.0 else 0.0)) / \
-                    self.accumulator_capacitance(ps)
-            else:
-                dps = 0.0
-            return (v, acc, dpa, dpb, ds, dsd, dps)
-
         x, v, pa, pb, s, sd, ps = self.full_state()
         hh, h6 = 0.5 * h, h / 6.0
         tau = 0.0
         for _ in range(self._n):
-            k1 = deriv(tau, x, v, pa, pb, s, sd, ps)
-            k2 = deriv(tau + hh, x + hh * k1[0], v + hh * k1[1], pa + hh * k1[2],
-                       pb + hh * k1[3], s + hh * k1[4], sd + hh * k1[5], ps + hh * k1[6])
-            k3 = deriv(tau + hh, x + hh * k2[0], v + hh * k2[1], pa + hh * k2[2],
-                       pb + hh * k2[3], s + hh * k2[4], sd + hh * k2[5], ps + hh * k2[6])
-            k4 = deriv(tau + h, x + h * k3[0], v + h * k3[1], pa + h * k3[2],
-                       pb + h * k3[3], s + h * k3[4], sd + h * k3[5], ps + h * k3[6])
-            x += h6 * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0])
-            v += h6 * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1])
-            pa += h6 * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2])
-            pb += h6 * (k1[3] + 2.0 * k2[3] + 2.0 * k3[3] + k4[3])
-            s += h6 * (k1[4] + 2.0 * k2[4] + 2.0 * k3[4] + k4[4])
-            sd += h6 * (k1[5] + 2.0 * k2[5] + 2.0 * k3[5] + k4[5])
-            ps += h6 * (k1[6] + 2.0 * k2[6] + 2.0 * k3[6] + k4[6])
+            k10, k11, k12, k13, k14, k15, k16 = self.deriv7(tau, x, v, pa, pb, s, sd, ps)
+            k20, k21, k22, k23, k24, k25, k26 = self.deriv7(
+                tau + hh, x + hh * k10, v + hh * k11, pa + hh * k12, pb + hh * k13,
+                s + hh * k14, sd + hh * k15, ps + hh * k16)
+            k30, k31, k32, k33, k34, k35, k36 = self.deriv7(
+                tau + hh, x + hh * k20, v + hh * k21, pa + hh * k22, pb + hh * k23,
+                s + hh * k24, sd + hh * k25, ps + hh * k26)
+            k40, k41, k42, k43, k44, k45, k46 = self.deriv7(
+                tau + h, x + h * k30, v + h * k31, pa + h * k32, pb + h * k33,
+                s + h * k34, sd + h * k35, ps + h * k36)
+            x += h6 * (k10 + 2.0 * k20 + 2.0 * k30 + k40)
+            v += h6 * (k11 + 2.0 * k21 + 2.0 * k31 + k41)
+            pa += h6 * (k12 + 2.0 * k22 + 2.0 * k32 + k42)
+            pb += h6 * (k13 + 2.0 * k23 + 2.0 * k33 + k43)
+            s += h6 * (k14 + 2.0 * k24 + 2.0 * k34 + k44)
+            sd += h6 * (k15 + 2.0 * k25 + 2.0 * k35 + k45)
+            ps += h6 * (k16 + 2.0 * k26 + 2.0 * k36 + k46)
             tau += h
-        y = (x, v, pa, pb, s, sd, ps)
-        self.x, self.v, self.pa, self.pb, s, sd, self.ps = y
+        self.x, self.v, self.pa, self.pb, self.ps = x, v, pa, pb, ps
         if spool:  # the stops hold the spool within its travel
             s = smax if s > smax else (-smax if s < -smax else s)
         self.s, self.sd = s, sd
         self.p = self.pa - self.pb
         self.t += self._dt
+
+    def deriv7(self, tau: float, x: float, v: float, pa: float, pb: float, s: float, sd: float,
+               ps: float) -> State7:
+        """The hifi load side's state derivative over the sample (what holds over it: the
+        attributes advance() sets)."""
+        force = self._kf * dead_band(x + self._xe0 + self._ve0 * tau + 0.5 * self._ae0 * tau * tau,
+                                     self._half_gap)
+        fc, f_break = self._fc, self._f_break
+        if fc or f_break:
+            r = v / self._v_stribeck
+            fr = (fc + f_break * math.exp(-r * r)) * math.tanh(v / self._vs)
+        else:
+            fr = 0.0
+        area = self._area
+        acc = (area * (pa - pb) - self._b_now * v - force - fr) / self._mass
+        spool, ue = self._spool, self.u_play
+        drive = s if spool else ue
+        qa, qb, qs = self.valve_flows(drive, pa, pb, ps)
+        va, vb = self.chamber_volumes(x)
+        c_ex, beta = self._c_ex_now, self._beta_now
+        leak = self._c_in_now * (pa - pb)
+        dpa = beta / va * (qa - area * v - leak - c_ex * pa)
+        dpb = beta / vb * (area * v - qb + leak - c_ex * pb)
+        if spool:
+            rate, smax = self._rate, self._smax
+            ds = rate if sd > rate else (-rate if sd < -rate else sd)
+            if (s >= smax and ds > 0.0) or (s <= -smax and ds < 0.0):
+                ds = 0.0
+            dsd = self._wn2 * (ue - s) - self._2zwn * sd
+        else:
+            ds = dsd = 0.0
+        if self._supply:
+            q_pump = self._q_pump
+            relief = q_pump + self._k_relief * (ps - self._ps)
+            dps = (q_pump - qs - (relief if relief > 0.0 else 0.0)) / \
+                self.accumulator_capacitance(ps)
+        else:
+            dps = 0.0
+        return (v, acc, dpa, dpb, ds, dsd, dps)
 
 
 def load_side(params: RigParams, seed: int = 0) -> LoadRig:

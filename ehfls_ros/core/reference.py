@@ -58,6 +58,9 @@ class Reference:
             )
         elif params.kind == "csv":
             self._spline = _load_csv(params.csv_file)
+        # the block of samples at_sample() reads from, and its first sample (-1: none yet)
+        self._block: tuple[list[float], list[float], list[float], list[float]] = ([], [], [], [])
+        self._block_start = -1
 
     BLOCK = 1000
 
@@ -65,8 +68,9 @@ class Reference:
         """r and its derivatives at t = k sample_time, evaluated in blocks of BLOCK samples
         (the offline simulator and the reference node both use this, so they agree exactly)."""
         start = (k // self.BLOCK) * self.BLOCK
-        if start != getattr(self, "_block_start", None):
-            self._block = tuple(a.tolist() for a in self.evaluate_samples(start, self.BLOCK, sample_time))
+        if start != self._block_start:
+            r, r1, r2, r3 = self.evaluate_samples(start, self.BLOCK, sample_time)
+            self._block = (r.tolist(), r1.tolist(), r2.tolist(), r3.tolist())
             self._block_start = start
         i = k - start
         b = self._block

@@ -10,35 +10,42 @@ Taylor polynomial x_ex(tau) = x + v tau + a tau^2 / 2 of its state at the sample
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
-from typing import NamedTuple
+from collections.abc import Sequence
 
 import numpy as np
 
 from .params import RigParams
+from .records import Record
 from .valve import flow_gain, load_flow, quantize
 
 
-class DisturbanceMotion(NamedTuple):
+class DisturbanceMotion(Record):
     """True motion of the disturbance cylinder at a sample instant (m, m/s, m/s^2)."""
 
-    position: float
-    velocity: float
-    acceleration: float
+    FIELDS = ('position', 'velocity', 'acceleration')
+
+    def __init__(self, position: float, velocity: float, acceleration: float) -> None:
+        self.position = position
+        self.velocity = velocity
+        self.acceleration = acceleration
 
 
-class LoadMeasurement(NamedTuple):
+class LoadMeasurement(Record):
     """What the load side's A/D delivers at a sample instant (SI units): force (N, + pushes
     the specimen), position and velocity of the load piston (m, m/s), load pressure P_L =
     P_A - P_B and the chamber pressures P_A, P_B (Pa), NaN where the load side has the
     load-pressure transducer alone (the paper's model)."""
 
-    force: float
-    position: float
-    velocity: float
-    pressure: float
-    pressure_a: float = math.nan
-    pressure_b: float = math.nan
+    FIELDS = ('force', 'position', 'velocity', 'pressure', 'pressure_a', 'pressure_b')
+
+    def __init__(self, force: float, position: float, velocity: float, pressure: float,
+                 pressure_a: float = math.nan, pressure_b: float = math.nan) -> None:
+        self.force = force
+        self.position = position
+        self.velocity = velocity
+        self.pressure = pressure
+        self.pressure_a = pressure_a
+        self.pressure_b = pressure_b
 
 
 def paper_rhs(t: float, x: Sequence[float], u: Sequence[float], params: RigParams) -> list[float]:
@@ -60,29 +67,37 @@ def paper_rhs(t: float, x: Sequence[float], u: Sequence[float], params: RigParam
 
 
 State5 = tuple[float, float, float, float, float]
-Deriv5 = Callable[[float, float, float, float, float, float], tuple[float, ...]]
 
 
-def rk4_steps(deriv: Deriv5, y: State5, h: float, n: int) -> State5:
-    """``n`` classical RK4 steps of size ``h`` for a 5-state system ``deriv(tau, *y)``."""
-    x, v, p, s, sd = y
-    tau = 0.0
-    hh, h6 = 0.5 * h, h / 6.0
-    for _ in range(n):
-        k1 = deriv(tau, x, v, p, s, sd)
-        k2 = deriv(tau + hh, x + hh * k1[0], v + hh * k1[1], p + hh * k1[2], s + hh * k1[3],
-                   sd + hh * k1[4])
-        k3 = deriv(tau + hh, x + hh * k2[0], v + hh * k2[1], p + hh * k2[2], s + hh * k2[3],
-                   sd + hh * k2[4])
-        k4 = deriv(tau + h, x + h * k3[0], v + h * k3[1], p + h * k3[2], s + h * k3[3],
-                   sd + h * k3[4])
-        x += h6 * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0])
-        v += h6 * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1])
-        p += h6 * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2])
-        s += h6 * (k1[3] + 2.0 * k2[3] + 2.0 * k3[3] + k4[3])
-        sd += h6 * (k1[4] + 2.0 * k2[4] + 2.0 * k3[4] + k4[4])
-        tau += h
-    return (x, v, p, s, sd)
+class Rk4System:
+    """A 5-state system ``[x, v, p, s, s_dot]`` integrated by classical RK4; a subclass gives
+    :meth:`deriv` (what holds over the sample, e.g. the valve command, in its attributes).
+    A method, not a callable passed in: compiled, its calls and its fixed-size tuples are
+    C calls and C structs, with no Python object per step (docs/performance.md)."""
+
+    def deriv(self, tau: float, x: float, v: float, p: float, s: float, sd: float) -> State5:
+        raise NotImplementedError
+
+    def rk4(self, y: State5, h: float, n: int) -> State5:
+        """``n`` classical RK4 steps of size ``h`` from ``y``."""
+        x, v, p, s, sd = y
+        tau = 0.0
+        hh, h6 = 0.5 * h, h / 6.0
+        for _ in range(n):
+            k10, k11, k12, k13, k14 = self.deriv(tau, x, v, p, s, sd)
+            k20, k21, k22, k23, k24 = self.deriv(tau + hh, x + hh * k10, v + hh * k11,
+                                                 p + hh * k12, s + hh * k13, sd + hh * k14)
+            k30, k31, k32, k33, k34 = self.deriv(tau + hh, x + hh * k20, v + hh * k21,
+                                                 p + hh * k22, s + hh * k23, sd + hh * k24)
+            k40, k41, k42, k43, k44 = self.deriv(tau + h, x + h * k30, v + h * k31,
+                                                 p + h * k32, s + h * k33, sd + h * k34)
+            x += h6 * (k10 + 2.0 * k20 + 2.0 * k30 + k40)
+            v += h6 * (k11 + 2.0 * k21 + 2.0 * k31 + k41)
+            p += h6 * (k12 + 2.0 * k22 + 2.0 * k32 + k42)
+            s += h6 * (k13 + 2.0 * k23 + 2.0 * k33 + k43)
+            sd += h6 * (k14 + 2.0 * k24 + 2.0 * k34 + k44)
+            tau += h
+        return (x, v, p, s, sd)
 
 
 def dead_band(x: float, half_width: float) -> float:
@@ -113,7 +128,8 @@ class SecondOrderDifferentiator:
         self._x1 = self._x2 = position
         self._y1 = self._y2 = velocity
 
-    def __call__(self, x: float) -> float:
+    def filter(self, x: float) -> float:
+        """The velocity for the next position ``x``."""
         y = self._b0 * x + self._b2 * self._x2 - self._a1 * self._y1 - self._a2 * self._y2
         self._x2, self._x1 = self._x1, x
         self._y2, self._y1 = self._y1, y
@@ -130,7 +146,8 @@ class NoiseSource:
         self._buf: list[float] = []
         self._i = 0
 
-    def __call__(self) -> float:
+    def draw(self) -> float:
+        """The next number."""
         if self._i >= len(self._buf):
             self._buf = self._rng.standard_normal(self.BLOCK).tolist()
             self._i = 0
@@ -139,7 +156,7 @@ class NoiseSource:
         return v
 
 
-class LoadRig:
+class LoadRig(Rk4System):
     """Load cylinder + servo-valve + force sensor + converters, stepped one sample at a time."""
 
     def __init__(self, params: RigParams, seed: int = 0):
@@ -170,8 +187,26 @@ class LoadRig:
         # beta_e's drift amplitude, 0 where it is off (none, or no time-varying parameters)
         self._beta_var = fx.bulk_modulus_variation if fx.time_varying_parameters else 0.0
         self._beta_period = fx.bulk_modulus_period
-        self._noise = [NoiseSource([seed, 100 + i]) for i in range(3)]
+        self._noise_force = NoiseSource([seed, 100])
+        self._noise_pos = NoiseSource([seed, 101])
+        self._noise_pres = NoiseSource([seed, 102])
         sens = params.sensors
+        # what measure() and advance() read each sample, as plain attributes (compiled: C
+        # fields, where the parameter dataclasses' attributes are Python lookups)
+        self._noisy = fx.sensor_noise
+        self._adc = fx.adc_quantization
+        self._varying = fx.time_varying_parameters
+        self._b_nominal, self._ct_nominal = cyl.viscous_damping, cyl.leakage_coefficient
+        self._b_amp, self._b_period = fx.damping_variation, fx.damping_period
+        self._ct_amp, self._ct_period = fx.leakage_variation, fx.leakage_period
+        self._sd_force, self._sd_pos = sens.force.noise_std, sens.position.noise_std
+        self._sd_pres = sens.pressure.noise_std
+        self._fs_force, self._bits_force = sens.force.full_scale, sens.force.bits
+        self._fs_pos, self._bits_pos = sens.position.full_scale, sens.position.bits
+        self._fs_pres, self._bits_pres = sens.pressure.full_scale, sens.pressure.bits
+        # what holds over the sample being integrated (advance() sets them for deriv())
+        self._u = self._b_now = self._ct_now = self._chyd_now = 0.0
+        self._xe0 = self._ve0 = self._ae0 = 0.0
         self._vel_filter = SecondOrderDifferentiator(sens.velocity_filter_cutoff, self._dt)
         self.t = 0.0
         self.x = self.v = self.p = self.s = self.sd = 0.0
@@ -181,14 +216,10 @@ class LoadRig:
 
     # -- parameters the controllers do not know -------------------------------------------
     def true_damping(self, t: float) -> float:
-        fx = self.params.effects
-        return self._drift(self.params.load_cylinder.viscous_damping, fx.damping_variation,
-                           fx.damping_period, self._phase_b, t)
+        return self._drift(self._b_nominal, self._b_amp, self._b_period, self._phase_b, t)
 
     def true_leakage(self, t: float) -> float:
-        fx = self.params.effects
-        return self._drift(self.params.load_cylinder.leakage_coefficient, fx.leakage_variation,
-                           fx.leakage_period, self._phase_c, t)
+        return self._drift(self._ct_nominal, self._ct_amp, self._ct_period, self._phase_c, t)
 
     def bulk_modulus_factor(self, t: float) -> float:
         """beta_e at ``t`` over its nominal value (1.0 exactly without a variation)."""
@@ -199,7 +230,7 @@ class LoadRig:
 
     def _drift(self, nominal: float, amplitude: float, period: float, phase: float,
                t: float) -> float:
-        if not self.params.effects.time_varying_parameters:
+        if not self._varying:
             return nominal
         return nominal * (1.0 + amplitude * math.sin(2.0 * math.pi * t / period + phase))
 
@@ -224,64 +255,65 @@ class LoadRig:
 
     def measure(self) -> LoadMeasurement:
         """Sample the transducers at the current instant (after :meth:`advance`)."""
-        sens, fx = self.params.sensors, self.params.effects
         force = self.true_force()
         pos, pres = self.x, self.p
-        if fx.sensor_noise:
-            force += sens.force.noise_std * self._noise[0]()
-            pos += sens.position.noise_std * self._noise[1]()
-            pres += sens.pressure.noise_std * self._noise[2]()
-        if fx.adc_quantization:
-            force = quantize(force, sens.force.full_scale, sens.force.bits)
-            pos = quantize(pos, sens.position.full_scale, sens.position.bits)
-            pres = quantize(pres, sens.pressure.full_scale, sens.pressure.bits)
-        if fx.adc_quantization or fx.sensor_noise:
-            vel = self._vel_filter(pos)
+        if self._noisy:
+            force += self._sd_force * self._noise_force.draw()
+            pos += self._sd_pos * self._noise_pos.draw()
+            pres += self._sd_pres * self._noise_pres.draw()
+        if self._adc:
+            force = quantize(force, self._fs_force, self._bits_force)
+            pos = quantize(pos, self._fs_pos, self._bits_pos)
+            pres = quantize(pres, self._fs_pres, self._bits_pres)
+        if self._adc or self._noisy:
+            vel = self._vel_filter.filter(pos)
         else:
             vel = self.v
         return LoadMeasurement(force, pos, vel, pres)
 
     def advance(self, u: float, dist: DisturbanceMotion) -> None:
         """Integrate one sample with valve voltage ``u`` held (after the D/A)."""
-        b = self.true_damping(self.t) + self._b_extra
-        ct = self.true_leakage(self.t) * self.leak_factor
-        xe0, ve0, ae0 = dist.position, dist.velocity, dist.acceleration
-        kf, area, mass, ps, kq = self._kf, self._area, self._mass, self._ps, self._kq
-        chyd = self._c_hyd if self._beta_var == 0.0 else \
+        self._u = u
+        self._b_now = self.true_damping(self.t) + self._b_extra
+        self._ct_now = self.true_leakage(self.t) * self.leak_factor
+        self._xe0, self._ve0, self._ae0 = dist.position, dist.velocity, dist.acceleration
+        self._chyd_now = self._c_hyd if self._beta_var == 0.0 else \
             self._c_hyd * self.bulk_modulus_factor(self.t)
-        gap, fc, vs = self._half_gap, self._fc, self._vs
-        spool, wn2, zw = self._spool, self._wn2, self._2zwn
-        h = self._h
-        sqrt, tanh = math.sqrt, math.tanh
-
-        def deriv(tau: float, x: float, v: float, p: float, s: float, sd: float) -> tuple[float, ...]:
-            d = x + xe0 + ve0 * tau + 0.5 * ae0 * tau * tau
-            if d > gap:
-                force = kf * (d - gap)
-            elif d < -gap:
-                force = kf * (d + gap)
-            else:
-                force = 0.0
-            fr = fc * tanh(v / vs) if fc else 0.0
-            acc = (p * area - b * v - force - fr) / mass
-            drive = s if spool else u
-            # load_flow() inlined: this is the innermost loop of every simulation
-            if drive > 0.0:
-                drop = ps - p
-            elif drive < 0.0:
-                drop = ps + p
-            else:
-                drop = 0.0
-            q = kq * drive * (sqrt(drop) if drop >= 0.0 else -sqrt(-drop))
-            pd = chyd * (q - area * v - ct * p)
-            if spool:
-                return (v, acc, pd, sd, wn2 * (u - s) - zw * sd)
-            return (v, acc, pd, 0.0, 0.0)
-
-        self.x, self.v, self.p, self.s, self.sd = rk4_steps(
-            deriv, (self.x, self.v, self.p, self.s, self.sd), h, self._n
-        )
+        self.x, self.v, self.p, self.s, self.sd = self.rk4(
+            (self.x, self.v, self.p, self.s, self.sd), self._h, self._n)
         self.t += self._dt
+
+    def deriv(self, tau: float, x: float, v: float, p: float, s: float, sd: float) -> State5:
+        """Eqs. (1)-(7) over the sample, the disturbance cylinder's motion as its Taylor
+        polynomial from the sample start."""
+        d = x + self._xe0 + self._ve0 * tau + 0.5 * self._ae0 * tau * tau
+        gap = self._half_gap
+        if d > gap:
+            force = self._kf * (d - gap)
+        elif d < -gap:
+            force = self._kf * (d + gap)
+        else:
+            force = 0.0
+        fc = self._fc
+        fr = fc * math.tanh(v / self._vs) if fc else 0.0
+        area = self._area
+        acc = (p * area - self._b_now * v - force - fr) / self._mass
+        spool = self._spool
+        u = self._u
+        drive = s if spool else u
+        # load_flow() inlined: this is the innermost loop of every simulation
+        ps = self._ps
+        if drive > 0.0:
+            drop = ps - p
+        elif drive < 0.0:
+            drop = ps + p
+        else:
+            drop = 0.0
+        q = self._kq * drive * (math.sqrt(drop) if drop >= 0.0 else -math.sqrt(-drop))
+        pd = self._chyd_now * (q - area * v - self._ct_now * p)
+        if spool:
+            return (v, acc, pd, sd, self._wn2 * (u - s) - self._2zwn * sd)
+        return (v, acc, pd, 0.0, 0.0)
 
     def set_disturbance_position(self, x_ex: float) -> None:
         """The disturbance cylinder's true position at the new sample instant."""
@@ -289,12 +321,26 @@ class LoadRig:
 
 
 
+class Dac:
+    """The D/A in front of the valve: a command saturated at the valve's rated voltage,
+    quantized on the rig (effects.dac_quantization), 0 V for a non-finite one."""
+
+    def __init__(self, params: RigParams):
+        self.limit = params.valve.max_voltage
+        self.quantized = params.effects.dac_quantization
+        self.bits = params.sensors.dac_bits
+
+    def output(self, u: float) -> float:
+        """What the D/A puts on the valve for a commanded ``u`` (V)."""
+        limit = self.limit
+        if not math.isfinite(u):
+            return 0.0
+        u = limit if u > limit else (-limit if u < -limit else u)
+        if self.quantized:
+            u = quantize(u, limit, self.bits)
+        return u
+
+
 def dac_output(u: float, params: RigParams) -> float:
     """What the D/A puts on the valve for a commanded ``u``: saturated, quantized on the rig."""
-    limit = params.valve.max_voltage
-    if not math.isfinite(u):
-        return 0.0
-    u = limit if u > limit else (-limit if u < -limit else u)
-    if params.effects.dac_quantization:
-        u = quantize(u, limit, params.sensors.dac_bits)
-    return u
+    return Dac(params).output(u)

@@ -32,6 +32,7 @@ from typing import NamedTuple
 from .detectors import DetectorParams, ErrorDetectors, Sensed
 from .errors import ConfigError
 from .params import RigParams, config_dir
+from .records import Record
 from .schema import from_mapping, param, read_yaml, validate_fields
 
 ACTIONS = ("indicate", "hold", "stop")
@@ -104,13 +105,17 @@ class Event(NamedTuple):
     action: str
 
 
-class Readings(NamedTuple):
+class Readings(Record):
     """The channels the limit detectors watch, at one sample (N, m, Pa, m)."""
 
-    force: float
-    stroke: float
-    pressure: float
-    disturbance_stroke: float
+    FIELDS = ('force', 'stroke', 'pressure', 'disturbance_stroke')
+
+    def __init__(self, force: float, stroke: float, pressure: float,
+                 disturbance_stroke: float) -> None:
+        self.force = force
+        self.stroke = stroke
+        self.pressure = pressure
+        self.disturbance_stroke = disturbance_stroke
 
 
 NO_EVENTS: tuple[Event, ...] = ()
@@ -131,7 +136,17 @@ class SafetySupervisor:
     _violating: set[str] = field(default_factory=set)
 
     def __post_init__(self) -> None:
-        self._limits = [(name, getattr(self.params, name)) for name in CHANNELS]
+        limits = [getattr(self.params, name) for name in CHANNELS]
+        # what step() reads each sample, as plain attributes (compiled: C fields and lists,
+        # where the parameter dataclasses' are Python lookups)
+        self._lower = [lim.lower for lim in limits]
+        self._upper = [lim.upper for lim in limits]
+        self._action = [lim.action for lim in limits]
+        self._watchdog = self.params.watchdog_samples
+        pp = self.params.plausibility
+        self._stuck_samples, self._stuck_action = pp.stuck_samples, pp.stuck_action
+        self._sign_samples, self._sign_action = pp.sign_samples, pp.sign_action
+        self._sign_min = pp.sign_min_force
         self.detectors = (ErrorDetectors(self.params.detectors, self.design)
                           if self.design is not None else None)
         self._last: Readings | None = None
@@ -139,29 +154,33 @@ class SafetySupervisor:
         self._disagree = 0
 
     def _plausibility(self, k: int, r: Readings) -> list[Event]:
-        pp = self.params.plausibility
         out: list[Event] = []
         last = self._last
         self._last = r
-        if pp.stuck_samples and last is not None:
-            for i, name in enumerate(("force", "stroke", "pressure")):
-                if r[i] == last[i]:
-                    self._same[i] += 1
-                    if self._same[i] + 1 == pp.stuck_samples:
-                        out.append(Event(k, f"{name}_stuck", r[i], float(pp.stuck_samples),
-                                         pp.stuck_action))
-                else:
-                    self._same[i] = 0
-        if pp.sign_samples and self.piston_area is not None:
+        if self._stuck_samples and last is not None:
+            self._stuck(k, 0, r.force, last.force, out)
+            self._stuck(k, 1, r.stroke, last.stroke, out)
+            self._stuck(k, 2, r.pressure, last.pressure, out)
+        if self._sign_samples and self.piston_area is not None:
             cyl = self.piston_area * r.pressure
-            m = pp.sign_min_force
+            m = self._sign_min
             if (r.force > m and cyl < -m) or (r.force < -m and cyl > m):
                 self._disagree += 1
-                if self._disagree == pp.sign_samples:
-                    out.append(Event(k, "force_pressure_sign", r.force, cyl, pp.sign_action))
+                if self._disagree == self._sign_samples:
+                    out.append(Event(k, "force_pressure_sign", r.force, cyl, self._sign_action))
             else:
                 self._disagree = 0
         return out
+
+    def _stuck(self, k: int, i: int, value: float, last: float, out: list[Event]) -> None:
+        """Channel ``i`` of CHANNELS at ``value``, ``last`` the sample before."""
+        if value == last:
+            self._same[i] += 1
+            if self._same[i] + 1 == self._stuck_samples:
+                out.append(Event(k, f"{CHANNELS[i]}_stuck", value, float(self._stuck_samples),
+                                 self._stuck_action))
+        else:
+            self._same[i] = 0
 
     def step(self, k: int, command: float | None, applied_before: float,
              readings: Readings | None, silent: float | None = None,
@@ -188,23 +207,18 @@ class SafetySupervisor:
         else:
             self.missed = 0
             if not self.armed:
-                keeping_up = lag is None or lag < self.params.watchdog_samples
+                keeping_up = lag is None or lag < self._watchdog
                 self.commands_kept_up = self.commands_kept_up + 1 if keeping_up else 0
                 self.armed = self.commands_kept_up >= ARM_AFTER
         if silent is not None and self.armed:
             self.missed = int(silent)
-        if self.missed >= self.params.watchdog_samples and self.latched is None:
-            new = [Event(k, "watchdog", float(self.missed), float(self.params.watchdog_samples),
-                         "stop")]
+        if self.missed >= self._watchdog and self.latched is None:
+            new = [Event(k, "watchdog", float(self.missed), float(self._watchdog), "stop")]
         if readings is not None:
-            for (name, lim), v in zip(self._limits, readings):
-                if v < lim.lower or v > lim.upper or v != v:
-                    if name not in self._violating:
-                        self._violating.add(name)
-                        bound = lim.lower if v < lim.lower else lim.upper
-                        new = (new or []) + [Event(k, name, v, bound, lim.action)]
-                elif self._violating:
-                    self._violating.discard(name)
+            new = self._limit(k, 0, readings.force, new)
+            new = self._limit(k, 1, readings.stroke, new)
+            new = self._limit(k, 2, readings.pressure, new)
+            new = self._limit(k, 3, readings.disturbance_stroke, new)
             found = self._plausibility(k, readings)
             if found:
                 new = (new or []) + found
@@ -225,6 +239,20 @@ class SafetySupervisor:
         if self.latched is not None:
             return (self.hold_value if self.latched.action == "hold" else 0.0), tuple(new)
         return (command if command is not None else applied_before), tuple(new)
+
+    def _limit(self, k: int, i: int, v: float, new: list[Event] | None) -> list[Event] | None:
+        """Channel ``i`` of CHANNELS reading ``v``: ``new`` with its trip added, if it trips."""
+        lower, upper = self._lower[i], self._upper[i]
+        if v < lower or v > upper or v != v:
+            name = CHANNELS[i]
+            if name not in self._violating:
+                self._violating.add(name)
+                bound = lower if v < lower else upper
+                return (new or []) + [Event(k, name, v, bound, self._action[i])]
+        elif self._violating:
+            self._violating.discard(CHANNELS[i])
+        return new
+
     def conflict(self, k: int, writers: int, lasted: float, applied_before: float
                  ) -> tuple[Event, ...]:
         """A command source conflict at sample k: ``writers`` heard on the valve command,

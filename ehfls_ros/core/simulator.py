@@ -163,9 +163,9 @@ class ClosedLoop:
         if self.dist_faults.faults:
             t = self.k * self.dt
             got = self.dist_faults.sensor("disturbance", t, d.position)
-            d = (d._replace(position=math.nan, velocity=math.nan, acceleration=math.nan)
+            d = (d.replace(position=math.nan, velocity=math.nan, acceleration=math.nan)
                  if got is None else
-                 d._replace(position=got,
+                 d.replace(position=got,
                             velocity=self.dist_faults.velocity(t, d.velocity, "disturbance")))
         self.true_force = self.hw.true_force
         r, r1, r2, r3 = self.reference_at(self.k)
@@ -186,8 +186,13 @@ class ClosedLoop:
 
 def run_loop(loop: ClosedLoop, n: int) -> dict[str, np.ndarray]:
     """``n`` samples of the closed loop; the per-sample signals of TRACE_FIELDS."""
-    out = {name: np.empty(n) for name in TRACE_FIELDS}
-    cols = [out[name] for name in TRACE_FIELDS]
+    # one list per signal, filled in place and made arrays at the end (compiled, a list's
+    # item is a C store where an array's is a call into numpy)
+    t, ref, force, force_true, command, valve = ([0.0] * n, [0.0] * n, [0.0] * n, [0.0] * n,
+                                                 [0.0] * n, [0.0] * n)
+    pos, vel, pres, dpos, dvel, dacc = ([0.0] * n, [0.0] * n, [0.0] * n, [0.0] * n, [0.0] * n,
+                                        [0.0] * n)
+    dtrue, pa, pb = [0.0] * n, [0.0] * n, [0.0] * n
     controller = loop.controller
     for k in range(n):
         s, d = loop.sense()
@@ -195,13 +200,15 @@ def run_loop(loop: ClosedLoop, n: int) -> dict[str, np.ndarray]:
         if not math.isfinite(u):  # as the controller node: 0 V, never NaN, to the valve
             u = 0.0
             loop.nonfinite += 1
-        applied = loop.actuate(u, d)
-        values = (s.t, s.ref, s.force, loop.true_force, u, applied, s.position, s.velocity,
-                  s.pressure, s.dist_position, s.dist_velocity, s.dist_acceleration,
-                  d.true.position, s.pressure_a, s.pressure_b)
-        for col, val in zip(cols, values):
-            col[k] = val
-    return out
+        valve[k] = loop.actuate(u, d)
+        t[k], ref[k], force[k], force_true[k], command[k] = (s.t, s.ref, s.force,
+                                                             loop.true_force, u)
+        pos[k], vel[k], pres[k] = s.position, s.velocity, s.pressure
+        dpos[k], dvel[k], dacc[k] = s.dist_position, s.dist_velocity, s.dist_acceleration
+        dtrue[k], pa[k], pb[k] = d.true.position, s.pressure_a, s.pressure_b
+    cols = (t, ref, force, force_true, command, valve, pos, vel, pres, dpos, dvel, dacc, dtrue,
+            pa, pb)
+    return {name: np.array(col, dtype=float) for name, col in zip(TRACE_FIELDS, cols)}
 
 
 def make_from_config(algorithm: str, rig: RigParams, gains: ControllerConfig) -> Controller:

@@ -24,7 +24,7 @@ def disturbance_sample(names: Sequence[str], position: Sequence[float],
         motion = DisturbanceMotion(float(position[i]), float(velocity[i]), float(effort[i]))
     except (ValueError, IndexError):
         return "disturbance/displacement without a true-motion entry; ignored"
-    if not all(map(math.isfinite, motion)):
+    if not all(map(math.isfinite, motion.values())):
         return "non-finite disturbance motion ignored"
     try:
         j = list(names).index(DISTURBANCE_JOINT)

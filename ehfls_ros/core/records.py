@@ -1,0 +1,45 @@
+"""The records one sample of the loop passes along (a reading, the disturbance cylinder's
+motion, the controller's input): plain classes with typed fields.
+
+Compiled (core/__init__.NATIVE_MODULES), a record is a C struct built by a C call and its
+fields are unboxed doubles; a NamedTuple's constructor runs as interpreted Python and boxes
+every field, which cost more than the plant's integration (docs/performance.md). Records
+have value semantics for the code that compares them (tests, the protocols): equal to a
+record of the same class with equal fields (NaN equal to NaN, as a recorded value is), a
+repr field by field, ``replace`` for a copy with some fields changed. Nothing changes a
+record once built.
+"""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar
+
+
+class Record:
+    """Value semantics over ``FIELDS``, the subclass's fields in their constructor's order."""
+
+    FIELDS: ClassVar[tuple[str, ...]] = ()
+
+    def values(self) -> tuple[Any, ...]:
+        return tuple([getattr(self, name) for name in self.FIELDS])
+
+    def replace(self, **changes: Any) -> Any:
+        """A copy with ``changes`` (field: value) applied."""
+        unknown = set(changes) - set(self.FIELDS)
+        if unknown:
+            raise TypeError(f"{type(self).__name__} has no field {sorted(unknown)[0]!r}")
+        return type(self)(*[changes.get(name, getattr(self, name)) for name in self.FIELDS])
+
+    def __eq__(self, other: object) -> bool:
+        if type(other) is not type(self):
+            return False
+        assert isinstance(other, Record)
+        return all(a == b or (a != a and b != b)
+                   for a, b in zip(self.values(), other.values()))
+
+    def __ne__(self, other: object) -> bool:
+        return not self == other
+
+    def __repr__(self) -> str:
+        inner = ", ".join(f"{name}={getattr(self, name)!r}" for name in self.FIELDS)
+        return f"{type(self).__name__}({inner})"
