@@ -60,7 +60,7 @@ setup(
         *COLCON_BIN,
     ],
     package_data={PACKAGE: ["py.typed"]},
-    install_requires=["setuptools", "numpy", "scipy", "PyYAML", "rosbags", "matplotlib", "mcap",
+    install_requires=["setuptools", "numpy", "librt", "scipy", "PyYAML", "rosbags", "matplotlib", "mcap",
                       "foxglove-sdk"],
     # ehfls robustness --scheduler ADDRESS: a study on a Dask cluster
     extras_require={"dask": ["distributed"]},

@@ -22,13 +22,13 @@ from typing import NamedTuple, Protocol
 
 from .errors import ControllerError
 from .params import RigParams
-from .records import Record
+from .records import SampleRecord
 from .rig import Rk4System, State5
 from .schema import param, validate_fields
 from .valve import flow_gain, load_flow, saturate, voltage_for_flow
 
 
-class ControlSample(Record):
+class ControlSample(SampleRecord):
     """One sensor sample as the controller sees it, with the reference and its derivatives;
     SI units, every field a float.
 
@@ -38,7 +38,7 @@ class ControlSample(Record):
     flow, a positive P_L and a positive piston velocity: it drives F up (docs/interface.md).
     On the graph each field comes from a topic of docs/interface.md (named below)."""
 
-    FIELDS = ('t', 'force', 'position', 'velocity', 'pressure', 'dist_position', 'dist_velocity',
+    _fields = ('t', 'force', 'position', 'velocity', 'pressure', 'dist_position', 'dist_velocity',
               'dist_acceleration', 'ref', 'ref_d1', 'ref_d2', 'ref_d3', 'pressure_a', 'pressure_b')
 
     def __init__(self, t: float, force: float, position: float, velocity: float, pressure: float,

@@ -42,7 +42,7 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 from .params import RigParams
-from .records import Record
+from .records import SampleRecord
 from .schema import param, validate_fields
 from .valve import flow_gain
 
@@ -94,12 +94,12 @@ class DetectorParams:
         validate_fields(self)
 
 
-class Sensed(Record):
+class Sensed(SampleRecord):
     """What the rig's controller reads at a sample (SI units): the force reference, the load
     cell, the load LVDT, P_L, the chamber pressures (NaN without their transducers), the
     disturbance LVDT and accelerometer."""
 
-    FIELDS = ('reference', 'force', 'position', 'pressure', 'pressure_a', 'pressure_b',
+    _fields = ('reference', 'force', 'position', 'pressure', 'pressure_a', 'pressure_b',
               'dist_position', 'dist_acceleration')
 
     def __init__(self, reference: float, force: float, position: float, pressure: float,

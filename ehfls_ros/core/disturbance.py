@@ -13,7 +13,7 @@ import numpy as np
 
 from .errors import ConfigError
 from .params import RigParams
-from .records import Record
+from .records import SampleRecord
 from .rig import DisturbanceMotion, NoiseSource, Rk4System, SecondOrderDifferentiator, State5
 from .schema import param, validate_fields
 from .signals import Multisine, SteppedSine, stepped_sine_problem
@@ -103,10 +103,10 @@ class PositionProfile:
         return self.evaluate((start + np.arange(count)) * sample_time)
 
 
-class DisturbanceSample(Record):
+class DisturbanceSample(SampleRecord):
     """The disturbance cylinder at a sample instant: true motion and what its sensors give."""
 
-    FIELDS = ('true', 'position', 'velocity', 'acceleration')
+    _fields = ('true', 'position', 'velocity', 'acceleration')
 
     def __init__(self, true: DisturbanceMotion, position: float, velocity: float,
                  acceleration: float) -> None:

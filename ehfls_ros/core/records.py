@@ -6,8 +6,8 @@ fields are unboxed doubles; a NamedTuple's constructor runs as interpreted Pytho
 every field, which cost more than the plant's integration (docs/performance.md). Records
 have value semantics for the code that compares them (tests, the protocols): equal to a
 record of the same class with equal fields (NaN equal to NaN, as a recorded value is), a
-repr field by field, ``replace`` for a copy with some fields changed. Nothing changes a
-record once built.
+repr field by field, and the NamedTuple API they replace (``_fields``, ``_replace``,
+``_asdict``). Nothing changes a record once built.
 """
 
 from __future__ import annotations
@@ -15,25 +15,28 @@ from __future__ import annotations
 from typing import Any, ClassVar
 
 
-class Record:
-    """Value semantics over ``FIELDS``, the subclass's fields in their constructor's order."""
+class SampleRecord:
+    """Value semantics over ``_fields``, the subclass's fields in their constructor's order."""
 
-    FIELDS: ClassVar[tuple[str, ...]] = ()
+    _fields: ClassVar[tuple[str, ...]] = ()
 
     def values(self) -> tuple[Any, ...]:
-        return tuple([getattr(self, name) for name in self.FIELDS])
+        return tuple([getattr(self, name) for name in self._fields])
 
-    def replace(self, **changes: Any) -> Any:
+    def _replace(self, **changes: Any) -> Any:
         """A copy with ``changes`` (field: value) applied."""
-        unknown = set(changes) - set(self.FIELDS)
+        unknown = set(changes) - set(self._fields)
         if unknown:
             raise TypeError(f"{type(self).__name__} has no field {sorted(unknown)[0]!r}")
-        return type(self)(*[changes.get(name, getattr(self, name)) for name in self.FIELDS])
+        return type(self)(*[changes.get(name, getattr(self, name)) for name in self._fields])
+
+    def _asdict(self) -> dict[str, Any]:
+        return {name: getattr(self, name) for name in self._fields}
 
     def __eq__(self, other: object) -> bool:
         if type(other) is not type(self):
             return False
-        assert isinstance(other, Record)
+        assert isinstance(other, SampleRecord)
         return all(a == b or (a != a and b != b)
                    for a, b in zip(self.values(), other.values()))
 
@@ -41,5 +44,5 @@ class Record:
         return not self == other
 
     def __repr__(self) -> str:
-        inner = ", ".join(f"{name}={getattr(self, name)!r}" for name in self.FIELDS)
+        inner = ", ".join(f"{name}={getattr(self, name)!r}" for name in self._fields)
         return f"{type(self).__name__}({inner})"

@@ -15,14 +15,14 @@ from collections.abc import Sequence
 import numpy as np
 
 from .params import RigParams
-from .records import Record
+from .records import SampleRecord
 from .valve import flow_gain, load_flow, quantize
 
 
-class DisturbanceMotion(Record):
+class DisturbanceMotion(SampleRecord):
     """True motion of the disturbance cylinder at a sample instant (m, m/s, m/s^2)."""
 
-    FIELDS = ('position', 'velocity', 'acceleration')
+    _fields = ('position', 'velocity', 'acceleration')
 
     def __init__(self, position: float, velocity: float, acceleration: float) -> None:
         self.position = position
@@ -30,13 +30,13 @@ class DisturbanceMotion(Record):
         self.acceleration = acceleration
 
 
-class LoadMeasurement(Record):
+class LoadMeasurement(SampleRecord):
     """What the load side's A/D delivers at a sample instant (SI units): force (N, + pushes
     the specimen), position and velocity of the load piston (m, m/s), load pressure P_L =
     P_A - P_B and the chamber pressures P_A, P_B (Pa), NaN where the load side has the
     load-pressure transducer alone (the paper's model)."""
 
-    FIELDS = ('force', 'position', 'velocity', 'pressure', 'pressure_a', 'pressure_b')
+    _fields = ('force', 'position', 'velocity', 'pressure', 'pressure_a', 'pressure_b')
 
     def __init__(self, force: float, position: float, velocity: float, pressure: float,
                  pressure_a: float = math.nan, pressure_b: float = math.nan) -> None:

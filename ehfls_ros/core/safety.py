@@ -32,7 +32,7 @@ from typing import NamedTuple
 from .detectors import DetectorParams, ErrorDetectors, Sensed
 from .errors import ConfigError
 from .params import RigParams, config_dir
-from .records import Record
+from .records import SampleRecord
 from .schema import from_mapping, param, read_yaml, validate_fields
 
 ACTIONS = ("indicate", "hold", "stop")
@@ -105,10 +105,10 @@ class Event(NamedTuple):
     action: str
 
 
-class Readings(Record):
+class Readings(SampleRecord):
     """The channels the limit detectors watch, at one sample (N, m, Pa, m)."""
 
-    FIELDS = ('force', 'stroke', 'pressure', 'disturbance_stroke')
+    _fields = ('force', 'stroke', 'pressure', 'disturbance_stroke')
 
     def __init__(self, force: float, stroke: float, pressure: float,
                  disturbance_stroke: float) -> None:

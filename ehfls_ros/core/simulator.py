@@ -16,6 +16,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from librt.vecs import vec
 
 from .config import ControllerConfig, ExperimentParams
 from .controllers import Controller, ControlSample
@@ -163,9 +164,9 @@ class ClosedLoop:
         if self.dist_faults.faults:
             t = self.k * self.dt
             got = self.dist_faults.sensor("disturbance", t, d.position)
-            d = (d.replace(position=math.nan, velocity=math.nan, acceleration=math.nan)
+            d = (d._replace(position=math.nan, velocity=math.nan, acceleration=math.nan)
                  if got is None else
-                 d.replace(position=got,
+                 d._replace(position=got,
                             velocity=self.dist_faults.velocity(t, d.velocity, "disturbance")))
         self.true_force = self.hw.true_force
         r, r1, r2, r3 = self.reference_at(self.k)
@@ -186,13 +187,16 @@ class ClosedLoop:
 
 def run_loop(loop: ClosedLoop, n: int) -> dict[str, np.ndarray]:
     """``n`` samples of the closed loop; the per-sample signals of TRACE_FIELDS."""
-    # one list per signal, filled in place and made arrays at the end (compiled, a list's
-    # item is a C store where an array's is a call into numpy)
-    t, ref, force, force_true, command, valve = ([0.0] * n, [0.0] * n, [0.0] * n, [0.0] * n,
-                                                 [0.0] * n, [0.0] * n)
-    pos, vel, pres, dpos, dvel, dacc = ([0.0] * n, [0.0] * n, [0.0] * n, [0.0] * n, [0.0] * n,
-                                        [0.0] * n)
-    dtrue, pa, pb = [0.0] * n, [0.0] * n, [0.0] * n
+    # one unboxed array per signal (librt's vec: compiled, an item is a C store of a double),
+    # made numpy arrays at the end through the buffer protocol (a copy, no per-item work)
+    zeros = [0.0] * n
+    t, ref, force, force_true, command, valve = (
+        vec[float](zeros), vec[float](zeros), vec[float](zeros), vec[float](zeros),
+        vec[float](zeros), vec[float](zeros))
+    pos, vel, pres, dpos, dvel, dacc = (
+        vec[float](zeros), vec[float](zeros), vec[float](zeros), vec[float](zeros),
+        vec[float](zeros), vec[float](zeros))
+    dtrue, pa, pb = vec[float](zeros), vec[float](zeros), vec[float](zeros)
     controller = loop.controller
     for k in range(n):
         s, d = loop.sense()
@@ -208,7 +212,7 @@ def run_loop(loop: ClosedLoop, n: int) -> dict[str, np.ndarray]:
         dtrue[k], pa[k], pb[k] = d.true.position, s.pressure_a, s.pressure_b
     cols = (t, ref, force, force_true, command, valve, pos, vel, pres, dpos, dvel, dacc, dtrue,
             pa, pb)
-    return {name: np.array(col, dtype=float) for name, col in zip(TRACE_FIELDS, cols)}
+    return {name: np.array(memoryview(col)) for name, col in zip(TRACE_FIELDS, cols)}
 
 
 def make_from_config(algorithm: str, rig: RigParams, gains: ControllerConfig) -> Controller:
