@@ -59,8 +59,8 @@ def test_dac_never_passes_nan(real_rig):
 
 def test_noise_source_is_seeded_standard_normal():
     first, second = NoiseSource([1, 2]), NoiseSource([1, 2])
-    a = np.array([first() for _ in range(20000)])
-    b = np.array([second() for _ in range(10)])
+    a = np.array([first.draw() for _ in range(20000)])
+    b = np.array([second.draw() for _ in range(10)])
     np.testing.assert_array_equal(a[:10], b)
     assert abs(a.mean()) < 0.03 and abs(a.std() - 1) < 0.02
 

@@ -20,6 +20,8 @@ import math
 from dataclasses import dataclass
 from typing import NamedTuple, Protocol
 
+from librt.vecs import vec
+
 from .errors import ControllerError
 from .params import RigParams
 from .records import SampleRecord
@@ -278,8 +280,8 @@ class _TanhTerm:
         return self.gain * th, d1, -2.0 / self.eps * th * d1
 
 
-Vec = list[float]
-_NONE: Vec = []  # an order basis() did not compute (never written)
+Vec = vec[float]  # librt's packed array of doubles: compiled, its items are C loads and stores
+_NONE: Vec = vec[float]()  # an order basis() did not compute (never written)
 
 
 def _dot(a: Vec, b: Vec) -> float:
@@ -302,18 +304,21 @@ class _FuzzyTerm:
     def __init__(self, gain: float, eps: float, n: int, rate: float, weight: float,
                  bound: float, leakage: float):
         half = (n - 1) / 2.0
-        self.centres = [(i - half) * eps for i in range(n)]
+        self.centres = vec[float]([(i - half) * eps for i in range(n)])
         self.sigma = eps
-        self.xi0 = [gain * math.tanh(c / eps) for c in self.centres]
-        self.xi = list(self.xi0)
+        self.xi0 = vec[float]([gain * math.tanh(c / eps) for c in self.centres])
+        self.xi = vec[float](self.xi0)
         self.limit = max(bound * gain, 1e-300)
         self.rate, self.weight, self.leakage = rate, weight, leakage
         # basis()'s buffers
-        self._d, self._d2, self._g, self._psi = [0.0] * n, [0.0] * n, [0.0] * n, [0.0] * n
-        self._gp, self._dpsi, self._gpp, self._ddpsi = [0.0] * n, [0.0] * n, [0.0] * n, [0.0] * n
+        zeros = self._zeros = [0.0] * n
+        self._d, self._d2, self._g, self._psi = (vec[float](zeros), vec[float](zeros),
+                                                 vec[float](zeros), vec[float](zeros))
+        self._gp, self._dpsi, self._gpp, self._ddpsi = (vec[float](zeros), vec[float](zeros),
+                                                        vec[float](zeros), vec[float](zeros))
 
     def reset(self) -> None:
-        self.xi = list(self.xi0)
+        self.xi = vec[float](self.xi0)
 
     def basis(self, z: float, order: int) -> tuple[Vec, Vec, Vec]:
         """psi(z) and its derivatives in z up to ``order`` (the others empty): the term's
@@ -368,7 +373,7 @@ class _FuzzyTerm:
         k = self.rate * z / self.weight
         lim, leak = self.limit, self.leakage
         xi, xi0 = self.xi, self.xi0
-        out = [0.0] * len(xi)
+        out = vec[float](self._zeros)
         for i in range(len(xi)):
             w = xi[i]
             r = k * psi[i] - leak * (w - xi0[i])
@@ -567,11 +572,11 @@ class Backstepping:
         """R_j(z) and, as far as step j needs them (2 - j orders), its z-derivatives."""
         if not self.fuzzy:
             r, rp, rpp = self._tanh[j].eval(z)
-            return r, rp, rpp, [], []
+            return r, rp, rpp, _NONE, _NONE
         f = self._fuzzy[j]
         psi, dpsi, ddpsi = f.basis(z, 2 - j)
-        return (_dot(f.xi, psi), _dot(f.xi, dpsi) if dpsi else 0.0,
-                _dot(f.xi, ddpsi) if ddpsi else 0.0, psi, dpsi)
+        return (_dot(f.xi, psi), _dot(f.xi, dpsi) if len(dpsi) else 0.0,
+                _dot(f.xi, ddpsi) if len(ddpsi) else 0.0, psi, dpsi)
 
     def law(self, s: ControlSample, theta: list[float] | None = None,
             xis: list[Vec] | None = None) -> LawOutput:
@@ -583,7 +588,7 @@ class Backstepping:
         if xis is not None:
             saved = [f.xi for f in self._fuzzy]
             for f, xi in zip(self._fuzzy, xis):
-                f.xi = list(xi)
+                f.xi = vec[float](xi)
         kf, t1, t3 = n.kf, n.theta1, n.theta3
         k1, k2, k3, c2, c3 = self._k1, self._k2, self._k3, self._c2, self._c3
         F, v, P = s.force, s.velocity, s.pressure
@@ -719,5 +724,5 @@ class Backstepping:
         return u
 
     @property
-    def fuzzy_weights(self) -> list[Vec]:
+    def fuzzy_weights(self) -> list[list[float]]:
         return [list(f.xi) for f in self._fuzzy]

@@ -41,6 +41,9 @@ import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
+from librt.vecs import vec
+from mypy_extensions import i64
+
 from .params import RigParams
 from .records import SampleRecord
 from .schema import param, validate_fields
@@ -132,7 +135,7 @@ class _Ring:
     """The last ``n`` values, the oldest readable before the newest is pushed."""
 
     def __init__(self, n: int, fill: float = 0.0):
-        self.buf = [fill] * n
+        self.buf = vec[float]([fill] * n)
         self.n = n
         self.i = 0
 
@@ -155,8 +158,8 @@ class _Sustained:
     def __init__(self, n: int):
         self.n = max(1, n)
         self.cap = self.n + 1  # the queue holds at most n + 1 entries, for one push
-        self.idx = [0] * self.cap
-        self.val = [0.0] * self.cap
+        self.idx = vec[i64]([0] * self.cap)
+        self.val = vec[float]([0.0] * self.cap)
         self.head = self.size = 0
         self.i = 0
         self.peak = 0.0
@@ -344,8 +347,8 @@ class ErrorDetectors:
             if self.n_flow and self.k > self.n_win + 1:
                 self._flow_check(s.position - x_old, s.pressure - pl_old, out)
         else:
-            self.x_hist.buf = [s.position] * self.x_hist.n
-            self.pl_hist.buf = [s.pressure] * self.pl_hist.n
+            self.x_hist.buf = vec[float]([s.position] * self.x_hist.n)
+            self.pl_hist.buf = vec[float]([s.pressure] * self.pl_hist.n)
         # -- the disturbance LVDT against its accelerometer
         if self._p_accel_band > 0.0:
             n = self.n_acc

@@ -63,6 +63,9 @@ class HifiLoadRig(LoadRig):
         self._precharge = hf.accumulator_precharge
         self._v_acc = hf.accumulator_volume
         self._n_gas = hf.polytropic_index
+        # accumulator_capacitance()'s constants: V_0 p_0^(1/n) and 1 + 1/n
+        self._gas_scale = self._v_acc * math.pow(self._precharge, 1.0 / self._n_gas)
+        self._gas_exponent = 1.0 + 1.0 / self._n_gas
         fx = params.effects
         self._f_break = hf.breakaway_friction if fx.friction else 0.0
         self._v_stribeck = hf.stribeck_velocity
@@ -94,9 +97,7 @@ class HifiLoadRig(LoadRig):
         (SUPPLY_LINE_VOLUME) is compliant."""
         if ps <= self._precharge:
             return SUPPLY_LINE_VOLUME / self._beta
-        n = self._n_gas
-        pow_ = math.pow
-        return self._v_acc * pow_(self._precharge, 1.0 / n) / (n * pow_(ps, 1.0 + 1.0 / n))
+        return self._gas_scale / (self._n_gas * math.pow(ps, self._gas_exponent))
 
     def valve_flows(self, s: float, pa: float, pb: float, ps: float
                     ) -> tuple[float, float, float]:

@@ -13,6 +13,7 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
+from librt.vecs import vec
 
 from .params import RigParams
 from .records import SampleRecord
@@ -143,13 +144,13 @@ class NoiseSource:
 
     def __init__(self, seed: Sequence[int]):
         self._rng = np.random.default_rng(list(seed))
-        self._buf: list[float] = []
+        self._buf = vec[float]()
         self._i = 0
 
     def draw(self) -> float:
         """The next number."""
         if self._i >= len(self._buf):
-            self._buf = self._rng.standard_normal(self.BLOCK).tolist()
+            self._buf = vec[float](self._rng.standard_normal(self.BLOCK).tolist())
             self._i = 0
         v = self._buf[self._i]
         self._i += 1
