@@ -18,7 +18,7 @@ import sys
 from pathlib import Path
 
 NATIVE_MODULES = ("records", "valve", "rig", "hifi", "disturbance", "reference", "controllers",
-                  "detectors", "safety", "hardware", "simulator")
+                  "detectors", "faults", "safety", "hardware", "simulator")
 NATIVE_GROUP = "native"  # the shared library mypyc builds: ehfls_ros.core.native__mypyc
 
 

@@ -20,14 +20,14 @@ import math
 from dataclasses import dataclass
 from typing import NamedTuple, Protocol
 
-from librt.vecs import vec
+from librt.vecs import append, vec
 
 from .errors import ControllerError
 from .params import RigParams
 from .records import SampleRecord
 from .rig import Rk4System, State5
 from .schema import param, validate_fields
-from .valve import flow_gain, load_flow, saturate, voltage_for_flow
+from .valve import flow_gain, flow_voltage, load_flow, saturate
 
 
 class ControlSample(SampleRecord):
@@ -184,6 +184,20 @@ class Controller(Protocol):
     def update(self, sample: ControlSample) -> float: ...
 
 
+class CompiledLaw:
+    """The base of this package's laws: compiled with the core, the offline loop calls their
+    update() directly (a C call through the class's method table), where a plugin's goes
+    through Python's call protocol (simulator.run_loop). The same life cycle as any law."""
+
+    algorithm = ""
+
+    def activate(self, sample: ControlSample | None, previous_command: float) -> None:
+        raise NotImplementedError
+
+    def update(self, sample: ControlSample) -> float:
+        raise NotImplementedError
+
+
 @dataclass
 class _Nominal:
     """Nominal (controller-side) model constants from the rig config."""
@@ -213,7 +227,7 @@ class _Nominal:
         )
 
 
-class PidVf:
+class PidVf(CompiledLaw):
     """PID on the force error with feedforward of the velocity the load piston must have.
 
     u = kp e + ki int(e) + kd de_f/dt - kvf xdot_ex + krf rdot, e = r - F; in saturation the integrator
@@ -311,7 +325,7 @@ class _FuzzyTerm:
         self.limit = max(bound * gain, 1e-300)
         self.rate, self.weight, self.leakage = rate, weight, leakage
         # basis()'s buffers
-        zeros = self._zeros = [0.0] * n
+        zeros = [0.0] * n
         self._d, self._d2, self._g, self._psi = (vec[float](zeros), vec[float](zeros),
                                                  vec[float](zeros), vec[float](zeros))
         self._gp, self._dpsi, self._gpp, self._ddpsi = (vec[float](zeros), vec[float](zeros),
@@ -373,13 +387,14 @@ class _FuzzyTerm:
         k = self.rate * z / self.weight
         lim, leak = self.limit, self.leakage
         xi, xi0 = self.xi, self.xi0
-        out = vec[float](self._zeros)
-        for i in range(len(xi)):
+        n = len(xi)
+        out = vec[float](capacity=n)
+        for i in range(n):
             w = xi[i]
             r = k * psi[i] - leak * (w - xi0[i])
             if (w >= lim and r > 0.0) or (w <= -lim and r < 0.0):
                 r = 0.0
-            out[i] = r
+            out = append(out, r)
         return out
 
     def step(self, rate: Vec, dt: float) -> None:
@@ -500,7 +515,7 @@ class LawOutput:
         self.xi_rates = xi_rates
 
 
-class Backstepping:
+class Backstepping(CompiledLaw):
     """Backstepping force control in the weighted coordinates of docs/controllers.md.
 
     z1 = F - r, z2 = z1_dot_nom + k1 z1 + R1(z1), z3 = k_f theta1 P_L - N; the closed loop is
@@ -551,6 +566,9 @@ class Backstepping:
         # where the gains' and the rig's dataclasses are Python lookups)
         self._k1, self._k2, self._k3, self._c2, self._c3 = g.k1, g.k2, g.k3, g.c2, g.c3
         self._umax = rig.valve.max_voltage
+        self._rated_flow, self._rated_drop = rig.valve.rated_flow, rig.valve.rated_pressure_drop
+        self._lo = [lo for lo, _ in self.bounds]  # the estimates' projection boxes
+        self._hi = [hi for _, hi in self.bounds]
 
     # -- life cycle -----------------------------------------------------------------------
     def activate(self, sample: ControlSample | None, previous_command: float) -> None:
@@ -661,10 +679,16 @@ class Backstepping:
                          ident5, ident6, xi_rates)
 
     def _project(self, i: int, est: float, rate: float) -> float:
-        lo, hi = self.bounds[i]
+        lo, hi = self._lo[i], self._hi[i]
         if (est >= hi and rate > 0.0) or (est <= lo and rate < 0.0):
             return 0.0
         return rate
+
+    def _clip(self, i: int, x: float) -> float:
+        """min(max(x, lo), hi) for estimate ``i``, as the builtins do it (NaN stays NaN)."""
+        lo, hi = self._lo[i], self._hi[i]
+        y = lo if lo > x else x
+        return hi if hi < y else y
 
     def _theta6_rate(self, flow: float, z3: float, th6: float, ident: float) -> float:
         """theta_6's update (composite): the Lyapunov term gamma_6 k_f theta_1 (Q - A_p v)
@@ -691,7 +715,8 @@ class Backstepping:
         return v
 
     def _voltage(self, flow: float, s: ControlSample) -> float:
-        return voltage_for_flow(flow, s.pressure, self.rig.valve, self.nom.supply_pressure)
+        return flow_voltage(flow, s.pressure, self._rated_flow, self._rated_drop, self._umax,
+                            self.nom.supply_pressure)
 
     def update(self, s: ControlSample) -> float:
         out = self.law(s)
@@ -710,11 +735,11 @@ class Backstepping:
                                       self._pressure_eq.kq)
                 th6_rate = self._theta6_rate(delivered - self._area * s.velocity, out.z3,
                                              self.theta[3], out.theta6_identification)
-            rates = (out.theta2_rate, out.theta4_rate, out.theta5_rate, th6_rate)
-            self.theta = [
-                min(max(t + dt * r, lo), hi)
-                for t, r, (lo, hi) in zip(self.theta, rates, self.bounds)
-            ]
+            theta = self.theta
+            self.theta = [self._clip(0, theta[0] + dt * out.theta2_rate),
+                          self._clip(1, theta[1] + dt * out.theta4_rate),
+                          self._clip(2, theta[2] + dt * out.theta5_rate),
+                          self._clip(3, theta[3] + dt * th6_rate)]
             if self.stiffness:
                 self.theta[1] = self._area * self.theta[3]
                 self._pressure_eq.advance(u, s)

@@ -8,8 +8,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Final
 
 import numpy as np
+from mypy_extensions import trait
 
 from .errors import ConfigError
 from .params import RigParams
@@ -46,6 +48,8 @@ class DisturbanceProfileParams:
         if problem is not None:
             raise ConfigError(f"{type(self).__name__}.stepped_frequencies/stepped_periods: "
                               f"{problem}")
+
+PROFILE_BLOCK: Final = 1000  # samples of the position profile evaluated at once
 
 
 class PositionProfile:
@@ -116,7 +120,20 @@ class DisturbanceSample(SampleRecord):
         self.acceleration = acceleration
 
 
-class DisturbanceActuator(Rk4System):
+@trait
+class DisturbanceSource:
+    """What the closed loop samples the disturbance cylinder through, once per sample: its
+    state now, then one sample on (the actuator, or a recording replayed). A trait, so the
+    compiled loop calls it directly."""
+
+    def sample(self) -> DisturbanceSample:
+        raise NotImplementedError
+
+    def advance(self) -> None:
+        raise NotImplementedError
+
+
+class DisturbanceActuator(Rk4System, DisturbanceSource):
     """Valve + cylinder + position loop with pressure feedback and feedforward, at 1 kHz.
 
     The loop computes u = K_p (x_ref - x_meas) + K_P (P_ref - P_L) + v_ref / K_v at each
@@ -163,12 +180,11 @@ class DisturbanceActuator(Rk4System):
         self.u = 0.0
         self.reset()
 
-    BLOCK = 1000
 
     def _reference(self, k: int) -> tuple[float, float, float]:
-        start = (k // self.BLOCK) * self.BLOCK
+        start = (k // PROFILE_BLOCK) * PROFILE_BLOCK
         if start != self._block_start:
-            x, v, a = self.profile.evaluate_samples(start, self.BLOCK, self._dt)
+            x, v, a = self.profile.evaluate_samples(start, PROFILE_BLOCK, self._dt)
             self._block = (x.tolist(), v.tolist(), a.tolist())
             self._block_start = start
         i = k - start

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Final
 
 import numpy as np
 
@@ -41,6 +42,8 @@ class ReferenceParams:
             raise ConfigError(f"{type(self).__name__}.stepped_frequencies/stepped_periods: "
                               f"{problem}")
 
+REFERENCE_BLOCK: Final = 1000  # samples of the reference evaluated at once (at_sample)
+
 
 class Reference:
     """r(t) and its first three time derivatives, evaluated on arrays of times."""
@@ -62,14 +65,13 @@ class Reference:
         self._block: tuple[list[float], list[float], list[float], list[float]] = ([], [], [], [])
         self._block_start = -1
 
-    BLOCK = 1000
 
     def at_sample(self, k: int, sample_time: float) -> tuple[float, float, float, float]:
-        """r and its derivatives at t = k sample_time, evaluated in blocks of BLOCK samples
+        """r and its derivatives at t = k sample_time, evaluated in blocks of REFERENCE_BLOCK samples
         (the offline simulator and the reference node both use this, so they agree exactly)."""
-        start = (k // self.BLOCK) * self.BLOCK
+        start = (k // REFERENCE_BLOCK) * REFERENCE_BLOCK
         if start != self._block_start:
-            r, r1, r2, r3 = self.evaluate_samples(start, self.BLOCK, sample_time)
+            r, r1, r2, r3 = self.evaluate_samples(start, REFERENCE_BLOCK, sample_time)
             self._block = (r.tolist(), r1.tolist(), r2.tolist(), r3.tolist())
             self._block_start = start
         i = k - start

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import Final
 
 import numpy as np
 from librt.vecs import vec
@@ -18,6 +19,8 @@ from librt.vecs import vec
 from .params import RigParams
 from .records import SampleRecord
 from .valve import flow_gain, load_flow, quantize
+
+NOISE_BLOCK: Final = 4096  # numbers a NoiseSource draws at once
 
 
 class DisturbanceMotion(SampleRecord):
@@ -140,7 +143,6 @@ class SecondOrderDifferentiator:
 class NoiseSource:
     """Seeded standard-normal numbers drawn in blocks (one generator per channel)."""
 
-    BLOCK = 4096
 
     def __init__(self, seed: Sequence[int]):
         self._rng = np.random.default_rng(list(seed))
@@ -150,7 +152,7 @@ class NoiseSource:
     def draw(self) -> float:
         """The next number."""
         if self._i >= len(self._buf):
-            self._buf = vec[float](self._rng.standard_normal(self.BLOCK).tolist())
+            self._buf = vec[float](self._rng.standard_normal(NOISE_BLOCK).tolist())
             self._i = 0
         v = self._buf[self._i]
         self._i += 1

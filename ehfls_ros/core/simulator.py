@@ -19,11 +19,12 @@ import numpy as np
 from librt.vecs import vec
 
 from .config import ControllerConfig, ExperimentParams
-from .controllers import Controller, ControlSample
+from .controllers import CompiledLaw, Controller, ControlSample
 from .disturbance import (
     DisturbanceActuator,
     DisturbanceProfileParams,
     DisturbanceSample,
+    DisturbanceSource,
     PositionProfile,
 )
 from .errors import SimulationError
@@ -108,11 +109,11 @@ class ClosedLoop:
     """
 
     def __init__(self, rig: RigParams, experiment: ExperimentParams, scenario: str, seed: int,
-                 controller: Controller, disturbance: Any = None,
+                 controller: Controller, disturbance: DisturbanceSource | None = None,
                  reference: tuple[np.ndarray, ...] | None = None,
                  safety: SafetyParams | None = None, design: RigParams | None = None,
                  faults: Sequence[Fault] = ()):
-        """``disturbance`` (an object with sample() and advance()) and ``reference`` (r and
+        """``disturbance`` (a DisturbanceSource: sample() and advance()) and ``reference`` (r and
         its three derivatives per sample) replace the simulated ones, e.g. from a bag.
         ``design``: the rig's design model, for its error detectors (None: none run).
         ``faults`` (core/faults.py) act where the graph's nodes apply them: on the load side's
@@ -123,8 +124,9 @@ class ClosedLoop:
         self.rig = rig
         self.dt = rig.integration.sample_time
         self.reference = Reference(experiment.reference, seed)
-        self.dist = disturbance if disturbance is not None else DisturbanceActuator(
-            rig, PositionProfile(experiment.disturbance(scenario), seed), seed)
+        self.dist: DisturbanceSource = (
+            disturbance if disturbance is not None else DisturbanceActuator(
+                rig, PositionProfile(experiment.disturbance(scenario), seed), seed))
         self.hw = LoadHardware(rig, seed, SafetySupervisor(
             safety if safety is not None else load_safety(),
             piston_area=rig.load_cylinder.piston_area, design=design))
@@ -198,9 +200,10 @@ def run_loop(loop: ClosedLoop, n: int) -> dict[str, np.ndarray]:
         vec[float](zeros), vec[float](zeros))
     dtrue, pa, pb = vec[float](zeros), vec[float](zeros), vec[float](zeros)
     controller = loop.controller
+    compiled = controller if isinstance(controller, CompiledLaw) else None  # a direct call
     for k in range(n):
         s, d = loop.sense()
-        u = controller.update(s)
+        u = compiled.update(s) if compiled is not None else controller.update(s)
         if not math.isfinite(u):  # as the controller node: 0 V, never NaN, to the valve
             u = 0.0
             loop.nonfinite += 1
@@ -256,7 +259,7 @@ def simulate(
                      latched.sample if latched is not None else -1)
 
 
-class _ReplayedDisturbance:
+class _ReplayedDisturbance(DisturbanceSource):
     """Stands in for DisturbanceActuator: the recorded true and sensed motion, sample by sample."""
 
     def __init__(self, true: tuple[np.ndarray, np.ndarray, np.ndarray],

@@ -40,12 +40,21 @@ def voltage_for_flow(
     When the available drop P_s - sgn(Q) P_L falls below ``min_drop_fraction`` P_s (the valve
     cannot deliver that flow), the drop is floored there instead of dividing by ~0.
     """
+    return flow_voltage(flow, load_pressure, valve.rated_flow, valve.rated_pressure_drop,
+                        valve.max_voltage, supply_pressure, min_drop_fraction)
+
+
+def flow_voltage(flow: float, load_pressure: float, rated_flow: float, rated_drop: float,
+                 max_voltage: float, supply_pressure: float,
+                 min_drop_fraction: float = 0.05) -> float:
+    """:func:`voltage_for_flow` with the valve's ratings as numbers (what a law that runs
+    every sample keeps, instead of reading the parameter dataclass)."""
     if flow == 0.0:
         return 0.0
     sign = 1.0 if flow > 0.0 else -1.0
     drop = max(supply_pressure - sign * load_pressure, min_drop_fraction * supply_pressure)
-    u = flow / (valve.rated_flow * math.sqrt(drop / valve.rated_pressure_drop)) * valve.max_voltage
-    return saturate(u, valve.max_voltage)
+    u = flow / (rated_flow * math.sqrt(drop / rated_drop)) * max_voltage
+    return saturate(u, max_voltage)
 
 
 def saturate(value: float, limit: float) -> float:
