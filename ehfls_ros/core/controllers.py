@@ -566,6 +566,7 @@ class Backstepping(CompiledLaw):
         # where the gains' and the rig's dataclasses are Python lookups)
         self._k1, self._k2, self._k3, self._c2, self._c3 = g.k1, g.k2, g.k3, g.c2, g.c3
         self._umax = rig.valve.max_voltage
+        self._gam2, self._gam4, self._gam5, self._gam6 = self.gamma
         self._rated_flow, self._rated_drop = rig.valve.rated_flow, rig.valve.rated_pressure_drop
         self._lo = [lo for lo, _ in self.bounds]  # the estimates' projection boxes
         self._hi = [hi for _, hi in self.bounds]
@@ -650,14 +651,11 @@ class Backstepping(CompiledLaw):
         if self.stiffness:  # abc_beta: the pressure equation's identification
             ident5, ident6 = self._pressure_eq.rates_at(s, th5, th6)
         if self.adaptive:
-            gam2, gam4, gam5, _ = self.gamma
-            rates = [-gam2 * kf * v * (z2 / w2 - (th2 - rho1 - rho2) * z3 / w3),
-                     -gam4 * kf * t1 * v * z3 / w3,
-                     -gam5 * kf * t1 * P * z3 / w3 + ident5]
-            ests = (th2, th4, th5)
-            for i in range(3):
-                rates[i] = self._project(i, ests[i], rates[i])
-            th2_rate, th4_rate, th5_rate = rates
+            gam2, gam4, gam5 = self._gam2, self._gam4, self._gam5
+            th2_rate = self._project(0, th2, -gam2 * kf * v * (z2 / w2 - (th2 - rho1 - rho2)
+                                                               * z3 / w3))
+            th4_rate = self._project(1, th4, -gam4 * kf * t1 * v * z3 / w3)
+            th5_rate = self._project(2, th5, -gam5 * kf * t1 * P * z3 / w3 + ident5)
         else:
             th2_rate = th4_rate = th5_rate = 0.0
         # N_dot with the unknown accelerations replaced by their nominal estimates
@@ -697,7 +695,7 @@ class Backstepping(CompiledLaw):
         if not self.stiffness:
             return 0.0
         n = self.nom
-        rate = self.gamma[3] * n.kf * n.theta1 * flow * z3 / (self._c2 * self._c3) + ident
+        rate = self._gam6 * n.kf * n.theta1 * flow * z3 / (self._c2 * self._c3) + ident
         return self._project(3, th6, rate)
 
     def lyapunov(self, out: LawOutput, true_theta: tuple[float, float, float, float],
