@@ -1,13 +1,16 @@
-"""The robustness study's speed: 4 laws x 2 scenarios x 100 drawn plants x 5 s (4000
-simulated seconds) on every core, against the 60 s target. Writes
-bench/results/robustness.json (the wall time and the study's summary).
+"""The robustness study's speed: the 5 built-in laws x 2 scenarios x 100 drawn plants x 5 s
+(5000 simulated seconds) on every core, against the 10 s target, with the machine's floor
+(bench/machine.py) measured before and after. Writes bench/results/robustness.json (the
+wall times, the floor and the study's summary); ``--plant-model hifi`` for the hifi plant
+(results/robustness_hifi.json).
 
 ``--ablation``: instead, what adaptation and the fuzzy terms pay on those plants: ABC, NAFBC
 and abc_beta against themselves with that part switched off (the same gains otherwise, the
 same drawn plants), paired differences with bootstrap intervals; with ``--controllers FILE``
 for another set of gains. Writes bench/results/robustness_ablation.json.
 
-``python bench/robustness.py [--draws 100] [--jobs N] [--runs 1] [--ablation] [--controllers F]``
+``python bench/robustness.py [--draws 100] [--jobs N] [--runs 1] [--plant-model paper|hifi]
+[--ablation] [--controllers F]``
 """
 
 from __future__ import annotations
@@ -22,16 +25,17 @@ from typing import Any
 
 import numpy as np
 
+from bench.machine import python_loop_s
 from ehfls_ros.core import laws, native_active
 from ehfls_ros.core.config import load_controllers, load_experiment, load_rig
-from ehfls_ros.core.paper import PAPER_ALGORITHMS
+from ehfls_ros.core.params import PLANT_MODELS, config_dir
 from ehfls_ros.core.robustness import bootstrap_ci, load_uncertainty, run_study
 from ehfls_ros.core.tuning import NESTED
 
 OUT = Path(__file__).parent / "results" / "robustness.json"
 # the structural gains: everything backstepping is tuned over (the larger laws add rates)
 STRUCTURE = tuple(laws.law("backstepping").tuning_space)
-TARGET_S = 60.0
+TARGET_S = 10.0
 
 
 def main() -> int:
@@ -39,6 +43,7 @@ def main() -> int:
     ap.add_argument("--draws", type=int, default=100)
     ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
     ap.add_argument("--runs", type=int, default=1, help="repeat, keep every wall time")
+    ap.add_argument("--plant-model", choices=PLANT_MODELS, default="paper")
     ap.add_argument("--ablation", action="store_true")
     ap.add_argument("--controllers", metavar="FILE")
     ap.add_argument("--out", metavar="FILE")
@@ -47,21 +52,29 @@ def main() -> int:
     gains = load_controllers(Path(a.controllers) if a.controllers else None)
     if a.ablation:
         return ablation(a, rig, gains, exp)
-    walls, study = [], None
+    # the hifi plant's study draws its own distributions (the command delay, beta_e's drift)
+    drawn = load_uncertainty(config_dir() / "uncertainty.hifi.yaml"
+                             if a.plant_model == "hifi" else None)
+    floors, walls, study = [python_loop_s()], [], None
     for _ in range(a.runs):
-        study = run_study(list(PAPER_ALGORITHMS), ["random", "step"], a.draws, load_uncertainty(),
-                          rig, gains, exp, seed=0, jobs=a.jobs)
+        study = run_study(list(laws.BUILTIN), ["random", "step"], a.draws, drawn,
+                          rig, gains, exp, seed=0, jobs=a.jobs, plant_model=a.plant_model)
         walls.append(study.wall_time_s)
         simulated = len(study.outcomes) * exp.duration
         print(f"{len(study.outcomes)} runs, {simulated:.0f} simulated s in {study.wall_time_s:.1f} s "
               f"wall on {a.jobs} job(s) (target {TARGET_S:.0f} s; core compiled: {native_active()})")
+    floors.append(python_loop_s())
+    print(f"machine floor (2e7 additions): {floors[0]:.2f} s before, {floors[1]:.2f} s after")
     assert study is not None
-    OUT.parent.mkdir(parents=True, exist_ok=True)
-    OUT.write_text(json.dumps({
+    out = Path(a.out) if a.out else (OUT if a.plant_model == "paper"
+                                     else OUT.with_name(f"robustness_{a.plant_model}.json"))
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps({
         "machine": platform.processor() or platform.machine(), "cores": os.cpu_count(),
-        "jobs": a.jobs, "compiled_core": native_active(), "runs": len(study.outcomes),
+        "jobs": a.jobs, "compiled_core": native_active(), "plant_model": a.plant_model,
+        "laws": list(laws.BUILTIN), "runs": len(study.outcomes),
         "simulated_s": len(study.outcomes) * exp.duration, "wall_s": walls, "target_s": TARGET_S,
-        "summary": study.summary}, indent=1) + "\n")
+        "floor_python_loop_s": floors, "summary": study.summary}, indent=1) + "\n")
     return 0
 
 

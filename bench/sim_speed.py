@@ -14,12 +14,14 @@ import platform
 import time
 from pathlib import Path
 
+from bench.machine import python_loop_s
 from ehfls_ros.core import laws, native_active
 from ehfls_ros.core.config import load_controllers, load_experiment, load_rig
 from ehfls_ros.core.params import PLANT_MODELS
 from ehfls_ros.core.simulator import simulate
 
 OUT = Path(__file__).parent / "results" / "sim_speed.json"
+TARGETS = {"paper": 500.0, "hifi": 200.0}  # simulated s per wall s
 
 
 def main() -> None:
@@ -29,7 +31,9 @@ def main() -> None:
     model, gains = load_rig("rig"), load_controllers()
     exp = load_experiment().with_duration(5.0)
     rows = []
-    print("core:", "compiled (mypyc)" if native_active() else "plain Python")
+    floors = [python_loop_s()]
+    print("core:", "compiled (mypyc)" if native_active() else "plain Python",
+          f"; machine floor (2e7 additions) {floors[0]:.2f} s")
     for plant_model in args.plant_models:
         rig = model.with_plant_model(plant_model)
         for algorithm in laws.BUILTIN:
@@ -40,11 +44,13 @@ def main() -> None:
                              "real_time_factor": exp.duration / best})
                 print(f"{plant_model:<7}{algorithm:<13}{scenario:<8}"
                       f"{exp.duration / best:7.1f}x real time")
+    floors.append(python_loop_s())
+    print(f"machine floor after: {floors[1]:.2f} s")
     OUT.parent.mkdir(parents=True, exist_ok=True)
     OUT.write_text(json.dumps({"machine": platform.processor() or platform.machine(),
-                               "python": platform.python_version(), "target": 50.0,
+                               "python": platform.python_version(), "target": TARGETS,
                                "compiled_core": native_active(),
-                               "runs": rows}, indent=1) + "\n")
+                               "floor_python_loop_s": floors, "runs": rows}, indent=1) + "\n")
 
 
 def _time(algorithm, scenario, rig, model, gains, exp):  # type: ignore[no-untyped-def]

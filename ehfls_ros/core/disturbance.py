@@ -18,7 +18,7 @@ from .params import RigParams
 from .records import SampleRecord
 from .rig import DisturbanceMotion, NoiseSource, Rk4System, SecondOrderDifferentiator, State5
 from .schema import param, validate_fields
-from .signals import Multisine, SteppedSine, stepped_sine_problem
+from .signals import Multisine, SteppedSine, multisine, stepped_sine_problem
 from .valve import flow_gain, load_flow, quantize, saturate
 
 SCENARIOS = ("random", "step", "none")  # the experiment's scenarios (config/experiment.yaml)
@@ -72,7 +72,7 @@ class PositionProfile:
             self._stepped = SteppedSine(params.stepped_frequencies, params.stepped_periods)
         if params.scenario == "random":
             try:
-                self._multisine = Multisine(
+                self._multisine = multisine(
                     params.amplitude, params.max_frequency, params.random_period, [seed, 17]
                 )
             except ValueError as exc:

@@ -11,7 +11,7 @@ import numpy as np
 
 from .errors import ConfigError, SignalError
 from .schema import param, validate_fields
-from .signals import Derivs, Multisine, SteppedSine, stepped_sine_problem
+from .signals import Derivs, Multisine, SteppedSine, multisine, stepped_sine_problem
 
 KINDS = ("sine", "step", "chirp", "random", "csv", "stepped_sine")
 
@@ -56,7 +56,7 @@ class Reference:
         if params.kind == "stepped_sine":
             self._stepped = SteppedSine(params.stepped_frequencies, params.stepped_periods)
         elif params.kind == "random":
-            self._multisine = Multisine(
+            self._multisine = multisine(
                 params.amplitude, params.random_max_frequency, params.random_period, [seed, 29]
             )
         elif params.kind == "csv":

@@ -90,9 +90,23 @@ class SafetyParams:
         validate_fields(self)
 
 
+_LOADED: dict[tuple[str, int, int], SafetyParams] = {}
+
+
 def load_safety(path: Path | None = None) -> SafetyParams:
+    """The interlocks' settings from ``path`` (default config/safety.yaml). Read once per
+    version of the file: every offline run builds a supervisor, and parsing the YAML took
+    most of a 5 s run's set-up (a study's 1000 runs parsed it 1000 times)."""
     path = path or config_dir() / "safety.yaml"
-    return from_mapping(SafetyParams, read_yaml(path), f"{path}:")
+    try:
+        st = path.stat()
+    except OSError:
+        return from_mapping(SafetyParams, read_yaml(path), f"{path}:")  # says what is wrong
+    key = (str(path), st.st_mtime_ns, st.st_size)
+    found = _LOADED.get(key)
+    if found is None:
+        found = _LOADED[key] = from_mapping(SafetyParams, read_yaml(path), f"{path}:")
+    return found
 
 
 class Event(NamedTuple):

@@ -71,6 +71,26 @@ class Multisine:
         return (table[0][index], table[1][index], table[2][index], table[3][index])
 
 
+_SHARED: dict[tuple[float, float, float, tuple[int, ...]], Multisine] = {}
+_SHARED_MAX = 64
+
+
+def multisine(amplitude: float, max_frequency: float, period: float, seed: list[int]
+              ) -> Multisine:
+    """A :class:`Multisine`, shared by every run of this process that asks for the same one
+    (it never changes once built, and building it and its sampled table is a few inverse
+    FFTs a run: a fifth of a 5 s run's time before, as every law of a study draws the same
+    reference). At most _SHARED_MAX are kept, the oldest dropped first."""
+    key = (float(amplitude), float(max_frequency), float(period), tuple(int(s) for s in seed))
+    found = _SHARED.get(key)
+    if found is None:
+        found = Multisine(amplitude, max_frequency, period, list(seed))
+        if len(_SHARED) >= _SHARED_MAX:
+            del _SHARED[next(iter(_SHARED))]
+        _SHARED[key] = found
+    return found
+
+
 def stepped_sine_problem(frequencies: tuple[float, ...], periods: tuple[int, ...],
                          highest: float = 500.0) -> str | None:
     """Why ``frequencies`` (Hz) and ``periods`` are not a stepped sine's schedule, or None."""
