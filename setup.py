@@ -60,8 +60,8 @@ setup(
         *COLCON_BIN,
     ],
     package_data={PACKAGE: ["py.typed"]},
-    install_requires=["setuptools", "numpy", "librt", "scipy", "PyYAML", "rosbags", "matplotlib", "mcap",
-                      "foxglove-sdk"],
+    install_requires=["setuptools", "numpy", "librt", "mypy_extensions", "scipy", "PyYAML",
+                      "rosbags", "matplotlib", "mcap", "foxglove-sdk"],
     # ehfls robustness --scheduler ADDRESS: a study on a Dask cluster
     extras_require={"dask": ["distributed"]},
     cmdclass={"build_py": BuildPyWithCompiledCore},

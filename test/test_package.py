@@ -45,6 +45,9 @@ DECLARED_AS = {
     "rosbags": ("python3-rosbags-pip", "rosbags"), "mcap": ("python3-mcap-pip", "mcap"),
     "foxglove": ("python3-foxglove-sdk-pip", "foxglove-sdk"),
     "setuptools": (None, "setuptools"),
+    # mypyc's runtime library (vec[float]) and the types it compiles (i64, trait)
+    "librt": ("python3-librt-pip", "librt"),
+    "mypy_extensions": ("python3-mypy-extensions", "mypy_extensions"),
 }
 # imported only by the build step of the compiled core or by type checking, not at run time
 BUILD_ONLY = {"mypy", "mypyc"}

@@ -17,6 +17,7 @@ Q and turn it into a voltage by eq. (48).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import NamedTuple, Protocol
 
@@ -598,16 +599,17 @@ class Backstepping(CompiledLaw):
                 _dot(f.xi, ddpsi) if len(ddpsi) else 0.0, psi, dpsi)
 
     def law(self, s: ControlSample, theta: list[float] | None = None,
-            xis: list[Vec] | None = None) -> LawOutput:
-        """Evaluate the law at one sample without changing any state."""
+            xis: Sequence[Sequence[float]] | None = None) -> LawOutput:
+        """Evaluate the law at one sample without changing any state (``theta``, ``xis``:
+        estimates and fuzzy weights to evaluate it at instead of its own)."""
         n = self.nom
         th2, th4, th5, th6 = self.theta if theta is None else theta
         if self.stiffness:
             th4 = self._area * th6  # theta_4 = A_p theta_6: the piston area is geometry
         if xis is not None:
             saved = [f.xi for f in self._fuzzy]
-            for f, xi in zip(self._fuzzy, xis):
-                f.xi = vec[float](xi)
+            for f, given in zip(self._fuzzy, xis):
+                f.xi = vec[float](given)
         kf, t1, t3 = n.kf, n.theta1, n.theta3
         k1, k2, k3, c2, c3 = self._k1, self._k2, self._k3, self._c2, self._c3
         F, v, P = s.force, s.velocity, s.pressure
@@ -670,8 +672,8 @@ class Backstepping(CompiledLaw):
         )
         flow = (Ndot + kf * t1 * (th4 * v + th5 * P) - c3 * z2 - k3 * z3 - R3) / (kf * t1 * th6)
         if xis is not None:
-            for f, xi in zip(self._fuzzy, saved):
-                f.xi = xi
+            for f, own in zip(self._fuzzy, saved):
+                f.xi = own
         th6_rate = self._theta6_rate(flow - self._area * v, z3, th6, ident6)
         return LawOutput(flow, z1, z2, z3, R1, R2, R3, th2_rate, th4_rate, th5_rate, th6_rate,
                          ident5, ident6, xi_rates)
