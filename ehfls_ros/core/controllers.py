@@ -19,7 +19,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import NamedTuple, Protocol
+from typing import Final, NamedTuple, Protocol
 
 from librt.vecs import append, vec
 
@@ -28,7 +28,7 @@ from .params import RigParams
 from .records import SampleRecord
 from .rig import Rk4System, State5
 from .schema import param, validate_fields
-from .valve import flow_gain, flow_voltage, load_flow, saturate
+from .valve import flow_gain, flow_voltage, load_flow, saturate, tanh
 
 
 class ControlSample(SampleRecord):
@@ -290,13 +290,13 @@ class _TanhTerm:
         self.gain, self.eps = gain, eps
 
     def eval(self, z: float) -> tuple[float, float, float]:
-        th = math.tanh(z / self.eps)
+        th = tanh(z / self.eps)
         d1 = self.gain / self.eps * (1.0 - th * th)
         return self.gain * th, d1, -2.0 / self.eps * th * d1
 
 
 Vec = vec[float]  # librt's packed array of doubles: compiled, its items are C loads and stores
-_NONE: Vec = vec[float]()  # an order basis() did not compute (never written)
+_NONE: Final[Vec] = vec[float]()  # an order basis() did not compute (never written)
 
 
 def _dot(a: Vec, b: Vec) -> float:

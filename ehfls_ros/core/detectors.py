@@ -47,6 +47,7 @@ from mypy_extensions import i64
 from .params import RigParams
 from .records import SampleRecord
 from .schema import param, validate_fields
+from .valve import finite as _finite
 from .valve import flow_gain
 
 ACTIONS = ("indicate", "hold", "stop")
@@ -428,9 +429,6 @@ class ErrorDetectors:
             root = _sroot(ps - prev.pressure if s >= 0.0 else ps + prev.pressure)
         return self.kq * s * root
 
-
-def _finite(x: float) -> bool:
-    return x - x == 0.0
 
 
 def _sroot(x: float) -> float:

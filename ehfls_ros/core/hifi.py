@@ -23,15 +23,16 @@ in that limit the model is the paper's (test/test_hifi.py).
 from __future__ import annotations
 
 import math
+from typing import Final
 
 from .errors import ConfigError
 from .params import RigParams
 from .rig import DisturbanceMotion, LoadMeasurement, LoadRig, NoiseSource, dead_band
-from .valve import flow_gain, quantize
+from .valve import flow_gain, quantize, tanh
 
 State7 = tuple[float, float, float, float, float, float, float]
-SQRT_HALF = math.sqrt(0.5)
-SUPPLY_LINE_VOLUME = 1.0e-4  # m^3: oil between pump, accumulator and valve (an assumption)
+SQRT_HALF: Final = math.sqrt(0.5)
+SUPPLY_LINE_VOLUME: Final = 1.0e-4  # m^3: oil between pump, accumulator and valve (an assumption)
 
 
 class HifiLoadRig(LoadRig):
@@ -104,17 +105,16 @@ class HifiLoadRig(LoadRig):
         """(Q_A into chamber A, Q_B out of chamber B, Q_S drawn from the supply), m^3/s, at
         spool position ``s`` (V)."""
         ke, u0, pr = self._ke, self._u0, self._pr
-        sqrt = math.sqrt
         a_pa = u0 + s if u0 + s > 0.0 else 0.0  # P -> A and B -> T open with s > 0
         a_pb = u0 - s if u0 - s > 0.0 else 0.0  # P -> B and A -> T open with s < 0
         d = ps - pa
-        q_pa = ke * a_pa * (sqrt(d) if d >= 0.0 else -sqrt(-d))
+        q_pa = ke * a_pa * (math.sqrt(d) if d >= 0.0 else -math.sqrt(-d))
         d = pa - pr
-        q_at = ke * a_pb * (sqrt(d) if d >= 0.0 else -sqrt(-d))
+        q_at = ke * a_pb * (math.sqrt(d) if d >= 0.0 else -math.sqrt(-d))
         d = ps - pb
-        q_pb = ke * a_pb * (sqrt(d) if d >= 0.0 else -sqrt(-d))
+        q_pb = ke * a_pb * (math.sqrt(d) if d >= 0.0 else -math.sqrt(-d))
         d = pb - pr
-        q_bt = ke * a_pa * (sqrt(d) if d >= 0.0 else -sqrt(-d))
+        q_bt = ke * a_pa * (math.sqrt(d) if d >= 0.0 else -math.sqrt(-d))
         return q_pa - q_at, q_bt - q_pb, q_pa + q_pb
 
     def state(self) -> tuple[float, float, float, float, float]:
@@ -200,7 +200,7 @@ class HifiLoadRig(LoadRig):
         fc, f_break = self._fc, self._f_break
         if fc or f_break:
             r = v / self._v_stribeck
-            fr = (fc + f_break * math.exp(-r * r)) * math.tanh(v / self._vs)
+            fr = (fc + f_break * math.exp(-r * r)) * tanh(v / self._vs)
         else:
             fr = 0.0
         area = self._area

@@ -18,7 +18,7 @@ from librt.vecs import vec
 
 from .params import RigParams
 from .records import SampleRecord
-from .valve import flow_gain, load_flow, quantize
+from .valve import finite, flow_gain, load_flow, quantize, tanh
 
 NOISE_BLOCK: Final = 4096  # numbers a NoiseSource draws at once
 
@@ -298,7 +298,7 @@ class LoadRig(Rk4System):
         else:
             force = 0.0
         fc = self._fc
-        fr = fc * math.tanh(v / self._vs) if fc else 0.0
+        fr = fc * tanh(v / self._vs) if fc else 0.0
         area = self._area
         acc = (p * area - self._b_now * v - force - fr) / self._mass
         spool = self._spool
@@ -336,7 +336,7 @@ class Dac:
     def output(self, u: float) -> float:
         """What the D/A puts on the valve for a commanded ``u`` (V)."""
         limit = self.limit
-        if not math.isfinite(u):
+        if not finite(u):
             return 0.0
         u = limit if u > limit else (-limit if u < -limit else u)
         if self.quantized:

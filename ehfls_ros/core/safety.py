@@ -27,7 +27,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import NamedTuple
+from typing import Final, NamedTuple
 
 from .detectors import DetectorParams, ErrorDetectors, Sensed
 from .errors import ConfigError
@@ -40,8 +40,8 @@ ACTIONS = ("indicate", "hold", "stop")
 # keeping up: its first answers are slow and come in bursts behind the clock (imports, first
 # use of the middleware, a machine busy starting it), and a rig arms its watchdog once the
 # controller is online, not while it boots.
-ARM_AFTER = 100
-CHANNELS = ("force", "stroke", "pressure", "disturbance_stroke")
+ARM_AFTER: Final = 100
+CHANNELS: Final = ("force", "stroke", "pressure", "disturbance_stroke")
 
 
 @dataclass(frozen=True)
@@ -132,7 +132,7 @@ class Readings(SampleRecord):
         self.disturbance_stroke = disturbance_stroke
 
 
-NO_EVENTS: tuple[Event, ...] = ()
+NO_EVENTS: Final[tuple[Event, ...]] = ()
 
 
 @dataclass
@@ -153,9 +153,9 @@ class SafetySupervisor:
         limits = [getattr(self.params, name) for name in CHANNELS]
         # what step() reads each sample, as plain attributes (compiled: C fields and lists,
         # where the parameter dataclasses' are Python lookups)
-        self._lower = [lim.lower for lim in limits]
-        self._upper = [lim.upper for lim in limits]
-        self._action = [lim.action for lim in limits]
+        self._lower: list[float] = [lim.lower for lim in limits]
+        self._upper: list[float] = [lim.upper for lim in limits]
+        self._action: list[str] = [lim.action for lim in limits]
         self._watchdog = self.params.watchdog_samples
         pp = self.params.plausibility
         self._stuck_samples, self._stuck_action = pp.stuck_samples, pp.stuck_action

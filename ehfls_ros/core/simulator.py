@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Final
 
 import numpy as np
 from librt.vecs import vec
@@ -35,8 +35,9 @@ from .params import RigParams
 from .reference import Reference
 from .rig import DisturbanceMotion
 from .safety import SafetyParams, SafetySupervisor, load_safety
+from .valve import finite
 
-TRACE_FIELDS = (
+TRACE_FIELDS: Final = (
     "t", "reference", "force", "force_true", "command", "valve_voltage", "position",
     "velocity", "pressure", "dist_position", "dist_velocity", "dist_acceleration",
     "dist_position_true", "pressure_a", "pressure_b",  # chamber pressures: NaN on the paper's
@@ -204,7 +205,7 @@ def run_loop(loop: ClosedLoop, n: int) -> dict[str, np.ndarray]:
     for k in range(n):
         s, d = loop.sense()
         u = compiled.update(s) if compiled is not None else controller.update(s)
-        if not math.isfinite(u):  # as the controller node: 0 V, never NaN, to the valve
+        if not finite(u):  # as the controller node: 0 V, never NaN, to the valve
             u = 0.0
             loop.nonfinite += 1
         valve[k] = loop.actuate(u, d)

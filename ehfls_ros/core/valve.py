@@ -3,8 +3,19 @@
 from __future__ import annotations
 
 import math
+from typing import Final
 
 from .params import ValveParams
+
+# math.tanh as a constant: mypyc has no primitive for it (it has for sqrt, exp, sin, ...),
+# and a Final module attribute is called without looking the function up in math each time
+tanh: Final = math.tanh
+
+
+def finite(x: float) -> bool:
+    """math.isfinite(x) (inf - inf and NaN - NaN are NaN), as a compiled comparison where
+    math.isfinite is a Python call."""
+    return x - x == 0.0
 
 
 def flow_gain(valve: ValveParams) -> float:
