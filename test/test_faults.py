@@ -286,3 +286,22 @@ def test_each_node_takes_only_the_faults_of_its_own_hardware():
         DisturbanceParams(faults='[{"target": "valve", "kind": "command_ignored"}]')
     assert faults_from([{"target": "disturbance", "kind": "dropout"}],
                        targets=DISTURBANCE_TARGETS)[0].kind == "dropout"
+
+
+def test_a_cleared_leak_leaves_the_cylinder(real_rig):
+    """Clearing the faults (ehfls fault clear) takes an injected leak with them."""
+    from ehfls_ros.core.disturbance import DisturbanceSample
+    from ehfls_ros.core.hardware import LoadHardware
+    from ehfls_ros.core.rig import DisturbanceMotion
+    from ehfls_ros.core.safety import SafetySupervisor, load_safety
+
+    hw = LoadHardware(real_rig, 0, SafetySupervisor(load_safety()))
+    still = DisturbanceSample(DisturbanceMotion(0.0, 0.0, 0.0), 0.0, 0.0, 0.0)
+    hw.faults.replace([Fault("cylinder", "leak", 3.0, 0.0)])
+    hw.sample(0, still.true)
+    hw.actuate(0, 0.0, still, 0.0)
+    assert hw.plant.leak_factor == 3.0
+    hw.faults.replace([])
+    hw.sample(1, still.true)
+    hw.actuate(1, 0.0, still, 0.0)
+    assert hw.plant.leak_factor == 1.0

@@ -92,5 +92,7 @@ class LoadHardware:
             t = k * self.dt
             u = self.faults.valve(t, u)
             self.plant.leak_factor = self.faults.leak_factor(t)
+        elif self.plant.leak_factor != 1.0:  # the faults cleared: a leak's with them
+            self.plant.leak_factor = 1.0
         self.plant.advance(u, dist.true)
         return events

@@ -7,7 +7,10 @@ every field, which cost more than the plant's integration (docs/performance.md).
 have value semantics for the code that compares them (tests, the protocols): equal to a
 record of the same class with equal fields (NaN equal to NaN, as a recorded value is), a
 repr field by field, and the NamedTuple API they replace (``_fields``, ``_replace``,
-``_asdict``). Nothing changes a record once built.
+``_asdict``); not a tuple's (no indexing, unpacking or hashing). A record is not to be
+changed once built: the loop writes its trace from the sample after the law has seen it, and
+unlike a NamedTuple's, a field here takes an assignment without complaint (``_replace``
+gives a changed copy).
 """
 
 from __future__ import annotations

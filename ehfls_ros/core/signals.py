@@ -86,7 +86,7 @@ def multisine(amplitude: float, max_frequency: float, period: float, seed: list[
     if found is None:
         found = Multisine(amplitude, max_frequency, period, list(seed))
         if len(_SHARED) >= _SHARED_MAX:
-            del _SHARED[next(iter(_SHARED))]
+            _SHARED.pop(next(iter(_SHARED)), None)  # another thread may have dropped it
         _SHARED[key] = found
     return found
 
