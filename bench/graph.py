@@ -206,6 +206,7 @@ def realtime(duration: float, processes: str, rt_priority: int | None,
         # 1 kHz (2 s after sample 0 to 1 s before the end), which the target is about
         "cpu_cores_per_process": res.cpu, "graph_cpu_cores_whole_run": sum(res.cpu.values()),
         "steady_cpu_cores_per_process": res.cpu_steady,
+        "memory_peak_mb_per_process": res.memory_peak_mb,
         "graph_cpu_cores": sum(res.cpu_steady.values()) if res.cpu_steady else None,
         "bag_unique_samples": in_bag, "bag_samples_lost": {t: n - c for t, c in in_bag.items()},
         "monitor_lost_samples": res.summary["lost_samples"],

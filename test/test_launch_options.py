@@ -252,3 +252,24 @@ def test_the_bags_run_configuration_records_the_faults_and_the_mismatch(tmp_path
     assert c["faults"] == [{"target": "force", "kind": "offset", "value": 500.0, "start": 1.0}]
     assert c["mismatch"] == "worn_rig" and c["mismatch_factors"]["bulk_modulus"] == 0.5
     assert run_config(LaunchOptions(), rigs(LaunchOptions()))["faults"] == []
+
+
+def test_peak_resident_memory_of_a_process():
+    """What `ehfls launch` reports as each process's peak memory (LaunchResult.memory_peak_mb,
+    bench/graph.py): the kernel's high-water mark, in MB; 0 for a process that is gone."""
+    import time
+
+    from ehfls_ros.launch.supervise import peak_resident_mb
+
+    assert 10.0 < peak_resident_mb(os.getpid()) < 100_000.0
+    p = subprocess.Popen([sys.executable, "-c", "b = bytearray(200 * 2**20); input()"],
+                         stdin=subprocess.PIPE)
+    try:
+        for _ in range(200):  # until the child has touched its 200 MB
+            if peak_resident_mb(p.pid) >= 200.0:
+                break
+            time.sleep(0.05)
+        assert peak_resident_mb(p.pid) >= 200.0
+    finally:
+        p.communicate(b"\n")
+    assert peak_resident_mb(p.pid) == 0.0

@@ -87,7 +87,7 @@ def launch(options: LaunchOptions) -> LaunchResult:
         sample0 = start_time - clock_offset_ns / 1e9  # on CLOCK_MONOTONIC
         steady = ((sample0 + 2.0, sample0 + o.duration - 1.0)
                   if o.clock == "realtime" and o.duration > 4.0 else None)
-        cpu, cpu_steady = wait_for(procs, ends, limit, o, steady)
+        cpu, cpu_steady, memory = wait_for(procs, ends, limit, o, steady)
         time.sleep(0.3)  # let the last messages reach the monitor and the recorder
     finally:
         codes, forced = stop_all(procs)
@@ -108,4 +108,4 @@ def launch(options: LaunchOptions) -> LaunchResult:
     for p in out.glob("*.stats.json"):
         stats[p.name.split(".")[0]] = json.loads(p.read_text())
     return LaunchResult(summary, out, codes, wall, stats, cpu, failed,
-                        tails, forced, start_time, clock_offset_ns, cpu_steady)
+                        tails, forced, start_time, clock_offset_ns, cpu_steady, memory)

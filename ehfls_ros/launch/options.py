@@ -79,6 +79,7 @@ class LaunchResult:
     # realtime: cores per process in the steady state (2 s after sample 0 to 1 s before the
     # end: no imports, no discovery); empty for lockstep and runs of 4 s or less
     cpu_steady: dict[str, float] = field(default_factory=dict)
+    memory_peak_mb: dict[str, float] = field(default_factory=dict)  # peak resident set per process
 
     @property
     def overload(self) -> dict[str, Any] | None:

@@ -23,12 +23,13 @@ def command(nodes: list[str], params_path: Path, namespace: str, clock_remap: bo
 
 def wait_for(procs: dict[str, subprocess.Popen[bytes]], ends: set[str], limit: float,
              o: LaunchOptions, steady: tuple[float, float] | None = None
-             ) -> tuple[dict[str, float], dict[str, float]]:
+             ) -> tuple[dict[str, float], dict[str, float], dict[str, float]]:
     """Wait for the processes ``ends`` to finish (the plant's; on the host's part, the host
-    nodes'); return each process's CPU use (cores) while it ran, and in the steady state:
+    nodes'); return each process's CPU use (cores) while it ran, in the steady state:
     between the monotonic instants ``steady`` (realtime: after the start-up, its imports and
     discovery, and before the run's end), from the first to the last look within them
-    while every process is alive (empty if there were not two)."""
+    while every process is alive (empty if there were not two), and its peak resident
+    memory (MB, the kernel's high-water mark at the last look)."""
     end = time.monotonic() + limit
     t0 = time.monotonic()
     dead: set[str] = set()
@@ -36,18 +37,21 @@ def wait_for(procs: dict[str, subprocess.Popen[bytes]], ends: set[str], limit: f
     last = dict(start)
     t_last = t0
     window: list[tuple[float, dict[str, float]]] = []  # the steady state's first and last look
+    peak = dict.fromkeys(procs, 0.0)
     while time.monotonic() < end:
         if all(procs[n].poll() is not None for n in ends):
             span = max(t_last - t0, 1e-9)
             cores = {n: (last[n] - start[n]) / span for n in procs}
             if len(window) < 2 or window[-1][0] <= window[0][0]:
-                return cores, {}
+                return cores, {}, peak
             (ta, a), (tb, b) = window[0], window[-1]
-            return cores, {n: (b[n] - a[n]) / (tb - ta) for n in procs}
+            return cores, {n: (b[n] - a[n]) / (tb - ta) for n in procs}, peak
         now = {n: cpu_seconds(p.pid) for n, p in procs.items()}
         for n, v in now.items():
             if v > 0:
                 last[n] = v
+        for n, p in procs.items():
+            peak[n] = max(peak[n], peak_resident_mb(p.pid))
         t_last = time.monotonic()
         if steady is not None and steady[0] <= t_last <= steady[1]:
             if all(v > 0 for v in now.values()):
@@ -97,6 +101,17 @@ def cpu_seconds(pid: int) -> float:
     except OSError:
         return 0.0
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def peak_resident_mb(pid: int) -> float:
+    """The process's peak resident set so far (VmHWM, MB; 0 once it is gone)."""
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024.0
+    except (OSError, ValueError, IndexError):
+        pass
+    return 0.0
 
 
 def tail(path: Path) -> str:
