@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from ehfls_ros.core.rig import DisturbanceMotion, LoadRig, NoiseSource, dac_output
+from ehfls_ros.core.rig import Dac, DisturbanceMotion, LoadRig, NoiseSource
 from ehfls_ros.core.valve import flow_gain, load_flow, quantize, voltage_for_flow
 
 
@@ -52,9 +52,10 @@ def test_quantizer_is_mid_tread_and_clips():
 
 
 def test_dac_never_passes_nan(real_rig):
-    assert dac_output(float("nan"), real_rig) == 0.0
-    assert dac_output(float("inf"), real_rig) == 0.0
-    assert dac_output(50.0, real_rig) <= real_rig.valve.max_voltage
+    dac = Dac(real_rig)
+    assert dac.output(float("nan")) == 0.0
+    assert dac.output(float("inf")) == 0.0
+    assert dac.output(50.0) <= real_rig.valve.max_voltage
 
 
 def test_noise_source_is_seeded_standard_normal():

@@ -133,15 +133,12 @@ def _samples(seconds: float, dt: float) -> int:
 
 
 class _Ring:
-    """The last ``n`` values, the oldest readable before the newest is pushed."""
+    """The last ``n`` values; a push returns the one it displaces."""
 
     def __init__(self, n: int, fill: float = 0.0):
         self.buf = vec[float]([fill] * n)
         self.n = n
         self.i = 0
-
-    def oldest(self) -> float:
-        return self.buf[self.i]
 
     def push(self, x: float) -> float:
         """Store ``x`` and return the value it displaced (the one ``n`` pushes ago)."""

@@ -88,11 +88,10 @@ class LoadHardware:
             k, None if command is None else self.dac.output(command), self.held, readings,
             silent, lag, sensed)
         u = self.held
+        t = k * self.dt
         if self.faults.faults:
-            t = k * self.dt
             u = self.faults.valve(t, u)
-            self.plant.leak_factor = self.faults.leak_factor(t)
-        elif self.plant.leak_factor != 1.0:  # the faults cleared: a leak's with them
-            self.plant.leak_factor = 1.0
+        # every sample, so that a leak ends with the faults cleared (1.0 without any)
+        self.plant.leak_factor = self.faults.leak_factor(t)
         self.plant.advance(u, dist.true)
         return events

@@ -117,9 +117,6 @@ class HifiLoadRig(LoadRig):
         q_bt = ke * a_pa * (math.sqrt(d) if d >= 0.0 else -math.sqrt(-d))
         return q_pa - q_at, q_bt - q_pb, q_pa + q_pb
 
-    def state(self) -> tuple[float, float, float, float, float]:
-        return (self.x, self.v, self.p, self.s, self.sd)
-
     def full_state(self) -> State7:
         """(x, v, P_A, P_B, s, s_dot, P_s)."""
         return (self.x, self.v, self.pa, self.pb, self.s, self.sd, self.ps)

@@ -180,7 +180,7 @@ class _Filters:
 
 def applied_voltage(command: np.ndarray, design: RigParams) -> np.ndarray:
     """What the D/A puts on the valve for each command: saturated at u_max, quantized when the
-    design has D/A quantization (core/rig.dac_output, vectorised)."""
+    design has D/A quantization (core/rig.Dac, vectorised)."""
     umax = design.valve.max_voltage
     u = np.clip(np.where(np.isfinite(command), command, 0.0), -umax, umax)
     if design.effects.dac_quantization:

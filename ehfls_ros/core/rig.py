@@ -342,8 +342,3 @@ class Dac:
         if self.quantized:
             u = quantize(u, limit, self.bits)
         return u
-
-
-def dac_output(u: float, params: RigParams) -> float:
-    """What the D/A puts on the valve for a commanded ``u``: saturated, quantized on the rig."""
-    return Dac(params).output(u)

@@ -24,7 +24,8 @@ def disturbance_sample(names: Sequence[str], position: Sequence[float],
         motion = DisturbanceMotion(float(position[i]), float(velocity[i]), float(effort[i]))
     except (ValueError, IndexError):
         return "disturbance/displacement without a true-motion entry; ignored"
-    if not all(map(math.isfinite, motion.values())):
+    if not (math.isfinite(motion.position) and math.isfinite(motion.velocity)
+            and math.isfinite(motion.acceleration)):
         return "non-finite disturbance motion ignored"
     try:
         j = list(names).index(DISTURBANCE_JOINT)
