@@ -3,7 +3,7 @@ random, recorder) for each layout in turn, alternating, ``--rounds`` times, each
 machine's floor just before it. Writes bench/results/graph_ab_layout.json and prints the
 table docs/decisions/013-composed-rig.md quotes.
 
-    python bench/graph_ab.py [--layouts composed grouped] [--rounds 2] [--duration 60]
+    python bench/graph_ab.py [--layouts composed grouped] [--rounds 2] [--duration 60] [--out F]
 """
 
 from __future__ import annotations
@@ -16,6 +16,7 @@ import tempfile
 from pathlib import Path
 
 from bench.graph import FLOOR_DURATION, realtime
+from bench.machine import python_loop_s
 from bench.timer_floor import run_floor
 from ehfls_ros.interface import LAYOUTS
 from ehfls_ros.launch.topology import DEFAULT_RT_PRIORITY
@@ -23,7 +24,7 @@ from ehfls_ros.launch.topology import DEFAULT_RT_PRIORITY
 OUT = Path(__file__).parent / "results" / "graph_ab_layout.json"
 
 
-def _row(layout: str, rt: dict, floor: dict) -> dict:
+def _row(layout: str, rt: dict, floor: dict, loop_s: float) -> dict:
     lat = rt["sensor_to_command_latency_s"]
     over = rt["overload"] or {}
     return {"layout": layout, "graph_cpu_cores": rt["graph_cpu_cores"],
@@ -38,7 +39,9 @@ def _row(layout: str, rt: dict, floor: dict) -> dict:
             "rmse_N": rt["rmse_N"], "safety_events": len(rt["safety_events"]),
             "vm_steal_s": rt["vm_steal"].get("total_s"),
             "floor_period_deviation_p99_s": floor["period_deviation_p99_s"],
-            "floor_cpu_cores": floor["cpu_cores"]}
+            "floor_cpu_cores": floor["cpu_cores"],
+            "memory_peak_mb_per_process": rt["memory_peak_mb_per_process"],
+            "python_loop_s": loop_s}
 
 
 def main() -> None:
@@ -56,9 +59,10 @@ def main() -> None:
     with tempfile.TemporaryDirectory(prefix="ehfls-ab-") as d:
         for r in range(args.rounds):
             for layout in args.layouts:
+                loop_s = python_loop_s()  # the machine's speed (bench/machine.py)
                 floor = run_floor("grid", DEFAULT_RT_PRIORITY["realtime"], FLOOR_DURATION)
                 rt = realtime(args.duration, layout, None, Path(d) / f"{layout}{r}")
-                rows.append(_row(layout, rt, floor))
+                rows.append(_row(layout, rt, floor, loop_s))
                 raw.append({"layout": layout, "round": r, "floor": floor, "realtime": rt})
                 print(json.dumps(rows[-1]), flush=True)
     args.out.parent.mkdir(parents=True, exist_ok=True)
@@ -68,7 +72,7 @@ def main() -> None:
         "rows": rows, "runs": raw}, indent=1) + "\n")
     cols = ("layout", "graph_cpu_cores", "stalls_over_10_ms", "late_commands", "latency_p99_s",
             "bag_samples_lost_max", "monitor_lost_samples", "rmse_N", "vm_steal_s",
-            "floor_period_deviation_p99_s")
+            "floor_period_deviation_p99_s", "python_loop_s")
     print("| " + " | ".join(cols) + " |")
     print("|" + "---|" * len(cols))
     for row in rows:

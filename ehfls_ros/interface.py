@@ -20,7 +20,7 @@ DEFAULT_NAMESPACE = "/ehfls"
 CLOCK_MODES = ("realtime", "lockstep")
 STORAGES = ("mcap", "sqlite3")  # rosbag2 storage plugins the recorder writes
 # how a launch places the nodes in processes (launch/topology.py)
-LAYOUTS = ("composed", "grouped", "per-node")
+LAYOUTS = ("composed", "single", "grouped", "per-node")
 DEFAULT_LAYOUT = "composed"
 OVERLOAD_ACTIONS = ("continue", "halt")  # realtime: what a stall over the threshold does
 # lockstep: /clock goes out every this many samples, not every sample (each /clock costs

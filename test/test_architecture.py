@@ -43,6 +43,9 @@ def test_every_node_has_a_parameter_schema_and_every_topic_a_known_node():
     ("composed", False, {"force": (1, 1), "displacement": (0, 1), "pressure": (0, 1),
                          "disturbance/displacement": (0, 2), "reference": (1, 2),
                          "valve_command": (1, 1)}),
+    ("single", True, {"force": (0, 3), "displacement": (0, 2), "pressure": (0, 2),
+                      "disturbance/displacement": (0, 3), "reference": (0, 4),
+                      "valve_command": (0, 3)}),
     ("grouped", True, {"force": (2, 0), "displacement": (2, 0), "pressure": (2, 0),
                        "disturbance/displacement": (2, 1), "reference": (2, 1),
                        "valve_command": (2, 0)}),
@@ -59,6 +62,22 @@ def test_the_topology_counts_one_reader_per_other_process(layout, recorder, want
     want = {**want, **{t: want["pressure"] for t in interface.CHAMBER_TOPICS}}
     assert {t: expected_readers(t, g) for t in interface.PUBLISHER} == want
     assert hosts(g) == (2 if recorder else 1)
+
+
+def test_only_a_process_of_the_hosts_nodes_alone_runs_at_normal_priority():
+    from ehfls_ros.launch.topology import hosts_with_plant, priority
+
+    for layout in interface.LAYOUTS:
+        g = groups(layout, recorder=True)
+        prios = {"+".join(p): priority("realtime", p, None) for p in g}
+        alone = {"+".join(p) for p in g if set(p) <= set(interface.HOST_NODES)}
+        assert {n for n, v in prios.items() if v == 0} == alone, layout
+        assert all(v == 50 for n, v in prios.items() if n not in alone), layout
+        # the hosts end with the plant when they share its process
+        assert hosts_with_plant(g) == (layout == "single"), layout
+    # single over two hosts: one process on each machine
+    for part in ("rig", "host"):
+        assert groups("single", True, part=part) == groups("composed", True)
 
 
 def test_the_layouts_put_the_plant_and_the_controller_apart():

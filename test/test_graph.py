@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from ehfls_ros.bag.signals import read_signals
 from ehfls_ros.core.config import load_controllers, load_experiment, load_rig
 from ehfls_ros.core.simulator import simulate
 
@@ -49,14 +50,21 @@ def _record(result):
 
 
 def test_lockstep_is_bit_identical_to_offline_and_to_itself(tmp_path):
+    # the second run with every node in one process (single), its bag of every sample
     with ros_domain(111):
         a = Background(opts(tmp_path / "a", algorithm="abc", scenario="step", seed=4,
                             duration=1.5)).join()
         b = Background(opts(tmp_path / "b", algorithm="abc", scenario="step", seed=4,
-                            duration=1.5)).join()
+                            duration=1.5, processes="single",
+                            bag=str(tmp_path / "bag"))).join()
     off = _offline("abc", "step", 4, 1.5)
     ra, rb = _record(a), _record(b)
     assert ra["t"].size == 1500
+    assert [p.name for p in b.out_dir.glob("*.log")] == [
+        "plant_sim+disturbance_actuator+controller+reference_generator+metrics+bag_recorder.log"]
+    bag = read_signals(tmp_path / "bag")
+    np.testing.assert_array_equal(bag.values["force"]["value"], off.trace["force"])
+    np.testing.assert_array_equal(bag.values["valve_command"]["value"], off.trace["command"])
     for key, trace_key in (("reference", "reference"), ("force", "force"), ("command", "command")):
         np.testing.assert_array_equal(ra[key], rb[key])  # lockstep == lockstep
         np.testing.assert_array_equal(ra[key], off.trace[trace_key])  # lockstep == offline

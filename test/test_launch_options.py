@@ -240,6 +240,19 @@ def test_a_lockstep_rig_waits_for_the_view_a_realtime_one_does_not(tmp_path):
     assert only_force == ((alone[0][0] + 1, *alone[0][1:]), alone[1], alone[2], alone[3])
 
 
+def test_the_hosts_end_with_the_plant_where_they_share_its_process(tmp_path):
+    from ehfls_ros.launch.compose import node_params
+    from ehfls_ros.launch.topology import groups
+
+    for layout, ends in (("composed", False), ("single", True), ("grouped", False)):
+        params = node_params(LaunchOptions(clock="realtime", bag=str(tmp_path / "b")), tmp_path,
+                             0.0, groups(layout, recorder=True))
+        assert params["metrics"]["end_with_plant"] is ends, layout
+        assert params["bag_recorder"]["end_with_plant"] is ends, layout
+        # its chunks closed every 50 ms beside the rig's loop, every second apart from it
+        assert params["bag_recorder"]["flush_period"] == (0.05 if ends else 1.0), layout
+
+
 def test_the_bags_run_configuration_records_the_faults_and_the_mismatch(tmp_path):
     from ehfls_ros.launch.compose import run_config
     from ehfls_ros.launch.options import rigs

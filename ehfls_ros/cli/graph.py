@@ -59,8 +59,10 @@ def add_parsers(sub: Subparsers) -> None:
     p.add_argument("--namespace", default=d.namespace)
     p.add_argument("--processes", choices=LAYOUTS, default=d.processes,
                    help="the rig's nodes in one real-time process and the host's in another "
-                        "(composed), as the real rig's boxes with plant and controller apart "
-                        "(grouped), or one process per node (default: %(default)s)")
+                        "(composed), every node of the machine in the real-time process (single: "
+                        "no per-sample message on the middleware), as the real rig's boxes with "
+                        "plant and controller apart (grouped), or one process per node "
+                        "(default: %(default)s)")
     p.add_argument("--out", dest="out_dir", metavar="DIR",
                    help="where logs, stats and the summary go")
     p.add_argument("--rt-priority", type=int, metavar="N",

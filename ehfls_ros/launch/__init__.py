@@ -47,7 +47,8 @@ def launch(options: LaunchOptions) -> LaunchResult:
     now_ns = time.time_ns()
     clock_offset_ns = now_ns - time.monotonic_ns()
     start_time = now_ns / 1e9 + STARTUP_MARGIN if o.clock == "realtime" else 0.0
-    layout = groups(o.processes, recorder=bool(o.bag), external_controller=external)
+    layout = groups(o.processes, recorder=bool(o.bag), external_controller=external,
+                    part=o.part)
     params = node_params(o, out, start_time, layout)
     params_path = out / "params.yaml"
     params_path.write_text(params_document(params, o.namespace))

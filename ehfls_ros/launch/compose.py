@@ -33,8 +33,10 @@ from ..parameters import (
     ros_values,
 )
 from .options import LaunchError, LaunchOptions, read_faults, rigs
-from .topology import Groups, expected_readers, hosts
+from .topology import Groups, expected_readers, hosts, hosts_with_plant
 from .user_params import EVERY_NODE, UserParam, apply, options_params, read_params_file
+
+SHARED_FLUSH_PERIOD = 0.05  # s: the recorder's in the rig's own process (single)
 
 
 def node_params(o: LaunchOptions, out: Path, start_time: float, groups: Groups
@@ -55,6 +57,9 @@ def node_params(o: LaunchOptions, out: Path, start_time: float, groups: Groups
     # the other publishers hold their first samples until their own readers are matched
     readers = {t: sum(expected_readers(t, groups, viewed)) for t in PUBLISHER}
     n_hosts = hosts(groups)
+    # a host on the other machine, or in the plant's process, ends with the plant
+    shared = hosts_with_plant(groups)
+    end_with_plant = o.part == "host" or shared
     truth = rigs(o)
     faults = read_faults(o.faults_file) if o.faults_file else ()
     plant_rig = str(Path(o.plant_config).resolve()) if o.plant_config else ""
@@ -88,7 +93,7 @@ def node_params(o: LaunchOptions, out: Path, start_time: float, groups: Groups
                 stats_file=str(out / "controller.stats.json")), sim_time),
             "metrics": (MetricsParams(
                 clock_mode=o.clock, summary_file=str(out / "metrics.summary.json"),
-                record_file=str(out / "metrics.record.npz"), end_with_plant=o.part == "host"),
+                record_file=str(out / "metrics.record.npz"), end_with_plant=end_with_plant),
                 sim_time),
         }
         if view is not None:
@@ -100,7 +105,10 @@ def node_params(o: LaunchOptions, out: Path, start_time: float, groups: Groups
                 else RECORDED,
                 run_config=json.dumps(run_config(o, truth)),
                 stats_file=str(out / "bag_recorder.stats.json"),
-                end_with_plant=o.part == "host"), {})
+                end_with_plant=end_with_plant,
+                # beside the rig's loop, a chunk of 1 s (6000 messages) takes 4-20 ms to close
+                # (rosbags' message index, per message in Python); of 50 ms, 0.2-1 ms
+                flush_period=SHARED_FLUSH_PERIOD if shared else RecorderParams.flush_period), {})
     except Exception as exc:  # a ConfigError from a dataclass: a bad option
         raise LaunchError(str(exc)) from None
     params = {name: {**ros_values(value), **extra} for name, (value, extra) in built.items()}

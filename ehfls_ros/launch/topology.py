@@ -24,6 +24,11 @@ from ..ros.sched import RIG_PRIORITY
 # grouped layout's eleven middleware deliveries a sample do not fit in 1 ms
 # (docs/decisions/013-composed-rig.md).
 COMPOSED = ((PLANT, DISTURBANCE, CONTROLLER, REFERENCE), (MONITOR,))
+# Single: the host's nodes in the rig's process as well, as the xPC target's own file scopes
+# log on the target; the middleware then carries no per-sample message at all, which halves
+# the graph's CPU on two cores (docs/decisions/016-single-process-rig.md). The recorder and
+# the monitor take each sample after the controller's command for it (ros/bus.py).
+SINGLE = ((PLANT, DISTURBANCE, CONTROLLER, REFERENCE, MONITOR),)
 # Grouped as the real rig's boxes: the hardware (load side and disturbance cylinder), the
 # real-time target's software (controller and its reference generator), the host PC (monitor,
 # recorder). The plant and the controller are in separate processes (the rig's I/O boundary:
@@ -34,17 +39,21 @@ PER_NODE = ((PLANT,), (DISTURBANCE,), (REFERENCE,), (CONTROLLER,), (MONITOR,))
 # (docs/decisions/006-priorities.md)
 DEFAULT_RT_PRIORITY = dict.fromkeys(CLOCK_MODES, RIG_PRIORITY)
 
-# interface.LAYOUTS' processes, in its order: composed, grouped, per-node
+# interface.LAYOUTS' processes, in its order: composed, single, grouped, per-node
 LAYOUT_GROUPS: dict[str, tuple[tuple[str, ...], ...]] = dict(
-    zip(LAYOUTS, (COMPOSED, GROUPED, PER_NODE), strict=True))
+    zip(LAYOUTS, (COMPOSED, SINGLE, GROUPED, PER_NODE), strict=True))
 
 Groups = list[list[str]]
 
 
-def groups(layout: str, recorder: bool, external_controller: bool = False) -> Groups:
+def groups(layout: str, recorder: bool, external_controller: bool = False,
+           part: str = "all") -> Groups:
     """The processes of a layout, each a list of node names; the recorder with the host's
     monitor (grouped) or in a process of its own (per-node). An external controller is a
-    process of its own (``[controller]``), counted as a reader but not started here."""
+    process of its own (``[controller]``), counted as a reader but not started here. Single
+    over two hosts (``part`` rig or host) is one process on each: composed's."""
+    if layout == "single" and part != "all":
+        layout = "composed"
     out = [list(g) for g in LAYOUT_GROUPS[layout]]
     if recorder:
         if layout == "per-node":
@@ -82,6 +91,11 @@ def started(groups: Groups, external_controller: bool, part: str = "all") -> Gro
     return out
 
 
+def hosts_with_plant(groups: Groups) -> bool:
+    """The host's nodes run in the plant's process (single): they end when it does."""
+    return any(PLANT in g and any(n in HOST_NODES for n in g) for g in groups)
+
+
 def hosts(groups: Groups) -> int:
     """The host nodes (monitor, recorder) that say their progress."""
     return sum(1 for g in groups for n in g if n in HOST_NODES)
@@ -89,8 +103,8 @@ def hosts(groups: Groups) -> int:
 
 def priority(clock: str, group: list[str], rt_priority: int | None) -> int:
     """SCHED_FIFO priority of a process: the rig's processes (plant, disturbance actuator,
-    controller, reference generator) like the xPC target; the host's (monitor, recorder)
-    none."""
-    if any(n in HOST_NODES for n in group):
+    controller, reference generator; with the host's nodes too in the single layout) like
+    the xPC target; the host's own (monitor, recorder) none."""
+    if all(n in HOST_NODES for n in group):
         return 0
     return DEFAULT_RT_PRIORITY[clock] if rt_priority is None else rt_priority

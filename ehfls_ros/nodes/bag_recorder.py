@@ -46,6 +46,8 @@ STORAGE_ERRORS = (OSError, sqlite3.Error)
 
 
 class BagRecorderNode(Node):
+    PREPARE_PERIOD = 0.02  # s
+
     def __init__(self, args: list[str] | None = None):
         super().__init__("bag_recorder")
         self.p = p = declare_params(self, RecorderParams)
@@ -124,6 +126,10 @@ class BagRecorderNode(Node):
             # shared with this process's other subscribers, in batches (ProcessBus)
             process_bus().subscribe(self, message_class(msgtype), topic, on_sample, RECORDER_QOS,
                                     batch=True)
+        # each topic's connection (the QoS its publishers offer, rosbags' YAML) made once its
+        # publishers are seen, before the first sample where it can be: 1-3 ms a topic, a
+        # stall of the loop when the recorder shares the rig's process (single)
+        self._prepare_timer = self.create_timer(self.PREPARE_PERIOD, self._prepare)
         self.flushes = Stats(4096)  # s each flush took (the soak bench reads its p99)
         self.create_timer(p.flush_period, self._flush)
         self.received = 0
@@ -135,6 +141,28 @@ class BagRecorderNode(Node):
         self.overload: dict[str, Any] | None = None  # the plant's last word on it
         if p.end_with_plant:
             EndWithPlant(self, self.progress)
+
+    def _prepare(self) -> None:
+        """The connections, in the order of ``topics``, of every topic published so far."""
+        for topic in self.topics:
+            if self.storage_error:
+                break
+            if topic in self.writer.counts:
+                continue
+            if self.count_publishers(topic) == 0:
+                return  # the next ones wait for it: their order in the bag stays the same
+            try:
+                self._connect(topic)
+            except STORAGE_ERRORS as exc:
+                self._storage_failed(exc)
+            except (BagError, ValueError) as exc:
+                self.write_errors += 1
+                logger(self).error(f"bag_recorder: {topic}: no connection ({exc})")
+                break
+        self._prepare_timer.cancel()
+
+    def _connect(self, topic: str) -> None:
+        self.writer.add_topic(topic, self.topics[topic], self._offered(topic) or [QosInfo()])
 
     def _offered(self, topic: str) -> list[QosInfo]:
         out = []
@@ -150,10 +178,9 @@ class BagRecorderNode(Node):
             self.dropped += 1
             return
         try:
-            # the connection, with the QoS its publishers offer, is added at the first message
+            # the connection, with the QoS its publishers offer, if not made yet (_prepare)
             if topic not in self.writer.counts:
-                self.writer.add_topic(topic, self.topics[topic],
-                                      self._offered(topic) or [QosInfo()])
+                self._connect(topic)
             self.writer.write(topic, log_ns, data)
             self.received += 1
         except STORAGE_ERRORS as exc:

@@ -41,6 +41,8 @@ from ..ros.writers import WriterWatch
 
 
 class MetricsNode(Node):
+    LIVE_LATENCY_SAMPLES = 4096  # the status's latency percentiles: the newest 4.1 s at 1 kHz
+
     def __init__(self, args: list[str] | None = None):
         super().__init__("metrics")
         self.p = declare_params(self, MetricsParams)
@@ -147,6 +149,8 @@ class MetricsNode(Node):
         if now - t0 >= 1.0:
             self.rate = (self.force_count - c0) / (now - t0)
             self._rate_mark = (now, self.force_count)
+        # of the newest commands only (the summary has the whole run's)
+        p50, p99 = self.latency.recent_percentiles((50.0, 99.0), self.LIVE_LATENCY_SAMPLES)
         arr = DiagnosticArray()
         arr.header.stamp = self.get_clock().now().to_msg()
         st = DiagnosticStatus(name=f"{self.get_namespace().rstrip('/')}/metrics")
@@ -159,8 +163,7 @@ class MetricsNode(Node):
             "switches": ";".join(f"{t:.3f}:{a}" for t, a in self.laws.switches[-20:]),
             "law_flips": self.laws.flips,
             "force_rate_hz": f"{self.rate:.1f}", "lost_samples": self.lost,
-            "latency_p50_s": f"{self.latency.percentile(50):.6f}",
-            "latency_p99_s": f"{self.latency.percentile(99):.6f}",
+            "latency_p50_s": f"{p50:.6f}", "latency_p99_s": f"{p99:.6f}",
         }
         st.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
         arr.status = [st]

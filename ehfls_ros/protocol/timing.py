@@ -7,6 +7,9 @@ from typing import Any
 
 import numpy as np
 
+# numpy's first percentile imports numpy.ma (8-20 ms here): at import, not in a 1 kHz loop
+np.percentile(np.zeros(2), 50)
+
 
 class Stats:
     """Count, mean and maximum over the whole run; percentiles over the last ``size`` values.
@@ -33,6 +36,17 @@ class Stats:
 
     def percentile(self, q: float) -> float:
         return float(np.percentile(self._window(), q)) if self.total else 0.0
+
+    def recent_percentiles(self, qs: tuple[float, ...], last: int) -> tuple[float, ...]:
+        """Percentiles ``qs`` of the newest ``last`` values (all zero before the first): a
+        live figure at a fixed cost, where the whole window (up to 2**17 values, 1-3 ms a
+        percentile here) would stall a 1 kHz loop sharing the thread."""
+        if not self.total:
+            return tuple(0.0 for _ in qs)
+        n = min(last, self.total, self._buf.size)
+        newest = self.total % self._buf.size
+        recent = np.take(self._buf, np.arange(newest - n, newest), mode="wrap")
+        return tuple(float(v) for v in np.percentile(recent, qs))
 
     def summary(self) -> dict[str, float]:
         if not self.total:

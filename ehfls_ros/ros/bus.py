@@ -33,6 +33,9 @@ class Outlet:
         self._bus = bus
         self.publisher = publisher
         self.local: list[Deliver] = []
+        # subscribers in this process that asked for batches (recorder, monitor): called
+        # after the immediate ones, once the delivery in progress has run its course
+        self.later: list[Deliver] = []
         self._held: list[bytes] | None = None
         self._readers_needed = 0
         self._hold_timer: Any = None
@@ -45,11 +48,11 @@ class Outlet:
             self._held.append(data)
             return
         self.publisher.publish(data)
-        if self.local:
-            self._bus.deliver(self.local, data)
+        if self.local or self.later:
+            self._bus.deliver(self.local, self.later, data)
 
     def get_subscription_count(self) -> int:
-        return int(self.publisher.get_subscription_count()) + len(self.local)
+        return int(self.publisher.get_subscription_count()) + len(self.local) + len(self.later)
 
     def hold_until_matched(self, node: Node, readers: int, timeout: float,
                            also: Callable[[], bool] | None = None) -> None:
@@ -175,7 +178,8 @@ class ProcessBus:
         self.readers: dict[str, _SharedReader] = {}
         self._wanted: dict[str, _Wanted] = {}  # by topic published elsewhere
         self._open = not deferred
-        self._queue: deque[tuple[list[Deliver], bytes]] = deque()
+        self._queue: deque[tuple[list[Deliver], list[Deliver], bytes]] = deque()
+        self._later: deque[tuple[list[Deliver], bytes, int]] = deque()
         self._delivering = False
         self._batch_node: Node | None = None
         self._drain_timer: Any = None
@@ -197,7 +201,7 @@ class ProcessBus:
         outlet = self.outlets[name] = Outlet(self, node.create_publisher(msg_type, topic, qos))
         wanted = self._wanted.pop(name, None)
         if wanted is not None:  # subscribers created earlier now take it from here
-            outlet.local.extend(wanted.callbacks)
+            (outlet.later if wanted.batch else outlet.local).extend(wanted.callbacks)
             reader = self.readers.pop(name, None)
             if reader is not None:
                 reader.close()
@@ -207,7 +211,8 @@ class ProcessBus:
                   qos: QoSProfile, batch: bool = False) -> None:
         name = node.resolve_topic_name(topic)
         if name in self.outlets:
-            self.outlets[name].local.append(callback)
+            outlet = self.outlets[name]
+            (outlet.later if batch else outlet.local).append(callback)
             return
         wanted = self._wanted.get(name)
         if wanted is None:
@@ -232,6 +237,10 @@ class ProcessBus:
         self.readers[name] = _SharedReader(self, w.node, w.msg_type, name, w.qos, w.batch,
                                            w.callbacks)
 
+    @property
+    def opened(self) -> bool:
+        return self._open
+
     def open(self) -> None:
         """Create the middleware readers deferred so far; later subscriptions get theirs at
         once."""
@@ -239,17 +248,28 @@ class ProcessBus:
         for name in self._wanted:
             self._make_reader(name)
 
-    def deliver(self, callbacks: list[Deliver], data: bytes) -> None:
-        self._queue.append((callbacks, data))
+    def deliver(self, callbacks: list[Deliver], later: list[Deliver], data: bytes) -> None:
+        """``callbacks`` now, ``later`` (the batch subscribers) once every immediate
+        delivery this one causes has been made: the plant's sample reaches the controller,
+        whose command reaches the plant, before the recorder and the monitor take either
+        (with the receive time of their publication)."""
+        self._queue.append((callbacks, later, data))
         if self._delivering:
             return
         self._delivering = True
         try:
-            while self._queue:
-                cbs, payload = self._queue.popleft()
-                now = grid_now_ns()
-                for cb in cbs:
-                    cb(payload, now)
+            while self._queue or self._later:
+                if self._queue:
+                    cbs, after, payload = self._queue.popleft()
+                    now = grid_now_ns()
+                    for cb in cbs:
+                        cb(payload, now)
+                    if after:
+                        self._later.append((after, payload, now))
+                else:
+                    after, payload, now = self._later.popleft()
+                    for cb in after:
+                        cb(payload, now)
         finally:
             self._delivering = False
 

@@ -46,8 +46,9 @@ class HostProgress(ProgressReport):
 
     def _send(self) -> None:
         if not self._ready:
-            readers = list(process_bus().readers.values())
-            if not readers and self.newest_ns < 0:
+            bus = process_bus()
+            readers = list(bus.readers.values())
+            if not bus.opened:
                 return  # its readers not made yet (ProcessBus.open)
             if not all(r.subscription.get_publisher_count() >= 1 for r in readers):
                 return
