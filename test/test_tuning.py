@@ -57,3 +57,18 @@ def test_the_robust_objective_is_the_statistic_over_its_drawn_plants():
     assert p90(values) == pytest.approx(float(np.quantile(each, 0.9)), rel=1e-12)
     with pytest.raises(ConfigError, match="mean or p90"):
         Robust(robust.plants, "worst")
+
+
+def test_searches_sharing_a_pool_find_what_they_find_one_after_the_other(tmp_path):
+    # the same objective values, evaluation by evaluation, robust and nested (abc waits for
+    # backstepping's optimum; pid_vf runs beside them), from threads on two worker processes
+    args = (load_rig("rig"), load_controllers(), load_experiment(), ["pid_vf", "backstepping", "abc"])
+    robust = robust_plants(load_uncertainty(), 2, "mean")
+    runs = {jobs: run_tuning(*args, budget=130, duration=0.2, out=tmp_path / f"g{jobs}.yaml",
+                             report=tmp_path / f"r{jobs}.json", jobs=jobs, robust=robust)
+            for jobs in (1, 2)}
+    for one, pooled in zip(runs[1], runs[2], strict=True):
+        assert one.algorithm == pooled.algorithm
+        assert one.history == pooled.history and len(one.history) == 130
+        assert one.best_gains == pooled.best_gains
+    assert runs[2][2].history[0] == runs[2][1].best_objective  # abc from backstepping's optimum

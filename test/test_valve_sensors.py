@@ -66,6 +66,25 @@ def test_noise_source_is_seeded_standard_normal():
     assert abs(a.mean()) < 0.03 and abs(a.std() - 1) < 0.02
 
 
+def test_noise_is_the_generators_whether_its_blocks_are_kept_or_drawn_anew():
+    import ehfls_ros.core.rig as rig_module
+
+    n = 3 * rig_module.NOISE_BLOCK + 7
+    want = np.random.default_rng([9, 100]).standard_normal(n)
+    rig_module._noise_blocks.clear()
+    first = NoiseSource([9, 100])
+    drawn = np.array([first.draw() for _ in range(n)])
+    kept = NoiseSource([9, 100])  # every block kept now
+    assert (((9, 100), 3) in rig_module._noise_blocks
+            and len(rig_module._noise_blocks) <= rig_module.NOISE_CACHE_BLOCKS)
+    again = np.array([kept.draw() for _ in range(n)])
+    del rig_module._noise_blocks[((9, 100), 2)]  # one block let go: drawn again from the seed
+    gap = NoiseSource([9, 100])
+    regained = np.array([gap.draw() for _ in range(n)])
+    for got in (drawn, again, regained):
+        np.testing.assert_array_equal(got, want)
+
+
 def test_force_sensor_noise_and_quantization_statistics(real_rig):
     rig = LoadRig(real_rig, seed=4)
     still = DisturbanceMotion(0.0, 0.0, 0.0)

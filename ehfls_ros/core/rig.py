@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import Final
+from typing import Any, Final
 
 import numpy as np
 from librt.vecs import vec
@@ -21,6 +21,12 @@ from .records import SampleRecord
 from .valve import finite, flow_gain, load_flow, quantize, tanh
 
 NOISE_BLOCK: Final = 4096  # numbers a NoiseSource draws at once
+# blocks kept per process, by (seed, block index): 8 MB. A tuning runs every evaluation on
+# one seed and a study every law of a drawn plant on that plant's: the same blocks run after
+# run, whose drawing (a generator from its seed, 4096 normals, their conversion) was 0.9 ms
+# of a 2 s run's 9-11 ms for the five channels
+NOISE_CACHE_BLOCKS: Final = 256
+_noise_blocks: dict[tuple[tuple[int, ...], int], vec[float]] = {}
 
 
 class DisturbanceMotion(SampleRecord):
@@ -141,22 +147,45 @@ class SecondOrderDifferentiator:
 
 
 class NoiseSource:
-    """Seeded standard-normal numbers drawn in blocks (one generator per channel)."""
-
+    """Seeded standard-normal numbers drawn in blocks (one generator per channel); the blocks
+    of a seed are shared by every source of that seed in the process (the newest
+    NOISE_CACHE_BLOCKS): the same numbers as drawing them anew, which the generator does on
+    a block not kept."""
 
     def __init__(self, seed: Sequence[int]):
-        self._rng = np.random.default_rng(list(seed))
+        self._seed = tuple(seed)
+        self._rng: Any = None  # made at the first block not kept
+        self._made = 0  # blocks its generator has drawn
+        self._next = 0  # the index of the next block
         self._buf = vec[float]()
         self._i = 0
 
     def draw(self) -> float:
         """The next number."""
         if self._i >= len(self._buf):
-            self._buf = vec[float](self._rng.standard_normal(NOISE_BLOCK).tolist())
+            self._buf = self._block(self._next)
+            self._next += 1
             self._i = 0
         v = self._buf[self._i]
         self._i += 1
         return v
+
+    def _block(self, k: int) -> vec[float]:
+        key = (self._seed, k)
+        got = _noise_blocks.get(key)
+        if got is not None:
+            return got
+        if self._rng is None or self._made > k:  # from the seed: block k not drawn yet
+            self._rng = np.random.default_rng(list(self._seed))
+            self._made = 0
+        block = vec[float]()
+        while self._made <= k:
+            block = vec[float](self._rng.standard_normal(NOISE_BLOCK).tolist())
+            _noise_blocks[(self._seed, self._made)] = block
+            self._made += 1
+        while len(_noise_blocks) > NOISE_CACHE_BLOCKS:
+            del _noise_blocks[next(iter(_noise_blocks))]
+        return block
 
 
 class LoadRig(Rk4System):

@@ -10,9 +10,13 @@ budget equally.
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
+import os
+import pickle
 import time
 from collections.abc import Callable
+from concurrent.futures import Executor, Future
 from dataclasses import dataclass
 from typing import Any
 
@@ -62,27 +66,42 @@ class TuningResult:
         return dataclasses.asdict(self)
 
 
+SCENARIOS = ("random", "step")  # the objective's, in the order their RMSEs are summed
+
+
 def objective_for(algorithm: str, rig: RigParams, base: ControllerConfig,
                   experiment: ExperimentParams, seed: int = TUNING_SEED,
-                  model: RigParams | None = None, robust: Robust | None = None
-                  ) -> Callable[[dict[str, float]], float]:
+                  model: RigParams | None = None, robust: Robust | None = None,
+                  pool: Executor | None = None) -> Callable[[dict[str, float]], float]:
     """Mean RMSE over both scenarios on the plant ``rig`` (the controller built from
     ``model``, default the plant itself); with ``robust``, that figure's mean or p90 over
-    its drawn plants around ``model`` instead (of the plant's load side, ``rig.plant_model``)."""
+    its drawn plants around ``model`` instead (of the plant's load side, ``rig.plant_model``).
+    ``pool``: an evaluation's runs (plants x scenarios) on its worker processes, shared by
+    the searches that run at once; the same runs, summed in the same order: the same value
+    to the bit."""
     plants = [rig] if robust is None else [
         scaled(model if model is not None else rig, f).with_plant_model(rig.plant_model)
         for f in robust.plants]
+    context = None if pool is None else _Context.of(plants, model, experiment, base, seed)
 
     def objective(values: dict[str, float]) -> float:
         try:
             cfg = base.with_gains(algorithm, **values)
         except ConfigError:  # a value outside the schema is simply infeasible
             return PENALTY
+        if pool is None or context is None:
+            rmses = [simulate(algorithm, scenario, plant, cfg, experiment, seed,
+                              model=model).metrics.rmse
+                     for plant in plants for scenario in SCENARIOS]
+        else:
+            futures = [pool.submit(_run_one, context.key, context.blob, algorithm, values, i,
+                                   scenario)
+                       for i in range(len(plants)) for scenario in SCENARIOS]
+            rmses = [f.result() for f in futures]
         per_plant = []
-        for plant in plants:
+        for i in range(len(plants)):
             total = 0.0
-            for scenario in ("random", "step"):
-                rmse = simulate(algorithm, scenario, plant, cfg, experiment, seed, model=model).metrics.rmse
+            for rmse in rmses[i * len(SCENARIOS):(i + 1) * len(SCENARIOS)]:
                 total += min(rmse, PENALTY) if math.isfinite(rmse) else PENALTY
             per_plant.append(total / 2.0)
         if robust is None:
@@ -90,6 +109,51 @@ def objective_for(algorithm: str, rig: RigParams, base: ControllerConfig,
         return robust.aggregate(per_plant)
 
     return objective
+
+
+@dataclass(frozen=True)
+class _Context:
+    """What every run of one objective shares, as plain data for the pool's workers (the
+    compiled core's dataclasses do not pickle): pickled once, rebuilt once per worker."""
+
+    key: str
+    blob: bytes
+
+    _made = itertools.count()
+
+    @classmethod
+    def of(cls, plants: list[RigParams], model: RigParams | None,
+           experiment: ExperimentParams, base: ControllerConfig, seed: int) -> _Context:
+        payload = ([to_mapping(p) for p in plants],
+                   None if model is None else to_mapping(model), to_mapping(experiment),
+                   base.to_mapping(), seed)
+        return cls(f"{os.getpid()}-{next(cls._made)}", pickle.dumps(payload))
+
+
+# a worker's rebuilt contexts: plants, model, experiment, gains, seed (the newest few)
+_BUILT: dict[str, tuple[list[RigParams], RigParams | None, ExperimentParams,
+                        ControllerConfig, int]] = {}
+_BUILT_KEPT = 16
+
+
+def _run_one(key: str, blob: bytes, algorithm: str, values: dict[str, float], plant: int,
+             scenario: str) -> float:
+    """One run of an objective in a pool's worker: its RMSE (N)."""
+    built = _BUILT.get(key)
+    if built is None:
+        plants, model, experiment, gains, seed = pickle.loads(blob)
+        built = _BUILT[key] = (
+            [from_mapping(RigParams, p, "plant") for p in plants],
+            None if model is None else from_mapping(RigParams, model, "model"),
+            from_mapping(ExperimentParams, experiment, "experiment"),
+            ControllerConfig({n: from_mapping(laws.law(n).gains, s, n) for n, s in gains.items()}),
+            seed)
+        while len(_BUILT) > _BUILT_KEPT:
+            _BUILT.pop(next(iter(_BUILT)))
+    rigs, model_rig, exp, base, run_seed = built
+    cfg = base.with_gains(algorithm, **values)
+    return float(simulate(algorithm, scenario, rigs[plant], cfg, exp, run_seed,
+                          model=model_rig).metrics.rmse)
 
 
 @dataclass(frozen=True)
@@ -138,17 +202,19 @@ def tune(algorithm: str, rig: RigParams, base: ControllerConfig, experiment: Exp
          budget: int = 600, sobol_points: int = 128,
          progress: Callable[[str], None] | None = None,
          model: RigParams | None = None, robust: Robust | None = None,
-         nested_start: dict[str, float] | None = None) -> TuningResult:
+         nested_start: dict[str, float] | None = None,
+         pool: Executor | None = None) -> TuningResult:
     """Tune ``algorithm``'s gains: ``budget`` objective evaluations. ``nested_start``: the
     optimum of the law it contains, its extra gains at zero; evaluated first (counted in the
-    budget), and a Nelder-Mead start, so the result is never worse than it."""
+    budget), and a Nelder-Mead start, so the result is never worse than it. ``pool``: where
+    the objective's runs go (objective_for)."""
     space = space_of(algorithm)
     names = list(space)
     lo = np.log10([space[n][0] for n in names])
     hi = np.log10([space[n][1] for n in names])
     current = base.gains(algorithm)
     start = np.clip(np.log10([max(getattr(current, n), 1e-300) for n in names]), lo, hi)
-    f = objective_for(algorithm, rig, base, experiment, model=model, robust=robust)
+    f = objective_for(algorithm, rig, base, experiment, model=model, robust=robust, pool=pool)
     history: list[float] = []
     t0 = time.perf_counter()
 
@@ -246,21 +312,66 @@ def waves(algorithms: list[str]) -> list[list[str]]:
     return out
 
 
-def _map(jobs: int, scheduler: str | None) -> Callable[[list[Job]], list[TuningResult]]:
-    """Run tuning jobs on local processes, or on the Dask cluster at ``scheduler`` (the
-    executor of core/robustness.py)."""
-    if scheduler:
-        def on_dask(work: list[Job]) -> list[TuningResult]:
-            with connect(scheduler) as client:
-                return list(client.gather(client.map(_tune_one, work, pure=False)))
-        return on_dask
+def _nested(a: str, found: dict[str, TuningResult]) -> dict[str, float] | None:
+    """The start of a nested law: the contained law's optimum, its extra gains at zero."""
+    if a not in NESTED or NESTED[a][0] not in found:
+        return None
+    inner, extra = NESTED[a]
+    return {**found[inner].best_gains, **dict.fromkeys(extra, 0.0)}
 
-    def local(work: list[Job]) -> list[TuningResult]:
-        from concurrent.futures import ProcessPoolExecutor
 
-        with ProcessPoolExecutor(max_workers=max(1, min(jobs, len(work)))) as pool:
-            return list(pool.map(_tune_one, work))
-    return local
+def _on_dask(scheduler: str, rig: RigParams, base: ControllerConfig, exp: ExperimentParams,
+             algorithms: list[str], budget: int, model: RigParams, robust: Robust | None
+             ) -> dict[str, TuningResult]:
+    """The searches on the Dask cluster at ``scheduler`` (the executor of
+    core/robustness.py), a wave at a time, each search on one worker."""
+    found: dict[str, TuningResult] = {}
+    with connect(scheduler) as client:
+        for wave in waves(algorithms):
+            work = [_job(a, rig, base, exp, budget, model, robust, _nested(a, found))
+                    for a in wave]
+            for r in client.gather(client.map(_tune_one, work, pure=False)):
+                found[r.algorithm] = r
+    return found
+
+
+def _local(jobs: int, rig: RigParams, base: ControllerConfig, exp: ExperimentParams,
+           algorithms: list[str], budget: int, model: RigParams, robust: Robust | None
+           ) -> dict[str, TuningResult]:
+    """Every search in a thread of this process, each starting when the law it contains is
+    tuned; their runs on one pool of ``jobs`` worker processes, so that the cores stay busy
+    while a nested law waits or runs alone (a search a process left one core idle for a
+    third of ``--robust 8``). ``jobs`` 1: the searches one after the other, here."""
+    def progress(m: str) -> None:
+        print(m, flush=True)
+
+    if jobs <= 1:
+        found: dict[str, TuningResult] = {}
+        for a in (a for wave in waves(algorithms) for a in wave):
+            found[a] = tune(a, rig, base, exp, budget, progress=progress, model=model,
+                            robust=robust, nested_start=_nested(a, found))
+        return found
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
+
+    order = [a for wave in waves(algorithms) for a in wave]  # a contained law first
+    searches: dict[str, Future[TuningResult]] = {}
+    with ProcessPoolExecutor(max_workers=jobs,
+                             mp_context=multiprocessing.get_context("fork")) as pool:
+        # fork's workers all start at the first submission: here, before any search thread
+        pool.submit(int).result()
+
+        def search(a: str) -> TuningResult:
+            done = {}
+            if a in NESTED and NESTED[a][0] in searches:
+                done[NESTED[a][0]] = searches[NESTED[a][0]].result()
+            return tune(a, rig, base, exp, budget, progress=progress, model=model,
+                        robust=robust, nested_start=_nested(a, done), pool=pool)
+
+        with ThreadPoolExecutor(max_workers=len(order)) as threads:
+            for a in order:
+                searches[a] = threads.submit(search, a)
+            return {a: f.result() for a, f in searches.items()}
 
 
 def run_tuning(rig: RigParams, base: ControllerConfig, experiment: ExperimentParams,
@@ -275,19 +386,11 @@ def run_tuning(rig: RigParams, base: ControllerConfig, experiment: ExperimentPar
     import yaml
 
     exp = experiment.with_duration(duration)
-    run = _map(jobs, scheduler)
-    found: dict[str, TuningResult] = {}
-    for wave in waves(list(algorithms)):
-        work = []
-        for a in wave:
-            nested = None
-            if a in NESTED and NESTED[a][0] in found:
-                inner, extra = NESTED[a]
-                nested = {**found[inner].best_gains, **dict.fromkeys(extra, 0.0)}
-            work.append(_job(a, rig, base, exp, budget, model if model is not None else rig,
-                             robust, nested))
-        for r in run(work):
-            found[r.algorithm] = r
+    design = model if model is not None else rig
+    if scheduler:
+        found = _on_dask(scheduler, rig, base, exp, list(algorithms), budget, design, robust)
+    else:
+        found = _local(jobs, rig, base, exp, list(algorithms), budget, design, robust)
     results = [found[a] for a in algorithms]
     cfg = base
     for r in results:
