@@ -89,11 +89,11 @@ def test_local_batch_subscribers_take_a_sample_after_the_answer_it_causes(nodes)
     # single layout: the recorder beside the plant and the controller; the command for a
     # sample is published (and reaches the plant) before the recorder takes the sample,
     # and the recorder gets both with the receive time of their publication
+    # (the recorder subscribed before either publisher exists, beside a per-message subscriber
+    # of the force: each keeps its own kind when the publisher comes)
     plant, controller, recorder = nodes
     bus = ProcessBus()
     order: list[tuple[str, int]] = []
-    force = bus.publisher(plant, WrenchStamped, "force", SIGNAL_QOS)
-    command = bus.publisher(controller, WrenchStamped, "valve_command", SIGNAL_QOS)
     for topic in ("force", "valve_command"):
         bus.subscribe(recorder, WrenchStamped, topic,
                       lambda d, t, topic=topic: order.append((f"recorder {topic}", t)),
@@ -104,9 +104,11 @@ def test_local_batch_subscribers_take_a_sample_after_the_answer_it_causes(nodes)
         command.publish(ENC.encode(decode_wrench(data).stamp_ns, 1.0))
 
     bus.subscribe(controller, WrenchStamped, "force", answer, SIGNAL_QOS)
+    force = bus.publisher(plant, WrenchStamped, "force", SIGNAL_QOS)
+    command = bus.publisher(controller, WrenchStamped, "valve_command", SIGNAL_QOS)
     bus.subscribe(plant, WrenchStamped, "valve_command",
                   lambda d, t: order.append(("plant valve_command", t)), SIGNAL_QOS)
-    assert len(list(recorder.subscriptions)) == 0 and not bus.readers  # no middleware reader
+    assert len(list(recorder.subscriptions)) == 0  # its readers closed: no middleware reader
     assert force.get_subscription_count() == 2
     force.publish(ENC.encode(1, 5.0))
     assert [who for who, _ in order] == ["controller force", "plant valve_command",

@@ -69,14 +69,14 @@ def test_noise_source_is_seeded_standard_normal():
 def test_noise_is_the_generators_whether_its_blocks_are_kept_or_drawn_anew():
     import ehfls_ros.core.rig as rig_module
 
-    n = 3 * rig_module.NOISE_BLOCK + 7
+    kept_blocks = rig_module.NOISE_KEPT_BLOCKS
+    n = (kept_blocks + 1) * rig_module.NOISE_BLOCK + 7  # two blocks past the kept ones
     want = np.random.default_rng([9, 100]).standard_normal(n)
     rig_module._noise_blocks.clear()
     first = NoiseSource([9, 100])
     drawn = np.array([first.draw() for _ in range(n)])
-    kept = NoiseSource([9, 100])  # every block kept now
-    assert (((9, 100), 3) in rig_module._noise_blocks
-            and len(rig_module._noise_blocks) <= rig_module.NOISE_CACHE_BLOCKS)
+    kept = NoiseSource([9, 100])  # its first NOISE_KEPT_BLOCKS kept now
+    assert {k for s, k in rig_module._noise_blocks if s == (9, 100)} == set(range(kept_blocks))
     again = np.array([kept.draw() for _ in range(n)])
     del rig_module._noise_blocks[((9, 100), 2)]  # one block let go: drawn again from the seed
     gap = NoiseSource([9, 100])

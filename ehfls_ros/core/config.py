@@ -92,6 +92,12 @@ class ControllerConfig:
         laws) as the YAML file holds them."""
         return {name: to_mapping(gains) for name, gains in self.by_law.items()}
 
+    @classmethod
+    def from_mapping(cls, data: Mapping[str, Mapping[str, Any]]) -> ControllerConfig:
+        """The inverse of :meth:`to_mapping` (plain data a worker process gets)."""
+        return cls({name: from_mapping(laws.law(name).gains, section, name)
+                    for name, section in data.items()})
+
 
 def load_experiment(path: Path | None = None) -> ExperimentParams:
     path = path or config_dir() / "experiment.yaml"

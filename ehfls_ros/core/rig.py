@@ -21,11 +21,13 @@ from .records import SampleRecord
 from .valve import finite, flow_gain, load_flow, quantize, tanh
 
 NOISE_BLOCK: Final = 4096  # numbers a NoiseSource draws at once
-# blocks kept per process, by (seed, block index): 8 MB. A tuning runs every evaluation on
-# one seed and a study every law of a drawn plant on that plant's: the same blocks run after
-# run, whose drawing (a generator from its seed, 4096 normals, their conversion) was 0.9 ms
-# of a 2 s run's 9-11 ms for the five channels
+# blocks kept per process, by (seed, block index): at most 8 MB, and only a seed's first
+# NOISE_KEPT_BLOCKS (16.4 s of a channel): a tuning runs every evaluation on one seed and a
+# study every law of a drawn plant on that plant's, the same blocks run after run, whose
+# drawing (a generator from its seed, 4096 normals, their conversion) is 0.9 ms of a 2 s
+# run's 9-11 ms for the five channels; a long run's later blocks are not met again
 NOISE_CACHE_BLOCKS: Final = 256
+NOISE_KEPT_BLOCKS: Final = 4
 _noise_blocks: dict[tuple[tuple[int, ...], int], vec[float]] = {}
 
 
@@ -147,8 +149,8 @@ class SecondOrderDifferentiator:
 
 
 class NoiseSource:
-    """Seeded standard-normal numbers drawn in blocks (one generator per channel); the blocks
-    of a seed are shared by every source of that seed in the process (the newest
+    """Seeded standard-normal numbers drawn in blocks (one generator per channel); a seed's
+    first blocks are shared by every source of that seed in the process (the newest
     NOISE_CACHE_BLOCKS): the same numbers as drawing them anew, which the generator does on
     a block not kept."""
 
@@ -175,16 +177,16 @@ class NoiseSource:
         got = _noise_blocks.get(key)
         if got is not None:
             return got
-        if self._rng is None or self._made > k:  # from the seed: block k not drawn yet
+        if self._rng is None:  # blocks come in order: this one's generator is behind k
             self._rng = np.random.default_rng(list(self._seed))
-            self._made = 0
         block = vec[float]()
         while self._made <= k:
             block = vec[float](self._rng.standard_normal(NOISE_BLOCK).tolist())
-            _noise_blocks[(self._seed, self._made)] = block
+            if self._made < NOISE_KEPT_BLOCKS:
+                _noise_blocks[(self._seed, self._made)] = block
             self._made += 1
-        while len(_noise_blocks) > NOISE_CACHE_BLOCKS:
-            del _noise_blocks[next(iter(_noise_blocks))]
+        while len(_noise_blocks) > NOISE_CACHE_BLOCKS:  # pop: safe beside another thread
+            _noise_blocks.pop(next(iter(_noise_blocks)), None)
         return block
 
 

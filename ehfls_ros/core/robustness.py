@@ -28,7 +28,6 @@ import numpy as np
 
 from .config import ControllerConfig, ExperimentParams
 from .errors import ConfigError
-from .laws import law
 from .mismatch import SETTINGS, UNCERTAIN, check_factors, scaled
 from .params import RigParams, config_dir
 from .safety import CHANNELS
@@ -165,7 +164,7 @@ def _built(setup: Setup) -> tuple[RigParams, ControllerConfig, ExperimentParams]
         rig_map, gains_map, exp_map, _ = setup
         _BUILT.clear()
         _BUILT[key] = (from_mapping(RigParams, rig_map, "rig"),
-                       ControllerConfig({n: from_mapping(law(n).gains, s, n) for n, s in gains_map.items()}),
+                       ControllerConfig.from_mapping(gains_map),
                        from_mapping(ExperimentParams, exp_map, "experiment"))
     return _BUILT[key]
 

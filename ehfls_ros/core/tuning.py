@@ -30,6 +30,7 @@ from .errors import ConfigError
 from .mismatch import scaled
 from .params import RigParams
 from .robustness import Uncertainty, connect
+from .scenarios import PAPER
 from .schema import from_mapping, to_mapping
 from .simulator import simulate
 
@@ -66,7 +67,7 @@ class TuningResult:
         return dataclasses.asdict(self)
 
 
-SCENARIOS = ("random", "step")  # the objective's, in the order their RMSEs are summed
+SCENARIOS = PAPER  # the objective's, in the order their RMSEs are summed
 
 
 def objective_for(algorithm: str, rig: RigParams, base: ControllerConfig,
@@ -114,7 +115,8 @@ def objective_for(algorithm: str, rig: RigParams, base: ControllerConfig,
 @dataclass(frozen=True)
 class _Context:
     """What every run of one objective shares, as plain data for the pool's workers (the
-    compiled core's dataclasses do not pickle): pickled once, rebuilt once per worker."""
+    compiled core's dataclasses do not pickle): pickled once, sent with each run, rebuilt
+    once per worker."""
 
     key: str
     blob: bytes
@@ -146,7 +148,7 @@ def _run_one(key: str, blob: bytes, algorithm: str, values: dict[str, float], pl
             [from_mapping(RigParams, p, "plant") for p in plants],
             None if model is None else from_mapping(RigParams, model, "model"),
             from_mapping(ExperimentParams, experiment, "experiment"),
-            ControllerConfig({n: from_mapping(laws.law(n).gains, s, n) for n, s in gains.items()}),
+            ControllerConfig.from_mapping(gains),
             seed)
         while len(_BUILT) > _BUILT_KEPT:
             _BUILT.pop(next(iter(_BUILT)))
@@ -290,8 +292,7 @@ def _job(algorithm: str, rig: RigParams, base: ControllerConfig, experiment: Exp
 
 
 def _tune_one(job: Job) -> TuningResult:
-    base = ControllerConfig({name: from_mapping(laws.law(name).gains, section, name)
-                             for name, section in job["gains"].items()})
+    base = ControllerConfig.from_mapping(job["gains"])
     robust = None if job["robust"] is None else Robust(tuple(job["robust"][0]), job["robust"][1])
     return tune(job["algorithm"], from_mapping(RigParams, job["rig"], "rig"), base,
                 from_mapping(ExperimentParams, job["experiment"], "experiment"), job["budget"],
@@ -340,8 +341,9 @@ def _local(jobs: int, rig: RigParams, base: ControllerConfig, exp: ExperimentPar
            ) -> dict[str, TuningResult]:
     """Every search in a thread of this process, each starting when the law it contains is
     tuned; their runs on one pool of ``jobs`` worker processes, so that the cores stay busy
-    while a nested law waits or runs alone (a search a process left one core idle for a
-    third of ``--robust 8``). ``jobs`` 1: the searches one after the other, here."""
+    while a nested law waits or runs alone (with a process a search, a nested law alone
+    leaves a core idle: a third of ``--robust 8``). ``jobs`` 1: the searches one after the
+    other, here."""
     def progress(m: str) -> None:
         print(m, flush=True)
 
@@ -361,17 +363,27 @@ def _local(jobs: int, rig: RigParams, base: ControllerConfig, exp: ExperimentPar
         # fork's workers all start at the first submission: here, before any search thread
         pool.submit(int).result()
 
+        failed: list[BaseException] = []
+
         def search(a: str) -> TuningResult:
-            done = {}
-            if a in NESTED and NESTED[a][0] in searches:
-                done[NESTED[a][0]] = searches[NESTED[a][0]].result()
-            return tune(a, rig, base, exp, budget, progress=progress, model=model,
-                        robust=robust, nested_start=_nested(a, done), pool=pool)
+            try:
+                done = {}
+                if a in NESTED and NESTED[a][0] in searches:
+                    done[NESTED[a][0]] = searches[NESTED[a][0]].result()
+                return tune(a, rig, base, exp, budget, progress=progress, model=model,
+                            robust=robust, nested_start=_nested(a, done), pool=pool)
+            except BaseException as exc:
+                # the other searches end at their next evaluation (the pool takes no more)
+                failed.append(exc)
+                pool.shutdown(wait=False, cancel_futures=True)
+                raise
 
         with ThreadPoolExecutor(max_workers=len(order)) as threads:
             for a in order:
                 searches[a] = threads.submit(search, a)
-            return {a: f.result() for a, f in searches.items()}
+        if failed:
+            raise failed[0]
+        return {a: f.result() for a, f in searches.items()}
 
 
 def run_tuning(rig: RigParams, base: ControllerConfig, experiment: ExperimentParams,

@@ -106,8 +106,9 @@ def node_params(o: LaunchOptions, out: Path, start_time: float, groups: Groups
                 run_config=json.dumps(run_config(o, truth)),
                 stats_file=str(out / "bag_recorder.stats.json"),
                 end_with_plant=end_with_plant,
-                # beside the rig's loop, a chunk of 1 s (6000 messages) takes 4-20 ms to close
-                # (rosbags' message index, per message in Python); of 50 ms, 0.2-1 ms
+                # beside the rig's loop, a chunk of 1 s (6000 messages) takes 4-7 ms to close
+                # with the loop at 0.6 s (rosbags' message index, per message in Python); of
+                # 50 ms, 0.2-0.4 ms
                 flush_period=SHARED_FLUSH_PERIOD if shared else RecorderParams.flush_period), {})
     except Exception as exc:  # a ConfigError from a dataclass: a bad option
         raise LaunchError(str(exc)) from None

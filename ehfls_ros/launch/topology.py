@@ -25,9 +25,9 @@ from ..ros.sched import RIG_PRIORITY
 # (docs/decisions/013-composed-rig.md).
 COMPOSED = ((PLANT, DISTURBANCE, CONTROLLER, REFERENCE), (MONITOR,))
 # Single: the host's nodes in the rig's process as well, as the xPC target's own file scopes
-# log on the target; the middleware then carries no per-sample message at all, which halves
-# the graph's CPU on two cores (docs/decisions/016-single-process-rig.md). The recorder and
-# the monitor take each sample after the controller's command for it (ros/bus.py).
+# log on the target; no per-sample message then goes to another process: 0.50-0.58 cores
+# against composed's 0.87-1.01 on two cores (docs/decisions/016-single-process-rig.md). The
+# recorder and the monitor take each sample after the controller's command for it (ros/bus.py).
 SINGLE = ((PLANT, DISTURBANCE, CONTROLLER, REFERENCE, MONITOR),)
 # Grouped as the real rig's boxes: the hardware (load side and disturbance cylinder), the
 # real-time target's software (controller and its reference generator), the host PC (monitor,

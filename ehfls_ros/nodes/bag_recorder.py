@@ -127,8 +127,8 @@ class BagRecorderNode(Node):
             process_bus().subscribe(self, message_class(msgtype), topic, on_sample, RECORDER_QOS,
                                     batch=True)
         # each topic's connection (the QoS its publishers offer, rosbags' YAML) made once its
-        # publishers are seen, before the first sample where it can be: 1-3 ms a topic, a
-        # stall of the loop when the recorder shares the rig's process (single)
+        # publishers are seen, before the first message where they are up by then: 1-3 ms a
+        # topic, a stall of the loop when the recorder shares the rig's process (single)
         self._prepare_timer = self.create_timer(self.PREPARE_PERIOD, self._prepare)
         self.flushes = Stats(4096)  # s each flush took (the soak bench reads its p99)
         self.create_timer(p.flush_period, self._flush)
@@ -143,23 +143,26 @@ class BagRecorderNode(Node):
             EndWithPlant(self, self.progress)
 
     def _prepare(self) -> None:
-        """The connections, in the order of ``topics``, of every topic published so far."""
-        for topic in self.topics:
-            if self.storage_error:
-                break
-            if topic in self.writer.counts:
-                continue
-            if self.count_publishers(topic) == 0:
-                return  # the next ones wait for it: their order in the bag stays the same
+        """The connection of the first topic in ``topics`` that has a publisher and none yet,
+        one a tick (each is 1-3 ms of rosbags' YAML); until every topic has one, or until
+        the first message, from which on a topic not connected yet is at its first message."""
+        if self.received or self.storage_error:
+            self._prepare_timer.cancel()
+            return
+        waiting = [t for t in self.topics if t not in self.writer.counts]
+        ready = next((t for t in waiting if self.count_publishers(t) > 0), None)
+        if ready is not None:
             try:
-                self._connect(topic)
+                self._connect(ready)
+                waiting.remove(ready)
             except STORAGE_ERRORS as exc:
                 self._storage_failed(exc)
             except (BagError, ValueError) as exc:
                 self.write_errors += 1
-                logger(self).error(f"bag_recorder: {topic}: no connection ({exc})")
-                break
-        self._prepare_timer.cancel()
+                logger(self).error(f"bag_recorder: {ready}: no connection ({exc})")
+                waiting = []  # at its first message, as without this timer
+        if not waiting or self.storage_error:
+            self._prepare_timer.cancel()
 
     def _connect(self, topic: str) -> None:
         self.writer.add_topic(topic, self.topics[topic], self._offered(topic) or [QosInfo()])

@@ -7,9 +7,6 @@ from typing import Any
 
 import numpy as np
 
-# numpy's first percentile imports numpy.ma (8-20 ms here): at import, not in a 1 kHz loop
-np.percentile(np.zeros(2), 50)
-
 
 class Stats:
     """Count, mean and maximum over the whole run; percentiles over the last ``size`` values.
@@ -33,9 +30,6 @@ class Stats:
 
     def _window(self) -> np.ndarray:
         return self._buf[:min(self.total, self._buf.size)]
-
-    def percentile(self, q: float) -> float:
-        return float(np.percentile(self._window(), q)) if self.total else 0.0
 
     def recent_percentiles(self, qs: tuple[float, ...], last: int) -> tuple[float, ...]:
         """Percentiles ``qs`` of the newest ``last`` values (all zero before the first): a

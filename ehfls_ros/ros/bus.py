@@ -107,6 +107,7 @@ class _Wanted:
     qos: QoSProfile
     batch: bool
     callbacks: list[Deliver]
+    batched: list[bool]  # each callback's own wish: a batch (after the immediate ones) or not
 
 
 class _SharedReader:
@@ -201,7 +202,8 @@ class ProcessBus:
         outlet = self.outlets[name] = Outlet(self, node.create_publisher(msg_type, topic, qos))
         wanted = self._wanted.pop(name, None)
         if wanted is not None:  # subscribers created earlier now take it from here
-            (outlet.later if wanted.batch else outlet.local).extend(wanted.callbacks)
+            for cb, batched in zip(wanted.callbacks, wanted.batched, strict=True):
+                (outlet.later if batched else outlet.local).append(cb)
             reader = self.readers.pop(name, None)
             if reader is not None:
                 reader.close()
@@ -216,12 +218,13 @@ class ProcessBus:
             return
         wanted = self._wanted.get(name)
         if wanted is None:
-            self._wanted[name] = _Wanted(node, msg_type, qos, batch, [callback])
+            self._wanted[name] = _Wanted(node, msg_type, qos, batch, [callback], [batch])
         else:
             if qos.depth > wanted.qos.depth:
                 wanted.qos = qos
             wanted.batch = wanted.batch and batch  # per-message if any subscriber is
             wanted.callbacks.append(callback)
+            wanted.batched.append(batch)
         if self._open:
             self._make_reader(name)
 
@@ -270,6 +273,12 @@ class ProcessBus:
                     after, payload, now = self._later.popleft()
                     for cb in after:
                         cb(payload, now)
+        except BaseException:
+            # a failed callback's delivery ends here: nothing of it is delivered later, out
+            # of order and with an old receive time
+            self._queue.clear()
+            self._later.clear()
+            raise
         finally:
             self._delivering = False
 

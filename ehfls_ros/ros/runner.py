@@ -12,6 +12,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import rclpy
 import rclpy.utilities
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
@@ -145,6 +146,8 @@ def run_nodes(factories: list[Callable[[list[str] | None], Node]], args: list[st
         # the start-up's objects (modules, nodes, the middleware's) out of the cyclic
         # collector's reach: a full collection over them stalls the 1 kHz loop by 10-30 ms
         # on this machine (docs/decisions/013-composed-rig.md); the loop allocates no cycles
+        # numpy's first percentile imports numpy.ma (8-20 ms here): not in the loop
+        np.percentile(np.zeros(2), 50)
         gc.collect()
         gc.freeze()
         # the nodes that decide an end (finished None: one that serves whatever comes)
