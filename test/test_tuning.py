@@ -72,3 +72,21 @@ def test_searches_sharing_a_pool_find_what_they_find_one_after_the_other(tmp_pat
         assert one.history == pooled.history and len(one.history) == 130
         assert one.best_gains == pooled.best_gains
     assert runs[2][2].history[0] == runs[2][1].best_objective  # abc from backstepping's optimum
+
+
+def test_a_failed_search_ends_the_others_and_is_what_the_tuning_raises(tmp_path, monkeypatch):
+    import ehfls_ros.core.tuning as tuning
+
+    real = tuning.tune
+
+    def tune(algorithm, *args, **kw):
+        if algorithm == "pid_vf":
+            raise ValueError("pid_vf: a bad plant")
+        return real(algorithm, *args, **kw)
+
+    monkeypatch.setattr(tuning, "tune", tune)
+    with pytest.raises(ValueError, match="pid_vf: a bad plant"):
+        run_tuning(load_rig("rig"), load_controllers(), load_experiment(), ["pid_vf", "backstepping"],
+                   budget=100_000, duration=0.2, out=tmp_path / "g.yaml", report=tmp_path / "r.json",
+                   jobs=2)  # backstepping's 100000 evaluations would take an hour
+    assert not (tmp_path / "r.json").exists()
