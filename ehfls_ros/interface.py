@@ -21,7 +21,7 @@ CLOCK_MODES = ("realtime", "lockstep")
 STORAGES = ("mcap", "sqlite3")  # rosbag2 storage plugins the recorder writes
 # how a launch places the nodes in processes (launch/topology.py)
 LAYOUTS = ("composed", "single", "grouped", "per-node")
-DEFAULT_LAYOUT = "composed"
+DEFAULT_LAYOUT = "single"
 OVERLOAD_ACTIONS = ("continue", "halt")  # realtime: what a stall over the threshold does
 # lockstep: /clock goes out every this many samples, not every sample (each /clock costs
 # every use_sim_time node a reception); the sources run this much further ahead

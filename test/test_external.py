@@ -354,12 +354,15 @@ def test_a_second_writer_on_the_valve_is_a_command_source_conflict_and_loses_not
     (Backstepping: realtime NAFBC on this machine can be thrown into the force limit by the
     CPU a process starting beside it takes. That start-up at normal priority also competes
     with the host's recorder and monitor on two cores and can cost them samples: what is
-    lost is measured by bench/faults.py, not asserted here.)"""
+    lost is measured by bench/faults.py, not asserted here.) Composed: the host's recorder
+    reads the valve's topic through the middleware, so it takes, counts and rejects the
+    stray's commands; in single no reader in the rig's process gets another process's."""
     env = {**os.environ, "ROS_DOMAIN_ID": "193", "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
     env.pop("PYTHONPATH", None)
     _lenient_safety(tmp_path)
     with ros_domain(193):
         run = Background(LaunchOptions(clock="realtime", duration=20.0, algorithm="backstepping",
+                                       processes="composed",
                                        bag=str(tmp_path / "bag"), out_dir=str(tmp_path / "run"),
                                        extra={"plant_sim": {"safety_config":
                                                             str(tmp_path / "safety.yaml")}}))

@@ -18,13 +18,13 @@ from ..interface import (
 )
 from ..ros.sched import RIG_PRIORITY
 
-# Composed (the default): the rig's four nodes in one real-time process, the host PC's in
+# Composed: the rig's four nodes in one real-time process, the host PC's in
 # another. Every per-sample message of the closed loop is then a function call of the process
 # bus (ros/bus.py) and the middleware carries only what the host reads: on two cores the
 # grouped layout's eleven middleware deliveries a sample do not fit in 1 ms
 # (docs/decisions/013-composed-rig.md).
 COMPOSED = ((PLANT, DISTURBANCE, CONTROLLER, REFERENCE), (MONITOR,))
-# Single: the host's nodes in the rig's process as well, as the xPC target's own file scopes
+# Single (the default): the host's nodes in the rig's process as well, as the xPC target's file scopes
 # log on the target; no per-sample message then goes to another process: 0.50-0.58 cores
 # against composed's 0.87-1.01 on two cores (docs/decisions/016-single-process-rig.md). The
 # recorder and the monitor take each sample after the controller's command for it (ros/bus.py).
