@@ -18,7 +18,7 @@ import pytest
 
 from ehfls_ros.bag import BagError, read_signals, recover
 from ehfls_ros.experiments import bag_info, evaluate_bag, resim_bag
-from ehfls_ros.interface import SIGNAL_TOPICS
+from ehfls_ros.interface import DEFAULT_LAYOUT, SIGNAL_TOPICS
 from ehfls_ros.launch.topology import groups
 
 from .rosutil import (
@@ -505,7 +505,7 @@ def test_a_two_minute_lockstep_run_records_every_sample_and_its_processes_hold_t
     """The suite's soak (bench/soak.py runs 30 min): 120000 samples of every signal topic in
     the bag, no gap, and no node process's resident memory grows by more than 6 MB after the
     first third of the run: 75 bytes kept a sample would (the monitor's lists of floats kept
-    128); the rig's process grows about 2 MB there as its statistics' rings fill."""
+    128); the rig's nodes grow about 2 MB there as their statistics' rings fill."""
     from .rosutil import MemorySampler
 
     bag = tmp_path / "bag"
@@ -522,7 +522,8 @@ def test_a_two_minute_lockstep_run_records_every_sample_and_its_processes_hold_t
     for topic in SIGNAL_TOPICS:
         stamps = sig.stamps[topic]
         assert stamps.size >= 120000 and np.all(np.diff(stamps) == 1_000_000), topic
-    assert len(samples) == 2, samples.keys()  # the rig's process and the host's
+    # every node in one process (single, the default)
+    assert list(samples) == ["+".join(g) for g in groups(DEFAULT_LAYOUT, recorder=True)], samples.keys()
     for name, series in samples.items():
         _slope, _ci, grown = MemorySampler.growth(series, wall / 3.0)
         assert grown < 6.0, (name, grown, series)
