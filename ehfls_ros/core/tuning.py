@@ -347,16 +347,16 @@ def _local(jobs: int, rig: RigParams, base: ControllerConfig, exp: ExperimentPar
     def progress(m: str) -> None:
         print(m, flush=True)
 
+    order = [a for wave in waves(algorithms) for a in wave]  # a contained law first
     if jobs <= 1:
         found: dict[str, TuningResult] = {}
-        for a in (a for wave in waves(algorithms) for a in wave):
+        for a in order:
             found[a] = tune(a, rig, base, exp, budget, progress=progress, model=model,
                             robust=robust, nested_start=_nested(a, found))
         return found
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 
-    order = [a for wave in waves(algorithms) for a in wave]  # a contained law first
     searches: dict[str, Future[TuningResult]] = {}
     with ProcessPoolExecutor(max_workers=jobs,
                              mp_context=multiprocessing.get_context("fork")) as pool:

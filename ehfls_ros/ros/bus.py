@@ -105,9 +105,13 @@ class _Wanted:
     node: Node
     msg_type: Any
     qos: QoSProfile
-    batch: bool
     callbacks: list[Deliver]
     batched: list[bool]  # each callback's own wish: a batch (after the immediate ones) or not
+
+    @property
+    def batch(self) -> bool:
+        """The shared reader drains in batches only if every subscriber takes batches."""
+        return all(self.batched)
 
 
 class _SharedReader:
@@ -218,11 +222,10 @@ class ProcessBus:
             return
         wanted = self._wanted.get(name)
         if wanted is None:
-            self._wanted[name] = _Wanted(node, msg_type, qos, batch, [callback], [batch])
+            self._wanted[name] = _Wanted(node, msg_type, qos, [callback], [batch])
         else:
             if qos.depth > wanted.qos.depth:
                 wanted.qos = qos
-            wanted.batch = wanted.batch and batch  # per-message if any subscriber is
             wanted.callbacks.append(callback)
             wanted.batched.append(batch)
         if self._open:
