@@ -61,7 +61,7 @@ setup(
     ],
     package_data={PACKAGE: ["py.typed"]},
     install_requires=["setuptools", "numpy", "librt", "mypy_extensions", "scipy", "PyYAML",
-                      "rosbags", "matplotlib", "mcap", "foxglove-sdk"],
+                      "rosbags", "matplotlib", "mcap", "foxglove-sdk", "threadpoolctl"],
     # ehfls robustness --scheduler ADDRESS: a study on a Dask cluster
     extras_require={"dask": ["distributed"]},
     cmdclass={"build_py": BuildPyWithCompiledCore},

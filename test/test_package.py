@@ -44,6 +44,7 @@ DECLARED_AS = {
     "yaml": ("python3-yaml", "PyYAML"), "matplotlib": ("python3-matplotlib", "matplotlib"),
     "rosbags": ("python3-rosbags-pip", "rosbags"), "mcap": ("python3-mcap-pip", "mcap"),
     "foxglove": ("python3-foxglove-sdk-pip", "foxglove-sdk"),
+    "threadpoolctl": ("python3-threadpoolctl", "threadpoolctl"),
     "setuptools": (None, "setuptools"),
     # mypyc's runtime library (vec[float]) and the types it compiles (i64, trait)
     "librt": ("python3-librt-pip", "librt"),

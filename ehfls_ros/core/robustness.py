@@ -199,6 +199,16 @@ def cases(algorithms: Sequence[str], scenarios: Sequence[str], uncertainty: Unce
 Progress = Callable[[int, int], None]
 
 
+def one_blas_thread() -> None:
+    """A study's worker process: its BLAS (numpy's OpenBLAS) on one thread. The parallelism
+    is the pool's, one run a core; a multithreaded BLAS call (the multisine's matrix-vector
+    products, signals.py) leaves threads spinning on the core of the other worker: 15 % of a
+    study's CPU time (bench/robustness.py with and without, docs/performance.md)."""
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(limits=1, user_api="blas")
+
+
 def run_local(setup: Setup, work: list[Case], jobs: int, progress: Progress | None = None
               ) -> list[dict[str, Any]]:
     """The cases on ``jobs`` local processes (1: in this process), results in case order."""
@@ -214,7 +224,7 @@ def run_local(setup: Setup, work: list[Case], jobs: int, progress: Progress | No
     results: list[dict[str, Any] | None] = [None] * len(work)
     chunk = max(1, len(work) // (jobs * 8))
     batches = [list(range(i, min(i + chunk, len(work)))) for i in range(0, len(work), chunk)]
-    with ProcessPoolExecutor(max_workers=jobs) as pool:
+    with ProcessPoolExecutor(max_workers=jobs, initializer=one_blas_thread) as pool:
         futures = {pool.submit(_run_batch, setup, [work[i] for i in b]): b for b in batches}
         done = 0
         for f in as_completed(futures):

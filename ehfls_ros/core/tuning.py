@@ -29,7 +29,7 @@ from .config import ControllerConfig, ExperimentParams
 from .errors import ConfigError
 from .mismatch import scaled
 from .params import RigParams
-from .robustness import Uncertainty, connect
+from .robustness import Uncertainty, connect, one_blas_thread
 from .scenarios import PAPER
 from .schema import from_mapping, to_mapping
 from .simulator import simulate
@@ -358,8 +358,8 @@ def _local(jobs: int, rig: RigParams, base: ControllerConfig, exp: ExperimentPar
     from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 
     searches: dict[str, Future[TuningResult]] = {}
-    with ProcessPoolExecutor(max_workers=jobs,
-                             mp_context=multiprocessing.get_context("fork")) as pool:
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("fork"),
+                             initializer=one_blas_thread) as pool:
         # fork's workers all start at the first submission: here, before any search thread
         pool.submit(int).result()
 
