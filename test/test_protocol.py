@@ -426,6 +426,19 @@ def test_a_realtime_source_starts_two_ahead_and_a_restarted_one_joins_the_presen
     r.restart(0)
     joined, out = r.at_tick(500 * MS, first_tick=True)
     assert joined == 500 and [k for k, _ in out] == [500, 501, 502]
+    # a first tick a few samples late (the first samples' work of the nodes sharing its
+    # process) is no restart: it catches up from sample 0
+    late = SourceSchedule(DT)
+    late.restart(1000 * MS)
+    joined, out = late.at_tick(1000 * MS + 4 * MS, first_tick=True)
+    assert joined is None and [k for k, _ in out] == list(range(7))
+    edge = SourceSchedule(DT)
+    edge.restart(0)
+    assert edge.at_tick(100 * MS, first_tick=True)[0] is None
+    assert edge.at_tick(101 * MS, first_tick=False)[0] is None  # only a first tick joins
+    again = SourceSchedule(DT)
+    again.restart(0)
+    assert again.at_tick(101 * MS, first_tick=True)[0] == 101
 
 
 def test_a_source_that_holds_unsent_samples_has_not_finished():

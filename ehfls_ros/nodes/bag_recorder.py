@@ -129,10 +129,12 @@ class BagRecorderNode(Node):
         # each topic's connection (the QoS its publishers offer, rosbags' YAML) made once its
         # publishers are seen, before the first message where they are up by then: 1-3 ms a
         # topic, a stall of the loop when the recorder shares the rig's process (single)
+        self._sample_topics = [t for t in self.topics if not t.endswith(("/metrics", "/status"))]
         self._prepare_timer = self.create_timer(self.PREPARE_PERIOD, self._prepare)
         self.flushes = Stats(4096)  # s each flush took (the soak bench reads its p99)
         self.create_timer(p.flush_period, self._flush)
         self.received = 0
+        self.late_connections: list[str] = []  # topics connected at their first message
         self.write_errors = 0
         self.undecodable = 0
         self.storage_error = ""  # set when the storage refused a write: the recording ended
@@ -145,8 +147,9 @@ class BagRecorderNode(Node):
     def _prepare(self) -> None:
         """The connection of the first topic in ``topics`` that has a publisher and none yet,
         one a tick (each is 1-3 ms of rosbags' YAML); until every topic has one, or until
-        the first message, from which on a topic not connected yet is at its first message."""
-        if self.received or self.storage_error:
+        the first sample's message, from which on a topic not connected yet is at its first
+        message. (The status topics' messages, seconds before the run, do not end it.)"""
+        if self.storage_error or any(self.writer.counts.get(t) for t in self._sample_topics):
             self._prepare_timer.cancel()
             return
         waiting = [t for t in self.topics if t not in self.writer.counts]
@@ -184,6 +187,7 @@ class BagRecorderNode(Node):
             # the connection, with the QoS its publishers offer, if not made yet (_prepare)
             if topic not in self.writer.counts:
                 self._connect(topic)
+                self.late_connections.append(topic)
             self.writer.write(topic, log_ns, data)
             self.received += 1
         except STORAGE_ERRORS as exc:
@@ -244,7 +248,8 @@ class BagRecorderNode(Node):
             "node": self.get_fully_qualified_name(), "received": self.received,
             "write_errors": self.write_errors, "undecodable": self.undecodable,
             "storage_error": self.storage_error, "dropped": self.dropped,
-            "counts": self.writer.counts, "writers": self.guard.report(),
+            "counts": self.writer.counts, "connected_at_first_message": self.late_connections,
+            "writers": self.guard.report(),
             "flush_s": self.flushes.summary()})
 
 
