@@ -208,7 +208,7 @@ class RealtimeClock:
         p = self.plant
         p.origin_ns = self.stepper.origin_ns = realtime_origin_ns(
             p.p.start_time, p.dt, BY_HAND_START_DELAY_NS)
-        delay, text, late = realtime_start(p.origin_ns, grid_now_ns(), p.dt)
+        _, text, late = realtime_start(p.origin_ns, grid_now_ns(), p.dt)
         if late:  # one severity per call site (rclpy requires it)
             logger(p).warn(text)
         else:
@@ -220,6 +220,9 @@ class RealtimeClock:
                            f"{RIG_PRIORITY} asks for SCHED_FIFO, as the launcher's rig has; "
                            "docs/decisions/006-priorities.md)")
         p.publish_status()  # says sample 0's stamp: the sources started by hand follow
+        # the wait from now: the log lines above take 2-40 ms here (rclpy's logger reads its
+        # caller's source), and a wait computed before them started the ticks that late
+        delay = realtime_start(p.origin_ns, grid_now_ns(), p.dt)[0]
         self._start_timer = p.create_timer(delay, self._start_ticks)
 
     def _start_ticks(self) -> None:
