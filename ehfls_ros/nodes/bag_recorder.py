@@ -33,10 +33,11 @@ from ..protocol.writers import SampleGuard
 from ..ros.bus import process_bus
 from ..ros.clock import grid_now_ns
 from ..ros.handshake import EndWithPlant, HostProgress
+from ..ros.log import logger
 from ..ros.messages import message_class
 from ..ros.params import declare_params
 from ..ros.qos import RECORDER_QOS, STATUS_QOS
-from ..ros.runner import logger, node_help, run_nodes, write_json
+from ..ros.runner import node_help, run_nodes, write_json
 from ..ros.wire import WireError, stamp_of
 from ..ros.writers import WriterWatch
 

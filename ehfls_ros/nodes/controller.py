@@ -44,9 +44,10 @@ from ..protocol.writers import SampleGuard
 from ..ros.bus import publish_raw, subscribe_raw
 from ..ros.clock import grid_now_ns, stamp_to_ns
 from ..ros.diagnostics import DiagnosticsOut
+from ..ros.log import logger
 from ..ros.params import check_parameter, declare_dataclass, declare_params, result, updated
 from ..ros.qos import SIGNAL_QOS, STATUS_QOS
-from ..ros.runner import logger, node_help, run_nodes, write_json
+from ..ros.runner import node_help, run_nodes, write_json
 from ..ros.sched import realtime_priority
 from ..ros.wire import (
     Joints,

@@ -25,9 +25,10 @@ from ..interface import DISTURBANCE_JOINT, DISTURBANCE_TRUE_JOINT
 from ..parameters import DisturbanceParams, parse_faults
 from ..ros.bus import publish_raw
 from ..ros.clock import ns_to_stamp
+from ..ros.log import logger
 from ..ros.params import declare_dataclass, refuse_invalid, updated
 from ..ros.qos import SIGNAL_QOS, STATUS_QOS
-from ..ros.runner import logger, node_help, run_nodes
+from ..ros.runner import node_help, run_nodes
 from ..ros.wire import JointsEncoder
 from .source import ClockedSource
 

@@ -33,9 +33,10 @@ from ..protocol.writers import SampleGuard
 from ..ros.bus import subscribe_raw
 from ..ros.diagnostics import DiagnosticsOut
 from ..ros.handshake import EndWithPlant, HostProgress
+from ..ros.log import logger
 from ..ros.params import declare_params
 from ..ros.qos import RECORDER_QOS
-from ..ros.runner import logger, node_help, run_nodes, write_json
+from ..ros.runner import node_help, run_nodes, write_json
 from ..ros.wire import Vector3, Wrench, decode_vector3, decode_wrench
 from ..ros.writers import WriterWatch
 

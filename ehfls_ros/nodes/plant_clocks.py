@@ -30,8 +30,8 @@ from ..protocol.startup import Need, realtime_start
 from ..protocol.status import RealtimeState
 from ..protocol.timing import LockstepTiming, Stats, TickTimer
 from ..ros.clock import grid_now_ns, realtime_origin_ns, shared_grid_tick, timer_summary
+from ..ros.log import logger
 from ..ros.qos import CLOCK_QOS
-from ..ros.runner import logger
 from ..ros.sched import RIG_PRIORITY, RT_PRIORITY_ENV, realtime_priority
 from ..ros.wire import TimeEncoder
 
@@ -220,8 +220,8 @@ class RealtimeClock:
                            f"{RIG_PRIORITY} asks for SCHED_FIFO, as the launcher's rig has; "
                            "docs/decisions/006-priorities.md)")
         p.publish_status()  # says sample 0's stamp: the sources started by hand follow
-        # the wait from now: the log lines above take 2-40 ms here (rclpy's logger reads its
-        # caller's source), and a wait computed before them started the ticks that late
+        # the wait from now, after the log lines and the status above (with rclpy's own
+        # logger they took 19 ms here, and the first tick came that much late)
         delay = realtime_start(p.origin_ns, grid_now_ns(), p.dt)[0]
         self._start_timer = p.create_timer(delay, self._start_ticks)
 

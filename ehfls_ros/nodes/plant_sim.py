@@ -51,9 +51,10 @@ from ..ros.bus import publish_raw, subscribe_raw
 from ..ros.clock import ns_to_stamp, steady_timer
 from ..ros.diagnostics import DiagnosticsOut
 from ..ros.handshake import HostsHeard
+from ..ros.log import logger
 from ..ros.params import declare_params, refuse_invalid, updated
 from ..ros.qos import SIGNAL_QOS
-from ..ros.runner import logger, node_help, run_nodes, write_json
+from ..ros.runner import node_help, run_nodes, write_json
 from ..ros.sched import realtime_priority
 from ..ros.wire import (
     Joints,

@@ -30,9 +30,10 @@ from ..ros.clock import (
     timer_summary,
 )
 from ..ros.handshake import HostsHeard
+from ..ros.log import logger
 from ..ros.params import declare_params
 from ..ros.qos import CLOCK_QOS, STATUS_QOS
-from ..ros.runner import logger, write_json
+from ..ros.runner import write_json
 from ..ros.sched import realtime_priority
 
 SOURCE_ORDER = 1.0  # on a shared tick, after the plant (0)

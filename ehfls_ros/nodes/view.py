@@ -24,10 +24,11 @@ from ..interface import TOPIC_TYPES
 from ..parameters import ViewParams
 from ..ros.bus import process_bus
 from ..ros.clock import grid_now_ns
+from ..ros.log import logger
 from ..ros.messages import message_class
 from ..ros.params import declare_params
 from ..ros.qos import RECORDER_QOS, STATUS_QOS
-from ..ros.runner import logger, node_help, run_nodes
+from ..ros.runner import node_help, run_nodes
 from ..ros.wire import WireError, stamp_of
 
 SLOW = ("/metrics", "/status")

@@ -18,6 +18,7 @@ from rclpy.qos import QoSProfile
 
 from ..core.errors import ConfigError
 from .clock import grid_now_ns, steady_timer
+from .log import logger
 from .wire import WireError
 
 Deliver = Callable[[bytes, int], None]  # (serialized message, receive time in ns since epoch)
@@ -86,7 +87,7 @@ class Outlet:
             if time.monotonic() < self._hold_deadline:
                 return
             assert self._hold_node is not None
-            self._hold_node.get_logger().error(
+            logger(self._hold_node).error(
                 f"{self.publisher.topic_name}: {have} of {self._readers_needed} readers matched "
                 f"at the peer timeout; sending {len(self._held)} held samples anyway"
                 f"{'' if also else ' (the hosts had not said their readers were matched)'}")
@@ -329,8 +330,8 @@ def subscribe_raw(node: Node, msg_type: Any, topic: str, decode: Callable[[bytes
         try:
             msg = decode(data)
         except WireError as exc:
-            node.get_logger().warn(f"{topic}: undecodable message ignored ({exc})",
-                                   throttle_duration_sec=5.0)
+            logger(node).warn(f"{topic}: undecodable message ignored ({exc})",
+                              throttle_duration_sec=5.0)
             return
         callback(msg, received_ns)
 

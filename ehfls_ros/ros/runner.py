@@ -27,11 +27,6 @@ from .clock import reset_shared_ticks, spin_once_on_grid
 from .sched import apply_realtime_priority
 
 
-def logger(node: Node) -> Any:
-    """The node's rclpy logger (typed, for the nodes' subclasses of Node)."""
-    return node.get_logger()
-
-
 def write_json(path: str, data: dict[str, Any]) -> None:
     """A node's statistics at shutdown (nothing when ``path`` is empty)."""
     if path:

@@ -14,6 +14,7 @@ from rclpy.node import Node
 from ..protocol.arbiter import UNKNOWN
 from ..protocol.writers import SampleGuard
 from .clock import steady_timer
+from .log import logger
 from .qos import STATUS_QOS
 
 CHECK_PERIOD = 0.1  # s
@@ -48,7 +49,7 @@ class WriterWatch:
             names = writer_names(self._node, full)
             self._counts[rel] = -1 if UNKNOWN in names else count  # look again until named
             if self.guard.graph(rel, names):
-                self._node.get_logger().error(
+                logger(self._node).error(
                     f"a second writer on {full}: {', '.join(names)}; the first writer's "
                     "samples are kept, the others' rejected by stamp")
         report = self.guard.report()
