@@ -410,7 +410,8 @@ def test_the_recorder_loses_nothing_when_the_whole_graph_stalls(tmp_path):
     assert sig.stamps["valve_command"].max() <= sig.stamps["force"].max()
     assert any(v.get("experiment_finished") == "true" for _, v, _ in sig.status), sig.status[-3:]
     # every per-sample topic connected in the seconds before sample 0, none on the loop at
-    # its first message (the status topics' early messages once ended that preparation)
+    # its first message (the status topics' messages, seconds before sample 0, do not end
+    # the recorder's preparation)
     late = res.stats["bag_recorder"]["connected_at_first_message"]
     assert all(t.endswith(("/status", "/metrics")) for t in late), late
     if why := machine_overloaded(res, induced=8):

@@ -38,7 +38,7 @@ rclpy.shutdown()
 
 
 def _lines() -> list[str]:
-    env = {**os.environ, "PYTHONPATH": str(ROOT),
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "RCUTILS_COLORIZED_OUTPUT": "0",
            "RCUTILS_CONSOLE_OUTPUT_FORMAT": "[{severity}] [{name}] {function_name} "
                                             "{file_name}:{line_number}: {message}"}
     out = subprocess.run([sys.executable, "-c", SCRIPT], capture_output=True, text=True,

@@ -17,6 +17,7 @@ from ehfls_ros.protocol.hosts import HostTable, PlantEnd, ProgressReport
 from ehfls_ros.protocol.monitor import StampGaps
 from ehfls_ros.protocol.pairing import InputWatch, SamplePairing
 from ehfls_ros.protocol.plant import (
+    PENDING_DISTURBANCE,
     Apply,
     Clock,
     Done,
@@ -27,7 +28,7 @@ from ehfls_ros.protocol.plant import (
     WaitHost,
     timeout_decision,
 )
-from ehfls_ros.protocol.source import LOOKAHEAD, SourceSchedule
+from ehfls_ros.protocol.source import LOOKAHEAD, RESTARTED_AFTER, SourceSchedule
 
 DT = 1e-3
 MS = 1_000_000
@@ -427,18 +428,23 @@ def test_a_realtime_source_starts_two_ahead_and_a_restarted_one_joins_the_presen
     joined, out = r.at_tick(500 * MS, first_tick=True)
     assert joined == 500 and [k for k, _ in out] == [500, 501, 502]
     # a first tick a few samples late (the first samples' work of the nodes sharing its
-    # process) is no restart: it catches up from sample 0
+    # process) is no restart: it catches up from sample 0, in a burst the waiting plant
+    # keeps whole (it would join the run itself otherwise)
     late = SourceSchedule(DT)
     late.restart(1000 * MS)
     joined, out = late.at_tick(1000 * MS + 4 * MS, first_tick=True)
     assert joined is None and [k for k, _ in out] == list(range(7))
     edge = SourceSchedule(DT)
     edge.restart(0)
-    assert edge.at_tick(100 * MS, first_tick=True)[0] is None
-    assert edge.at_tick(101 * MS, first_tick=False)[0] is None  # only a first tick joins
+    joined, out = edge.at_tick(RESTARTED_AFTER * MS, first_tick=True)
+    assert joined is None and len(out) == RESTARTED_AFTER + LOOKAHEAD + 1 <= PENDING_DISTURBANCE
     again = SourceSchedule(DT)
     again.restart(0)
-    assert again.at_tick(101 * MS, first_tick=True)[0] == 101
+    assert again.at_tick((RESTARTED_AFTER + 1) * MS, first_tick=True)[0] == RESTARTED_AFTER + 1
+    later = SourceSchedule(DT)  # only a first tick joins
+    later.restart(0)
+    joined, out = later.at_tick(500 * MS, first_tick=False)
+    assert joined is None and [k for k, _ in out] == list(range(503))
 
 
 def test_a_source_that_holds_unsent_samples_has_not_finished():

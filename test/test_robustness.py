@@ -205,3 +205,25 @@ def test_a_bad_study_is_one_line_and_exit_2(tmp_path, args, message):
                         "--out", str(tmp_path), *args], capture_output=True, text=True, timeout=120)
     assert p.returncode == 2, p.stderr
     assert len(p.stderr.strip().splitlines()) == 1 and message in p.stderr, p.stderr
+
+
+def test_a_study_worker_runs_numpy_s_blas_on_one_thread():
+    """The pools' initializer (one_blas_thread): in a fresh process, BLAS on one thread."""
+    import json
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    code = ("import json, numpy, threadpoolctl\n"
+            "from ehfls_ros.core.robustness import one_blas_thread\n"
+            "def blas(): return [p['num_threads'] for p in threadpoolctl.threadpool_info()"
+            " if p['user_api'] == 'blas']\n"
+            "before = blas(); one_blas_thread(); print(json.dumps([before, blas()]))\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         env={**os.environ, "PYTHONPATH": str(root)}, timeout=60, check=True)
+    before, after = json.loads(out.stdout)
+    assert before and after == [1] * len(before), (before, after)
+    if (os.cpu_count() or 1) > 1 and "OPENBLAS_NUM_THREADS" not in os.environ:
+        assert max(before) > 1, before  # it changed something

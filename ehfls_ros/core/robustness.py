@@ -202,8 +202,8 @@ Progress = Callable[[int, int], None]
 def one_blas_thread() -> None:
     """A study's worker process: its BLAS (numpy's OpenBLAS) on one thread. The parallelism
     is the pool's, one run a core; a multithreaded BLAS call (the multisine's matrix-vector
-    products, signals.py) leaves threads spinning on the core of the other worker: 15 % of a
-    study's CPU time (bench/robustness.py with and without, docs/performance.md)."""
+    products, signals.py) leaves threads spinning on the core of the other worker: 15-22 % of
+    a study's CPU time (bench/robustness.py with and without, docs/performance.md)."""
     from threadpoolctl import threadpool_limits
 
     threadpool_limits(limits=1, user_api="blas")

@@ -9,13 +9,16 @@ tick. The plant and the controller then find the sample with their own stamp wai
 from __future__ import annotations
 
 from ..interface import sample_ns
+from .plant import PENDING_DISTURBANCE
 
 LOOKAHEAD = 2
-# s: how late a source's first tick must be for it to be a restarted one, which joins the
-# present; a process takes over a second to start again, while the first tick of a source
-# started with the rig is late by the milliseconds of the first samples' work of the nodes
-# it shares its process with (the single layout), and catches up as any late tick does
-RESTARTED_AFTER_S = 0.1
+# samples: how late a source's first tick must be for it to be a restarted one, which joins
+# the present. A process takes over a second to start again, while the first tick of a
+# source started with the rig is late by the milliseconds of the first samples' work of the
+# nodes it shares its process with (the single layout) and catches up as any late tick
+# does: a burst the plant keeps whole before its first sample (PENDING_DISTURBANCE), or it
+# would join the run itself
+RESTARTED_AFTER = PENDING_DISTURBANCE - LOOKAHEAD - 1
 
 
 class SourceSchedule:
@@ -57,13 +60,13 @@ class SourceSchedule:
         """Realtime, on a tick at ``now_ns`` (graph clock): None while it is more than
         ``LOOKAHEAD`` samples before sample 0 (the tick does not count); else (the sample it
         joins a running experiment at, or None; the samples to emit). A source whose first
-        tick is more than RESTARTED_AFTER_S past its next sample (it restarted) joins at the
-        current sample instead of replaying the past."""
+        tick is more than RESTARTED_AFTER samples past its next sample (it restarted) joins
+        at the current sample instead of replaying the past."""
         due = (now_ns - self.origin_ns) // self.period_ns
         if due < -LOOKAHEAD:
             return None
         joined = None
-        if first_tick and (due - self.next_k) * self.period_ns > RESTARTED_AFTER_S * 1e9:
+        if first_tick and due - self.next_k > RESTARTED_AFTER:
             self.next_k = joined = due
         return joined, self._take(due + LOOKAHEAD, self.origin_ns)
 

@@ -29,7 +29,7 @@ class NodeLog:
     def __init__(self, logger: Any):
         self._logger = logger
         self.name: str = logger.name
-        self._last: dict[tuple[str, int], float] = {}  # throttled call sites: last line, s
+        self._last: dict[tuple[str, int, int], float] = {}  # throttled call sites: last line, s
 
     def debug(self, message: str, throttle_duration_sec: float | None = None) -> bool:
         return self._log(LoggingSeverity.DEBUG, message, throttle_duration_sec)
@@ -54,7 +54,7 @@ class NodeLog:
         caller = sys._getframe(2)  # the frame that called debug() ... fatal()
         code = caller.f_code
         if throttle is not None:
-            site = (code.co_filename, caller.f_lineno)
+            site = (code.co_filename, caller.f_lineno, caller.f_lasti)  # as rclpy's
             now = time.monotonic()
             last = self._last.get(site)
             if last is not None and now - last < throttle:
