@@ -65,6 +65,7 @@ def main() -> int:
               f"wall on {a.jobs} job(s) (target {TARGET_S:.0f} s; core compiled: {native_active()})")
     floors.append(python_loop_s())
     print(f"machine floor (2e7 additions): {floors[0]:.2f} s before, {floors[1]:.2f} s after")
+    print("peak resident memory: " + ", ".join(f"{k} {v:.0f} MB" for k, v in _memory().items()))
     assert study is not None
     out = Path(a.out) if a.out else (OUT if a.plant_model == "paper"
                                      else OUT.with_name(f"robustness_{a.plant_model}.json"))
@@ -74,7 +75,8 @@ def main() -> int:
         "jobs": a.jobs, "compiled_core": native_active(), "plant_model": a.plant_model,
         "laws": list(laws.BUILTIN), "runs": len(study.outcomes),
         "simulated_s": len(study.outcomes) * exp.duration, "wall_s": walls, "target_s": TARGET_S,
-        "floor_python_loop_s": floors, "summary": study.summary}, indent=1) + "\n")
+        "floor_python_loop_s": floors, "memory_peak_mb": _memory(), "summary": study.summary},
+        indent=1) + "\n")
     return 0
 
 
@@ -127,6 +129,16 @@ def ablation(a: argparse.Namespace, rig: Any, gains: Any, exp: Any) -> int:
                                "rows": rows}, indent=1) + "\n")
     return 0
 
+
+
+
+def _memory() -> dict[str, float]:
+    """Peak resident memory (MB): this process (the study's parent, with the results), and
+    the largest of its waited-for worker processes (Linux's ru_maxrss of the children)."""
+    import resource
+
+    return {"parent": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+            "largest_worker": resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024}
 
 if __name__ == "__main__":
     sys.exit(main())

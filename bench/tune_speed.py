@@ -58,8 +58,15 @@ def main() -> int:
     print(f"ehfls tune ({kind}): {wall:.1f} s wall on {a.jobs} jobs (target "
           f"{TARGETS_S[kind]:.0f} s); floor {floors[0]:.2f} s before, {floors[1]:.2f} s after")
     results = json.loads(OUT.read_text()) if OUT.exists() else {}
+    import resource
+
+    # the largest process of the run, `ehfls tune` or one of its pool's workers (Linux's
+    # ru_maxrss of the waited-for descendants)
+    peak_mb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
+    print(f"peak resident memory of its largest process: {peak_mb:.0f} MB")
     results[kind] = {"robust_plants": a.robust, "jobs": a.jobs, "wall_s": wall,
-                     "target_s": TARGETS_S[kind], "floor_python_loop_s": floors, "laws": laws}
+                     "target_s": TARGETS_S[kind], "floor_python_loop_s": floors,
+                     "largest_process_peak_mb": peak_mb, "laws": laws}
     OUT.parent.mkdir(parents=True, exist_ok=True)
     OUT.write_text(json.dumps(results, indent=1) + "\n")
     return 0 if all(row["same_as_committed_report"] for row in laws) else 1
