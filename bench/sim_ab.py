@@ -7,7 +7,7 @@ figure is simulated seconds per wall second. Both checkouts must have their core
 Writes bench/results/sim_ab.json.
 
     python bench/sim_ab.py --baseline /path/to/other/checkout [--rounds 3]
-        [--laws pid_vf nafbc ...] [--plant-models paper hifi]
+        [--laws pid_vf nafbc ...] [--plant-models paper hifi] [--out F]
 """
 
 from __future__ import annotations
@@ -56,6 +56,7 @@ def main() -> int:
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--laws", nargs="+", default=list(laws.BUILTIN))
     ap.add_argument("--plant-models", nargs="+", default=["paper", "hifi"])
+    ap.add_argument("--out", type=Path, default=OUT, help="results file (default: %(default)s)")
     a = ap.parse_args()
     if not (a.baseline / "ehfls_ros").is_dir():
         print(f"sim_ab: {a.baseline} is not a checkout of ehfls_ros", file=sys.stderr)
@@ -80,8 +81,8 @@ def main() -> int:
             print(f"{plant_model:<6}{law:<13} this {min(got['this']):6.1f}-{max(got['this']):6.1f}x"
                   f"  baseline {min(got['baseline']):6.1f}-{max(got['baseline']):6.1f}x"
                   f"  ratio {row['ratio_of_medians']:.2f}")
-    OUT.parent.mkdir(parents=True, exist_ok=True)
-    OUT.write_text(json.dumps({"baseline": str(a.baseline), "rounds": a.rounds,
+    a.out.parent.mkdir(parents=True, exist_ok=True)
+    a.out.write_text(json.dumps({"baseline": str(a.baseline), "rounds": a.rounds,
                                "scenario": "random", "duration_s": 5.0, "rows": rows},
                               indent=1) + "\n")
     return 0

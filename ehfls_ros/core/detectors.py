@@ -142,9 +142,11 @@ class _Ring:
 
     def push(self, x: float) -> float:
         """Store ``x`` and return the value it displaced (the one ``n`` pushes ago)."""
-        old = self.buf[self.i]
-        self.buf[self.i] = x
-        self.i = (self.i + 1) % self.n
+        i = self.i
+        old = self.buf[i]
+        self.buf[i] = x
+        i += 1
+        self.i = i if i < self.n else 0  # (i + 1) % n without a division: eight rings a sample
         return old
 
 
@@ -163,16 +165,22 @@ class _Sustained:
         self.peak = 0.0
 
     def push(self, x: float) -> None:
+        # indices modulo cap by one conditional subtraction (head, size < cap): no division
         cap, val, idx = self.cap, self.val, self.idx
         head, size = self.head, self.size
-        while size and val[(head + size - 1) % cap] >= x:
+        while size:
+            last = head + size - 1
+            if val[last - cap if last >= cap else last] < x:
+                break
             size -= 1
-        tail = (head + size) % cap
+        tail = head + size
+        if tail >= cap:
+            tail -= cap
         idx[tail] = self.i
         val[tail] = x
         size += 1
         if idx[head] <= self.i - self.n:
-            head = (head + 1) % cap
+            head = head + 1 if head + 1 < cap else 0
             size -= 1
         self.head, self.size = head, size
         self.i += 1

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 from typing import Final
 
 import numpy as np
+from librt.vecs import vec
 from mypy_extensions import trait
 
 from .errors import ConfigError
@@ -175,7 +176,8 @@ class DisturbanceActuator(Rk4System, DisturbanceSource):
         self._vff = servo.velocity_feedforward
         self._k = 0
         self._block_start = -1
-        self._block: tuple[list[float], list[float], list[float]] = ([], [], [])
+        self._block: tuple[vec[float], vec[float], vec[float]] = (  # unboxed: C loads
+            vec[float](), vec[float](), vec[float]())
         self.x = self.v = self.p = self.s = self.sd = 0.0
         self.u = 0.0
         self.reset()
@@ -185,7 +187,8 @@ class DisturbanceActuator(Rk4System, DisturbanceSource):
         start = (k // PROFILE_BLOCK) * PROFILE_BLOCK
         if start != self._block_start:
             x, v, a = self.profile.evaluate_samples(start, PROFILE_BLOCK, self._dt)
-            self._block = (x.tolist(), v.tolist(), a.tolist())
+            self._block = (vec[float](x.tolist()), vec[float](v.tolist()),
+                           vec[float](a.tolist()))
             self._block_start = start
         i = k - start
         return self._block[0][i], self._block[1][i], self._block[2][i]

@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Final
 
 import numpy as np
+from librt.vecs import vec
 
 from .errors import ConfigError, SignalError
 from .schema import param, validate_fields
@@ -62,7 +63,9 @@ class Reference:
         elif params.kind == "csv":
             self._spline = _load_csv(params.csv_file)
         # the block of samples at_sample() reads from, and its first sample (-1: none yet)
-        self._block: tuple[list[float], list[float], list[float], list[float]] = ([], [], [], [])
+        # (unboxed arrays: compiled, an item is a C load)
+        self._block: tuple[vec[float], vec[float], vec[float], vec[float]] = (
+            vec[float](), vec[float](), vec[float](), vec[float]())
         self._block_start = -1
 
 
@@ -72,7 +75,8 @@ class Reference:
         start = (k // REFERENCE_BLOCK) * REFERENCE_BLOCK
         if start != self._block_start:
             r, r1, r2, r3 = self.evaluate_samples(start, REFERENCE_BLOCK, sample_time)
-            self._block = (r.tolist(), r1.tolist(), r2.tolist(), r3.tolist())
+            self._block = (vec[float](r.tolist()), vec[float](r1.tolist()),
+                           vec[float](r2.tolist()), vec[float](r3.tolist()))
             self._block_start = start
         i = k - start
         b = self._block
