@@ -130,8 +130,6 @@ def ablation(a: argparse.Namespace, rig: Any, gains: Any, exp: Any) -> int:
     return 0
 
 
-
-
 def _memory() -> dict[str, float]:
     """Peak resident memory (MB): this process (the study's parent, with the results), and
     the largest of its waited-for worker processes (Linux's ru_maxrss of the children)."""
@@ -139,6 +137,7 @@ def _memory() -> dict[str, float]:
 
     return {"parent": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
             "largest_worker": resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024}
+
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -83,8 +83,8 @@ def main() -> int:
                   f"  ratio {row['ratio_of_medians']:.2f}")
     a.out.parent.mkdir(parents=True, exist_ok=True)
     a.out.write_text(json.dumps({"baseline": str(a.baseline), "rounds": a.rounds,
-                               "scenario": "random", "duration_s": 5.0, "rows": rows},
-                              indent=1) + "\n")
+                                 "scenario": "random", "duration_s": 5.0, "rows": rows},
+                                indent=1) + "\n")
     return 0
 
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -58,8 +59,6 @@ def main() -> int:
     print(f"ehfls tune ({kind}): {wall:.1f} s wall on {a.jobs} jobs (target "
           f"{TARGETS_S[kind]:.0f} s); floor {floors[0]:.2f} s before, {floors[1]:.2f} s after")
     results = json.loads(OUT.read_text()) if OUT.exists() else {}
-    import resource
-
     # the largest process of the run, `ehfls tune` or one of its pool's workers (Linux's
     # ru_maxrss of the waited-for descendants)
     peak_mb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
