@@ -176,6 +176,7 @@ _BY_NAME = {t.name: t for t in TOPICS}
 # the per-sample topics every run has, and those only a plant with chamber transducers has
 SIGNAL_TOPICS = tuple(t.name for t in TOPICS if t.per_sample and t.always)
 CHAMBER_TOPICS = tuple(t.name for t in TOPICS if t.per_sample and not t.always)
+PER_SAMPLE_TOPICS = frozenset(SIGNAL_TOPICS + CHAMBER_TOPICS)  # one message a sample
 # the topics of an experiment bag and their types (host_progress and /clock are not recorded;
 # the chamber pressures where the plant has them: a reader of a topic nobody writes would
 # keep the recorder from saying its readers are matched)

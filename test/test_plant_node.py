@@ -21,7 +21,7 @@ from ehfls_ros.protocol.hosts import HostTable
 from ehfls_ros.protocol.overload import OverloadWatch
 from ehfls_ros.protocol.plant import RunEnd, TimeoutWatch
 from ehfls_ros.protocol.plant_inputs import ReferenceBuffer, disturbance_sample
-from ehfls_ros.protocol.startup import Need, StartGate, missing_peers, realtime_start
+from ehfls_ros.protocol.startup import Need, StartGate, missing_peers, realtime_start, start_wait
 from ehfls_ros.protocol.status import (
     ERROR,
     OK,
@@ -65,10 +65,12 @@ def test_past_the_peer_timeout_sample_0_goes_anyway_as_an_error():
 
 
 def test_a_realtime_start_waits_until_just_before_sample_0_or_says_it_is_late():
-    delay, text, late = realtime_start(origin_ns=2_000 * MS, now_ns=1_000 * MS, dt=1e-3)
+    text, late = realtime_start(origin_ns=2_000 * MS, now_ns=1_000 * MS)
+    delay = start_wait(origin_ns=2_000 * MS, now_ns=1_000 * MS, dt=1e-3)
     assert delay == pytest.approx(1.0 - 0.9e-3) and text == "realtime: sample 0 in 1.000 s"
     assert not late
-    delay, text, late = realtime_start(origin_ns=1_000 * MS, now_ns=1_250 * MS, dt=1e-3)
+    text, late = realtime_start(origin_ns=1_000 * MS, now_ns=1_250 * MS)
+    delay = start_wait(origin_ns=1_000 * MS, now_ns=1_250 * MS, dt=1e-3)
     assert (delay, late) == (0.0, True)
     assert text == "realtime: starting 0.250 s after sample 0 was due (peers late)"
 

@@ -26,7 +26,7 @@ from rclpy.serialization import deserialize_message
 
 from ..bag import BagError, BagWriter, QosInfo
 from ..core.errors import ConfigError
-from ..interface import TOPIC_TYPES, plant_overload, plant_status
+from ..interface import PER_SAMPLE_TOPICS, TOPIC_TYPES, plant_overload, plant_status
 from ..parameters import RecorderParams
 from ..protocol.timing import Stats
 from ..protocol.writers import SampleGuard
@@ -74,14 +74,14 @@ class BagRecorderNode(Node):
             self.relative[full] = rel
         lockstep = p.clock_mode == "lockstep"
         self.guard = SampleGuard()
-        self.writers = WriterWatch(self, [self.relative[t] for t in self.topics
-                                          if not t.endswith(("/metrics", "/status"))],
-                                   self.guard)
+        # the per-sample topics recorded (the others: status and metrics, a few a second)
+        self._sample_topics = [t for t in self.topics if self.relative[t] in PER_SAMPLE_TOPICS]
+        per_sample = self._sample_topics
+        self.writers = WriterWatch(self, [self.relative[t] for t in per_sample], self.guard)
         # progress (lockstep: pacing; both modes: the plant ends when the hosts have its last
         # sample) by the force and the command when they are recorded, else by a per-sample
         # topic that is; a recorder of none is never behind (the plant would wait for ever)
         self.progress = HostProgress(self, True)
-        per_sample = [t for t in self.topics if not t.endswith(("/metrics", "/status"))]
         force_topic = self.resolve_topic_name("force")
         command_topic = self.resolve_topic_name("valve_command")
         if force_topic not in self.topics:
@@ -91,7 +91,7 @@ class BagRecorderNode(Node):
         if not per_sample:
             self.progress.unbounded()
         for topic, msgtype in self.topics.items():
-            if topic.endswith(("/metrics", "/status")):
+            if topic not in per_sample:
                 def on_status(data: bytes, t: str = topic) -> None:
                     # lockstep: at its header stamp, sim time (this node's clock is the wall's)
                     try:
@@ -130,7 +130,6 @@ class BagRecorderNode(Node):
         # each topic's connection (the QoS its publishers offer, rosbags' YAML) made once its
         # publishers are seen, before the first message where they are up by then: 1-3 ms a
         # topic, a stall of the loop when the recorder shares the rig's process (single)
-        self._sample_topics = [t for t in self.topics if not t.endswith(("/metrics", "/status"))]
         self._prepare_timer = self.create_timer(self.PREPARE_PERIOD, self._prepare)
         self.flushes = Stats(4096)  # s each flush took (the soak bench reads its p99)
         self.create_timer(p.flush_period, self._flush)

@@ -26,7 +26,7 @@ from ..protocol.plant import (
     TimeoutDecision,
     WaitHost,
 )
-from ..protocol.startup import Need, realtime_start
+from ..protocol.startup import Need, realtime_start, start_wait
 from ..protocol.status import RealtimeState
 from ..protocol.timing import LockstepTiming, Stats, TickTimer
 from ..ros.clock import grid_now_ns, realtime_origin_ns, shared_grid_tick, timer_summary
@@ -208,7 +208,7 @@ class RealtimeClock:
         p = self.plant
         p.origin_ns = self.stepper.origin_ns = realtime_origin_ns(
             p.p.start_time, p.dt, BY_HAND_START_DELAY_NS)
-        _, text, late = realtime_start(p.origin_ns, grid_now_ns(), p.dt)
+        text, late = realtime_start(p.origin_ns, grid_now_ns())
         if late:  # one severity per call site (rclpy requires it)
             logger(p).warn(text)
         else:
@@ -220,10 +220,8 @@ class RealtimeClock:
                            f"{RIG_PRIORITY} asks for SCHED_FIFO, as the launcher's rig has; "
                            "docs/decisions/006-priorities.md)")
         p.publish_status()  # says sample 0's stamp: the sources started by hand follow
-        # the wait from now, after the log lines and the status above (with rclpy's own
-        # logger they took 19 ms here, and the first tick came that much late)
-        delay = realtime_start(p.origin_ns, grid_now_ns(), p.dt)[0]
-        self._start_timer = p.create_timer(delay, self._start_ticks)
+        self._start_timer = p.create_timer(start_wait(p.origin_ns, grid_now_ns(), p.dt),
+                                           self._start_ticks)
 
     def _start_ticks(self) -> None:
         self._start_timer.cancel()

@@ -74,11 +74,18 @@ class StartGate:
         return StartStep(False)
 
 
-def realtime_start(origin_ns: int, now_ns: int, dt: float) -> tuple[float, str, bool]:
-    """A realtime run's sample 0 at ``origin_ns`` (graph clock) seen at ``now_ns``: how long
-    to wait before the first tick (s: just before sample 0, so that the first tick is
-    sample 0's), the log line, and whether it is late (the peers came after it was due)."""
+def realtime_start(origin_ns: int, now_ns: int) -> tuple[str, bool]:
+    """A realtime run's sample 0 at ``origin_ns`` (graph clock) seen at ``now_ns``: the log
+    line, and whether it is late (the peers came after it was due)."""
     ahead = (origin_ns - now_ns) / 1e9
     if ahead >= 0:
-        return max(0.0, ahead - 0.9 * dt), f"realtime: sample 0 in {ahead:.3f} s", False
-    return 0.0, f"realtime: starting {-ahead:.3f} s after sample 0 was due (peers late)", True
+        return f"realtime: sample 0 in {ahead:.3f} s", False
+    return f"realtime: starting {-ahead:.3f} s after sample 0 was due (peers late)", True
+
+
+def start_wait(origin_ns: int, now_ns: int, dt: float) -> float:
+    """How long to wait at ``now_ns`` before the first tick (s): until just before sample 0,
+    so that the first tick is sample 0's; 0 when it is due. Taken just before the wait is
+    set, after the start's log line and status (rclpy's logger took 19 ms a first line
+    here, and a wait taken before it started the ticks that late)."""
+    return max(0.0, (origin_ns - now_ns) / 1e9 - 0.9 * dt)
