@@ -8,13 +8,15 @@ import json
 import os
 import signal
 import sys
-from collections.abc import Callable
+import time
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import rclpy
 import rclpy.utilities
+from rclpy.duration import Duration
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
@@ -31,6 +33,30 @@ def write_json(path: str, data: dict[str, Any]) -> None:
     """A node's statistics at shutdown (nothing when ``path`` is empty)."""
     if path:
         Path(path).write_text(json.dumps(data, indent=1) + "\n")
+
+
+DELIVER_WITHIN = 1.0  # s, at most, for the readers to acknowledge a process's last messages
+
+
+def deliver(nodes: Sequence[Node], within: float) -> bool:
+    """Wait until every reliable publisher of ``nodes`` has its messages acknowledged by its
+    readers, ``within`` s at most in all; whether they all were. A reliable writer destroyed
+    before that loses what it has not delivered: the plant's last status (its halt, said as
+    the run ends) was missing from the bag of one run in four, the controller's reaction to
+    it there. A best-effort publisher answers at once; a reader that is stopped or killed
+    costs the wait, never more than ``within``."""
+    deadline = time.monotonic() + within
+    acked = True
+    try:
+        for n in nodes:
+            for pub in n.publishers:
+                left = max(0.0, deadline - time.monotonic())
+                acked = pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))) and acked
+    except Exception:  # the context already shut down (an error on the way out)
+        if rclpy.utilities.ok():
+            raise
+        return False
+    return acked
 
 
 def make_executor() -> Any:
@@ -171,6 +197,8 @@ def run_nodes(factories: list[Callable[[list[str] | None], Node]], args: list[st
             close = getattr(n, "close", None)
             if close is not None:
                 close()
+        deliver(nodes, DELIVER_WITHIN)
+        for n in nodes:
             n.destroy_node()
         if executor is not None:
             executor.shutdown()
