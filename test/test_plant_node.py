@@ -167,6 +167,9 @@ def test_the_run_end_keeps_the_hosts_drain_time_and_their_largest_lag():
 def test_the_lockstep_timing_says_the_runs_speed():
     t = LockstepTiming()
     t.start(10.0)
+    t.command_in(10.0)  # applied before any sample went out: no wait (not 10 s from 0)
+    t.sample_sent(10.0)  # before any /clock: no wait for the disturbance
+    assert t.wait_command.total == 0 and t.wait_disturbance.total == 0
     t.clock_sent(10.0)
     t.sample_sent(10.001)
     t.command_in(10.003)

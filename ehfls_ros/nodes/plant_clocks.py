@@ -120,8 +120,10 @@ class LockstepClock:
         while (action := self.stepper.next_action()) is not None:
             if isinstance(action, Sample):
                 p.last_dist = action.disturbance
-                p.measure_and_publish(action.k, action.stamp_ns)
+                # taken before the sample goes out: a controller in this process (composed)
+                # answers, and its command is applied, while it is being delivered
                 self.timing.sample_sent(time.perf_counter())
+                p.measure_and_publish(action.k, action.stamp_ns)
             elif isinstance(action, Apply):
                 if action.command is not None:
                     self.timing.command_in(time.perf_counter())

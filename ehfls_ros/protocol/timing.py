@@ -112,12 +112,17 @@ class TickTimer:
 
 class LockstepTiming:
     """Where a lockstep run's wall time goes: the wait from /clock to the disturbance
-    sample, and from the sample out to its command (perf_counter s)."""
+    sample, and from the sample going out (its measurement and publication included) to its
+    command (perf_counter s)."""
 
     def __init__(self) -> None:
         self.wait_disturbance = Stats()  # /clock sent -> disturbance sample k in
         self.wait_command = Stats()  # sample k sent -> its command in
-        self._t0 = self._clock_sent = self._sample_sent = 0.0
+        self._t0 = 0.0
+        # None until the first: a command applied before any sample was sent (or a sample
+        # before any /clock) has no wait (it was counted from 0, the machine's uptime)
+        self._clock_sent: float | None = None
+        self._sample_sent: float | None = None
         self.wall = 0.0  # s, the run's wall time
 
     def start(self, now: float) -> None:
@@ -127,11 +132,13 @@ class LockstepTiming:
         self._clock_sent = now
 
     def sample_sent(self, now: float) -> None:
-        self.wait_disturbance.add(now - self._clock_sent)
+        if self._clock_sent is not None:
+            self.wait_disturbance.add(now - self._clock_sent)
         self._sample_sent = now
 
     def command_in(self, now: float) -> None:
-        self.wait_command.add(now - self._sample_sent)
+        if self._sample_sent is not None:
+            self.wait_command.add(now - self._sample_sent)
 
     def done(self, now: float, samples: int, dt: float) -> str:
         """The run's last sample is done: its wall time and speed, said."""
