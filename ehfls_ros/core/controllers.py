@@ -21,7 +21,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Final, NamedTuple, Protocol
 
-from librt.vecs import append, vec
+from librt.vecs import vec
 
 from .errors import ControllerError
 from .params import RigParams
@@ -384,19 +384,21 @@ class _FuzzyTerm:
                         + 2.0 * g[i] * sp * sp / (s * s)) / s
         return psi, dpsi, ddpsi
 
-    def xi_rate(self, z: float, psi: Vec) -> Vec:
+    def xi_rate(self, z: float, psi: Vec, out: Vec | None = None) -> Vec:
+        """The weights' rate at ``z`` (projected), into ``out`` (as long as the weights;
+        None: a new one)."""
         k = self.rate * z / self.weight
         lim, leak = self.limit, self.leakage
         xi, xi0 = self.xi, self.xi0
         n = len(xi)
-        out = vec[float](capacity=n)
+        rate = vec[float]([0.0] * n) if out is None else out
         for i in range(n):
             w = xi[i]
             r = k * psi[i] - leak * (w - xi0[i])
             if (w >= lim and r > 0.0) or (w <= -lim and r < 0.0):
                 r = 0.0
-            out = append(out, r)
-        return out
+            rate[i] = r
+        return rate
 
     def step(self, rate: Vec, dt: float) -> None:
         """The weights one sample on at ``rate``, in place."""
@@ -506,6 +508,15 @@ class LawOutput:
                  r3: float, theta2_rate: float, theta4_rate: float, theta5_rate: float,
                  theta6_rate: float, theta5_identification: float, theta6_identification: float,
                  xi_rates: list[Vec]):
+        self.xi_rates = xi_rates
+        self.fill(flow, z1, z2, z3, r1, r2, r3, theta2_rate, theta4_rate, theta5_rate,
+                  theta6_rate, theta5_identification, theta6_identification)
+
+    def fill(self, flow: float, z1: float, z2: float, z3: float, r1: float, r2: float,
+             r3: float, theta2_rate: float, theta4_rate: float, theta5_rate: float,
+             theta6_rate: float, theta5_identification: float,
+             theta6_identification: float) -> None:
+        """Every field but ``xi_rates``, in place (update()'s own output, reused)."""
         self.flow, self.z1, self.z2, self.z3 = flow, z1, z2, z3
         self.r1, self.r2, self.r3 = r1, r2, r3
         self.theta2_rate, self.theta4_rate = theta2_rate, theta4_rate
@@ -513,7 +524,6 @@ class LawOutput:
         # the parts of theta5_rate and theta6_rate from the pressure equation (abc_beta)
         self.theta5_identification = theta5_identification
         self.theta6_identification = theta6_identification
-        self.xi_rates = xi_rates
 
 
 class Backstepping(CompiledLaw):
@@ -554,7 +564,8 @@ class Backstepping(CompiledLaw):
         self.bounds = [
             (g.theta_low * t, g.theta_high * t) for t in (n.theta2, n.theta4, n.theta5, n.theta6)
         ]
-        self.theta = [n.theta2, n.theta4, n.theta5, n.theta6]
+        # the estimates theta_2, theta_4, theta_5, theta_6, unboxed (``theta``: as a list)
+        self._theta = vec[float]([n.theta2, n.theta4, n.theta5, n.theta6])
         self._offset = 0.0
         self._blend_left = 0
         self._blend_total = 1
@@ -569,14 +580,27 @@ class Backstepping(CompiledLaw):
         self._umax = rig.valve.max_voltage
         self._gam2, self._gam4, self._gam5, self._gam6 = self.gamma
         self._rated_flow, self._rated_drop = rig.valve.rated_flow, rig.valve.rated_pressure_drop
-        self._lo = [lo for lo, _ in self.bounds]  # the estimates' projection boxes
-        self._hi = [hi for _, hi in self.bounds]
+        self._lo = vec[float]([lo for lo, _ in self.bounds])  # the estimates' projection boxes
+        self._hi = vec[float]([hi for _, hi in self.bounds])
+        # update()'s law evaluation, filled in place each sample (law() makes a new one)
+        self._out = LawOutput(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+                              [vec[float]([0.0] * len(f.xi)) for f in self._fuzzy]
+                              if fuzzy else [])
+
+    @property
+    def theta(self) -> list[float]:
+        """The estimates theta_2, theta_4, theta_5, theta_6 (a copy)."""
+        return list(self._theta)
+
+    @theta.setter
+    def theta(self, values: Sequence[float]) -> None:
+        self._theta = vec[float](values)
 
     # -- life cycle -----------------------------------------------------------------------
     def activate(self, sample: ControlSample | None, previous_command: float) -> None:
         """Reset estimates and fuzzy weights; decay the jump to ``previous_command`` smoothly."""
         n = self.nom
-        self.theta = [n.theta2, n.theta4, n.theta5, n.theta6]
+        self._theta = vec[float]([n.theta2, n.theta4, n.theta5, n.theta6])
         for f in self._fuzzy:
             f.reset()
         self._offset, self._blend_left = 0.0, 0
@@ -602,8 +626,17 @@ class Backstepping(CompiledLaw):
             xis: Sequence[Sequence[float]] | None = None) -> LawOutput:
         """Evaluate the law at one sample without changing any state (``theta``, ``xis``:
         estimates and fuzzy weights to evaluate it at instead of its own)."""
+        return self._law(s, theta, xis, None)
+
+    def _law(self, s: ControlSample, theta: list[float] | None,
+             xis: Sequence[Sequence[float]] | None, into: LawOutput | None) -> LawOutput:
+        """law(), into ``into`` (its xi_rates' buffers included) when given."""
         n = self.nom
-        th2, th4, th5, th6 = self.theta if theta is None else theta
+        if theta is None:
+            own = self._theta
+            th2, th4, th5, th6 = own[0], own[1], own[2], own[3]
+        else:
+            th2, th4, th5, th6 = theta
         if self.stiffness:
             th4 = self._area * th6  # theta_4 = A_p theta_6: the piston area is geometry
         if xis is not None:
@@ -621,10 +654,11 @@ class Backstepping(CompiledLaw):
         rho1 = k1 + R1p
         # time derivatives of the fuzzy terms through their adapting weights
         T1 = dT1 = rho1_w = 0.0
-        xi_rates: list[Vec] = []
+        reuse = into is not None and self.fuzzy
+        xi_rates: list[Vec] = into.xi_rates if into is not None else []
         if self.fuzzy:
             f1 = self._fuzzy[0]
-            xr1 = f1.xi_rate(z1, psi1)
+            xr1 = f1.xi_rate(z1, psi1, xi_rates[0] if reuse else None)
             T1 = _dot(xr1, psi1)
             rho1_w = _dot(xr1, dpsi1)
             # d/dt of the weight rate (projection frozen over the instant)
@@ -634,19 +668,23 @@ class Backstepping(CompiledLaw):
                 if xr1[i] != 0.0:
                     dT1 += (kz * (psi1[i] + z1 * dpsi1[i]) - f1.leakage * xr1[i]) * psi1[i]
             dT1 += rho1_w * s1
-            xi_rates.append(xr1)
+            if not reuse:
+                xi_rates.append(xr1)
         R2, R2p, _, psi2, _ = self._robust(1, z2)
         rho2 = k2 + R2p
         T2 = 0.0
         if self.fuzzy:
-            xr2 = self._fuzzy[1].xi_rate(z2, psi2)
+            xr2 = self._fuzzy[1].xi_rate(z2, psi2, xi_rates[1] if reuse else None)
             T2 = _dot(xr2, psi2)
-            xi_rates.append(xr2)
+            if not reuse:
+                xi_rates.append(xr2)
         N = kf * th2 * v + kf * t3 * F - kf * ae + s.ref_d2 - rho1 * s1 - T1 - c2 * z1 - k2 * z2 - R2
         z3 = kf * t1 * P - N
         R3, _, _, psi3, _ = self._robust(2, z3)
         if self.fuzzy:
-            xi_rates.append(self._fuzzy[2].xi_rate(z3, psi3))
+            xr3 = self._fuzzy[2].xi_rate(z3, psi3, xi_rates[2] if reuse else None)
+            if not reuse:
+                xi_rates.append(xr3)
         w2, w3 = c2, c2 * c3
         # adaptation (eqs. (31)-(33) re-derived, and theta_6): rates before projection
         ident5 = ident6 = 0.0
@@ -675,8 +713,12 @@ class Backstepping(CompiledLaw):
             for f, own in zip(self._fuzzy, saved):
                 f.xi = own
         th6_rate = self._theta6_rate(flow - self._area * v, z3, th6, ident6)
-        return LawOutput(flow, z1, z2, z3, R1, R2, R3, th2_rate, th4_rate, th5_rate, th6_rate,
-                         ident5, ident6, xi_rates)
+        if into is None:
+            return LawOutput(flow, z1, z2, z3, R1, R2, R3, th2_rate, th4_rate, th5_rate,
+                             th6_rate, ident5, ident6, xi_rates)
+        into.fill(flow, z1, z2, z3, R1, R2, R3, th2_rate, th4_rate, th5_rate, th6_rate,
+                  ident5, ident6)
+        return into
 
     def _project(self, i: int, est: float, rate: float) -> float:
         lo, hi = self._lo[i], self._hi[i]
@@ -708,7 +750,7 @@ class Backstepping(CompiledLaw):
         w2, w3 = g.c2, g.c2 * g.c3
         v = 0.5 * out.z1**2 + 0.5 * out.z2**2 / w2 + 0.5 * out.z3**2 / w3
         if self.adaptive:
-            est_all = self.theta if theta is None else theta
+            est_all = list(self._theta) if theta is None else theta
             for est, true, gam in zip(est_all, true_theta, self.gamma):
                 if gam > 0:
                     v += 0.5 * (est - true) ** 2 / gam
@@ -719,7 +761,7 @@ class Backstepping(CompiledLaw):
                             self.nom.supply_pressure)
 
     def update(self, s: ControlSample) -> float:
-        out = self.law(s)
+        out = self._law(s, None, None, self._out)
         u = self._voltage(out.flow, s)
         blending = self._blend_left > 0
         if blending:
@@ -734,14 +776,14 @@ class Backstepping(CompiledLaw):
                 delivered = load_flow(u, s.pressure, self.nom.supply_pressure,
                                       self._pressure_eq.kq)
                 th6_rate = self._theta6_rate(delivered - self._area * s.velocity, out.z3,
-                                             self.theta[3], out.theta6_identification)
-            theta = self.theta
-            self.theta = [self._clip(0, theta[0] + dt * out.theta2_rate),
-                          self._clip(1, theta[1] + dt * out.theta4_rate),
-                          self._clip(2, theta[2] + dt * out.theta5_rate),
-                          self._clip(3, theta[3] + dt * th6_rate)]
+                                             self._theta[3], out.theta6_identification)
+            theta = self._theta
+            theta[0] = self._clip(0, theta[0] + dt * out.theta2_rate)
+            theta[1] = self._clip(1, theta[1] + dt * out.theta4_rate)
+            theta[2] = self._clip(2, theta[2] + dt * out.theta5_rate)
+            theta[3] = self._clip(3, theta[3] + dt * th6_rate)
             if self.stiffness:
-                self.theta[1] = self._area * self.theta[3]
+                theta[1] = self._area * theta[3]
                 self._pressure_eq.advance(u, s)
         if self.fuzzy:
             for f, rate in zip(self._fuzzy, out.xi_rates):

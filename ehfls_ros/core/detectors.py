@@ -418,7 +418,7 @@ class ErrorDetectors:
         its spool (second order) advanced, the drops from the chamber pressures when read."""
         h = self.dt / self.spool_substeps
         s, sd = self.spool, self.spool_rate
-        for _ in range(self.spool_substeps):  # semi-implicit Euler, wn h <= 0.05
+        for _step in range(self.spool_substeps):  # semi-implicit Euler, wn h <= 0.05
             sd += h * (self.wn2 * (u - s) - self.zw * sd)
             s += h * sd
         self.spool, self.spool_rate = s, sd

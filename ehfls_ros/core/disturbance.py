@@ -16,7 +16,7 @@ from mypy_extensions import trait
 
 from .errors import ConfigError
 from .params import RigParams
-from .records import SampleRecord
+from .records import SampleRecord, doubles
 from .rig import DisturbanceMotion, NoiseSource, Rk4System, SecondOrderDifferentiator, State5
 from .schema import param, validate_fields
 from .signals import Multisine, SteppedSine, multisine, stepped_sine_problem
@@ -187,8 +187,7 @@ class DisturbanceActuator(Rk4System, DisturbanceSource):
         start = (k // PROFILE_BLOCK) * PROFILE_BLOCK
         if start != self._block_start:
             x, v, a = self.profile.evaluate_samples(start, PROFILE_BLOCK, self._dt)
-            self._block = (vec[float](x.tolist()), vec[float](v.tolist()),
-                           vec[float](a.tolist()))
+            self._block = (doubles(x), doubles(v), doubles(a))
             self._block_start = start
         i = k - start
         return self._block[0][i], self._block[1][i], self._block[2][i]

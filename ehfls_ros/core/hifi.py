@@ -162,7 +162,7 @@ class HifiLoadRig(LoadRig):
         x, v, pa, pb, s, sd, ps = self.full_state()
         hh, h6 = 0.5 * h, h / 6.0
         tau = 0.0
-        for _ in range(self._n):
+        for _step in range(self._n):
             k10, k11, k12, k13, k14, k15, k16 = self.deriv7(tau, x, v, pa, pb, s, sd, ps)
             k20, k21, k22, k23, k24, k25, k26 = self.deriv7(
                 tau + hh, x + hh * k10, v + hh * k11, pa + hh * k12, pb + hh * k13,

@@ -11,6 +11,7 @@ import numpy as np
 from librt.vecs import vec
 
 from .errors import ConfigError, SignalError
+from .records import doubles
 from .schema import param, validate_fields
 from .signals import Derivs, Multisine, SteppedSine, multisine, stepped_sine_problem
 
@@ -75,8 +76,7 @@ class Reference:
         start = (k // REFERENCE_BLOCK) * REFERENCE_BLOCK
         if start != self._block_start:
             r, r1, r2, r3 = self.evaluate_samples(start, REFERENCE_BLOCK, sample_time)
-            self._block = (vec[float](r.tolist()), vec[float](r1.tolist()),
-                           vec[float](r2.tolist()), vec[float](r3.tolist()))
+            self._block = (doubles(r), doubles(r1), doubles(r2), doubles(r3))
             self._block_start = start
         i = k - start
         b = self._block

@@ -17,7 +17,7 @@ import numpy as np
 from librt.vecs import vec
 
 from .params import RigParams
-from .records import SampleRecord
+from .records import SampleRecord, doubles
 from .valve import finite, flow_gain, load_flow, quantize, tanh
 
 NOISE_BLOCK: Final = 4096  # numbers a NoiseSource draws at once
@@ -95,7 +95,7 @@ class Rk4System:
         x, v, p, s, sd = y
         tau = 0.0
         hh, h6 = 0.5 * h, h / 6.0
-        for _ in range(n):
+        for _step in range(n):
             k10, k11, k12, k13, k14 = self.deriv(tau, x, v, p, s, sd)
             k20, k21, k22, k23, k24 = self.deriv(tau + hh, x + hh * k10, v + hh * k11,
                                                  p + hh * k12, s + hh * k13, sd + hh * k14)
@@ -181,7 +181,7 @@ class NoiseSource:
             self._rng = np.random.default_rng(list(self._seed))
         block = vec[float]()
         while self._made <= k:
-            block = vec[float](self._rng.standard_normal(NOISE_BLOCK).tolist())
+            block = doubles(self._rng.standard_normal(NOISE_BLOCK))
             if self._made < NOISE_KEPT_BLOCKS:
                 _noise_blocks[(self._seed, self._made)] = block
             self._made += 1

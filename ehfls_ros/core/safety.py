@@ -29,6 +29,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Final, NamedTuple
 
+from librt.vecs import vec
+
 from .detectors import DetectorParams, ErrorDetectors, Sensed
 from .errors import ConfigError
 from .params import RigParams, config_dir
@@ -153,8 +155,8 @@ class SafetySupervisor:
         limits = [getattr(self.params, name) for name in CHANNELS]
         # what step() reads each sample, as plain attributes (compiled: C fields and lists,
         # where the parameter dataclasses' are Python lookups)
-        self._lower: list[float] = [lim.lower for lim in limits]
-        self._upper: list[float] = [lim.upper for lim in limits]
+        self._lower = vec[float]([lim.lower for lim in limits])  # unboxed: read each sample
+        self._upper = vec[float]([lim.upper for lim in limits])
         self._action: list[str] = [lim.action for lim in limits]
         self._watchdog = self.params.watchdog_samples
         pp = self.params.plausibility

@@ -32,6 +32,7 @@ from .faults import DISTURBANCE_TARGETS, PLANT_TARGETS, Fault, FaultSet
 from .hardware import LoadHardware
 from .metrics import Metrics, compute_metrics
 from .params import RigParams
+from .records import doubles
 from .reference import Reference
 from .rig import DisturbanceMotion
 from .safety import SafetyParams, SafetySupervisor, load_safety
@@ -139,7 +140,7 @@ class ClosedLoop:
         self.nonfinite = 0
         self.applied = 0.0
         self.true_force = 0.0
-        self._fixed_ref = tuple(a.tolist() for a in reference) if reference is not None else None
+        self._fixed_ref = tuple(doubles(a) for a in reference) if reference is not None else None
         self.hw.faults.replace([f for f in faults if f.target in PLANT_TARGETS])
         self.dist_faults = FaultSet(seed=seed)
         self.dist_faults.replace([f for f in faults if f.target in DISTURBANCE_TARGETS])
@@ -265,8 +266,8 @@ class _ReplayedDisturbance(DisturbanceSource):
 
     def __init__(self, true: tuple[np.ndarray, np.ndarray, np.ndarray],
                  sensed: tuple[np.ndarray, np.ndarray, np.ndarray]):
-        self._true = [a.tolist() for a in true]
-        self._sensed = [a.tolist() for a in sensed]
+        self._true = [doubles(a) for a in true]
+        self._sensed = [doubles(a) for a in sensed]
         self._k = 0
 
     def sample(self) -> DisturbanceSample:
