@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from ehfls_ros.core.rig import Dac, DisturbanceMotion, LoadRig, NoiseSource
-from ehfls_ros.core.valve import flow_gain, load_flow, quantize, voltage_for_flow
+from ehfls_ros.core.valve import Converter, flow_gain, load_flow, quantize, voltage_for_flow
 
 
 @pytest.mark.parametrize("u", [-9.7, -3.0, -0.01, 0.02, 1.0, 6.5, 9.99])
@@ -49,6 +49,20 @@ def test_quantizer_is_mid_tread_and_clips():
     err = np.array([quantize(v, 10.0, 12) for v in x]) - x
     assert np.max(np.abs(err)) <= lsb / 2 + 1e-15
     np.testing.assert_allclose(np.std(err), lsb / math.sqrt(12), rtol=0.1)
+
+
+def test_a_converter_reads_what_quantize_gives_to_the_bit():
+    rng = np.random.default_rng(1)
+    for full_scale, bits in ((10.0, 12), (4e7, 16), (0.05, 18), (1e5, 14)):
+        conv, lsb = Converter(full_scale, bits), 2.0 * full_scale / (1 << bits)
+        x = np.concatenate([rng.uniform(-2 * full_scale, 2 * full_scale, 3000),
+                            (rng.integers(-(1 << bits), 1 << bits, 300) + 0.5) * lsb,
+                            [0.0, -0.0, 1e-300, -1e-300, 1e300, -1e300]])
+        got = np.array([conv.read(v) for v in x])
+        assert got.tobytes() == np.array([quantize(v, full_scale, bits) for v in x]).tobytes()
+    for bad in (math.nan, math.inf):
+        with pytest.raises((ValueError, OverflowError)):
+            Converter(10.0, 12).read(bad)
 
 
 def test_dac_never_passes_nan(real_rig):

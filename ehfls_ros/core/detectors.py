@@ -240,6 +240,8 @@ class ErrorDetectors:
         self.pl_hist = _Ring(self.n_win)
         self.q_sum = self.qabs_sum = self.p_sum = 0.0
         self.floor = p.flow_floor * valve.rated_flow * self.n_win * dt
+        f = self.floor  # the ridges the least squares are drawn to the design values by
+        self._ridge_g, self._ridge_c = 10.0 * f * f, 10.0 * (f / self.compliance) ** 2
         self.n_flow = _samples(p.flow_time, dt)
         self.c_flow = 0
         self.flow_mem = max(1.0, p.flow_memory / dt)
@@ -388,7 +390,7 @@ class ErrorDetectors:
         qw = self.q_sum
         y = self.area * dx + self.leakage * self.p_sum
         f = self.floor
-        ridge_g, ridge_c = 10.0 * f * f, 10.0 * (f / self.compliance) ** 2
+        ridge_g, ridge_c = self._ridge_g, self._ridge_c
         a11, a12, a22 = self.f_qq + ridge_g, -self.f_qp, self.f_pp + ridge_c
         b1, b2 = self.f_qy + ridge_g, -self.f_py + ridge_c * self.compliance
         det = a11 * a22 - a12 * a12

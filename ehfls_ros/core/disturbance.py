@@ -20,7 +20,7 @@ from .records import SampleRecord, doubles
 from .rig import DisturbanceMotion, NoiseSource, Rk4System, SecondOrderDifferentiator, State5
 from .schema import param, validate_fields
 from .signals import Multisine, SteppedSine, multisine, stepped_sine_problem
-from .valve import flow_gain, load_flow, quantize, saturate
+from .valve import Converter, flow_gain, load_flow, saturate
 
 SCENARIOS = ("random", "step", "none")  # the experiment's scenarios (config/experiment.yaml)
 # the profiles the cylinder tracks: the scenarios' and a sine and a stepped sine, which the
@@ -167,11 +167,11 @@ class DisturbanceActuator(Rk4System, DisturbanceSource):
                                              fx.dac_quantization)
         self._sd_pos = sens.disturbance_position.noise_std
         self._sd_acc = sens.disturbance_acceleration.noise_std
-        self._fs_pos, self._bits_pos = (sens.disturbance_position.full_scale,
-                                        sens.disturbance_position.bits)
-        self._fs_acc, self._bits_acc = (sens.disturbance_acceleration.full_scale,
-                                        sens.disturbance_acceleration.bits)
-        self._dac_bits = sens.dac_bits
+        self._adc_pos = Converter(sens.disturbance_position.full_scale,
+                                  sens.disturbance_position.bits)
+        self._adc_acc = Converter(sens.disturbance_acceleration.full_scale,
+                                  sens.disturbance_acceleration.bits)
+        self._dac_converter = Converter(self._umax, sens.dac_bits)
         self._kp, self._kpf = servo.position_gain, servo.pressure_feedback
         self._vff = servo.velocity_feedforward
         self._k = 0
@@ -210,8 +210,8 @@ class DisturbanceActuator(Rk4System, DisturbanceSource):
             pos += self._sd_pos * self._noise_pos.draw()
             meas_acc += self._sd_acc * self._noise_acc.draw()
         if self._adc:
-            pos = quantize(pos, self._fs_pos, self._bits_pos)
-            meas_acc = quantize(meas_acc, self._fs_acc, self._bits_acc)
+            pos = self._adc_pos.read(pos)
+            meas_acc = self._adc_acc.read(meas_acc)
         vel = self._diff.filter(pos) if (self._noisy or self._adc) else self.v
         x_ref, v_ref, a_ref = self._reference(self._k)
         # the pressure feedback uses the load pressure the reference motion needs as its set
@@ -222,7 +222,7 @@ class DisturbanceActuator(Rk4System, DisturbanceSource):
             u += v_ref / self._kv
         u = saturate(u, self._umax)
         if self._dac:
-            u = quantize(u, self._umax, self._dac_bits)
+            u = self._dac_converter.read(u)
         self.u = u
         return DisturbanceSample(true, pos, vel, meas_acc)
 

@@ -28,7 +28,7 @@ from typing import Final
 from .errors import ConfigError
 from .params import RigParams
 from .rig import DisturbanceMotion, LoadMeasurement, LoadRig, NoiseSource, dead_band
-from .valve import flow_gain, quantize, tanh
+from .valve import flow_gain, tanh
 
 State7 = tuple[float, float, float, float, float, float, float]
 SQRT_HALF: Final = math.sqrt(0.5)
@@ -133,10 +133,10 @@ class HifiLoadRig(LoadRig):
             pa += self._sd_pres * SQRT_HALF * self._noise_pres.draw()
             pb += self._sd_pres * SQRT_HALF * self._noise_b.draw()
         if self._adc:
-            force = quantize(force, self._fs_force, self._bits_force)
-            pos = quantize(pos, self._fs_pos, self._bits_pos)
-            pa = quantize(pa, self._fs_pres, self._bits_pres)
-            pb = quantize(pb, self._fs_pres, self._bits_pres)
+            force = self._adc_force.read(force)
+            pos = self._adc_pos.read(pos)
+            pa = self._adc_pres.read(pa)
+            pb = self._adc_pres.read(pb)
         vel = self._vel_filter.filter(pos) if (self._adc or self._noisy) else self.v
         return LoadMeasurement(force, pos, vel, pa - pb, pa, pb)
 

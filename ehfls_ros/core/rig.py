@@ -18,7 +18,7 @@ from librt.vecs import vec
 
 from .params import RigParams
 from .records import SampleRecord, doubles
-from .valve import finite, flow_gain, load_flow, quantize, tanh
+from .valve import Converter, finite, flow_gain, load_flow, tanh
 
 NOISE_BLOCK: Final = 4096  # numbers a NoiseSource draws at once
 # blocks kept per process, by (seed, block index): at most 8 MB, and only a seed's first
@@ -235,9 +235,9 @@ class LoadRig(Rk4System):
         self._ct_amp, self._ct_period = fx.leakage_variation, fx.leakage_period
         self._sd_force, self._sd_pos = sens.force.noise_std, sens.position.noise_std
         self._sd_pres = sens.pressure.noise_std
-        self._fs_force, self._bits_force = sens.force.full_scale, sens.force.bits
-        self._fs_pos, self._bits_pos = sens.position.full_scale, sens.position.bits
-        self._fs_pres, self._bits_pres = sens.pressure.full_scale, sens.pressure.bits
+        self._adc_force = Converter(sens.force.full_scale, sens.force.bits)
+        self._adc_pos = Converter(sens.position.full_scale, sens.position.bits)
+        self._adc_pres = Converter(sens.pressure.full_scale, sens.pressure.bits)
         # what holds over the sample being integrated (advance() sets them for deriv())
         self._u = self._b_now = self._ct_now = self._chyd_now = 0.0
         self._xe0 = self._ve0 = self._ae0 = 0.0
@@ -296,9 +296,9 @@ class LoadRig(Rk4System):
             pos += self._sd_pos * self._noise_pos.draw()
             pres += self._sd_pres * self._noise_pres.draw()
         if self._adc:
-            force = quantize(force, self._fs_force, self._bits_force)
-            pos = quantize(pos, self._fs_pos, self._bits_pos)
-            pres = quantize(pres, self._fs_pres, self._bits_pres)
+            force = self._adc_force.read(force)
+            pos = self._adc_pos.read(pos)
+            pres = self._adc_pres.read(pres)
         if self._adc or self._noisy:
             vel = self._vel_filter.filter(pos)
         else:
@@ -363,6 +363,7 @@ class Dac:
         self.limit = params.valve.max_voltage
         self.quantized = params.effects.dac_quantization
         self.bits = params.sensors.dac_bits
+        self._converter = Converter(self.limit, self.bits)
 
     def output(self, u: float) -> float:
         """What the D/A puts on the valve for a commanded ``u`` (V)."""
@@ -371,5 +372,5 @@ class Dac:
             return 0.0
         u = limit if u > limit else (-limit if u < -limit else u)
         if self.quantized:
-            u = quantize(u, limit, self.bits)
+            u = self._converter.read(u)
         return u

@@ -80,3 +80,20 @@ def quantize(value: float, full_scale: float, bits: int) -> float:
     bottom = -(1 << (bits - 1))
     code = top if code > top else (bottom if code < bottom else code)
     return code * lsb
+
+
+class Converter:
+    """quantize() of one converter, its step and code range worked out once (compiled: the
+    integer shifts and the step's division were most of a call, seven a sample); the same
+    value to the bit (the code is an integer-valued float, exact)."""
+
+    def __init__(self, full_scale: float, bits: int):
+        self.lsb = 2.0 * full_scale / (1 << bits)
+        self.top = float((1 << (bits - 1)) - 1)
+        self.bottom = -float(1 << (bits - 1))
+
+    def read(self, value: float) -> float:
+        code = float(math.floor(value / self.lsb + 0.5))
+        top, bottom = self.top, self.bottom
+        code = top if code > top else (bottom if code < bottom else code)
+        return code * self.lsb
