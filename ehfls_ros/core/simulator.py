@@ -192,8 +192,9 @@ class ClosedLoop:
 def run_loop(loop: ClosedLoop, n: int) -> dict[str, np.ndarray]:
     """``n`` samples of the closed loop; the per-sample signals of TRACE_FIELDS."""
     # one unboxed array per signal (librt's vec: compiled, an item is a C store of a double),
-    # made numpy arrays at the end through the buffer protocol (a copy, no per-item work)
-    zeros = [0.0] * n
+    # made from and into numpy arrays through the buffer protocol (a copy, no per-item work;
+    # from a list of n floats, 4 % of a PID run's instructions)
+    zeros = np.zeros(n)
     t, ref, force, force_true, command, valve = (
         vec[float](zeros), vec[float](zeros), vec[float](zeros), vec[float](zeros),
         vec[float](zeros), vec[float](zeros))
