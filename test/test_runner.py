@@ -10,12 +10,15 @@ from ehfls_ros.ros import runner
 
 
 class _Pub:
-    def __init__(self, acked: bool, takes: float = 0.0):
-        self.acked, self.takes = acked, takes
+    def __init__(self, acked: bool, takes: float = 0.0, topic: str = "/ehfls/status",
+                 fails: bool = False):
+        self.acked, self.takes, self.topic_name, self.fails = acked, takes, topic, fails
         self.asked: list[float] = []
 
     def wait_for_all_acked(self, timeout):  # type: ignore[no-untyped-def]
         self.asked.append(timeout.nanoseconds / 1e9)
+        if self.fails:
+            raise RuntimeError("the middleware refused")
         time.sleep(min(self.takes, timeout.nanoseconds / 1e9))
         return self.acked
 
@@ -34,3 +37,12 @@ def test_every_publisher_is_asked_within_one_deadline_and_a_slow_reader_says_fal
     assert after.asked == [0.0]  # still asked (already acknowledged ones answer at once)
     assert runner.deliver([_Node(_Pub(True), _Pub(True))], 0.2)
 
+
+def test_a_publisher_that_fails_on_the_way_out_is_said_and_the_rest_still_asked(capsys,
+                                                                                monkeypatch):
+    monkeypatch.setattr(runner.rclpy.utilities, "ok", lambda: True)  # a running node process
+    broken, after = _Pub(True, topic="/ehfls/force", fails=True), _Pub(True)
+    assert not runner.deliver([_Node(broken, after)], 0.2)  # no raise: it runs in a finally
+    assert after.asked
+    assert capsys.readouterr().err == (
+        "ehfls: not acknowledged by every reader within 0.2 s: /ehfls/force\n")

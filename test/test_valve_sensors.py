@@ -51,15 +51,23 @@ def test_quantizer_is_mid_tread_and_clips():
     np.testing.assert_allclose(np.std(err), lsb / math.sqrt(12), rtol=0.1)
 
 
-def test_a_converter_reads_what_quantize_gives_to_the_bit():
+def _integer_code(value: float, full_scale: float, bits: int) -> float:
+    """The converter with an integer code, as the rig's A/D gives it."""
+    lsb = 2.0 * full_scale / (1 << bits)
+    code = min(max(math.floor(value / lsb + 0.5), -(1 << (bits - 1))), (1 << (bits - 1)) - 1)
+    return code * lsb
+
+
+def test_a_converter_reads_what_an_integer_code_gives_to_the_bit():
     rng = np.random.default_rng(1)
     for full_scale, bits in ((10.0, 12), (4e7, 16), (0.05, 18), (1e5, 14)):
         conv, lsb = Converter(full_scale, bits), 2.0 * full_scale / (1 << bits)
         x = np.concatenate([rng.uniform(-2 * full_scale, 2 * full_scale, 3000),
                             (rng.integers(-(1 << bits), 1 << bits, 300) + 0.5) * lsb,
                             [0.0, -0.0, 1e-300, -1e-300, 1e300, -1e300]])
-        got = np.array([conv.read(v) for v in x])
-        assert got.tobytes() == np.array([quantize(v, full_scale, bits) for v in x]).tobytes()
+        want = np.array([_integer_code(v, full_scale, bits) for v in x]).tobytes()
+        assert np.array([conv.read(v) for v in x]).tobytes() == want
+        assert np.array([quantize(v, full_scale, bits) for v in x]).tobytes() == want
     for bad in (math.nan, math.inf):
         with pytest.raises((ValueError, OverflowError)):
             Converter(10.0, 12).read(bad)

@@ -73,19 +73,16 @@ def saturate(value: float, limit: float) -> float:
 
 
 def quantize(value: float, full_scale: float, bits: int) -> float:
-    """Mid-tread converter over [-full_scale, full_scale] with 2**bits codes, clipped at the ends."""
-    lsb = 2.0 * full_scale / (1 << bits)
-    code = math.floor(value / lsb + 0.5)
-    top = (1 << (bits - 1)) - 1
-    bottom = -(1 << (bits - 1))
-    code = top if code > top else (bottom if code < bottom else code)
-    return code * lsb
+    """Mid-tread converter over [-full_scale, full_scale] with 2**bits codes, clipped at the
+    ends (one reading; a converter read every sample is a :class:`Converter`)."""
+    return Converter(full_scale, bits).read(value)
 
 
 class Converter:
-    """quantize() of one converter, its step and code range worked out once (compiled: the
-    integer shifts and the step's division were most of a call, seven a sample); the same
-    value to the bit (the code is an integer-valued float, exact)."""
+    """A mid-tread converter, its step and code range worked out once (compiled: the integer
+    shifts and the step's division were most of a call, seven a sample). The code is
+    floor(value / lsb + 0.5) as an integer-valued float, exact: the value an integer code
+    gives, to the bit (test_valve_sensors); NaN and inf raise as math.floor does."""
 
     def __init__(self, full_scale: float, bits: int):
         self.lsb = 2.0 * full_scale / (1 << bits)

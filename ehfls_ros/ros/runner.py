@@ -39,24 +39,28 @@ DELIVER_WITHIN = 1.0  # s, at most, for the readers to acknowledge a process's l
 
 
 def deliver(nodes: Sequence[Node], within: float) -> bool:
-    """Wait until every reliable publisher of ``nodes`` has its messages acknowledged by its
-    readers, ``within`` s at most in all; whether they all were. A reliable writer destroyed
-    before that loses what it has not delivered: the plant's last status (its halt, said as
+    """Wait until every reliable publisher of ``nodes`` has what it published acknowledged by
+    its readers, ``within`` s at most in all; whether they all were (the topics that were
+    not, said on stderr). A reliable writer destroyed before that loses what it has not
+    delivered: the plant's last status (its halt, said as
     the run ends) was missing from the bag of one run in four, the controller's reaction to
     it there. A best-effort publisher answers at once; a reader that is stopped or killed
     costs the wait, never more than ``within``."""
     deadline = time.monotonic() + within
-    acked = True
-    try:
-        for n in nodes:
-            for pub in n.publishers:
-                left = max(0.0, deadline - time.monotonic())
-                acked = pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))) and acked
-    except Exception:  # the context already shut down (an error on the way out)
-        if rclpy.utilities.ok():
-            raise
-        return False
-    return acked
+    missing = []
+    for n in nodes:
+        for pub in n.publishers:
+            left = max(0.0, deadline - time.monotonic())
+            try:
+                acked = pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9)))
+            except Exception:  # a context shut down, a middleware error: on the way out, no raise
+                acked = False
+            if not acked:
+                missing.append(pub.topic_name)
+    if missing and rclpy.utilities.ok():
+        print(f"ehfls: not acknowledged by every reader within {within:g} s: "
+              f"{', '.join(sorted(set(missing)))}", file=sys.stderr)
+    return not missing
 
 
 def make_executor() -> Any:
