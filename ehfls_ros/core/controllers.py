@@ -384,21 +384,22 @@ class _FuzzyTerm:
                         + 2.0 * g[i] * sp * sp / (s * s)) / s
         return psi, dpsi, ddpsi
 
-    def xi_rate(self, z: float, psi: Vec, out: Vec | None = None) -> Vec:
-        """The weights' rate at ``z`` (projected), into ``out`` (as long as the weights;
-        None: a new one)."""
+    def rate_buffer(self) -> Vec:
+        """A vec for :meth:`xi_rate` to write into (as long as the weights)."""
+        return vec[float]([0.0] * len(self.xi0))
+
+    def xi_rate(self, z: float, psi: Vec, out: Vec) -> Vec:
+        """The weights' rate at ``z`` (projected), written into ``out`` and returned."""
         k = self.rate * z / self.weight
         lim, leak = self.limit, self.leakage
         xi, xi0 = self.xi, self.xi0
-        n = len(xi)
-        rate = vec[float]([0.0] * n) if out is None else out
-        for i in range(n):
+        for i in range(len(xi)):
             w = xi[i]
             r = k * psi[i] - leak * (w - xi0[i])
             if (w >= lim and r > 0.0) or (w <= -lim and r < 0.0):
                 r = 0.0
-            rate[i] = r
-        return rate
+            out[i] = r
+        return out
 
     def step(self, rate: Vec, dt: float) -> None:
         """The weights one sample on at ``rate``, in place."""
@@ -584,8 +585,11 @@ class Backstepping(CompiledLaw):
         self._hi = vec[float]([hi for _, hi in self.bounds])
         # update()'s law evaluation, filled in place each sample (law() makes a new one)
         self._out = LawOutput(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
-                              [vec[float]([0.0] * len(f.xi)) for f in self._fuzzy]
-                              if fuzzy else [])
+                              self._rate_buffers())
+
+    def _rate_buffers(self) -> list[Vec]:
+        """One vec per fuzzy term for its weights' rate (none without fuzzy terms)."""
+        return [f.rate_buffer() for f in self._fuzzy] if self.fuzzy else []
 
     @property
     def theta(self) -> list[float]:
@@ -654,11 +658,10 @@ class Backstepping(CompiledLaw):
         rho1 = k1 + R1p
         # time derivatives of the fuzzy terms through their adapting weights
         T1 = dT1 = rho1_w = 0.0
-        reuse = into is not None and self.fuzzy
-        xi_rates: list[Vec] = into.xi_rates if into is not None else []
+        xi_rates = into.xi_rates if into is not None else self._rate_buffers()
         if self.fuzzy:
             f1 = self._fuzzy[0]
-            xr1 = f1.xi_rate(z1, psi1, xi_rates[0] if reuse else None)
+            xr1 = f1.xi_rate(z1, psi1, xi_rates[0])
             T1 = _dot(xr1, psi1)
             rho1_w = _dot(xr1, dpsi1)
             # d/dt of the weight rate (projection frozen over the instant)
@@ -668,23 +671,17 @@ class Backstepping(CompiledLaw):
                 if xr1[i] != 0.0:
                     dT1 += (kz * (psi1[i] + z1 * dpsi1[i]) - f1.leakage * xr1[i]) * psi1[i]
             dT1 += rho1_w * s1
-            if not reuse:
-                xi_rates.append(xr1)
         R2, R2p, _, psi2, _ = self._robust(1, z2)
         rho2 = k2 + R2p
         T2 = 0.0
         if self.fuzzy:
-            xr2 = self._fuzzy[1].xi_rate(z2, psi2, xi_rates[1] if reuse else None)
+            xr2 = self._fuzzy[1].xi_rate(z2, psi2, xi_rates[1])
             T2 = _dot(xr2, psi2)
-            if not reuse:
-                xi_rates.append(xr2)
         N = kf * th2 * v + kf * t3 * F - kf * ae + s.ref_d2 - rho1 * s1 - T1 - c2 * z1 - k2 * z2 - R2
         z3 = kf * t1 * P - N
         R3, _, _, psi3, _ = self._robust(2, z3)
         if self.fuzzy:
-            xr3 = self._fuzzy[2].xi_rate(z3, psi3, xi_rates[2] if reuse else None)
-            if not reuse:
-                xi_rates.append(xr3)
+            self._fuzzy[2].xi_rate(z3, psi3, xi_rates[2])
         w2, w3 = c2, c2 * c3
         # adaptation (eqs. (31)-(33) re-derived, and theta_6): rates before projection
         ident5 = ident6 = 0.0
@@ -750,7 +747,7 @@ class Backstepping(CompiledLaw):
         w2, w3 = g.c2, g.c2 * g.c3
         v = 0.5 * out.z1**2 + 0.5 * out.z2**2 / w2 + 0.5 * out.z3**2 / w3
         if self.adaptive:
-            est_all = list(self._theta) if theta is None else theta
+            est_all = self.theta if theta is None else theta
             for est, true, gam in zip(est_all, true_theta, self.gamma):
                 if gam > 0:
                     v += 0.5 * (est - true) ** 2 / gam
