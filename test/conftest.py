@@ -45,7 +45,22 @@ def pytest_collection_modifyitems(config, items):
 OVERLOAD_SKIP = "the machine overloaded this realtime run"
 
 
+def _reason(report) -> str:
+    """A report's failure (its error lines, the assertion with its values) in one line."""
+    text = str(getattr(report, "longrepr", "") or "").strip()
+    lines = [line.strip()[1:].strip() for line in text.splitlines()
+             if line.strip().startswith("E ")]
+    return (" | ".join(lines) if lines else text.splitlines()[-1] if text else "")[:400]
+
+
 def pytest_terminal_summary(terminalreporter, exitstatus, config):
+    # a retried attempt's failure is otherwise not printed: a CI log that says "2 rerun"
+    # then says which assertion failed, so that a flake is found from the log it left
+    reruns = terminalreporter.stats.get("rerun", [])
+    if reruns:
+        terminalreporter.section("attempts that failed and were retried")
+        for r in reruns:
+            terminalreporter.write_line(f"{r.nodeid}: {_reason(r)}")
     skipped = [r for r in terminalreporter.stats.get("skipped", [])
                if OVERLOAD_SKIP in str(getattr(r, "longrepr", ""))]
     if not skipped:
