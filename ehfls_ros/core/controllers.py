@@ -22,6 +22,7 @@ from dataclasses import dataclass
 from typing import Final, NamedTuple, Protocol
 
 from librt.vecs import vec
+from mypy_extensions import mypyc_attr
 
 from .errors import ControllerError
 from .params import RigParams
@@ -31,6 +32,7 @@ from .schema import param, validate_fields
 from .valve import flow_gain, flow_voltage, load_flow, saturate, tanh
 
 
+@mypyc_attr(free_list_len=1)  # one made and one freed a sample: reuse its memory
 class ControlSample(SampleRecord):
     """One sensor sample as the controller sees it, with the reference and its derivatives;
     SI units, every field a float.
@@ -499,6 +501,7 @@ class _PressureEquation:
         return self.theta5 * k * psi5, self.theta6 * k * psi6
 
 
+@mypyc_attr(free_list_len=1)  # one made and one freed a sample: reuse its memory
 class LawOutput:
     """Everything one evaluation of the backstepping law computes (for update and for tests).
 

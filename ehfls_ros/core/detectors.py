@@ -42,7 +42,7 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 from librt.vecs import vec
-from mypy_extensions import i64
+from mypy_extensions import i64, mypyc_attr
 
 from .params import RigParams
 from .records import SampleRecord
@@ -98,6 +98,7 @@ class DetectorParams:
         validate_fields(self)
 
 
+@mypyc_attr(free_list_len=1)  # one made and one freed a sample: reuse its memory
 class Sensed(SampleRecord):
     """What the rig's controller reads at a sample (SI units): the force reference, the load
     cell, the load LVDT, P_L, the chamber pressures (NaN without their transducers), the

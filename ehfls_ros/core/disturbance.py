@@ -12,7 +12,7 @@ from typing import Final
 
 import numpy as np
 from librt.vecs import vec
-from mypy_extensions import trait
+from mypy_extensions import mypyc_attr, trait
 
 from .errors import ConfigError
 from .params import RigParams
@@ -108,6 +108,7 @@ class PositionProfile:
         return self.evaluate((start + np.arange(count)) * sample_time)
 
 
+@mypyc_attr(free_list_len=1)  # one made and one freed a sample: reuse its memory
 class DisturbanceSample(SampleRecord):
     """The disturbance cylinder at a sample instant: true motion and what its sensors give."""
 

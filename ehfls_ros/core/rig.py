@@ -15,6 +15,7 @@ from typing import Any, Final
 
 import numpy as np
 from librt.vecs import vec
+from mypy_extensions import mypyc_attr
 
 from .params import RigParams
 from .records import SampleRecord, doubles
@@ -31,6 +32,7 @@ NOISE_KEPT_BLOCKS: Final = 4
 _noise_blocks: dict[tuple[tuple[int, ...], int], vec[float]] = {}
 
 
+@mypyc_attr(free_list_len=1)  # one made and one freed a sample: reuse its memory
 class DisturbanceMotion(SampleRecord):
     """True motion of the disturbance cylinder at a sample instant (m, m/s, m/s^2)."""
 
@@ -42,6 +44,7 @@ class DisturbanceMotion(SampleRecord):
         self.acceleration = acceleration
 
 
+@mypyc_attr(free_list_len=1)  # one made and one freed a sample: reuse its memory
 class LoadMeasurement(SampleRecord):
     """What the load side's A/D delivers at a sample instant (SI units): force (N, + pushes
     the specimen), position and velocity of the load piston (m, m/s), load pressure P_L =

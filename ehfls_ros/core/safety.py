@@ -30,6 +30,7 @@ from pathlib import Path
 from typing import Final, NamedTuple
 
 from librt.vecs import vec
+from mypy_extensions import mypyc_attr
 
 from .detectors import DetectorParams, ErrorDetectors, Sensed
 from .errors import ConfigError
@@ -121,6 +122,7 @@ class Event(NamedTuple):
     action: str
 
 
+@mypyc_attr(free_list_len=1)  # one made and one freed a sample: reuse its memory
 class Readings(SampleRecord):
     """The channels the limit detectors watch, at one sample (N, m, Pa, m)."""
 
