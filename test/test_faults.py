@@ -305,3 +305,31 @@ def test_a_cleared_leak_leaves_the_cylinder(real_rig):
     hw.sample(1, still.true)
     hw.actuate(1, 0.0, still, 0.0)
     assert hw.plant.leak_factor == 1.0
+
+
+def test_the_offline_loops_reading_is_the_plant_nodes_sample_under_faults(real_rig):
+    """LoadHardware.read (the offline loop's) gives what sample() gives the plant node as
+    its readings, a dropped transducer's held value included; sample() adds what each
+    transducer published (None: dropped)."""
+    from ehfls_ros.core.disturbance import DisturbanceSample
+    from ehfls_ros.core.hardware import LoadHardware
+    from ehfls_ros.core.rig import DisturbanceMotion
+    from ehfls_ros.core.safety import SafetySupervisor, load_safety
+
+    faults = [Fault("force", "dropout", 0.0, 0.01, 0.01), Fault("pressure", "offset", 1e5, 0.0)]
+    a, b = (LoadHardware(real_rig, 4, SafetySupervisor(load_safety())) for _ in range(2))
+    for hw in (a, b):
+        hw.faults.replace(faults)
+    dropped = 0
+    for k in range(40):
+        moving = DisturbanceSample(DisturbanceMotion(1e-4 * k, 0.1, 0.0), 1e-4 * k, 0.1, 0.0)
+        reading, force, _, pressure = a.sample(k, moving.true)
+        assert b.read(k, moving.true) == reading and b.true_force == a.true_force
+        assert pressure == reading.pressure
+        if force is None:
+            dropped += 1
+        else:
+            assert force == reading.force
+        for hw in (a, b):
+            hw.actuate(k, 0.5, moving, 0.0)
+    assert dropped == 10

@@ -247,7 +247,8 @@ class PidVf(CompiledLaw):
         self.umax = rig.valve.max_voltage
         self.integral = 0.0
         self._de = 0.0
-        self._e_prev: float | None = None
+        self._e_prev = 0.0  # the error at the last sample (N), once ``_have_prev``
+        self._have_prev = False
         self._filter_pole = math.exp(-2.0 * math.pi * gains.derivative_cutoff * self.dt)
         # the gains as plain attributes (compiled: C fields, not dataclass lookups)
         self._kp, self._ki, self._kd = gains.kp, gains.ki, gains.kd
@@ -255,7 +256,7 @@ class PidVf(CompiledLaw):
 
     def _terms(self, s: ControlSample) -> tuple[float, float, float]:
         e = s.ref - s.force
-        if self._e_prev is None:
+        if not self._have_prev:
             de = 0.0
         else:
             a = self._filter_pole
@@ -265,7 +266,7 @@ class PidVf(CompiledLaw):
 
     def activate(self, sample: ControlSample | None, previous_command: float) -> None:
         self._de = 0.0
-        self._e_prev = None
+        self._e_prev, self._have_prev = 0.0, False
         self.integral = 0.0
         if sample is not None and self.gains.ki > 0.0:
             _, _, rest = self._terms(sample)
@@ -274,7 +275,7 @@ class PidVf(CompiledLaw):
     def update(self, s: ControlSample) -> float:
         ki = self._ki
         e, de, rest = self._terms(s)
-        self._de, self._e_prev = de, e
+        self._de, self._e_prev, self._have_prev = de, e, True
         self.integral += e * self.dt
         u = rest + ki * self.integral
         if ki > 0.0 and abs(u) > self.umax:
@@ -674,7 +675,9 @@ class Backstepping(CompiledLaw):
                 if xr1[i] != 0.0:
                     dT1 += (kz * (psi1[i] + z1 * dpsi1[i]) - f1.leakage * xr1[i]) * psi1[i]
             dT1 += rho1_w * s1
-        R2, R2p, _, psi2, _ = self._robust(1, z2)
+        # (each unused value a name of its own: one `_` for a float and a vec is an object,
+        # a float boxed per sample)
+        R2, R2p, _r2pp, psi2, _dpsi2 = self._robust(1, z2)
         rho2 = k2 + R2p
         T2 = 0.0
         if self.fuzzy:
@@ -682,7 +685,7 @@ class Backstepping(CompiledLaw):
             T2 = _dot(xr2, psi2)
         N = kf * th2 * v + kf * t3 * F - kf * ae + s.ref_d2 - rho1 * s1 - T1 - c2 * z1 - k2 * z2 - R2
         z3 = kf * t1 * P - N
-        R3, _, _, psi3, _ = self._robust(2, z3)
+        R3, _r3p, _r3pp, psi3, _dpsi3 = self._robust(2, z3)
         if self.fuzzy:
             self._fuzzy[2].xi_rate(z3, psi3, xi_rates[2])
         w2, w3 = c2, c2 * c3

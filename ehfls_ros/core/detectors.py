@@ -138,8 +138,8 @@ class _Ring:
 
     def __init__(self, n: int, fill: float = 0.0):
         self.buf = vec[float]([fill] * n)
-        self.n = n
-        self.i = 0
+        self.n: i64 = n  # i64: C integers compiled, where an int is a tagged Python int
+        self.i: i64 = 0
 
     def push(self, x: float) -> float:
         """Store ``x`` and return the value it displaced (the one ``n`` pushes ago)."""
@@ -147,7 +147,9 @@ class _Ring:
         old = self.buf[i]
         self.buf[i] = x
         i += 1
-        self.i = i if i < self.n else 0  # (i + 1) % n without a division: eight rings a sample
+        if i >= self.n:  # (i + 1) % n without a division: eight rings a sample (a statement:
+            i = 0        # `i if i < n else 0` joins i64 with an int literal, a boxed object)
+        self.i = i
         return old
 
 
@@ -157,12 +159,13 @@ class _Sustained:
     sample), the band a band-for-time check would have needed not to trip."""
 
     def __init__(self, n: int):
-        self.n = max(1, n)
-        self.cap = self.n + 1  # the queue holds at most n + 1 entries, for one push
+        self.n: i64 = max(1, n)
+        self.cap: i64 = self.n + 1  # the queue holds at most n + 1 entries, for one push
         self.idx = vec[i64]([0] * self.cap)
         self.val = vec[float]([0.0] * self.cap)
-        self.head = self.size = 0
-        self.i = 0
+        self.head: i64 = 0
+        self.size: i64 = 0
+        self.i: i64 = 0
         self.peak = 0.0
 
     def push(self, x: float) -> None:
@@ -181,7 +184,9 @@ class _Sustained:
         val[tail] = x
         size += 1
         if idx[head] <= self.i - self.n:
-            head = head + 1 if head + 1 < cap else 0
+            head += 1
+            if head >= cap:
+                head = 0
             size -= 1
         self.head, self.size = head, size
         self.i += 1
@@ -217,45 +222,47 @@ class ErrorDetectors:
         self.kq = flow_gain(valve)
         wn = 2.0 * math.pi * valve.spool_natural_frequency
         self.wn2, self.zw = wn * wn, 2.0 * valve.spool_damping_ratio * wn
-        self.spool_substeps = max(1, math.ceil(wn * dt / 0.05))
+        self.spool_substeps: i64 = max(1, math.ceil(wn * dt / 0.05))
         self.spool = self.spool_rate = 0.0
         # following error
-        self.n_follow = _samples(p.following_time, dt)
-        self.c_follow = 0
+        # the counts as i64 (C integers compiled; an int is a tagged Python int)
+        self.n_follow: i64 = _samples(p.following_time, dt)
+        self.c_follow: i64 = 0
         # force consistency: exponentially weighted least squares of F on d = x + x_ex
-        self.n_cons = _samples(p.consistency_time, dt)
-        self.c_cons = 0
+        self.n_cons: i64 = _samples(p.consistency_time, dt)
+        self.c_cons: i64 = 0
         self.mem = max(1.0, p.consistency_memory / dt)
         self.w = self.sd = self.sdd = self.sf = self.sdf = 0.0
-        self.last_r: float | None = None
+        self.last_r = 0.0  # the residual at the last sample (N), once ``have_r``
+        self.have_r = False
         self.noise_ms = 0.0
         self.noise_alpha = min(1.0, dt / p.noise_window)
-        self.noise_warmup = 2 * round(1.0 / self.noise_alpha)  # samples before it is checked
+        self.noise_warmup: i64 = 2 * round(1.0 / self.noise_alpha)  # samples before it is checked
         self.noisy = False
         # pressure flow: window sums
-        self.n_win = max(2, round(p.flow_window / dt))
+        self.n_win: i64 = max(2, round(p.flow_window / dt))
         self.q_ring = _Ring(self.n_win)
         self.qabs_ring = _Ring(self.n_win)
         self.p_ring = _Ring(self.n_win)
         self.x_hist = _Ring(self.n_win)
         self.pl_hist = _Ring(self.n_win)
         self.q_sum = self.qabs_sum = self.p_sum = 0.0
-        self.floor = p.flow_floor * valve.rated_flow * self.n_win * dt
+        self.floor = p.flow_floor * valve.rated_flow * float(self.n_win) * dt
         f = self.floor  # the ridges the least squares are drawn to the design values by
         self._ridge_g, self._ridge_c = 10.0 * f * f, 10.0 * (f / self.compliance) ** 2
-        self.n_flow = _samples(p.flow_time, dt)
-        self.c_flow = 0
+        self.n_flow: i64 = _samples(p.flow_time, dt)
+        self.c_flow: i64 = 0
         self.flow_mem = max(1.0, p.flow_memory / dt)
         self.flow_warmup = max(1.0, min(0.2 / dt, self.flow_mem))  # 0.2 s of learning first
         self.f_w = self.f_qq = self.f_qp = self.f_pp = self.f_qy = self.f_py = 0.0
         # disturbance: box * box of the acceleration against the LVDT's second difference
-        self.n_acc = max(1, round(p.accel_window / dt))
+        self.n_acc: i64 = max(1, round(p.accel_window / dt))
         self.a_ring = _Ring(self.n_acc)
         self.b1_ring = _Ring(self.n_acc)
         self.xd_ring = _Ring(2 * self.n_acc)
         self.b1 = self.b2 = 0.0
         self.acc_bad = False
-        self.k = 0
+        self.k: i64 = 0
         self.prev: Sensed | None = None
         # the largest value of each statistic once checked (how close a run came to its band;
         # for the band-for-time checks, the largest value kept for their time)
@@ -322,7 +329,7 @@ class ErrorDetectors:
                                     self._p_consistency_action))
             else:
                 self.c_cons = 0
-        if inside or self.c_cons > self.n_cons + self.mem or self.w < 100.0:
+        if inside or float(self.c_cons) > float(self.n_cons) + self.mem or self.w < 100.0:
             # learn while consistent; a lasting disagreement (beyond the memory) is the rig's
             # new state, and the first 100 samples set the estimate up
             a = 1.0 if self.w + 1.0 < self.mem else 1.0 - 1.0 / self.mem  # a growing window first
@@ -331,7 +338,7 @@ class ErrorDetectors:
             self.sdd = a * self.sdd + d * d
             self.sf = a * self.sf + s.force
             self.sdf = a * self.sdf + d * s.force
-        if self._p_noise_band > 0.0 and self.last_r is not None:
+        if self._p_noise_band > 0.0 and self.have_r:
             dr = r - self.last_r
             self.noise_ms += self.noise_alpha * (dr * dr - self.noise_ms)
             rms = math.sqrt(self.noise_ms)
@@ -343,7 +350,7 @@ class ErrorDetectors:
                 self.noisy = True
             elif rms < 0.8 * self._p_noise_band:
                 self.noisy = False
-        self.last_r = r
+        self.last_r, self.have_r = r, True
         # -- the pressure equation over a window
         if prev is not None:
             q = self._valve_flow(valve, prev)
@@ -407,7 +414,8 @@ class ErrorDetectors:
                     out.append(Trip("pressure_flow", rel, self._p_flow_band, self._p_flow_action))
             else:
                 self.c_flow = 0
-        if inside or self.c_flow > self.n_flow + self.flow_mem or self.f_w < self.flow_warmup:
+        lasting = float(self.c_flow) > float(self.n_flow) + self.flow_mem
+        if inside or lasting or self.f_w < self.flow_warmup:
             a = 1.0 if self.f_w + 1.0 < self.flow_mem else 1.0 - 1.0 / self.flow_mem
             self.f_w = a * self.f_w + 1.0
             self.f_qq = a * self.f_qq + qw * qw
@@ -419,7 +427,7 @@ class ErrorDetectors:
     def _valve_flow(self, u: float, prev: Sensed) -> float:
         """The design valve's load flow over the last interval for voltage ``u`` (m^3/s):
         its spool (second order) advanced, the drops from the chamber pressures when read."""
-        h = self.dt / self.spool_substeps
+        h = self.dt / float(self.spool_substeps)
         s, sd = self.spool, self.spool_rate
         for _step in range(self.spool_substeps):  # semi-implicit Euler, wn h <= 0.05
             sd += h * (self.wn2 * (u - s) - self.zw * sd)

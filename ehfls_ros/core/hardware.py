@@ -36,6 +36,8 @@ class LoadHardware:
         fx = rig.effects
         self._in_transit: list[float | None] = [None] * fx.command_delay
         self._first_in_time = fx.command_start
+        # what each transducer gave at the last sample under faults (None: dropped)
+        self._given: tuple[float | None, float | None, float | None] = (None, None, None)
 
     @property
     def started(self) -> bool:
@@ -48,6 +50,14 @@ class LoadHardware:
         the interlocks, the detectors and the controller take; a dropped one held) and the
         force, position and pressure each transducer gives (None: dropped, no message). The
         rig starts at rest, the sensor unloaded, wherever the disturbance cylinder is."""
+        m = self.read(k, dist)
+        if not self.faults.faults:
+            return m, m.force, m.position, m.pressure
+        return m, self._given[0], self._given[1], self._given[2]
+
+    def read(self, k: int, dist: DisturbanceMotion) -> LoadMeasurement:
+        """:meth:`sample`'s readings alone (the offline loop's: what each transducer gives
+        matters only to the plant node, and boxes three floats a sample)."""
         plant = self.plant
         if self.reading is None:
             plant.reset(dist)
@@ -56,12 +66,12 @@ class LoadHardware:
         self.true_force = plant.true_force()
         if not self.faults.faults:
             self.reading = m
-            return m, m.force, m.position, m.pressure
+            return m
         if abs(self.true_force) > self.peak_true_force:
             self.peak_true_force = abs(self.true_force)
-        self.reading, force, pos, pres = self.faults.load_readings(k * self.dt, m,
-                                                                    self.reading or m)
-        return self.reading, force, pos, pres
+        reading, force, pos, pres = self.faults.load_readings(k * self.dt, m, self.reading or m)
+        self.reading, self._given = reading, (force, pos, pres)
+        return reading
 
     def actuate(self, k: int, command: float | None, dist: DisturbanceSample, reference: float,
                 silent: float | None = None, lag: float | None = None) -> tuple[Event, ...]:

@@ -283,9 +283,9 @@ class LoadRig(Rk4System):
         self._x_ex = dist.position
         self._vel_filter.reset(self.x)
 
-    def true_force(self, x_ex: float | None = None) -> float:
-        x_ex = self._x_ex if x_ex is None else x_ex
-        return self._kf * dead_band(self.x + x_ex, self._half_gap)
+    def true_force(self) -> float:
+        """The specimen's force now (N)."""
+        return self._kf * dead_band(self.x + self._x_ex, self._half_gap)
 
     def state(self) -> tuple[float, float, float, float, float]:
         return (self.x, self.v, self.p, self.s, self.sd)

@@ -171,34 +171,40 @@ class SafetySupervisor:
         self._same = [0, 0, 0]  # force, stroke, pressure: samples equal to the one before
         self._disagree = 0
 
-    def _plausibility(self, k: int, r: Readings) -> list[Event]:
-        out: list[Event] = []
+    def _plausibility(self, k: int, r: Readings, new: list[Event] | None
+                      ) -> list[Event] | None:
+        """``new`` with the plausibility checks' trips at sample k added, if any (a list is
+        made only for a trip, as in :meth:`_limit`)."""
         last = self._last
         self._last = r
         if self._stuck_samples and last is not None:
-            self._stuck(k, 0, r.force, last.force, out)
-            self._stuck(k, 1, r.stroke, last.stroke, out)
-            self._stuck(k, 2, r.pressure, last.pressure, out)
+            new = self._stuck(k, 0, r.force, last.force, new)
+            new = self._stuck(k, 1, r.stroke, last.stroke, new)
+            new = self._stuck(k, 2, r.pressure, last.pressure, new)
         if self._sign_samples and self.piston_area is not None:
             cyl = self.piston_area * r.pressure
             m = self._sign_min
             if (r.force > m and cyl < -m) or (r.force < -m and cyl > m):
                 self._disagree += 1
                 if self._disagree == self._sign_samples:
-                    out.append(Event(k, "force_pressure_sign", r.force, cyl, self._sign_action))
+                    new = (new or []) + [Event(k, "force_pressure_sign", r.force, cyl,
+                                               self._sign_action)]
             else:
                 self._disagree = 0
-        return out
+        return new
 
-    def _stuck(self, k: int, i: int, value: float, last: float, out: list[Event]) -> None:
-        """Channel ``i`` of CHANNELS at ``value``, ``last`` the sample before."""
+    def _stuck(self, k: int, i: int, value: float, last: float, new: list[Event] | None
+               ) -> list[Event] | None:
+        """Channel ``i`` of CHANNELS at ``value``, ``last`` the sample before: ``new`` with
+        its trip added, if it trips."""
         if value == last:
             self._same[i] += 1
             if self._same[i] + 1 == self._stuck_samples:
-                out.append(Event(k, f"{CHANNELS[i]}_stuck", value, float(self._stuck_samples),
-                                 self._stuck_action))
+                return (new or []) + [Event(k, f"{CHANNELS[i]}_stuck", value,
+                                            float(self._stuck_samples), self._stuck_action)]
         else:
             self._same[i] = 0
+        return new
 
     def step(self, k: int, command: float | None, applied_before: float,
              readings: Readings | None, silent: float | None = None,
@@ -237,9 +243,7 @@ class SafetySupervisor:
             new = self._limit(k, 1, readings.stroke, new)
             new = self._limit(k, 2, readings.pressure, new)
             new = self._limit(k, 3, readings.disturbance_stroke, new)
-            found = self._plausibility(k, readings)
-            if found:
-                new = (new or []) + found
+            new = self._plausibility(k, readings, new)
         if sensed is not None and self.detectors is not None:
             trips = self.detectors.step(sensed, applied_before)
             if trips:
@@ -267,7 +271,7 @@ class SafetySupervisor:
                 self._violating.add(name)
                 bound = lower if v < lower else upper
                 return (new or []) + [Event(k, name, v, bound, self._action[i])]
-        elif self._violating:
+        elif len(self._violating):  # (a set's truth is a Python call; its len is not)
             self._violating.discard(CHANNELS[i])
         return new
 

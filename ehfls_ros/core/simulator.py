@@ -164,7 +164,7 @@ class ClosedLoop:
     def sense(self) -> tuple[ControlSample, DisturbanceSample]:
         """Sample the disturbance cylinder and the load side at t_k (what the A/D delivers)."""
         d = self.dist.sample()
-        m = self.hw.sample(self.k, d.true)[0]  # (in the graph a dropped reading is no message)
+        m = self.hw.read(self.k, d.true)  # (in the graph a dropped reading is no message)
         if self.dist_faults.faults:
             t = self.k * self.dt
             got = self.dist_faults.sensor("disturbance", t, d.position)
