@@ -87,3 +87,38 @@ def test_closed_loop_never_applies_nan(ideal_rig, gains, experiment):
     loop = ClosedLoop(ideal_rig, experiment, "random", 0, Broken())
     _, d = loop.sense()
     assert loop.actuate(math.nan, d) == 0.0
+
+
+def test_the_fuzzy_basis_gives_psi_its_derivatives_and_the_weights_sums(real_rig, gains):
+    """basis(z, order): psi sums to 1, psi' and psi'' are psi's z-derivatives (central
+    differences), and value, slope, curvature are xi^T psi, xi^T psi', xi^T psi'' summed in
+    index order, to the bit (0 beyond ``order``)."""
+    law = make_from_config("nafbc", real_rig, gains)
+    assert isinstance(law, Backstepping)
+    rng = np.random.default_rng(5)
+    for term in law._fuzzy:
+        term.xi = type(term.xi)(rng.uniform(-1.0, 1.0, len(term.xi)) * term.limit)
+        eps = term.sigma
+        for z in (-3.7 * eps, -0.2 * eps, 0.0, 0.45 * eps, 2.9 * eps, 40.0 * eps):
+            for order in (0, 1, 2):
+                psi, dpsi, ddpsi = (list(v) for v in term.basis(z, order))
+                got = (term.value, term.slope, term.curvature)
+                assert sum(psi) == pytest.approx(1.0, rel=1e-12)
+                want = []
+                for vals in (psi, dpsi, ddpsi):
+                    total = 0.0
+                    for w, p in zip(term.xi, vals):
+                        total += w * p
+                    want.append(total)
+                assert got == tuple(want[:order + 1]) + (0.0,) * (2 - order)
+                assert len(dpsi) == (len(psi) if order >= 1 else 0)
+                assert len(ddpsi) == (len(psi) if order >= 2 else 0)
+                if order == 2 and abs(z) < 10 * eps:
+                    h = 1e-4 * eps
+                    up, down = (list(term.basis(z + dz, 0)[0]) for dz in (h, -h))
+                    assert dpsi == pytest.approx([(a - b) / (2 * h) for a, b in zip(up, down)],
+                                                 rel=1e-5, abs=1e-9 / eps)
+                    centre = list(term.basis(z, 0)[0])
+                    assert ddpsi == pytest.approx(
+                        [(a - 2 * c + b) / (h * h) for a, c, b in zip(up, centre, down)],
+                        rel=1e-3, abs=1e-5 / eps ** 2)

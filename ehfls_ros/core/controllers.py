@@ -302,13 +302,6 @@ Vec = vec[float]  # librt's packed array of doubles: compiled, its items are C l
 _NONE: Final[Vec] = vec[float]()  # an order basis() did not compute (never written)
 
 
-def _dot(a: Vec, b: Vec) -> float:
-    total = 0.0
-    for i in range(len(a)):
-        total += a[i] * b[i]
-    return total
-
-
 class _FuzzyTerm:
     """Adaptive fuzzy system R(z) = xi^T psi(z) (eqs. (36)-(40)).
 
@@ -330,8 +323,9 @@ class _FuzzyTerm:
         self.rate, self.weight, self.leakage = rate, weight, leakage
         # basis()'s buffers
         zeros = [0.0] * n
-        self._d, self._d2, self._g, self._psi = (vec[float](zeros), vec[float](zeros),
-                                                 vec[float](zeros), vec[float](zeros))
+        self._g, self._psi = vec[float](zeros), vec[float](zeros)
+        self.value = self.slope = self.curvature = 0.0  # R, R', R'' at basis()'s last z
+        self.rate_along = 0.0  # xi_rate()'s last rate along psi
         self._gp, self._dpsi, self._gpp, self._ddpsi = (vec[float](zeros), vec[float](zeros),
                                                         vec[float](zeros), vec[float](zeros))
 
@@ -340,51 +334,84 @@ class _FuzzyTerm:
 
     def basis(self, z: float, order: int) -> tuple[Vec, Vec, Vec]:
         """psi(z) and its derivatives in z up to ``order`` (the others empty): the term's
-        own buffers, overwritten by its next call.
+        own buffers, overwritten by its next call. ``value``, ``slope`` and ``curvature``
+        are then R(z) = xi^T psi and its z-derivatives at the weights ``xi`` (0 beyond
+        ``order``).
 
         With g_l = exp(-d_l^2 / 2), d_l = (z - c_l) / sigma and S = sum g_l: psi = g / S and
-        the quotient rule for psi' and psi''. Plain indexed loops into lists allocated once:
+        the quotient rule for psi' and psi''. Plain indexed loops into vecs allocated once:
         this runs three times per sample, and compiled (mypyc) they stay unboxed floats.
+        Each value is computed where it is used (d_l again rather than stored and loaded,
+        the weights' sums in the pass that makes psi): a vec's item is a bounds-checked
+        load, and the operations and their order are the same.
         """
         sig = self.sigma
         centres = self.centres
+        xi = self.xi
         n = len(centres)
-        d, d2, g, psi = self._d, self._d2, self._g, self._psi
+        g, psi = self._g, self._psi
         m = math.inf
         for i in range(n):
             x = (z - centres[i]) / sig
-            d[i] = x
-            d2[i] = x * x
             if x * x < m:
                 m = x * x
-        s = 0.0
-        for i in range(n):
-            y = math.exp(-0.5 * (d2[i] - m))  # the common factor exp(-m/2) cancels in psi
-            g[i] = y
-            s += y
-        for i in range(n):
-            psi[i] = g[i] / s
+        s = r = 0.0
         if order == 0:
+            for i in range(n):
+                x = (z - centres[i]) / sig
+                y = math.exp(-0.5 * (x * x - m))  # the common factor exp(-m/2) cancels in psi
+                g[i] = y
+                s += y
+            for i in range(n):
+                p = g[i] / s
+                psi[i] = p
+                r += xi[i] * p
+            self.value, self.slope, self.curvature = r, 0.0, 0.0
             return psi, _NONE, _NONE
         gp, dpsi = self._gp, self._dpsi
-        sp = 0.0
-        for i in range(n):
-            y = -d[i] / sig * g[i]
-            gp[i] = y
-            sp += y
-        for i in range(n):
-            dpsi[i] = (gp[i] - g[i] * sp / s) / s
+        sp = rp = 0.0
         if order == 1:
+            for i in range(n):
+                x = (z - centres[i]) / sig
+                y = math.exp(-0.5 * (x * x - m))
+                g[i] = y
+                s += y
+                yp = -x / sig * y
+                gp[i] = yp
+                sp += yp
+            for i in range(n):
+                y, w = g[i], xi[i]
+                p = y / s
+                dp = (gp[i] - y * sp / s) / s
+                psi[i], dpsi[i] = p, dp
+                r += w * p
+                rp += w * dp
+            self.value, self.slope, self.curvature = r, rp, 0.0
             return psi, dpsi, _NONE
         gpp, ddpsi = self._gpp, self._ddpsi
-        spp = 0.0
+        spp = rpp = 0.0
         for i in range(n):
-            y = (d2[i] - 1.0) / (sig * sig) * g[i]
-            gpp[i] = y
-            spp += y
+            x = (z - centres[i]) / sig
+            d2 = x * x
+            y = math.exp(-0.5 * (d2 - m))
+            g[i] = y
+            s += y
+            yp = -x / sig * y
+            gp[i] = yp
+            sp += yp
+            ypp = (d2 - 1.0) / (sig * sig) * y
+            gpp[i] = ypp
+            spp += ypp
         for i in range(n):
-            ddpsi[i] = (gpp[i] - 2.0 * gp[i] * sp / s - g[i] * spp / s
-                        + 2.0 * g[i] * sp * sp / (s * s)) / s
+            y, yp, w = g[i], gp[i], xi[i]
+            p = y / s
+            dp = (yp - y * sp / s) / s
+            ddp = (gpp[i] - 2.0 * yp * sp / s - y * spp / s + 2.0 * y * sp * sp / (s * s)) / s
+            psi[i], dpsi[i], ddpsi[i] = p, dp, ddp
+            r += w * p
+            rp += w * dp
+            rpp += w * ddp
+        self.value, self.slope, self.curvature = r, rp, rpp
         return psi, dpsi, ddpsi
 
     def rate_buffer(self) -> Vec:
@@ -392,16 +419,21 @@ class _FuzzyTerm:
         return vec[float]([0.0] * len(self.xi0))
 
     def xi_rate(self, z: float, psi: Vec, out: Vec) -> Vec:
-        """The weights' rate at ``z`` (projected), written into ``out`` and returned."""
+        """The weights' rate at ``z`` (projected), written into ``out`` and returned;
+        ``rate_along`` is then its product with ``psi`` (xi_dot^T psi, R's rate through
+        its weights, summed in the same pass)."""
         k = self.rate * z / self.weight
         lim, leak = self.limit, self.leakage
         xi, xi0 = self.xi, self.xi0
+        along = 0.0
         for i in range(len(xi)):
-            w = xi[i]
-            r = k * psi[i] - leak * (w - xi0[i])
+            w, p = xi[i], psi[i]
+            r = k * p - leak * (w - xi0[i])
             if (w >= lim and r > 0.0) or (w <= -lim and r < 0.0):
                 r = 0.0
             out[i] = r
+            along += r * p
+        self.rate_along = along
         return out
 
     def step(self, rate: Vec, dt: float) -> None:
@@ -626,9 +658,8 @@ class Backstepping(CompiledLaw):
             r, rp, rpp = self._tanh[j].eval(z)
             return r, rp, rpp, _NONE, _NONE
         f = self._fuzzy[j]
-        psi, dpsi, ddpsi = f.basis(z, 2 - j)
-        return (_dot(f.xi, psi), _dot(f.xi, dpsi) if len(dpsi) else 0.0,
-                _dot(f.xi, ddpsi) if len(ddpsi) else 0.0, psi, dpsi)
+        psi, dpsi, _ddpsi = f.basis(z, 2 - j)
+        return f.value, f.slope, f.curvature, psi, dpsi
 
     def law(self, s: ControlSample, theta: list[float] | None = None,
             xis: Sequence[Sequence[float]] | None = None) -> LawOutput:
@@ -666,14 +697,16 @@ class Backstepping(CompiledLaw):
         if self.fuzzy:
             f1 = self._fuzzy[0]
             xr1 = f1.xi_rate(z1, psi1, xi_rates[0])
-            T1 = _dot(xr1, psi1)
-            rho1_w = _dot(xr1, dpsi1)
-            # d/dt of the weight rate (projection frozen over the instant)
+            T1 = f1.rate_along
+            # rho1_w = xi_dot^T psi', and d/dt of the weight rate (projection frozen over the
+            # instant), in one pass
             kz = f1.rate / f1.weight * s1
-            dT1 = 0.0
+            rho1_w = dT1 = 0.0
             for i in range(len(xr1)):
-                if xr1[i] != 0.0:
-                    dT1 += (kz * (psi1[i] + z1 * dpsi1[i]) - f1.leakage * xr1[i]) * psi1[i]
+                r, p, dp = xr1[i], psi1[i], dpsi1[i]
+                rho1_w += r * dp
+                if r != 0.0:
+                    dT1 += (kz * (p + z1 * dp) - f1.leakage * r) * p
             dT1 += rho1_w * s1
         # (each unused value a name of its own: one `_` for a float and a vec is an object,
         # a float boxed per sample)
@@ -681,8 +714,9 @@ class Backstepping(CompiledLaw):
         rho2 = k2 + R2p
         T2 = 0.0
         if self.fuzzy:
-            xr2 = self._fuzzy[1].xi_rate(z2, psi2, xi_rates[1])
-            T2 = _dot(xr2, psi2)
+            f2 = self._fuzzy[1]
+            f2.xi_rate(z2, psi2, xi_rates[1])
+            T2 = f2.rate_along
         N = kf * th2 * v + kf * t3 * F - kf * ae + s.ref_d2 - rho1 * s1 - T1 - c2 * z1 - k2 * z2 - R2
         z3 = kf * t1 * P - N
         R3, _r3p, _r3pp, psi3, _dpsi3 = self._robust(2, z3)
