@@ -100,6 +100,16 @@ def test_the_fuzzy_basis_gives_psi_its_derivatives_and_the_weights_sums(real_rig
         term.xi = type(term.xi)(rng.uniform(-1.0, 1.0, len(term.xi)) * term.limit)
         eps = term.sigma
         for z in (-3.7 * eps, -0.2 * eps, 0.0, 0.45 * eps, 2.9 * eps, 40.0 * eps):
+            full = [list(v) for v in term.basis(z, 2)]
+            # each order's psi, and order 1's psi', are order 2's to the bit
+            assert list(term.basis(z, 0)[0]) == full[0]
+            assert [list(v) for v in term.basis(z, 1)[:2]] == full[:2]
+            # the weights' rate, and its sum along psi
+            out = term.xi_rate(0.3 * eps, term.basis(z, 0)[0], term.rate_buffer())
+            total = 0.0
+            for r, p in zip(out, full[0]):
+                total += r * p
+            assert term.rate_along == total
             for order in (0, 1, 2):
                 psi, dpsi, ddpsi = (list(v) for v in term.basis(z, order))
                 got = (term.value, term.slope, term.curvature)
@@ -122,3 +132,22 @@ def test_the_fuzzy_basis_gives_psi_its_derivatives_and_the_weights_sums(real_rig
                     assert ddpsi == pytest.approx(
                         [(a - 2 * c + b) / (h * h) for a, c, b in zip(up, centre, down)],
                         rel=1e-3, abs=1e-5 / eps ** 2)
+
+
+def test_the_law_at_given_weights_changes_nothing_and_rejects_a_wrong_count(real_rig, gains):
+    """law(s, xis=...) evaluates at the given fuzzy weights and restores the law's own; at
+    its own weights it is law(s) to the bit; a term given more or fewer weights than it has
+    sets is a clear error that leaves the weights as they were."""
+    law = make_from_config("nafbc", real_rig, gains)
+    assert isinstance(law, Backstepping)
+    s = control_sample()
+    own = law.fuzzy_weights
+    plain = law.law(s)
+    assert law.law(s, xis=own).flow == plain.flow
+    other = [[w + 0.1 * law._fuzzy[j].limit for w in ws] for j, ws in enumerate(own)]
+    assert law.law(s, xis=other).flow != plain.flow
+    assert law.fuzzy_weights == own
+    short = [own[0], own[1][:-1], own[2]]
+    with pytest.raises(ControllerError, match=r"xis\[1\] has 6 weights; fuzzy term 2 has 7 sets"):
+        law.law(s, xis=short)
+    assert law.fuzzy_weights == own and law.law(s).flow == plain.flow

@@ -321,15 +321,18 @@ def test_the_offline_loops_reading_is_the_plant_nodes_sample_under_faults(real_r
     for hw in (a, b):
         hw.faults.replace(faults)
     dropped = 0
+    last = None
     for k in range(40):
         moving = DisturbanceSample(DisturbanceMotion(1e-4 * k, 0.1, 0.0), 1e-4 * k, 0.1, 0.0)
-        reading, force, _, pressure = a.sample(k, moving.true)
+        reading, force, position, pressure = a.sample(k, moving.true)
         assert b.read(k, moving.true) == reading and b.true_force == a.true_force
-        assert pressure == reading.pressure
-        if force is None:
+        assert (position, pressure) == (reading.position, reading.pressure)
+        if force is None:  # dropped: no message, the reading held
             dropped += 1
+            assert last is not None and reading.force == last.force
         else:
             assert force == reading.force
+        last = reading
         for hw in (a, b):
             hw.actuate(k, 0.5, moving, 0.0)
     assert dropped == 10

@@ -324,10 +324,12 @@ class _FuzzyTerm:
         # basis()'s buffers
         zeros = [0.0] * n
         self._g, self._psi = vec[float](zeros), vec[float](zeros)
-        self.value = self.slope = self.curvature = 0.0  # R, R', R'' at basis()'s last z
-        self.rate_along = 0.0  # xi_rate()'s last rate along psi
         self._gp, self._dpsi, self._gpp, self._ddpsi = (vec[float](zeros), vec[float](zeros),
                                                         vec[float](zeros), vec[float](zeros))
+        # what the last basis() and xi_rate() computed at the weights then installed (the
+        # law reads them in the same evaluation): R, R', R'' and xi_dot^T psi
+        self.value = self.slope = self.curvature = 0.0
+        self.rate_along = 0.0
 
     def reset(self) -> None:
         self.xi = vec[float](self.xi0)
@@ -534,7 +536,6 @@ class _PressureEquation:
         return self.theta5 * k * psi5, self.theta6 * k * psi6
 
 
-@mypyc_attr(free_list_len=1)  # one made and one freed a sample: reuse its memory
 class LawOutput:
     """Everything one evaluation of the backstepping law computes (for update and for tests).
 
@@ -664,12 +665,28 @@ class Backstepping(CompiledLaw):
     def law(self, s: ControlSample, theta: list[float] | None = None,
             xis: Sequence[Sequence[float]] | None = None) -> LawOutput:
         """Evaluate the law at one sample without changing any state (``theta``, ``xis``:
-        estimates and fuzzy weights to evaluate it at instead of its own)."""
-        return self._law(s, theta, xis, None)
+        estimates and fuzzy weights to evaluate it at instead of its own; a term's weights
+        as many as its sets)."""
+        if xis is None:
+            return self._law(s, theta, None)
+        given = [vec[float](x) for x in xis]
+        for j, (f, w) in enumerate(zip(self._fuzzy, given)):
+            if len(w) != len(f.xi0):
+                raise ControllerError(f"xis[{j}] has {len(w)} weights; fuzzy term {j + 1} "
+                                      f"has {len(f.xi0)} sets")
+        saved = [f.xi for f in self._fuzzy]
+        try:
+            for f, w in zip(self._fuzzy, given):
+                f.xi = w
+            return self._law(s, theta, None)
+        finally:
+            for f, own in zip(self._fuzzy, saved):
+                f.xi = own
 
-    def _law(self, s: ControlSample, theta: list[float] | None,
-             xis: Sequence[Sequence[float]] | None, into: LawOutput | None) -> LawOutput:
-        """law(), into ``into`` (its xi_rates' buffers included) when given."""
+    def _law(self, s: ControlSample, theta: list[float] | None, into: LawOutput | None
+             ) -> LawOutput:
+        """law() at the terms' own weights, into ``into`` (its xi_rates' buffers included)
+        when given."""
         n = self.nom
         if theta is None:
             own = self._theta
@@ -678,10 +695,6 @@ class Backstepping(CompiledLaw):
             th2, th4, th5, th6 = theta
         if self.stiffness:
             th4 = self._area * th6  # theta_4 = A_p theta_6: the piston area is geometry
-        if xis is not None:
-            saved = [f.xi for f in self._fuzzy]
-            for f, given in zip(self._fuzzy, xis):
-                f.xi = vec[float](given)
         kf, t1, t3 = n.kf, n.theta1, n.theta3
         k1, k2, k3, c2, c3 = self._k1, self._k2, self._k3, self._c2, self._c3
         F, v, P = s.force, s.velocity, s.pressure
@@ -746,9 +759,6 @@ class Backstepping(CompiledLaw):
             - rho1dot * s1 - rho1 * s1dot - dT1 - c2 * s1 - rho2 * z2dot - T2
         )
         flow = (Ndot + kf * t1 * (th4 * v + th5 * P) - c3 * z2 - k3 * z3 - R3) / (kf * t1 * th6)
-        if xis is not None:
-            for f, own in zip(self._fuzzy, saved):
-                f.xi = own
         th6_rate = self._theta6_rate(flow - self._area * v, z3, th6, ident6)
         if into is None:
             return LawOutput(flow, z1, z2, z3, R1, R2, R3, th2_rate, th4_rate, th5_rate,
@@ -798,7 +808,7 @@ class Backstepping(CompiledLaw):
                             self.nom.supply_pressure)
 
     def update(self, s: ControlSample) -> float:
-        out = self._law(s, None, None, self._out)
+        out = self._law(s, None, self._out)
         u = self._voltage(out.flow, s)
         blending = self._blend_left > 0
         if blending:
