@@ -63,9 +63,12 @@ def main() -> int:
         simulated = len(study.outcomes) * exp.duration
         print(f"{len(study.outcomes)} runs, {simulated:.0f} simulated s in {study.wall_time_s:.1f} s "
               f"wall on {a.jobs} job(s) (target {TARGET_S:.0f} s; core compiled: {native_active()})")
+    # read once, before anything else forks: platform.processor() runs `uname -p` in a
+    # forked child whose peak is this process's size, which the children's peak then says
+    memory = _memory()
     floors.append(python_loop_s())
     print(f"machine floor (2e7 additions): {floors[0]:.2f} s before, {floors[1]:.2f} s after")
-    print("peak resident memory: " + ", ".join(f"{k} {v:.0f} MB" for k, v in _memory().items()))
+    print("peak resident memory: " + ", ".join(f"{k} {v:.0f} MB" for k, v in memory.items()))
     assert study is not None
     out = Path(a.out) if a.out else (OUT if a.plant_model == "paper"
                                      else OUT.with_name(f"robustness_{a.plant_model}.json"))
@@ -75,7 +78,7 @@ def main() -> int:
         "jobs": a.jobs, "compiled_core": native_active(), "plant_model": a.plant_model,
         "laws": list(laws.BUILTIN), "runs": len(study.outcomes),
         "simulated_s": len(study.outcomes) * exp.duration, "wall_s": walls, "target_s": TARGET_S,
-        "floor_python_loop_s": floors, "memory_peak_mb": _memory(), "summary": study.summary},
+        "floor_python_loop_s": floors, "memory_peak_mb": memory, "summary": study.summary},
         indent=1) + "\n")
     return 0
 
