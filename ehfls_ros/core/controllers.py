@@ -345,7 +345,9 @@ class _FuzzyTerm:
         this runs three times per sample, and compiled (mypyc) they stay unboxed floats.
         Each value is computed where it is used (d_l again rather than stored and loaded,
         the weights' sums in the pass that makes psi): a vec's item is a bounds-checked
-        load, and the operations and their order are the same.
+        load, and the operations and their order are the same. One pair of loops per order,
+        not one pair testing the order per item: the tests cost NAFBC 528 of its 17 651
+        instructions a sample (callgrind).
         """
         sig = self.sigma
         centres = self.centres

@@ -224,8 +224,7 @@ class ErrorDetectors:
         self.wn2, self.zw = wn * wn, 2.0 * valve.spool_damping_ratio * wn
         self.spool_substeps: i64 = max(1, math.ceil(wn * dt / 0.05))
         self.spool = self.spool_rate = 0.0
-        # following error
-        # the counts as i64 (C integers compiled; an int is a tagged Python int)
+        # following error (the counts and indices are i64, as in _Ring)
         self.n_follow: i64 = _samples(p.following_time, dt)
         self.c_follow: i64 = 0
         # force consistency: exponentially weighted least squares of F on d = x + x_ex
@@ -233,8 +232,7 @@ class ErrorDetectors:
         self.c_cons: i64 = 0
         self.mem = max(1.0, p.consistency_memory / dt)
         self.w = self.sd = self.sdd = self.sf = self.sdf = 0.0
-        self.last_r = 0.0  # the residual at the last sample (N), once ``have_r``
-        self.have_r = False
+        self.last_r = 0.0  # the residual at the last sample (N), from the second sample on
         self.noise_ms = 0.0
         self.noise_alpha = min(1.0, dt / p.noise_window)
         self.noise_warmup: i64 = 2 * round(1.0 / self.noise_alpha)  # samples before it is checked
@@ -338,7 +336,7 @@ class ErrorDetectors:
             self.sdd = a * self.sdd + d * d
             self.sf = a * self.sf + s.force
             self.sdf = a * self.sdf + d * s.force
-        if self._p_noise_band > 0.0 and self.have_r:
+        if self._p_noise_band > 0.0 and self.k > 1:  # a residual from the sample before
             dr = r - self.last_r
             self.noise_ms += self.noise_alpha * (dr * dr - self.noise_ms)
             rms = math.sqrt(self.noise_ms)
@@ -350,7 +348,7 @@ class ErrorDetectors:
                 self.noisy = True
             elif rms < 0.8 * self._p_noise_band:
                 self.noisy = False
-        self.last_r, self.have_r = r, True
+        self.last_r = r
         # -- the pressure equation over a window
         if prev is not None:
             q = self._valve_flow(valve, prev)

@@ -42,10 +42,10 @@ def deliver(nodes: Sequence[Node], within: float) -> bool:
     """Wait until every reliable publisher of ``nodes`` has what it published acknowledged by
     its readers, ``within`` s at most in all; whether they all were (the topics that were
     not, said on stderr). A reliable writer destroyed before that loses what it has not
-    delivered: the plant's last status (its halt, said as
-    the run ends) was missing from the bag of one run in four, the controller's reaction to
-    it there. A best-effort publisher answers at once; a reader that is stopped or killed
-    costs the wait, never more than ``within``."""
+    delivered: the plant's last status (its halt, said as the run ends) was missing from the
+    bag of one run in four, the controller's reaction to it there. A best-effort publisher
+    answers at once; a reader that is stopped or killed costs the wait, never more than
+    ``within``."""
     deadline = time.monotonic() + within
     missing = []
     for n in nodes:
