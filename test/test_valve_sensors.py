@@ -62,8 +62,9 @@ def test_a_converter_reads_what_an_integer_code_gives_to_the_bit():
     rng = np.random.default_rng(1)
     for full_scale, bits in ((10.0, 12), (4e7, 16), (0.05, 18), (1e5, 14)):
         conv, lsb = Converter(full_scale, bits), 2.0 * full_scale / (1 << bits)
-        x = np.concatenate([rng.uniform(-2 * full_scale, 2 * full_scale, 3000),
-                            (rng.integers(-(1 << bits), 1 << bits, 300) + 0.5) * lsb,
+        ties = (rng.integers(-(1 << bits), 1 << bits, 300) + 0.5) * lsb
+        x = np.concatenate([rng.uniform(-2 * full_scale, 2 * full_scale, 3000), ties,
+                            np.nextafter(ties, np.inf), np.nextafter(ties, -np.inf),
                             [0.0, -0.0, 1e-300, -1e-300, 1e300, -1e300]])
         want = np.array([_integer_code(v, full_scale, bits) for v in x]).tobytes()
         assert np.array([conv.read(v) for v in x]).tobytes() == want
