@@ -134,6 +134,59 @@ def test_the_fuzzy_basis_gives_psi_its_derivatives_and_the_weights_sums(real_rig
                         rel=1e-3, abs=1e-5 / eps ** 2)
 
 
+def test_the_basis_gaussians_from_their_ratios_are_the_direct_form_to_a_few_ulp(real_rig, gains):
+    """psi from the nearest centre's 1 and the ratios outward: against psi worked out in
+    50-digit decimals from the same centres, within 8 units in the last place of 1 (the
+    direct exp per set, in doubles, is within 4 here); z far out on either side gives the
+    nearest set 1; a z that is not finite gives NaN everywhere."""
+    from decimal import Decimal, localcontext
+
+    law = make_from_config("nafbc", real_rig, gains)
+    assert isinstance(law, Backstepping)
+    rng = np.random.default_rng(11)
+    for term in law._fuzzy:
+        eps, centres = term.sigma, list(term.centres)
+        n = len(centres)
+        zs = np.concatenate([rng.uniform(-1.2 * n, 1.2 * n, 400) * eps / 2,
+                             (np.arange(n) - (n - 1) / 2 + 0.5) * eps,  # midway: ties
+                             [0.0, -0.0, 1e-300, 1e6 * eps, -1e6 * eps]])
+        worst = 0.0
+        for z in zs:
+            psi = list(term.basis(float(z), 0)[0])
+            with localcontext() as ctx:
+                ctx.prec = 50
+                d = [(Decimal(float(z)) - Decimal(c)) / Decimal(eps) for c in centres]
+                m = min(x * x for x in d)
+                g = [(-(x * x - m) / 2).exp() for x in d]
+                exact = [float(v / sum(g)) for v in g]
+            worst = max(worst, max(abs(a - b) for a, b in zip(psi, exact)))
+        assert worst <= 8 * 2.0 ** -52, f"psi off the exact by {worst:.3g}"
+        assert term.basis(1e6 * eps, 0)[0][n - 1] == 1.0
+        assert term.basis(-1e6 * eps, 0)[0][0] == 1.0
+        for z in (math.nan, math.inf, -math.inf):
+            assert all(math.isnan(p) for p in term.basis(z, 2)[0])
+
+
+def test_the_fuzzy_weights_advance_by_the_rate_their_last_evaluation_made(real_rig, gains):
+    """update() steps each term's weights to xi + dt xi_dot, clipped to the bound, with
+    the xi_dot of its own evaluation (the law's output): law() alone moves nothing (rates
+    of 1e-3 1/s: the tuned gains adapt none)."""
+    adapting = gains.with_gains("nafbc", rate_xi1=1e-3, rate_xi2=1e-3, rate_xi3=1e-3)
+    law = make_from_config("nafbc", real_rig, adapting)
+    assert isinstance(law, Backstepping)
+    s = control_sample(force=2e4, ref=2.5e4, velocity=0.01, pressure=5e6)
+    before = law.fuzzy_weights
+    law.law(s)
+    assert law.fuzzy_weights == before
+    out = law.law(s)
+    rates = [list(r) for r in out.xi_rates]
+    law.update(s)
+    for f, xi0, rate in zip(law._fuzzy, before, rates):
+        want = [min(max(w + law.dt * r, -f.limit), f.limit) for w, r in zip(xi0, rate)]
+        assert list(f.xi) == want
+    assert law.fuzzy_weights != before
+
+
 def test_the_law_at_given_weights_changes_nothing_and_rejects_a_wrong_count(real_rig, gains):
     """law(s, xis=...) evaluates at the given fuzzy weights and restores the law's own; at
     its own weights it is law(s) to the bit; a term given more or fewer weights than it has

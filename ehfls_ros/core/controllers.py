@@ -22,7 +22,7 @@ from dataclasses import dataclass
 from typing import Final, NamedTuple, Protocol
 
 from librt.vecs import vec
-from mypy_extensions import mypyc_attr
+from mypy_extensions import i64, mypyc_attr
 
 from .errors import ControllerError
 from .params import RigParams
@@ -300,6 +300,7 @@ class _TanhTerm:
 
 Vec = vec[float]  # librt's packed array of doubles: compiled, its items are C loads and stores
 _NONE: Final[Vec] = vec[float]()  # an order basis() did not compute (never written)
+_INV_E: Final = math.exp(-1.0)
 
 
 class _FuzzyTerm:
@@ -313,14 +314,18 @@ class _FuzzyTerm:
     """
 
     def __init__(self, gain: float, eps: float, n: int, rate: float, weight: float,
-                 bound: float, leakage: float):
+                 bound: float, leakage: float, dt: float):
         half = (n - 1) / 2.0
         self.centres = vec[float]([(i - half) * eps for i in range(n)])
         self.sigma = eps
+        self._inv_sigma = 1.0 / eps
         self.xi0 = vec[float]([gain * math.tanh(c / eps) for c in self.centres])
         self.xi = vec[float](self.xi0)
         self.limit = max(bound * gain, 1e-300)
-        self.rate, self.weight, self.leakage = rate, weight, leakage
+        self.rate, self.weight, self.leakage, self.dt = rate, weight, leakage, dt
+        # the weights one sample on at the rate xi_rate() last computed (advance() installs
+        # them): made in the pass that makes the rate, a pass and two loads an item fewer
+        self._next = vec[float](self.xi0)
         # basis()'s buffers
         zeros = [0.0] * n
         self._g, self._psi = vec[float](zeros), vec[float](zeros)
@@ -340,34 +345,32 @@ class _FuzzyTerm:
         are then R(z) = xi^T psi and its z-derivatives at the weights ``xi`` (0 beyond
         ``order``).
 
-        With g_l = exp(-d_l^2 / 2), d_l = (z - c_l) / sigma and S = sum g_l: psi = g / S and
-        the quotient rule for psi' and psi''. Plain indexed loops into vecs allocated once:
-        this runs three times per sample, and compiled (mypyc) they stay unboxed floats.
-        Each value is computed where it is used (d_l again rather than stored and loaded,
-        the weights' sums in the pass that makes psi): a vec's item is a bounds-checked
-        load, and the operations and their order are the same. One pair of loops per order,
-        not one pair testing the order per item: the tests cost NAFBC 528 of its 17 651
+        With g_l = exp(-d_l^2 / 2) (:meth:`_gaussians`), d_l = (z - c_l) / sigma and
+        S = sum g_l: psi = g / S and the quotient rule for psi' and psi'', with
+        a = S' / S and b = S'' / S: psi' = (g' - g a) / S and
+        psi'' = (g'' - 2 g' a - g b + 2 g a^2) / S. Plain indexed loops into vecs allocated
+        once: this runs three times per sample, and compiled (mypyc) they stay unboxed
+        floats. Each value is computed where it is used (d_l again rather than stored and
+        loaded, the weights' sums in the pass that makes psi): a vec's item is a
+        bounds-checked load. 1 / sigma and 1 / S multiply where the quotients divided (140
+        divisions a sample in the three terms; a division takes several times a
+        multiplication's cycles). One pair of loops per order, not one pair testing the
+        order per item: on the direct exponentials the tests cost NAFBC 528 of its 17 651
         instructions a sample (callgrind).
         """
-        sig = self.sigma
+        inv = self._inv_sigma
         centres = self.centres
         xi = self.xi
         n = len(centres)
         g, psi = self._g, self._psi
-        m = math.inf
-        for i in range(n):
-            x = (z - centres[i]) / sig
-            if x * x < m:
-                m = x * x
+        self._gaussians(z)
         s = r = 0.0
         if order == 0:
             for i in range(n):
-                x = (z - centres[i]) / sig
-                y = math.exp(-0.5 * (x * x - m))  # the common factor exp(-m/2) cancels in psi
-                g[i] = y
-                s += y
+                s += g[i]
+            inv_s = 1.0 / s
             for i in range(n):
-                p = g[i] / s
+                p = g[i] * inv_s
                 psi[i] = p
                 r += xi[i] * p
             self.value, self.slope, self.curvature = r, 0.0, 0.0
@@ -376,17 +379,18 @@ class _FuzzyTerm:
         sp = rp = 0.0
         if order == 1:
             for i in range(n):
-                x = (z - centres[i]) / sig
-                y = math.exp(-0.5 * (x * x - m))
-                g[i] = y
+                x = (z - centres[i]) * inv
+                y = g[i]
                 s += y
-                yp = -x / sig * y
+                yp = -x * inv * y
                 gp[i] = yp
                 sp += yp
+            inv_s = 1.0 / s
+            a = sp * inv_s
             for i in range(n):
                 y, w = g[i], xi[i]
-                p = y / s
-                dp = (gp[i] - y * sp / s) / s
+                p = y * inv_s
+                dp = (gp[i] - y * a) * inv_s
                 psi[i], dpsi[i] = p, dp
                 r += w * p
                 rp += w * dp
@@ -394,29 +398,75 @@ class _FuzzyTerm:
             return psi, dpsi, _NONE
         gpp, ddpsi = self._gpp, self._ddpsi
         spp = rpp = 0.0
+        inv2 = inv * inv
         for i in range(n):
-            x = (z - centres[i]) / sig
-            d2 = x * x
-            y = math.exp(-0.5 * (d2 - m))
-            g[i] = y
+            x = (z - centres[i]) * inv
+            y = g[i]
             s += y
-            yp = -x / sig * y
+            yp = -x * inv * y
             gp[i] = yp
             sp += yp
-            ypp = (d2 - 1.0) / (sig * sig) * y
+            ypp = (x * x - 1.0) * inv2 * y
             gpp[i] = ypp
             spp += ypp
+        inv_s = 1.0 / s
+        a = sp * inv_s
+        b = spp * inv_s
+        a2 = 2.0 * a * a
         for i in range(n):
             y, yp, w = g[i], gp[i], xi[i]
-            p = y / s
-            dp = (yp - y * sp / s) / s
-            ddp = (gpp[i] - 2.0 * yp * sp / s - y * spp / s + 2.0 * y * sp * sp / (s * s)) / s
+            p = y * inv_s
+            dp = (yp - y * a) * inv_s
+            ddp = (gpp[i] - 2.0 * yp * a - y * b + y * a2) * inv_s
             psi[i], dpsi[i], ddpsi[i] = p, dp, ddp
             r += w * p
             rp += w * dp
             rpp += w * ddp
         self.value, self.slope, self.curvature = r, rp, rpp
         return psi, dpsi, ddpsi
+
+    def _gaussians(self, z: float) -> None:
+        """g_l = exp(-(d_l^2 - d_j^2) / 2) into the g buffer, d_l = (z - c_l) / sigma and j
+        the nearest centre (the common factor exp(-d_j^2 / 2) cancels in psi).
+
+        Two exponentials for the n: g_j is 1, and the ratios go outward from it. The
+        centres are one width apart, d_(l+1) = d_l - 1, so g_(l+1) / g_l = exp(d_l - 1/2)
+        and each ratio is e^-1 times the one before it (downward exp(-d_l - 1/2) likewise);
+        j is d_0 rounded (into 0..n-1), so no ratio exceeds 1 but by a rounding and nothing
+        overflows. A z with no nearest centre (d_0 not finite) gives NaN everywhere, as the
+        direct form does (which gives NaN too where d_l^2 overflows). psi is the direct
+        form's to a few units in the last place (tested); an exponential per set cost NAFBC
+        about 1100 of its 17 650 instructions a sample (callgrind).
+        """
+        inv = self._inv_sigma
+        centres = self.centres
+        g = self._g
+        n = len(centres)
+        d0 = (z - centres[0]) * inv
+        if not -math.inf < d0 < math.inf:
+            for i in range(n):
+                g[i] = math.nan
+            return
+        t = d0 + 0.5
+        j: i64 = 0 if t < 1.0 else (n - 1 if t >= float(n - 1) else i64(t))
+        g[j] = 1.0
+        x = (z - centres[j]) * inv
+        if j + 1 < n:
+            y = 1.0
+            q = math.exp(x - 0.5)
+            for i in range(j + 1, n):
+                y *= q
+                g[i] = y
+                q *= _INV_E
+        if j > 0:
+            y = 1.0
+            q = math.exp(-x - 0.5)
+            i = j - 1
+            while i >= 0:
+                y *= q
+                g[i] = y
+                q *= _INV_E
+                i -= 1
 
     def rate_buffer(self) -> Vec:
         """A vec for :meth:`xi_rate` to write into (as long as the weights)."""
@@ -425,10 +475,11 @@ class _FuzzyTerm:
     def xi_rate(self, z: float, psi: Vec, out: Vec) -> Vec:
         """The weights' rate at ``z`` (projected), written into ``out`` and returned;
         ``rate_along`` is then its product with ``psi`` (xi_dot^T psi, R's rate through
-        its weights, summed in the same pass)."""
+        its weights, summed in the same pass), and the weights one sample on at that rate
+        (clipped to the bound) are ready for :meth:`advance`."""
         k = self.rate * z / self.weight
-        lim, leak = self.limit, self.leakage
-        xi, xi0 = self.xi, self.xi0
+        lim, leak, dt = self.limit, self.leakage, self.dt
+        xi, xi0, nxt = self.xi, self.xi0, self._next
         along = 0.0
         for i in range(len(xi)):
             w, p = xi[i], psi[i]
@@ -437,16 +488,15 @@ class _FuzzyTerm:
                 r = 0.0
             out[i] = r
             along += r * p
+            x = w + dt * r
+            nxt[i] = lim if x > lim else (-lim if x < -lim else x)
         self.rate_along = along
         return out
 
-    def step(self, rate: Vec, dt: float) -> None:
-        """The weights one sample on at ``rate``, in place."""
-        lim = self.limit
-        xi = self.xi
-        for i in range(len(xi)):
-            x = xi[i] + dt * rate[i]
-            xi[i] = lim if x > lim else (-lim if x < -lim else x)
+    def advance(self) -> None:
+        """The weights one sample on at the rate the last :meth:`xi_rate` computed (of the
+        weights then installed; update() calls it after its own evaluation)."""
+        self.xi, self._next = self._next, self.xi
 
 
 class _SpoolModel(Rk4System):
@@ -595,7 +645,8 @@ class Backstepping(CompiledLaw):
             self.gamma = (*self.gamma[:3], 0.0)
         self._tanh = [_TanhTerm(g.f1, g.eps1), _TanhTerm(g.f2, g.eps2), _TanhTerm(g.f3, g.eps3)]
         self._fuzzy = [
-            _FuzzyTerm(f, e, g.fuzzy_sets, phi, wj, g.fuzzy_weight_bound, g.fuzzy_leakage)
+            _FuzzyTerm(f, e, g.fuzzy_sets, phi, wj, g.fuzzy_weight_bound, g.fuzzy_leakage,
+                       self.dt)
             for f, e, phi, wj in zip(
                 (g.f1, g.f2, g.f3), (g.eps1, g.eps2, g.eps3), design.phi, w
             )
@@ -835,8 +886,8 @@ class Backstepping(CompiledLaw):
                 theta[1] = self._area * theta[3]
                 self._pressure_eq.advance(u, s)
         if self.fuzzy:
-            for f, rate in zip(self._fuzzy, out.xi_rates):
-                f.step(rate, dt)
+            for f in self._fuzzy:
+                f.advance()
         return u
 
     @property
