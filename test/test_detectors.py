@@ -41,7 +41,7 @@ def test_the_following_error_trips_after_its_time_beyond_its_band_once():
     assert at == [9] and trips[9][0].source == "following_error"
     assert trips[9][0].value == 1000.5 and trips[9][0].limit == 1000.0
     # back in the band, then out again: a new episode
-    assert det.step(_quiet(30, ref=999.0), 0.0) == []
+    assert det.step(_quiet(30, ref=999.0), 0.0) == ()
     later = [det.step(_quiet(31 + k, ref=-1001.0), 0.0) for k in range(10)]
     assert [k for k, t in enumerate(later) if t] == [9] and later[9][0].value == -1001.0
 

@@ -32,7 +32,7 @@ from .schema import param, validate_fields
 from .valve import flow_gain, flow_voltage, load_flow, saturate, tanh
 
 
-@mypyc_attr(free_list_len=1)  # one made and one freed a sample: reuse its memory
+@mypyc_attr(free_list_len=1, acyclic=True)  # one made and one freed a sample: reuse its memory
 class ControlSample(SampleRecord):
     """One sensor sample as the controller sees it, with the reference and its derivatives;
     SI units, every field a float.
@@ -329,8 +329,7 @@ class _FuzzyTerm:
         # basis()'s buffers
         zeros = [0.0] * n
         self._g, self._psi = vec[float](zeros), vec[float](zeros)
-        self._gp, self._dpsi, self._gpp, self._ddpsi = (vec[float](zeros), vec[float](zeros),
-                                                        vec[float](zeros), vec[float](zeros))
+        self._dpsi, self._ddpsi = vec[float](zeros), vec[float](zeros)
         # what the last basis() and xi_rate() computed at the weights then installed (the
         # law reads them in the same evaluation): R, R', R'' and xi_dot^T psi
         self.value = self.slope = self.curvature = 0.0
@@ -350,9 +349,10 @@ class _FuzzyTerm:
         a = S' / S and b = S'' / S: psi' = (g' - g a) / S and
         psi'' = (g'' - 2 g' a - g b + 2 g a^2) / S. Plain indexed loops into vecs allocated
         once: this runs three times per sample, and compiled (mypyc) they stay unboxed
-        floats. Each value is computed where it is used (d_l again rather than stored and
-        loaded, the weights' sums in the pass that makes psi): a vec's item is a
-        bounds-checked load. 1 / sigma and 1 / S multiply where the quotients divided (140
+        floats. Each value is computed where it is used (d_l, g' and g'' again in the pass
+        that makes psi rather than stored and loaded, the weights' sums in that pass): a
+        vec's item is a bounds-checked load or store, and the same operations on the same
+        operands give the same bits. 1 / sigma and 1 / S multiply where the quotients divided (140
         divisions a sample in the three terms; a division takes several times a
         multiplication's cycles). One pair of loops per order, not one pair testing the
         order per item: on the direct exponentials the tests cost NAFBC 528 of its 17 651
@@ -375,49 +375,46 @@ class _FuzzyTerm:
                 r += xi[i] * p
             self.value, self.slope, self.curvature = r, 0.0, 0.0
             return psi, _NONE, _NONE
-        gp, dpsi = self._gp, self._dpsi
+        dpsi = self._dpsi
         sp = rp = 0.0
         if order == 1:
             for i in range(n):
-                x = (z - centres[i]) * inv
                 y = g[i]
                 s += y
-                yp = -x * inv * y
-                gp[i] = yp
-                sp += yp
+                sp += -((z - centres[i]) * inv) * inv * y
             inv_s = 1.0 / s
             a = sp * inv_s
             for i in range(n):
                 y, w = g[i], xi[i]
+                yp = -((z - centres[i]) * inv) * inv * y
                 p = y * inv_s
-                dp = (gp[i] - y * a) * inv_s
+                dp = (yp - y * a) * inv_s
                 psi[i], dpsi[i] = p, dp
                 r += w * p
                 rp += w * dp
             self.value, self.slope, self.curvature = r, rp, 0.0
             return psi, dpsi, _NONE
-        gpp, ddpsi = self._gpp, self._ddpsi
+        ddpsi = self._ddpsi
         spp = rpp = 0.0
         inv2 = inv * inv
         for i in range(n):
             x = (z - centres[i]) * inv
             y = g[i]
             s += y
-            yp = -x * inv * y
-            gp[i] = yp
-            sp += yp
-            ypp = (x * x - 1.0) * inv2 * y
-            gpp[i] = ypp
-            spp += ypp
+            sp += -x * inv * y
+            spp += (x * x - 1.0) * inv2 * y
         inv_s = 1.0 / s
         a = sp * inv_s
         b = spp * inv_s
         a2 = 2.0 * a * a
         for i in range(n):
-            y, yp, w = g[i], gp[i], xi[i]
+            y, w = g[i], xi[i]
+            x = (z - centres[i]) * inv
+            yp = -x * inv * y
+            ypp = (x * x - 1.0) * inv2 * y
             p = y * inv_s
             dp = (yp - y * a) * inv_s
-            ddp = (gpp[i] - 2.0 * yp * a - y * b + y * a2) * inv_s
+            ddp = (ypp - 2.0 * yp * a - y * b + y * a2) * inv_s
             psi[i], dpsi[i], ddpsi[i] = p, dp, ddp
             r += w * p
             rp += w * dp

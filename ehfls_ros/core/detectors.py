@@ -39,7 +39,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Final, NamedTuple
 
 from librt.vecs import vec
 from mypy_extensions import i64, mypyc_attr
@@ -98,7 +98,7 @@ class DetectorParams:
         validate_fields(self)
 
 
-@mypyc_attr(free_list_len=1)  # one made and one freed a sample: reuse its memory
+@mypyc_attr(free_list_len=1, acyclic=True)  # one made and one freed a sample: reuse its memory
 class Sensed(SampleRecord):
     """What the rig's controller reads at a sample (SI units): the force reference, the load
     cell, the load LVDT, P_L, the chamber pressures (NaN without their transducers), the
@@ -127,6 +127,9 @@ class Trip(NamedTuple):
     value: float
     limit: float
     action: str
+
+
+NO_TRIPS: Final[tuple[Trip, ...]] = ()  # a sample's trips when there are none (nothing made)
 
 
 def _samples(seconds: float, dt: float) -> int:
@@ -199,6 +202,7 @@ class ErrorDetectors:
 
     def __init__(self, params: DetectorParams, design: RigParams):
         self.p = p = params
+        self._out: list[Trip] = []  # step()'s trips as they are found (emptied each sample)
         # the bands and actions step() reads each sample, as plain attributes (compiled: C
         # fields, where the parameter dataclass's are Python lookups)
         self._p_accel_action = p.accel_action
@@ -277,10 +281,13 @@ class ErrorDetectors:
                 "pressure_flow": self._flow_peak.peak,
                 "disturbance_consistency": self._acc_peak}
 
-    def step(self, s: Sensed, valve: float) -> list[Trip]:
-        """The trips of this sample: ``s`` what is read now, ``valve`` the voltage the valve
-        was given over the interval that led here (V)."""
-        out: list[Trip] = []
+    def step(self, s: Sensed, valve: float) -> tuple[Trip, ...]:
+        """The trips of this sample (NO_TRIPS, made once, when there are none): ``s`` what is
+        read now, ``valve`` the voltage the valve was given over the interval that led here
+        (V)."""
+        out = self._out
+        if len(out):  # (a step that raised)
+            out.clear()
         if not (_finite(s.dist_position) and _finite(s.dist_acceleration)):
             # the disturbance LVDT or accelerometer reads nothing: inconsistent beyond any
             # band; nothing is learnt from the sample
@@ -288,10 +295,10 @@ class ErrorDetectors:
                 out.append(Trip("disturbance_consistency", math.inf, self._p_accel_band,
                                 self._p_accel_action))
             self.acc_bad = True
-            return out
+            return self._found()
         if not (_finite(s.reference) and _finite(s.force) and _finite(s.position)
                 and _finite(s.pressure)):
-            return out
+            return self._found()
         prev = self.prev
         self.prev = s
         self.k += 1
@@ -385,7 +392,16 @@ class ErrorDetectors:
                     self.acc_bad = True
                 else:
                     self.acc_bad = False
-        return out
+        return self._found()
+
+    def _found(self) -> tuple[Trip, ...]:
+        """The trips step() found, its scratch list emptied for the next sample."""
+        out = self._out
+        if not len(out):
+            return NO_TRIPS
+        found = tuple(out)
+        out.clear()
+        return found
 
     def _flow_check(self, dx: float, dp: float, out: list[Trip]) -> None:
         """The window's continuity: the valve's flow volume g Q (Q the design valve's, g its

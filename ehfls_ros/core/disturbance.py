@@ -108,7 +108,7 @@ class PositionProfile:
         return self.evaluate((start + np.arange(count)) * sample_time)
 
 
-@mypyc_attr(free_list_len=1)  # one made and one freed a sample: reuse its memory
+@mypyc_attr(free_list_len=1, acyclic=True)  # one made and one freed a sample: reuse its memory
 class DisturbanceSample(SampleRecord):
     """The disturbance cylinder at a sample instant: true motion and what its sensors give."""
 

@@ -75,27 +75,37 @@ class LoadHardware:
 
     def actuate(self, k: int, command: float | None, dist: DisturbanceSample, reference: float,
                 silent: float | None = None, lag: float | None = None) -> tuple[Event, ...]:
-        """The command answering sample k (V; None: none came) through the D/A and the
-        interlocks, held over [t_k, t_(k+1)) while the sample integrates through the valve's
-        and the cylinder's injected faults; the interlocks' events. With a command delay of
-        n samples the D/A takes the command that answered sample k - n (none for the first
-        n); the answers to the samples before ``command_start`` never arrive, so the first
-        reaches the D/A at command_start + n. ``reference``: sample k's
-        force reference (N, for the following-error detector); ``silent``, ``lag``: the
-        watchdog's accounting in realtime (SafetySupervisor.step)."""
+        """:meth:`actuate_value` with the command as an optional value (None: none came)."""
+        return self.actuate_value(k, 0.0 if command is None else command, command is not None,
+                                  dist, reference, silent, lag)
+
+    def actuate_value(self, k: int, command: float, arrived: bool, dist: DisturbanceSample,
+                      reference: float, silent: float | None = None, lag: float | None = None
+                      ) -> tuple[Event, ...]:
+        """The command answering sample k (V; ``arrived`` false when none came: a float and
+        a flag, where a ``float | None`` is a Python float made a sample compiled) through
+        the D/A and the interlocks, held over [t_k, t_(k+1)) while the sample integrates
+        through the valve's and the cylinder's injected faults; the interlocks' events.
+        With a command delay of n samples the D/A takes the command that answered sample
+        k - n (none for the first n); the answers to the samples before ``command_start``
+        never arrive, so the first reaches the D/A at command_start + n. ``reference``:
+        sample k's force reference (N, for the following-error detector); ``silent``,
+        ``lag``: the watchdog's accounting in realtime (SafetySupervisor.step)."""
         if k < self._first_in_time:
-            command = None
-        if self._in_transit:
-            self._in_transit.append(command)
-            command = self._in_transit.pop(0)
+            arrived = False
+        if self._in_transit:  # a command delay: the commands in transit, None for none
+            self._in_transit.append(command if arrived else None)
+            due = self._in_transit.pop(0)
+            arrived = due is not None
+            command = due if due is not None else 0.0
         m = self.reading
         readings = sensed = None
         if m is not None:
             readings = Readings(m.force, m.position, m.pressure, dist.true.position)
             sensed = Sensed(reference, m.force, m.position, m.pressure, m.pressure_a,
                             m.pressure_b, dist.position, dist.acceleration)
-        self.held, events = self.safety.step(
-            k, None if command is None else self.dac.output(command), self.held, readings,
+        self.held, events = self.safety.step_value(
+            k, self.dac.output(command) if arrived else 0.0, arrived, self.held, readings,
             silent, lag, sensed)
         u = self.held
         t = k * self.dt

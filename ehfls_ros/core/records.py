@@ -19,6 +19,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 from librt.vecs import vec
+from mypy_extensions import mypyc_attr
 
 
 def doubles(values: Any) -> vec[float]:
@@ -28,6 +29,7 @@ def doubles(values: Any) -> vec[float]:
     return vec[float](np.ascontiguousarray(values, dtype=np.float64))
 
 
+@mypyc_attr(acyclic=True)  # (the records' classes are: they hold floats and records)
 class SampleRecord:
     """Value semantics over ``_fields``, the subclass's fields in their constructor's order."""
 

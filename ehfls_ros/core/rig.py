@@ -32,7 +32,7 @@ NOISE_KEPT_BLOCKS: Final = 4
 _noise_blocks: dict[tuple[tuple[int, ...], int], vec[float]] = {}
 
 
-@mypyc_attr(free_list_len=1)  # one made and one freed a sample: reuse its memory
+@mypyc_attr(free_list_len=1, acyclic=True)  # one made and one freed a sample: reuse its memory
 class DisturbanceMotion(SampleRecord):
     """True motion of the disturbance cylinder at a sample instant (m, m/s, m/s^2)."""
 
@@ -44,7 +44,7 @@ class DisturbanceMotion(SampleRecord):
         self.acceleration = acceleration
 
 
-@mypyc_attr(free_list_len=1)  # one made and one freed a sample: reuse its memory
+@mypyc_attr(free_list_len=1, acyclic=True)  # one made and one freed a sample: reuse its memory
 class LoadMeasurement(SampleRecord):
     """What the load side's A/D delivers at a sample instant (SI units): force (N, + pushes
     the specimen), position and velocity of the load piston (m, m/s), load pressure P_L =

@@ -122,7 +122,7 @@ class Event(NamedTuple):
     action: str
 
 
-@mypyc_attr(free_list_len=1)  # one made and one freed a sample: reuse its memory
+@mypyc_attr(free_list_len=1, acyclic=True)  # one made and one freed a sample: reuse its memory
 class Readings(SampleRecord):
     """The channels the limit detectors watch, at one sample (N, m, Pa, m)."""
 
@@ -210,10 +210,20 @@ class SafetySupervisor:
              readings: Readings | None, silent: float | None = None,
              lag: float | None = None, sensed: Sensed | None = None
              ) -> tuple[float, tuple[Event, ...]]:
-        """The valve voltage to apply for sample k, and the new events.
+        """The valve voltage to apply for sample k, and the new events (:meth:`step_value`
+        with the command as an optional value)."""
+        return self.step_value(k, 0.0 if command is None else command, command is not None,
+                               applied_before, readings, silent, lag, sensed)
 
-        ``command`` is the valid command answering sample k (None when none arrived in time),
-        ``applied_before`` what the valve had until now, ``readings`` the channels (None
+    def step_value(self, k: int, command: float, arrived: bool, applied_before: float,
+                   readings: Readings | None, silent: float | None = None,
+                   lag: float | None = None, sensed: Sensed | None = None
+                   ) -> tuple[float, tuple[Event, ...]]:
+        """The valve voltage to apply for sample k, and the new events; the command a float
+        and whether it came (compiled: a ``float | None`` is a Python float made a sample).
+
+        ``command`` is the valid command answering sample k (``arrived`` false when none
+        arrived in time), ``applied_before`` what the valve had until now, ``readings`` the channels (None
         before the first sample). In realtime the watchdog works in wall time: ``silent`` is
         how many sample periods have passed since the controller's last new command arrived,
         not counting time the plant itself stood still; when given it replaces the count of
@@ -225,7 +235,7 @@ class SafetySupervisor:
         at sample k, for the error detectors (None: they are not stepped).
         """
         new: list[Event] | None = None
-        if command is None:
+        if not arrived:
             if self.armed:
                 self.missed += 1
         else:
@@ -252,7 +262,7 @@ class SafetySupervisor:
         if new is None:
             if self.latched is not None:
                 return (self.hold_value if self.latched.action == "hold" else 0.0), NO_EVENTS
-            return (command if command is not None else applied_before), NO_EVENTS
+            return (command if arrived else applied_before), NO_EVENTS
         for ev in new:
             if ev.action in ("hold", "stop") and self.latched is None:
                 self.latched = ev
@@ -260,7 +270,7 @@ class SafetySupervisor:
         self.events.extend(new)
         if self.latched is not None:
             return (self.hold_value if self.latched.action == "hold" else 0.0), tuple(new)
-        return (command if command is not None else applied_before), tuple(new)
+        return (command if arrived else applied_before), tuple(new)
 
     def _limit(self, k: int, i: int, v: float, new: list[Event] | None) -> list[Event] | None:
         """Channel ``i`` of CHANNELS reading ``v``: ``new`` with its trip added, if it trips."""

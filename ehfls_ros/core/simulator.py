@@ -182,7 +182,7 @@ class ClosedLoop:
     def actuate(self, command: float, d: DisturbanceSample) -> float:
         """Hold ``command`` through the D/A and the interlocks (the plant's, identically) over
         [t_k, t_(k+1)) and integrate the sample."""
-        self.hw.actuate(self.k, command, d, self._ref)
+        self.hw.actuate_value(self.k, command, True, d, self._ref)
         self.applied = self.hw.held
         self.dist.advance()
         self.k += 1
