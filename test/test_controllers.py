@@ -134,14 +134,16 @@ def test_the_fuzzy_basis_gives_psi_its_derivatives_and_the_weights_sums(real_rig
                         rel=1e-3, abs=1e-5 / eps ** 2)
 
 
-def test_the_basis_gaussians_from_their_ratios_are_the_direct_form_to_a_few_ulp(real_rig, gains):
+@pytest.mark.parametrize("sets", [3, 7, 31])  # the schema's ends and the default
+def test_the_basis_gaussians_from_their_ratios_are_the_direct_form_to_a_few_ulp(
+        real_rig, gains, sets):
     """psi from the nearest centre's 1 and the ratios outward: against psi worked out in
     50-digit decimals from the same centres, within 8 units in the last place of 1 (the
     direct exp per set, in doubles, is within 4 here); z far out on either side gives the
     nearest set 1; a z that is not finite gives NaN everywhere."""
     from decimal import Decimal, localcontext
 
-    law = make_from_config("nafbc", real_rig, gains)
+    law = make_from_config("nafbc", real_rig, gains.with_gains("nafbc", fuzzy_sets=sets))
     assert isinstance(law, Backstepping)
     rng = np.random.default_rng(11)
     for term in law._fuzzy:

@@ -16,8 +16,12 @@ from ehfls_ros.core.config import load_controllers, load_experiment, load_rig
 from ehfls_ros.core.simulator import TRACE_FIELDS, simulate
 
 ROOT = Path(__file__).resolve().parents[1]
-RUNS = [(a, s, "paper") for a in ("pid_vf", "backstepping", "abc", "nafbc")
-        for s in ("random", "step")] + [("nafbc", "step", "hifi"), ("abc_beta", "random", "hifi")]
+# (law, scenario, plant model, the fuzzy weights' rates: None for the tuned gains, which
+# adapt none; 1/s, fast enough that the weights reach their bound within the run)
+RUNS = [(a, s, "paper", None) for a in ("pid_vf", "backstepping", "abc", "nafbc")
+        for s in ("random", "step")] + [("nafbc", "step", "hifi", None),
+                                        ("abc_beta", "random", "hifi", None),
+                                        ("nafbc", "random", "paper", 5.0)]
 PURE_RUN = """
 import sys, numpy as np
 import ehfls_ros.core as core
@@ -25,10 +29,13 @@ from ehfls_ros.core.config import load_controllers, load_experiment, load_rig
 from ehfls_ros.core.simulator import simulate
 assert not core.native_active()
 out = {}
-for a, s, m in %r:
-    r = simulate(a, s, load_rig("rig").with_plant_model(m), load_controllers(),
+for a, s, m, x in %r:
+    g = load_controllers()
+    if x is not None:
+        g = g.with_gains(a, rate_xi1=x, rate_xi2=x, rate_xi3=x)
+    r = simulate(a, s, load_rig("rig").with_plant_model(m), g,
                  load_experiment().with_duration(1.0), seed=5, model=load_rig("rig"))
-    out.update({f"{a}/{s}/{m}/{k}": v for k, v in r.trace.arrays.items()})
+    out.update({f"{a}/{s}/{m}/{x}/{k}": v for k, v in r.trace.arrays.items()})
 np.savez(sys.argv[1], **out)
 """
 
@@ -53,14 +60,19 @@ def test_compiled_and_pure_python_runs_are_bit_identical(tmp_path):
     pure = tmp_path / "pure.npz"
     _python(PURE_RUN % (RUNS,), str(pure), EHFLS_PURE_PYTHON="1")
     expected = np.load(pure)
-    for algorithm, scenario, model in RUNS:
-        got = simulate(algorithm, scenario, load_rig("rig").with_plant_model(model),
-                       load_controllers(), load_experiment().with_duration(1.0), seed=5,
-                       model=load_rig("rig")).trace
-        key = f"{algorithm}/{scenario}/{model}"
+    for algorithm, scenario, model, rate in RUNS:
+        gains = load_controllers()
+        if rate is not None:
+            gains = gains.with_gains(algorithm, rate_xi1=rate, rate_xi2=rate, rate_xi3=rate)
+        got = simulate(algorithm, scenario, load_rig("rig").with_plant_model(model), gains,
+                       load_experiment().with_duration(1.0), seed=5, model=load_rig("rig")).trace
+        key = f"{algorithm}/{scenario}/{model}/{rate}"
         for field in TRACE_FIELDS:
             np.testing.assert_array_equal(got[field], expected[f"{key}/{field}"],
                                           err_msg=f"{key} {field}")
+    # the adapting weights change the run (they are stepped, and clipped, every sample)
+    assert (expected["nafbc/random/paper/5.0/command"]
+            != expected["nafbc/random/paper/None/command"]).any()
 
 
 @pytest.mark.skipif(not core.native_active(), reason="the core is not compiled here")

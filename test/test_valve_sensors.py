@@ -54,18 +54,21 @@ def test_quantizer_is_mid_tread_and_clips():
 def _integer_code(value: float, full_scale: float, bits: int) -> float:
     """The converter with an integer code, as the rig's A/D gives it."""
     lsb = 2.0 * full_scale / (1 << bits)
-    code = min(max(math.floor(value / lsb + 0.5), -(1 << (bits - 1))), (1 << (bits - 1)) - 1)
+    y = value / lsb + 0.5  # (inf for 1e300 at 32 bits: beyond every code)
+    code = math.floor(y) if math.isfinite(y) else (1 << 64 if y > 0 else -(1 << 64))
+    code = min(max(code, -(1 << (bits - 1))), (1 << (bits - 1)) - 1)
     return code * lsb
 
 
 def test_a_converter_reads_what_an_integer_code_gives_to_the_bit():
     rng = np.random.default_rng(1)
-    for full_scale, bits in ((10.0, 12), (4e7, 16), (0.05, 18), (1e5, 14)):
+    for full_scale, bits in ((10.0, 12), (4e7, 16), (0.05, 18), (1e5, 14), (10.0, 1),
+                             (10.0, 32)):  # (1 and 32: the schema's ends)
         conv, lsb = Converter(full_scale, bits), 2.0 * full_scale / (1 << bits)
         ties = (rng.integers(-(1 << bits), 1 << bits, 300) + 0.5) * lsb
         x = np.concatenate([rng.uniform(-2 * full_scale, 2 * full_scale, 3000), ties,
                             np.nextafter(ties, np.inf), np.nextafter(ties, -np.inf),
-                            [0.0, -0.0, 1e-300, -1e-300, 1e300, -1e300]])
+                            [0.0, -0.0, 1e-300, -1e-300, 1e300, -1e300]]).tolist()  # floats
         want = np.array([_integer_code(v, full_scale, bits) for v in x]).tobytes()
         assert np.array([conv.read(v) for v in x]).tobytes() == want
         assert np.array([quantize(v, full_scale, bits) for v in x]).tobytes() == want

@@ -337,6 +337,7 @@ class _FuzzyTerm:
 
     def reset(self) -> None:
         self.xi = vec[float](self.xi0)
+        self._next = vec[float](self.xi0)
 
     def basis(self, z: float, order: int) -> tuple[Vec, Vec, Vec]:
         """psi(z) and its derivatives in z up to ``order`` (the others empty): the term's
@@ -431,9 +432,9 @@ class _FuzzyTerm:
         and each ratio is e^-1 times the one before it (downward exp(-d_l - 1/2) likewise);
         j is d_0 rounded (into 0..n-1), so no ratio exceeds 1 but by a rounding and nothing
         overflows. A z with no nearest centre (d_0 not finite) gives NaN everywhere, as the
-        direct form does (which gives NaN too where d_l^2 overflows). psi is the direct
-        form's to a few units in the last place (tested); an exponential per set cost NAFBC
-        about 1100 of its 17 650 instructions a sample (callgrind).
+        direct form does; where d_l^2 overflows, which gave NaN too, the nearest set is 1.
+        psi is the direct form's to a few units in the last place (tested); an exponential
+        per set cost NAFBC about 1100 of its 17 650 instructions a sample (callgrind).
         """
         inv = self._inv_sigma
         centres = self.centres
@@ -492,7 +493,8 @@ class _FuzzyTerm:
 
     def advance(self) -> None:
         """The weights one sample on at the rate the last :meth:`xi_rate` computed (of the
-        weights then installed; update() calls it after its own evaluation)."""
+        weights then installed): once after each evaluation, as update() calls it; a second
+        call would swap the weights before back in."""
         self.xi, self._next = self._next, self.xi
 
 
@@ -714,7 +716,8 @@ class Backstepping(CompiledLaw):
 
     def law(self, s: ControlSample, theta: list[float] | None = None,
             xis: Sequence[Sequence[float]] | None = None) -> LawOutput:
-        """Evaluate the law at one sample without changing any state (``theta``, ``xis``:
+        """Evaluate the law at one sample without changing any state but scratch buffers
+        (the terms' basis and next weights, which update() writes anew; ``theta``, ``xis``:
         estimates and fuzzy weights to evaluate it at instead of its own; a term's weights
         as many as its sets)."""
         if xis is None:

@@ -90,7 +90,8 @@ class LoadHardware:
         k - n (none for the first n); the answers to the samples before ``command_start``
         never arrive, so the first reaches the D/A at command_start + n. ``reference``:
         sample k's force reference (N, for the following-error detector); ``silent``,
-        ``lag``: the watchdog's accounting in realtime (SafetySupervisor.step)."""
+        ``lag``: the watchdog's accounting in realtime
+        (:meth:`SafetySupervisor.step_value`)."""
         if k < self._first_in_time:
             arrived = False
         if self._in_transit:  # a command delay: the commands in transit, None for none

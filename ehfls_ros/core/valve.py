@@ -85,9 +85,10 @@ class Converter:
     """A mid-tread converter, its step and code range worked out once (compiled: the integer
     shifts and the step's division were most of a call, seven a sample). The code is
     floor(value / lsb + 0.5) as an integer-valued float, exact: the value an integer code
-    gives, to the bit (test_valve_sensors); NaN and inf raise as math.floor does. Within the
-    code range (|code| <= 2^31) the floor stays in floats: math.floor makes a Python
-    int, and it and its conversion back were half a call compiled."""
+    gives, to the bit (test_valve_sensors), clipped to the end codes (also a finite value so
+    far beyond them that value / lsb overflows); NaN and inf raise as math.floor does.
+    Within the code range (|code| <= 2^31) the floor stays in floats: math.floor makes a
+    Python int, and it and its conversion back were half a call compiled."""
 
     def __init__(self, full_scale: float, bits: int):
         self.lsb = 2.0 * full_scale / (1 << bits)
@@ -100,7 +101,8 @@ class Converter:
         if bottom <= y <= top:  # floor(y) in floats (|y| < 2^51): y rounded to an integer
             r = (y + _ROUND) - _ROUND  # by adding and taking away 1.5 * 2^52, then one less
             code = r - 1.0 if r > y else r  # where that rounded up
-        else:  # clipped (NaN and inf raise in math.floor)
+        elif value - value == 0.0:  # a finite value beyond the range (y may overflow): clipped
+            code = top if y > top else bottom
+        else:  # NaN and inf raise, as math.floor does
             code = float(math.floor(y))
-            code = top if code > top else (bottom if code < bottom else code)
         return code * self.lsb
