@@ -223,16 +223,17 @@ class SafetySupervisor:
         and whether it came (compiled: a ``float | None`` is a Python float made a sample).
 
         ``command`` is the valid command answering sample k (``arrived`` false when none
-        arrived in time), ``applied_before`` what the valve had until now, ``readings`` the channels (None
-        before the first sample). In realtime the watchdog works in wall time: ``silent`` is
-        how many sample periods have passed since the controller's last new command arrived,
-        not counting time the plant itself stood still; when given it replaces the count of
-        missed samples, so a controller working through a backlog (new commands arriving,
-        for older samples) is alive and does not trip it. ``lag``: how many periods the oldest
-        unanswered sample has waited. Before the watchdog is armed, a command counts towards
-        arming only while the controller keeps up (``lag`` within the watchdog window); one
-        that lags behind starts the count again. ``sensed``: what the rig's controller reads
-        at sample k, for the error detectors (None: they are not stepped).
+        arrived in time), ``applied_before`` what the valve had until now, ``readings`` the
+        channels (None before the first sample). In realtime the watchdog works in wall
+        time: ``silent`` is how many sample periods have passed since the controller's last
+        new command arrived, not counting time the plant itself stood still; when given it
+        replaces the count of missed samples, so a controller working through a backlog (new
+        commands arriving, for older samples) is alive and does not trip it. ``lag``: how
+        many periods the oldest unanswered sample has waited. Before the watchdog is armed,
+        a command counts towards arming only while the controller keeps up (``lag`` within
+        the watchdog window); one that lags behind starts the count again. ``sensed``: what
+        the rig's controller reads at sample k, for the error detectors (None: they are not
+        stepped).
         """
         new: list[Event] | None = None
         if not arrived:

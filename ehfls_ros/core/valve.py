@@ -101,7 +101,7 @@ class Converter:
         if bottom <= y <= top:  # floor(y) in floats (|y| < 2^51): y rounded to an integer
             r = (y + _ROUND) - _ROUND  # by adding and taking away 1.5 * 2^52, then one less
             code = r - 1.0 if r > y else r  # where that rounded up
-        elif value - value == 0.0:  # a finite value beyond the range (y may overflow): clipped
+        elif finite(value):  # beyond the range (y may overflow to inf): clipped
             code = top if y > top else bottom
         else:  # NaN and inf raise, as math.floor does
             code = float(math.floor(y))
