@@ -78,9 +78,28 @@ def compile_into(build_lib: Path) -> str:
             f"({target.name})")
 
 
+def _register_c_math() -> None:
+    """Calls of the math functions core.NATIVE_C_MATH names compile to calls of the C
+    library's (double -> double, no error), as mypyc's own primitives do for sqrt or fabs;
+    without this each is a Python call with a boxed float either side."""
+    from mypyc.ir.ops import ERR_NEVER
+    from mypyc.ir.rtypes import float_rprimitive
+    from mypyc.primitives.registry import function_op, function_ops
+
+    from ehfls_ros.core import NATIVE_C_MATH
+
+    for name in NATIVE_C_MATH:
+        if any(op.c_function_name == name for op in function_ops.get(f"math.{name}", [])):
+            continue  # registered by an earlier build in this process
+        function_op(name=f"math.{name}", arg_types=[float_rprimitive],
+                    return_type=float_rprimitive, c_function_name=name, error_kind=ERR_NEVER)
+
+
 def _compile(modules: tuple[str, ...], group: str, work: Path) -> None:
     from mypyc.build import mypycify
     from setuptools import Distribution
+
+    _register_c_math()
 
     cwd = os.getcwd()
     os.chdir(ROOT)  # mypyc reads the mypy configuration in pyproject.toml from here

@@ -20,6 +20,13 @@ from pathlib import Path
 NATIVE_MODULES = ("records", "valve", "rig", "hifi", "disturbance", "reference", "controllers",
                   "detectors", "faults", "safety", "hardware", "simulator")
 NATIVE_GROUP = "native"  # the shared library mypyc builds: ehfls_ros.core.native__mypyc
+# math functions mypyc has no primitive for, which the compiled core calls as the C library's
+# function of the same name (scripts/build_native.py registers them; the plain Python calls
+# the math module's, which is that C function behind a Python call). Only functions for
+# which CPython's math module raises for no float argument: C's result is then math's to
+# the bit. math.tanh through Python cost every law about 900 of its 10 000-15 000
+# instructions a sample (the plant's Coulomb friction, four calls; callgrind).
+NATIVE_C_MATH = ("tanh",)
 
 
 def source_digest(core_dir: Path | None = None) -> str:

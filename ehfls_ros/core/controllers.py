@@ -29,7 +29,7 @@ from .params import RigParams
 from .records import SampleRecord
 from .rig import Rk4System, State5
 from .schema import param, validate_fields
-from .valve import flow_gain, flow_voltage, load_flow, saturate, tanh
+from .valve import flow_gain, flow_voltage, load_flow, saturate
 
 
 @mypyc_attr(free_list_len=1, acyclic=True)  # one made and one freed a sample: reuse its memory
@@ -293,7 +293,7 @@ class _TanhTerm:
         self.gain, self.eps = gain, eps
 
     def eval(self, z: float) -> tuple[float, float, float]:
-        th = tanh(z / self.eps)
+        th = math.tanh(z / self.eps)
         d1 = self.gain / self.eps * (1.0 - th * th)
         return self.gain * th, d1, -2.0 / self.eps * th * d1
 

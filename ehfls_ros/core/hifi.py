@@ -28,7 +28,7 @@ from typing import Final
 from .errors import ConfigError
 from .params import RigParams
 from .rig import DisturbanceMotion, LoadMeasurement, LoadRig, NoiseSource, dead_band
-from .valve import flow_gain, tanh
+from .valve import flow_gain
 
 State7 = tuple[float, float, float, float, float, float, float]
 SQRT_HALF: Final = math.sqrt(0.5)
@@ -197,7 +197,7 @@ class HifiLoadRig(LoadRig):
         fc, f_break = self._fc, self._f_break
         if fc or f_break:
             r = v / self._v_stribeck
-            fr = (fc + f_break * math.exp(-r * r)) * tanh(v / self._vs)
+            fr = (fc + f_break * math.exp(-r * r)) * math.tanh(v / self._vs)
         else:
             fr = 0.0
         area = self._area

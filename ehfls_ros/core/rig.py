@@ -19,7 +19,7 @@ from mypy_extensions import mypyc_attr
 
 from .params import RigParams
 from .records import SampleRecord, doubles
-from .valve import Converter, finite, flow_gain, load_flow, tanh
+from .valve import Converter, finite, flow_gain, load_flow
 
 NOISE_BLOCK: Final = 4096  # numbers a NoiseSource draws at once
 # blocks kept per process, by (seed, block index): at most 8 MB, and only a seed's first
@@ -332,7 +332,7 @@ class LoadRig(Rk4System):
         else:
             force = 0.0
         fc = self._fc
-        fr = fc * tanh(v / self._vs) if fc else 0.0
+        fr = fc * math.tanh(v / self._vs) if fc else 0.0
         area = self._area
         acc = (p * area - self._b_now * v - force - fr) / self._mass
         spool = self._spool

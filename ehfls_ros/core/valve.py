@@ -7,10 +7,6 @@ from typing import Final
 
 from .params import ValveParams
 
-# math.tanh as a constant: mypyc has no primitive for it (it has for sqrt, exp, sin, ...),
-# and a Final module attribute is called without looking the function up in math each time
-tanh: Final = math.tanh
-
 
 def finite(x: float) -> bool:
     """math.isfinite(x) (inf - inf and NaN - NaN are NaN), as a compiled comparison where
