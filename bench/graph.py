@@ -30,6 +30,7 @@ import numpy as np
 
 from bench.timer_floor import run_floor
 from ehfls_ros.bag import read_signals
+from ehfls_ros.core import native_active
 from ehfls_ros.interface import DEFAULT_LAYOUT, LAYOUTS, SIGNAL_TOPICS
 from ehfls_ros.launch import LaunchOptions, LaunchResult, launch
 from ehfls_ros.launch.topology import DEFAULT_RT_PRIORITY
@@ -254,12 +255,19 @@ def main() -> None:
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     floor_priority = (DEFAULT_RT_PRIORITY["realtime"] if args.rt_priority is None
                       else args.rt_priority)
+    # the nodes import this checkout's core from this interpreter: compiled when a build of
+    # these very sources exists (scripts/build_native.py), else the plain Python, 2.7-4.3x
+    # dearer a sample, which no figure below would otherwise tell
+    core = "compiled (mypyc)" if native_active() else "plain Python"
+    if not native_active():
+        print("graph: the core is not compiled for these sources (python "
+              "scripts/build_native.py); measuring the plain Python", file=sys.stderr)
     with tempfile.TemporaryDirectory(prefix="ehfls-bench-") as d:
         tmp = Path(d)
         floor_before = run_floor("grid", floor_priority, FLOOR_DURATION)
         rt = realtime(args.duration, args.processes, args.rt_priority, tmp)
         floor_after = run_floor("grid", floor_priority, FLOOR_DURATION)
-        out = {"targets": TARGETS,
+        out = {"targets": TARGETS, "core": core,
                "machine_floor": {"duration_s": FLOOR_DURATION, "before": floor_before,
                                  "after": floor_after},
                "realtime": rt,

@@ -81,18 +81,25 @@ def compile_into(build_lib: Path) -> str:
 def _register_c_math() -> None:
     """Calls of the math functions core.NATIVE_C_MATH names compile to calls of the C
     library's (double -> double, no error), as mypyc's own primitives do for sqrt or fabs;
-    without this each is a Python call with a boxed float either side."""
-    from mypyc.ir.ops import ERR_NEVER
-    from mypyc.ir.rtypes import float_rprimitive
-    from mypyc.primitives.registry import function_op, function_ops
-
+    without this each is a Python call with a boxed float either side. The registry is
+    mypyc's internal API (mypy is pinned in requirements-dev.txt and pyproject.toml): where
+    it differs, the build goes on without them, the same numbers a little slower."""
     from ehfls_ros.core import NATIVE_C_MATH
 
-    for name in NATIVE_C_MATH:
-        if any(op.c_function_name == name for op in function_ops.get(f"math.{name}", [])):
-            continue  # registered by an earlier build in this process
-        function_op(name=f"math.{name}", arg_types=[float_rprimitive],
-                    return_type=float_rprimitive, c_function_name=name, error_kind=ERR_NEVER)
+    try:
+        from mypyc.ir.ops import ERR_NEVER
+        from mypyc.ir.rtypes import float_rprimitive
+        from mypyc.primitives.registry import function_op, function_ops
+
+        for name in NATIVE_C_MATH:
+            if any(op.c_function_name == name for op in function_ops.get(f"math.{name}", [])):
+                continue  # registered by an earlier build in this process
+            function_op(name=f"math.{name}", arg_types=[float_rprimitive],
+                        return_type=float_rprimitive, c_function_name=name,
+                        error_kind=ERR_NEVER)
+    except (ImportError, AttributeError, TypeError) as exc:
+        print(f"build_native: math.{', math.'.join(NATIVE_C_MATH)} stay Python calls "
+              f"(mypyc's primitive registry: {type(exc).__name__}: {exc})", file=sys.stderr)
 
 
 def _compile(modules: tuple[str, ...], group: str, work: Path) -> None:

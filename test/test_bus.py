@@ -231,6 +231,69 @@ def test_a_deferred_bus_makes_no_reader_for_a_topic_published_in_the_process(nod
     bus.close()
 
 
+class _CountingPublisher:
+    """An rclpy publisher whose writes are counted (the middleware's share of a publish)."""
+
+    def __init__(self, publisher):
+        self.inner, self.writes = publisher, 0
+
+    def publish(self, data):
+        self.writes += 1
+        self.inner.publish(data)
+
+    def get_subscription_count(self):
+        return self.inner.get_subscription_count()
+
+
+def test_an_outlet_writes_to_the_middleware_only_while_a_reader_is_matched(nodes):
+    """The in-process subscriber gets every sample; the middleware only those from the
+    count after an external reader matched (VOLATILE: a write nobody matched reaches
+    nobody)."""
+    pub_node, sub_node, _ = nodes
+    bus = ProcessBus()
+    outlet = bus.publisher(pub_node, WrenchStamped, "quiet", SIGNAL_QOS)
+    outlet.publisher = spy = _CountingPublisher(outlet.publisher)
+    local = _collect(bus, pub_node, "quiet", "force_x")
+    outlet.publish(ENC.encode(0, 1.0))
+    assert outlet.remote_readers == 0 and spy.writes == 0 and local == [1.0]
+    got: list[float] = []
+    sub_node.create_subscription(WrenchStamped, "quiet", lambda m: got.append(m.wrench.force.x),
+                                 SIGNAL_QOS)
+    assert _spin([pub_node, sub_node], lambda: outlet.remote_readers == 1)  # the count's timer
+    outlet.publish(ENC.encode(1, 2.0))
+    assert _spin([pub_node, sub_node], lambda: got == [2.0])
+    assert spy.writes == 1 and local == [1.0, 2.0]
+    sub_node.destroy_subscription(next(iter(sub_node.subscriptions)))
+    assert _spin([pub_node, sub_node], lambda: outlet.remote_readers == 0)
+    outlet.publish(ENC.encode(2, 3.0))
+    assert spy.writes == 1 and local == [1.0, 2.0, 3.0]
+
+
+def test_subscribers_of_a_topic_in_the_process_share_one_decode_a_message(nodes):
+    from ehfls_ros.ros.bus import publish_raw, reset_process_bus, subscribe_raw
+
+    pub_node, sub_node, other = nodes
+    reset_process_bus()
+    decoded: list[bytes] = []
+
+    def decode(data):
+        decoded.append(data)
+        return decode_wrench(data)
+
+    now: list[float] = []
+    later: list[float] = []
+    subscribe_raw(sub_node, WrenchStamped, "shared", decode, lambda m, t: now.append(m.force_x),
+                  SIGNAL_QOS)
+    subscribe_raw(other, WrenchStamped, "shared", decode, lambda m, t: later.append(m.force_x),
+                  RECORDER_QOS, batch=True)
+    outlet = publish_raw(pub_node, WrenchStamped, "shared", SIGNAL_QOS)
+    for k in range(3):
+        outlet.publish(ENC.encode(k, float(k)))
+    assert now == later == [0.0, 1.0, 2.0]
+    assert len(decoded) == 3  # one a message, not one a subscriber
+    reset_process_bus()
+
+
 def test_a_host_says_nothing_until_its_readers_have_matched_a_writer(nodes):
     """Lockstep start-up: the plant and the sources wait for this word, since what a writer
     sends before the reader's side has matched it never reaches that reader."""

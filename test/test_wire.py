@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import math
 import random
+import struct
 
 import pytest
 from geometry_msgs.msg import Vector3Stamped, WrenchStamped
@@ -149,3 +150,67 @@ def test_malformed_input_raises_wire_error(decode):
     for data in bad:
         with pytest.raises(WireError):
             decode(data)
+
+
+@pytest.mark.parametrize("count", [2, 3, 6])
+def test_the_little_endian_fast_path_reads_as_the_general_reader(count):
+    """_header_doubles' precompiled unpacks against the general reader on every frame,
+    every prefix of each message, and corrupted lengths and terminators: the same values
+    or the same WireError (NaN compared by its bits)."""
+    from ehfls_ros.ros.wire import HeaderDoublesEncoder, _header_doubles, _Reader
+
+    def general(data):
+        r = _Reader(data)
+        return r.header(), r.doubles(count)
+
+    def outcome(read, data):
+        try:
+            h, values = read(data)
+        except WireError as exc:
+            return ("error", str(exc))
+        return (h, tuple(struct.pack("<d", v) for v in values))
+
+    rng = random.Random(count)
+    for frame in FRAMES:
+        good = HeaderDoublesEncoder(count, frame).encode(
+            rng.choice(STAMPS), *_values(rng, count - 1), math.nan)
+        cases = [good[:n] for n in range(len(good) + 1)]
+        for at, byte in ((12, 0), (12, 0xFF), (15, 0x7F), (16 + len(frame.encode()), 1)):
+            if at < len(good):
+                cases.append(good[:at] + bytes([byte]) + good[at + 1:])
+        for data in cases:
+            assert outcome(lambda d: _header_doubles(d, count), data) == outcome(general, data), data
+
+
+def test_the_little_endian_joint_state_path_reads_as_the_general_reader():
+    """_joints_le against the general reader: every prefix of messages with 0-3 names and
+    arrays of 0-3 values, and corrupted lengths and terminators."""
+    from ehfls_ros.ros.wire import _joints_general, _joints_le
+
+    def outcome(read, data):
+        try:
+            j = read(data)
+        except WireError as exc:
+            return ("error", str(exc))
+        if j is None:
+            return None
+        return (j.stamp_ns, j.name, *(tuple(struct.pack("<d", v) for v in a)
+                                      for a in (j.position, j.velocity, j.effort)))
+
+    rng = random.Random(5)
+    for names in ([], ["a"], ["load", "abc"], ["päth/ü", ""], ["j1", "j22", "j333"]):
+        for sizes in ((len(names), len(names), 0), (0, 0, 0), (1, 2, 3), (3, 0, 1)):
+            msg = JointState(name=names, position=_values(rng, sizes[0]),
+                             velocity=_values(rng, sizes[1]), effort=_values(rng, sizes[2]))
+            msg.header.stamp.sec, msg.header.stamp.nanosec = 7, 11
+            good = serialize_message(msg)
+            cases = [good[:n] for n in range(len(good) + 1)]
+            for at in (12, 16, 20, len(good) - 9, len(good) - 5):
+                if 0 < at < len(good):
+                    cases += [good[:at] + bytes([b]) + good[at + 1:] for b in (0, 1, 0x7F, 0xFF)]
+            for data in cases:
+                fast = outcome(_joints_le, data)
+                if fast is not None:  # the fast path's answer is the general reader's
+                    assert fast == outcome(_joints_general, data), data
+                assert outcome(decode_joints, data) == outcome(_joints_general, data), data
+            assert outcome(_joints_le, good) is not None  # every well-formed one takes it

@@ -26,13 +26,26 @@ Deliver = Callable[[bytes, int], None]  # (serialized message, receive time in n
 
 class Outlet:
     """A per-sample publisher: to the middleware (other processes, tools, bags) and, without
-    the middleware, to subscribers of the same topic in this process (see ProcessBus)."""
+    the middleware, to subscribers of the same topic in this process (see ProcessBus).
+
+    A write goes to the middleware only while the publisher has matched a reader (counted
+    every ``READERS_CHECK_PERIOD`` and whenever :meth:`get_subscription_count` is asked):
+    the per-sample topics are VOLATILE, so a write nobody has matched reaches nobody, now or
+    later, and in the single layout, where every reader is in the process, the middleware's
+    share of a write (rclpy's publish, Fast DDS's history) was 8-11 % of the rig process's
+    CPU (py-spy, docs/performance.md). A reader in another process (a tool, a view, the
+    other host) gets the samples from at most that period after it matched."""
 
     HOLD_CHECK_PERIOD = 0.01  # s
+    READERS_CHECK_PERIOD = 0.05  # s
 
-    def __init__(self, bus: ProcessBus, publisher: Any):
+    def __init__(self, bus: ProcessBus, publisher: Any, node: Node | None = None):
         self._bus = bus
         self.publisher = publisher
+        self.remote_readers = int(publisher.get_subscription_count())
+        self._count_timer = (steady_timer(node, self.READERS_CHECK_PERIOD,
+                                          self.count_remote_readers)
+                             if node is not None else None)
         self.local: list[Deliver] = []
         # subscribers in this process that asked for batches (recorder, monitor): called
         # after the immediate ones, once the delivery in progress has run its course
@@ -48,12 +61,18 @@ class Outlet:
         if self._held is not None:
             self._held.append(data)
             return
-        self.publisher.publish(data)
+        if self.remote_readers:
+            self.publisher.publish(data)
         if self.local or self.later:
             self._bus.deliver(self.local, self.later, data)
 
+    def count_remote_readers(self) -> int:
+        """The middleware readers this publisher has matched, counted now."""
+        self.remote_readers = int(self.publisher.get_subscription_count())
+        return self.remote_readers
+
     def get_subscription_count(self) -> int:
-        return int(self.publisher.get_subscription_count()) + len(self.local) + len(self.later)
+        return self.count_remote_readers() + len(self.local) + len(self.later)
 
     def hold_until_matched(self, node: Node, readers: int, timeout: float,
                            also: Callable[[], bool] | None = None) -> None:
@@ -187,6 +206,8 @@ class ProcessBus:
         self._queue: deque[tuple[list[Deliver], list[Deliver], bytes]] = deque()
         self._later: deque[tuple[list[Deliver], bytes, int]] = deque()
         self._delivering = False
+        # subscribe_raw's last decoded message, by topic and decoder
+        self.decoded: dict[tuple[str, Callable[[bytes], Any]], list[Any]] = {}
         self._batch_node: Node | None = None
         self._drain_timer: Any = None
 
@@ -204,7 +225,8 @@ class ProcessBus:
         name = node.resolve_topic_name(topic)
         if name in self.outlets:
             raise ConfigError(f"{node.get_name()}: a second publisher of {name} in one process")
-        outlet = self.outlets[name] = Outlet(self, node.create_publisher(msg_type, topic, qos))
+        outlet = self.outlets[name] = Outlet(self, node.create_publisher(msg_type, topic, qos),
+                                             node)
         wanted = self._wanted.pop(name, None)
         if wanted is not None:  # subscribers created earlier now take it from here
             for cb, batched in zip(wanted.callbacks, wanted.batched, strict=True):
@@ -323,16 +345,26 @@ def subscribe_raw(node: Node, msg_type: Any, topic: str, decode: Callable[[bytes
                   batch: bool = False) -> None:
     """Subscribe a per-sample topic through the process bus: ``callback(message, receive
     time in ns)``, the message decoded from its serialized form by ``decode`` (ros/wire.py;
-    about 20 us less per message than rclpy's conversion). ``batch``: no per-message wake-up
+    about 20 us less per message than rclpy's conversion), once a message for every subscriber
+    of the topic in this process with that decoder. ``batch``: no per-message wake-up
     is needed (ProcessBus). A message that does not decode is reported (throttled) and
     dropped; the node goes on."""
+    # the last message of this topic and what ``decode`` made of it, shared by every
+    # subscriber of the topic in this process with the same decoder: one decode a message
+    # (the decoded messages are tuples of numbers and strings, nothing a subscriber changes)
+    last = _BUS.decoded.setdefault((node.resolve_topic_name(topic), decode), [None, None])
+
     def on_data(data: bytes, received_ns: int) -> None:
-        try:
-            msg = decode(data)
-        except WireError as exc:
-            logger(node).warn(f"{topic}: undecodable message ignored ({exc})",
-                              throttle_duration_sec=5.0)
-            return
+        if last[0] is data:
+            msg = last[1]
+        else:
+            try:
+                msg = decode(data)
+            except WireError as exc:
+                logger(node).warn(f"{topic}: undecodable message ignored ({exc})",
+                                  throttle_duration_sec=5.0)
+                return
+            last[0], last[1] = data, msg
         callback(msg, received_ns)
 
     _BUS.subscribe(node, msg_type, topic, on_data, qos, batch)

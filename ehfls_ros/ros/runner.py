@@ -36,6 +36,7 @@ def write_json(path: str, data: dict[str, Any]) -> None:
 
 
 DELIVER_WITHIN = 1.0  # s, at most, for the readers to acknowledge a process's last messages
+END_CHECK_PERIOD = 0.01  # s between the loop's checks of the context and the nodes' ends
 
 
 def deliver(nodes: Sequence[Node], within: float) -> bool:
@@ -177,8 +178,16 @@ def run_nodes(factories: list[Callable[[list[str] | None], Node]], args: list[st
         gc.freeze()
         # the nodes that decide an end (finished None: one that serves whatever comes)
         ending = [n for n in nodes if getattr(n, "finished", False) is not None]
-        while (rclpy.utilities.ok() and not stop["requested"]
-               and not (ending and all(getattr(n, "finished", False) for n in ending))):
+        check_at = 0.0
+        while True:
+            # whether to go on, every END_CHECK_PERIOD, not every turn (two or three turns a
+            # sample at 1 kHz: rclpy's ok() and the nodes' ends were 3 % of the rig's process)
+            now = time.monotonic()
+            if now >= check_at:
+                if not (rclpy.utilities.ok() and not stop["requested"] and not (
+                        ending and all(getattr(n, "finished", False) for n in ending))):
+                    break
+                check_at = now + END_CHECK_PERIOD
             spin_once_on_grid(executor, 0.1)
         return 0
     except EhflsError as exc:

@@ -20,6 +20,8 @@ from typing import Any, NamedTuple
 from ..core.errors import EhflsError
 
 LITTLE_ENDIAN = b"\x00\x01\x00\x00"  # CDR_LE encapsulation, options 0
+_LE_STAMP = struct.Struct("<iI")  # a header's stamp, little-endian
+_LE_HEADER = struct.Struct("<iII")  # a header's stamp and its frame_id's length
 
 
 class WireError(EhflsError):
@@ -117,12 +119,35 @@ class _Reader:
 
 def stamp_of(data: bytes) -> int:
     """The header stamp (ns) of any message that starts with a std_msgs/Header."""
-    sec, nanosec = _Reader(data).take("iI", 8, 4)
+    if len(data) >= 12 and data[0] == 0 and data[1] == 1:  # little-endian: one unpack
+        sec, nanosec = _LE_STAMP.unpack_from(data, 4)
+    else:
+        sec, nanosec = _Reader(data).take("iI", 8, 4)
     return int(sec) * 1_000_000_000 + int(nanosec)
 
 
+_LE_DOUBLES: dict[int, struct.Struct] = {}
+
+
 def _header_doubles(data: bytes, count: int) -> tuple[Stamped, tuple[float, ...]]:
-    """A header followed by ``count`` doubles (the layout HeaderDoublesEncoder writes)."""
+    """A header followed by ``count`` doubles (the layout HeaderDoublesEncoder writes).
+
+    A well-formed little-endian message (every one the nodes write) is read with two
+    precompiled unpacks, where the general reader makes a call and a format string a field
+    (half of a decode's time); anything else goes to the general reader, which reads the
+    same values or raises the same WireError."""
+    size = len(data)
+    if count and size >= 16 and data[0] == 0 and data[1] == 1:
+        sec, nanosec, n = _LE_HEADER.unpack_from(data, 4)
+        end = 16 + n
+        at = end + (-(end - 4) % 8)
+        if n and at + 8 * count <= size and data[end - 1] == 0:
+            values = _LE_DOUBLES.get(count)
+            if values is None:
+                values = _LE_DOUBLES[count] = struct.Struct(f"<{count}d")
+            return (Stamped(sec * 1_000_000_000 + nanosec,
+                            data[16:end - 1].decode("utf-8", errors="replace")),
+                    values.unpack_from(data, at))
     r = _Reader(data)
     return r.header(), r.doubles(count)
 
@@ -145,8 +170,62 @@ def decode_pressure(data: bytes) -> Pressure:
     return Pressure(h.stamp_ns, *values)
 
 
+_LE_U32 = struct.Struct("<I")
+
+
+def _joints_le(data: bytes) -> Joints | None:
+    """decode_joints for a well-formed little-endian message, None for anything else (the
+    general reader then reads it, or raises): precompiled unpacks, no call a field."""
+    size = len(data)
+    if size < 16 or data[0] != 0 or data[1] != 1:
+        return None
+    sec, nanosec, n = _LE_HEADER.unpack_from(data, 4)
+    pos = 16 + n
+    if not n or pos > size or data[pos - 1] != 0:
+        return None
+    pos += -(pos - 4) % 4
+    if pos + 4 > size:
+        return None
+    (count,) = _LE_U32.unpack_from(data, pos)
+    pos += 4
+    if 4 * count > size:
+        return None
+    names = []
+    for _ in range(count):
+        pos += -(pos - 4) % 4
+        if pos + 4 > size:
+            return None
+        (n,) = _LE_U32.unpack_from(data, pos)
+        end = pos + 4 + n
+        if not n or end > size or data[end - 1] != 0:
+            return None
+        names.append(data[pos + 4:end - 1].decode("utf-8", errors="replace"))
+        pos = end
+    arrays: list[tuple[float, ...]] = []
+    for _ in range(3):
+        pos += -(pos - 4) % 4
+        if pos + 4 > size:
+            return None
+        (n,) = _LE_U32.unpack_from(data, pos)
+        pos += 4
+        if n:
+            pos += -(pos - 4) % 8
+            if pos + 8 * n > size:
+                return None
+            arrays.append(struct.unpack_from(f"<{n}d", data, pos))
+            pos += 8 * n
+        else:
+            arrays.append(())
+    return Joints(sec * 1_000_000_000 + nanosec, tuple(names), *arrays)
+
+
 def decode_joints(data: bytes) -> Joints:
-    """sensor_msgs/msg/JointState."""
+    """sensor_msgs/msg/JointState (a little-endian one by :func:`_joints_le`)."""
+    fast = _joints_le(data)
+    return fast if fast is not None else _joints_general(data)
+
+
+def _joints_general(data: bytes) -> Joints:
     r = _Reader(data)
     stamp = r.header().stamp_ns
     count = r.u32()
