@@ -43,8 +43,7 @@ class Outlet:
         self._bus = bus
         self.publisher = publisher
         self.remote_readers = int(publisher.get_subscription_count())
-        self._count_timer = (steady_timer(node, self.READERS_CHECK_PERIOD,
-                                          self.count_remote_readers)
+        self._count_timer = (steady_timer(node, self.READERS_CHECK_PERIOD, self._recount)
                              if node is not None else None)
         self.local: list[Deliver] = []
         # subscribers in this process that asked for batches (recorder, monitor): called
@@ -65,6 +64,9 @@ class Outlet:
             self.publisher.publish(data)
         if self.local or self.later:
             self._bus.deliver(self.local, self.later, data)
+
+    def _recount(self) -> None:
+        self.count_remote_readers()
 
     def count_remote_readers(self) -> int:
         """The middleware readers this publisher has matched, counted now."""
