@@ -33,8 +33,9 @@ class Outlet:
     the per-sample topics are VOLATILE, so a write nobody has matched reaches nobody, now or
     later, and in the single layout, where every reader is in the process, the middleware's
     share of a write (rclpy's publish, Fast DDS's history) was 8-11 % of the rig process's
-    CPU (py-spy, docs/performance.md). A reader in another process (a tool, a view, the
-    other host) gets the samples from at most that period after it matched."""
+    CPU (py-spy, docs/decisions/018-rig-process-per-message.md). A reader in another process
+    (a tool, a view, the other host) gets the samples from at most that period after it
+    matched."""
 
     HOLD_CHECK_PERIOD = 0.01  # s
     READERS_CHECK_PERIOD = 0.05  # s
