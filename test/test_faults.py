@@ -226,14 +226,16 @@ def test_faults_from_a_file_act_in_their_windows_of_a_lockstep_run_and_are_in_th
 def test_faults_injected_and_cleared_at_run_time_and_bad_ones_refused(tmp_path):
     import json
     import os
+    import signal
     import subprocess
     import sys
     from pathlib import Path
 
-    from .rosutil import Background, opts, ros_domain, wait_for_recording, wait_for_sample
+    from .rosutil import Background, opts, pid_of, ros_domain, wait_for_recording, wait_for_sample
 
     root = Path(__file__).resolve().parents[1]
     bag = tmp_path / "bag"
+    rig = f"run plant_sim.*--params-file {tmp_path}"
 
     def start(*args):
         env = {**os.environ, "PYTHONPATH": str(root)}
@@ -245,19 +247,26 @@ def test_faults_injected_and_cleared_at_run_time_and_bad_ones_refused(tmp_path):
         return subprocess.CompletedProcess(p.args, p.returncode, out, err)
 
     with ros_domain(145):
-        run = Background(opts(tmp_path, clock="lockstep", duration=40.0, algorithm="pid_vf",
+        # a run longer than the commands can take on a loaded machine (each one's start-up
+        # is seconds, the lockstep's 1000 samples a fraction of one), ended by the test
+        # 1000 samples after the clear: what the commands see is the run's, not its end's
+        run = Background(opts(tmp_path, clock="lockstep", duration=400.0, algorithm="pid_vf",
                               bag=str(bag)))
-        wait_for_recording(bag, 60.0)
-        injected = done(start("fault", "inject", "force", "offset", "--value", "2000"))
-        # the rest side by side (each command's start-up is seconds on a loaded machine)
-        listed, bad, bad_json = (done(p) for p in [
-            start("fault", "list"), start("fault", "inject", "valve", "offset"),
-            start("param", "set", "plant_sim", "faults", "[{")])
-        # cleared 1000 samples after the plant is seen with the fault listed, whatever the
-        # lockstep's speed
-        at = wait_for_sample(0, within=60.0)
-        wait_for_sample(at + 1000, within=60.0)
-        cleared = done(start("fault", "clear"))
+        try:
+            wait_for_recording(bag, 60.0)
+            injected = done(start("fault", "inject", "force", "offset", "--value", "2000"))
+            # the rest side by side
+            listed, bad, bad_json = (done(p) for p in [
+                start("fault", "list"), start("fault", "inject", "valve", "offset"),
+                start("param", "set", "plant_sim", "faults", "[{")])
+            # cleared 1000 samples after the plant is seen with the fault listed, whatever
+            # the lockstep's speed
+            at = wait_for_sample(0, within=60.0)
+            wait_for_sample(at + 1000, within=60.0)
+            cleared = done(start("fault", "clear"))
+            last = wait_for_sample(1000, within=60.0, after_now=True)
+        finally:
+            os.kill(pid_of(rig, 10.0), signal.SIGINT)  # the rig's process: a clean stop
         res = run.join()
     assert injected.returncode == 0 and "force offset 2000 N from when it was injected" in \
         injected.stdout, (injected.stdout, injected.stderr)
@@ -267,7 +276,7 @@ def test_faults_injected_and_cleared_at_run_time_and_bad_ones_refused(tmp_path):
     assert bad_json.returncode == 1 and "faults: not JSON" in bad_json.stderr, bad_json.stderr
     assert cleared.returncode == 0 and "no faults" in cleared.stdout
     plant = json.loads((res.out_dir / "plant_sim.stats.json").read_text())
-    assert plant["samples"] == 40000  # the rig ran on through all of it
+    assert plant["samples"] >= last  # the rig ran on through all of it, to its stop
     from ehfls_ros.bag import read_signals
 
     changes = [v["fault_change"] for _t, v, _m in read_signals(bag).status
