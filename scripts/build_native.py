@@ -106,6 +106,8 @@ def _compile(modules: tuple[str, ...], group: str, work: Path) -> None:
     from mypyc.build import mypycify
     from setuptools import Distribution
 
+    from ehfls_ros.core import NATIVE_CFLAGS
+
     _register_c_math()
 
     cwd = os.getcwd()
@@ -117,11 +119,8 @@ def _compile(modules: tuple[str, ...], group: str, work: Path) -> None:
             group_name=group,
             target_dir=str(work / "c"),
         )
-        for ext in extensions:
-            # no multiply and add fused into one rounding (an FMA) where the target has one
-            # (GCC's default outside ISO C, on aarch64 for one): the compiled core's
-            # arithmetic then rounds as the plain Python's does, operation by operation
-            ext.extra_compile_args = [*ext.extra_compile_args, "-ffp-contract=off"]
+        for ext in extensions:  # core.NATIVE_CFLAGS says why each
+            ext.extra_compile_args = [*ext.extra_compile_args, *NATIVE_CFLAGS]
         dist = Distribution({"name": "ehfls_ros_native", "ext_modules": extensions})
         build = dist.get_command_obj("build_ext")
         build.build_lib = str(work / "lib")

@@ -27,6 +27,18 @@ NATIVE_GROUP = "native"  # the shared library mypyc builds: ehfls_ros.core.nativ
 # the bit. math.tanh through Python cost every law about 900 of its 10 000-15 000
 # instructions a sample (the plant's Coulomb friction, four calls; callgrind).
 NATIVE_C_MATH = ("tanh",)
+# what the C compiler is told beyond mypyc's -O3 (part of the sources' digest: other flags,
+# another build). No multiply and add fused into one rounding (an FMA, GCC's default outside
+# ISO C where the target has one): the compiled arithmetic rounds as the plain Python's does,
+# operation by operation. The rest changes no rounding, only what is inlined: mypyc makes each
+# method a global C function of one shared library, which -fPIC would call through the PLT
+# and never inline unless no other library may interpose it (-fno-semantic-interposition)
+# and nothing outside needs it (-fvisibility=hidden: the modules reach it through mypyc's
+# capsule); a higher limit then inlines the small per-sample methods (a ring's push, a
+# clip): 0.87-0.92 of the instructions a sample of every law on both plants (NAFBC on the
+# paper plant 13 961 -> 12 846, bench/sim_instructions.py), the same bits (test_native.py).
+NATIVE_CFLAGS = ("-ffp-contract=off", "-fno-semantic-interposition", "-fvisibility=hidden",
+                 "-finline-limit=1000")
 
 
 def source_digest(core_dir: Path | None = None) -> str:
