@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import signal
 import subprocess
 import threading
 import time
@@ -72,6 +73,19 @@ def pid_of(pattern: str, within: float) -> int:
             return int(out[0])
         time.sleep(0.02)
     raise AssertionError(f"no process matches {pattern!r} after {within} s")
+
+
+# a lockstep run that outlasts what a test does in it on a loaded machine (each command's or
+# each DDS participant's start-up is seconds, the lockstep's 1000 samples a fraction of one),
+# ended by the test with stop_rig()
+LONG_LOCKSTEP_S = 400.0
+
+
+def stop_rig(tmp_path: Any) -> None:
+    """End the run started under ``tmp_path`` (its params file is there): SIGINT to the
+    process of its plant, the launcher's clean stop; nothing if it has already ended."""
+    with contextlib.suppress(AssertionError):
+        os.kill(pid_of(f"run plant_sim.*--params-file {tmp_path}/", 5.0), signal.SIGINT)
 
 
 def wait_for_recording(bag: Any, within: float, at_least: int = 100_000) -> None:

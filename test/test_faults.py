@@ -226,16 +226,22 @@ def test_faults_from_a_file_act_in_their_windows_of_a_lockstep_run_and_are_in_th
 def test_faults_injected_and_cleared_at_run_time_and_bad_ones_refused(tmp_path):
     import json
     import os
-    import signal
     import subprocess
     import sys
     from pathlib import Path
 
-    from .rosutil import Background, opts, pid_of, ros_domain, wait_for_recording, wait_for_sample
+    from .rosutil import (
+        LONG_LOCKSTEP_S,
+        Background,
+        opts,
+        ros_domain,
+        stop_rig,
+        wait_for_recording,
+        wait_for_sample,
+    )
 
     root = Path(__file__).resolve().parents[1]
     bag = tmp_path / "bag"
-    rig = f"run plant_sim.*--params-file {tmp_path}"
 
     def start(*args):
         env = {**os.environ, "PYTHONPATH": str(root)}
@@ -247,11 +253,10 @@ def test_faults_injected_and_cleared_at_run_time_and_bad_ones_refused(tmp_path):
         return subprocess.CompletedProcess(p.args, p.returncode, out, err)
 
     with ros_domain(145):
-        # a run longer than the commands can take on a loaded machine (each one's start-up
-        # is seconds, the lockstep's 1000 samples a fraction of one), ended by the test
-        # 1000 samples after the clear: what the commands see is the run's, not its end's
-        run = Background(opts(tmp_path, clock="lockstep", duration=400.0, algorithm="pid_vf",
-                              bag=str(bag)))
+        # ended by the test 1000 samples after the clear: what the commands see is the
+        # run's, not its end's
+        run = Background(opts(tmp_path, clock="lockstep", duration=LONG_LOCKSTEP_S,
+                              algorithm="pid_vf", bag=str(bag)))
         try:
             wait_for_recording(bag, 60.0)
             injected = done(start("fault", "inject", "force", "offset", "--value", "2000"))
@@ -266,7 +271,7 @@ def test_faults_injected_and_cleared_at_run_time_and_bad_ones_refused(tmp_path):
             cleared = done(start("fault", "clear"))
             last = wait_for_sample(1000, within=60.0, after_now=True)
         finally:
-            os.kill(pid_of(rig, 10.0), signal.SIGINT)  # the rig's process: a clean stop
+            stop_rig(tmp_path)
         res = run.join()
     assert injected.returncode == 0 and "force offset 2000 N from when it was injected" in \
         injected.stdout, (injected.stdout, injected.stderr)

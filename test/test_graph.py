@@ -17,7 +17,16 @@ from ehfls_ros.bag.signals import read_signals
 from ehfls_ros.core.config import load_controllers, load_experiment, load_rig
 from ehfls_ros.core.simulator import simulate
 
-from .rosutil import Background, machine_overloaded, opts, plant_log, ros_domain, wait_for_sample
+from .rosutil import (
+    LONG_LOCKSTEP_S,
+    Background,
+    machine_overloaded,
+    opts,
+    plant_log,
+    ros_domain,
+    stop_rig,
+    wait_for_sample,
+)
 from .test_sched import fifo_permitted
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -125,32 +134,37 @@ def test_controller_swaps_between_all_four_without_a_bump_and_rejects_bad_values
 
     order = ["pid_vf", "backstepping", "abc", "nafbc"]
     with ros_domain(113):
-        run = Background(opts(tmp_path, algorithm="nafbc", duration=20.0, scenario="random"))
-        with GraphClient() as g:
-            deadline = time.monotonic() + 30
-            while time.monotonic() < deadline:
-                try:
-                    assert g.param_get("/ehfls/controller", "algorithm") == "nafbc"
-                    break
-                except Exception:
-                    time.sleep(0.3)
-            # the experiment is running (commands flow) before anything is swapped: the node
-            # answers parameters before the plant's first sample on a slow start
-            first = g.echo("/ehfls/valve_command", 1, timeout=30.0)
-            assert first and first[0].header.frame_id == "nafbc", first
-            ok, reason = g.param_set("/ehfls/controller", "algorithm", "fuzzy_pid")
-            assert not ok and "must be one of" in reason and "nafbc goes on" in reason
-            ok, reason = g.param_set("/ehfls/controller", "abc.k1", -3.0)
-            assert not ok and "abc.k1" in reason and ("range" in reason or ">=" in reason), reason
-            ok, reason = g.param_set("/ehfls/controller", "abc.k1", "fast")
-            assert not ok
-            assert g.param_get("/ehfls/controller", "algorithm") == "nafbc"
-            # each swap at a sample of the experiment (the plant's status), whatever the
-            # lockstep's speed: 3, 6, 9 and 12 s into the 20 s run
-            for k, algo in zip((3000, 6000, 9000, 12000), order):
-                wait_for_sample(k, within=120.0)
-                ok, reason = g.param_set("/ehfls/controller", "algorithm", algo)
-                assert ok, reason
+        run = Background(opts(tmp_path, algorithm="nafbc", duration=LONG_LOCKSTEP_S,
+                              scenario="random"))
+        try:  # ended by the test a second after the last swap
+            with GraphClient() as g:
+                deadline = time.monotonic() + 30
+                while time.monotonic() < deadline:
+                    try:
+                        assert g.param_get("/ehfls/controller", "algorithm") == "nafbc"
+                        break
+                    except Exception:
+                        time.sleep(0.3)
+                # the experiment is running (commands flow) before anything is swapped: the
+                # node answers parameters before the plant's first sample on a slow start
+                first = g.echo("/ehfls/valve_command", 1, timeout=30.0)
+                assert first and first[0].header.frame_id == "nafbc", first
+                ok, reason = g.param_set("/ehfls/controller", "algorithm", "fuzzy_pid")
+                assert not ok and "must be one of" in reason and "nafbc goes on" in reason
+                ok, reason = g.param_set("/ehfls/controller", "abc.k1", -3.0)
+                assert not ok and "abc.k1" in reason and ("range" in reason or ">=" in reason), \
+                    reason
+                ok, reason = g.param_set("/ehfls/controller", "abc.k1", "fast")
+                assert not ok
+                assert g.param_get("/ehfls/controller", "algorithm") == "nafbc"
+                # each swap at a sample of the experiment (the plant's status): 3, 6, 9, 12 s
+                for k, algo in zip((3000, 6000, 9000, 12000), order):
+                    wait_for_sample(k, within=120.0)
+                    ok, reason = g.param_set("/ehfls/controller", "algorithm", algo)
+                    assert ok, reason
+            wait_for_sample(1000, within=60.0, after_now=True)  # a second under the last law
+        finally:
+            stop_rig(tmp_path)
         res = run.join()
     switches = [a for _, a in res.summary["switches"]]
     assert switches == ["nafbc", *order], switches

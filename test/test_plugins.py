@@ -20,7 +20,7 @@ from ehfls_ros.core.config import load_controllers, load_experiment, load_rig
 from ehfls_ros.core.errors import ControllerError
 from ehfls_ros.core.simulator import simulate
 
-from .rosutil import Background, opts, ros_domain
+from .rosutil import LONG_LOCKSTEP_S, Background, opts, ros_domain, stop_rig, wait_for_sample
 
 ROOT = Path(__file__).resolve().parents[1]
 SMC = "sliding_mode"
@@ -94,24 +94,28 @@ def test_the_example_is_swapped_in_at_run_time_with_its_gains_as_parameters(tmp_
     from ehfls_ros.tools import GraphClient
 
     with ros_domain(173):
-        run = Background(opts(tmp_path, algorithm="backstepping", duration=20.0,
+        run = Background(opts(tmp_path, algorithm="backstepping", duration=LONG_LOCKSTEP_S,
                               scenario="random"))
-        with GraphClient() as g:
-            deadline = time.monotonic() + 30
-            while time.monotonic() < deadline:
-                try:
-                    g.param_get("/ehfls/controller", "algorithm")
-                    break
-                except Exception:
-                    time.sleep(0.3)
-            assert g.echo("/ehfls/valve_command", 1, timeout=30.0)
-            assert g.param_get("/ehfls/controller", f"{SMC}.lam") == 150.0
-            ok, reason = g.param_set("/ehfls/controller", f"{SMC}.phi", -1.0)
-            assert not ok and f"{SMC}.phi" in reason, reason
-            ok, reason = g.param_set("/ehfls/controller", f"{SMC}.lam", 120.0)
-            assert ok, reason
-            ok, reason = g.param_set("/ehfls/controller", "algorithm", SMC)
-            assert ok, reason
+        try:  # ended by the test a second after the swap
+            with GraphClient() as g:
+                deadline = time.monotonic() + 30
+                while time.monotonic() < deadline:
+                    try:
+                        g.param_get("/ehfls/controller", "algorithm")
+                        break
+                    except Exception:
+                        time.sleep(0.3)
+                assert g.echo("/ehfls/valve_command", 1, timeout=30.0)
+                assert g.param_get("/ehfls/controller", f"{SMC}.lam") == 150.0
+                ok, reason = g.param_set("/ehfls/controller", f"{SMC}.phi", -1.0)
+                assert not ok and f"{SMC}.phi" in reason, reason
+                ok, reason = g.param_set("/ehfls/controller", f"{SMC}.lam", 120.0)
+                assert ok, reason
+                ok, reason = g.param_set("/ehfls/controller", "algorithm", SMC)
+                assert ok, reason
+            wait_for_sample(1000, within=60.0, after_now=True)
+        finally:
+            stop_rig(tmp_path)
         res = run.join()
     assert [a for _, a in res.summary["switches"]] == ["backstepping", SMC]
     rec = np.load(res.out_dir / "metrics.record.npz")
