@@ -84,7 +84,7 @@ LONG_LOCKSTEP_S = 400.0
 def stop_rig(tmp_path: Any) -> None:
     """End the run started under ``tmp_path`` (its params file is there): SIGINT to the
     process of its plant, the launcher's clean stop; nothing if it has already ended."""
-    with contextlib.suppress(AssertionError):
+    with contextlib.suppress(AssertionError, ProcessLookupError):  # (gone, or going)
         os.kill(pid_of(f"run plant_sim.*--params-file {tmp_path}/", 5.0), signal.SIGINT)
 
 
