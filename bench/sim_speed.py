@@ -15,7 +15,7 @@ import time
 from pathlib import Path
 
 from bench.machine import python_loop_s
-from ehfls_ros.core import laws, native_active
+from ehfls_ros.core import laws, native_active, native_build
 from ehfls_ros.core.config import load_controllers, load_experiment, load_rig
 from ehfls_ros.core.params import PLANT_MODELS
 from ehfls_ros.core.simulator import simulate
@@ -32,7 +32,7 @@ def main() -> None:
     exp = load_experiment().with_duration(5.0)
     rows = []
     floors = [python_loop_s()]
-    print("core:", "compiled (mypyc)" if native_active() else "plain Python",
+    print("core:", f"compiled (mypyc, {native_build()})" if native_active() else "plain Python",
           f"; machine floor (2e7 additions) {floors[0]:.2f} s")
     for plant_model in args.plant_models:
         rig = model.with_plant_model(plant_model)
@@ -49,7 +49,7 @@ def main() -> None:
     OUT.parent.mkdir(parents=True, exist_ok=True)
     OUT.write_text(json.dumps({"machine": platform.processor() or platform.machine(),
                                "python": platform.python_version(), "target": TARGETS,
-                               "compiled_core": native_active(),
+                               "compiled_core": native_active(), "build": native_build(),
                                "floor_python_loop_s": floors, "runs": rows}, indent=1) + "\n")
 
 

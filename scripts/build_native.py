@@ -13,10 +13,12 @@ from __future__ import annotations
 import contextlib
 import os
 import shutil
+import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
 KEEP_OLD_BUILDS = 3
@@ -35,18 +37,19 @@ def main() -> int:
     print(f"build_native: compiling {len(NATIVE_MODULES)} core modules with mypyc", file=sys.stderr)
     work = Path(tempfile.mkdtemp(prefix=".build-", dir=target.parent))
     try:
-        _compile(NATIVE_MODULES, f"ehfls_ros.core.{NATIVE_GROUP}", work)
+        how = _compile(NATIVE_MODULES, f"ehfls_ros.core.{NATIVE_GROUP}", work)
     except (Exception, SystemExit) as exc:  # any build failure: run the pure Python
         shutil.rmtree(work, ignore_errors=True)
         print(f"build_native: compilation failed ({exc}); the core runs as plain Python",
               file=sys.stderr)
         return 0
-    (work / "lib" / "ehfls_ros" / "core" / ".complete").write_text("")
+    (work / "lib" / "ehfls_ros" / "core" / ".complete").write_text(how + "\n")
     with contextlib.suppress(OSError):  # a concurrent build finished first: the same result
         os.rename(work / "lib", target)
     shutil.rmtree(work, ignore_errors=True)
     _prune(target)
-    print(f"build_native: done in {time.monotonic() - started:.0f} s ({target})", file=sys.stderr)
+    print(f"build_native: done in {time.monotonic() - started:.0f} s, {how} ({target})",
+          file=sys.stderr)
     return 0
 
 
@@ -64,18 +67,18 @@ def compile_into(build_lib: Path) -> str:
     started = time.monotonic()
     work = Path(tempfile.mkdtemp(prefix="ehfls-native-"))
     try:
-        _compile(NATIVE_MODULES, f"ehfls_ros.core.{NATIVE_GROUP}", work)
+        how = _compile(NATIVE_MODULES, f"ehfls_ros.core.{NATIVE_GROUP}", work)
         target.parent.mkdir(parents=True, exist_ok=True)
         shutil.rmtree(target, ignore_errors=True)
         shutil.move(str(work / "lib" / "ehfls_ros" / "core"), str(target))
-        (target / ".complete").write_text("")
+        (target / ".complete").write_text(how + "\n")
     except (Exception, SystemExit) as exc:  # no compiler, no mypy: the pure Python
         return (f"the per-sample core could not be compiled ({type(exc).__name__}: {exc}); "
                 "it runs as plain Python, 2.7-4.3x slower")
     finally:
         shutil.rmtree(work, ignore_errors=True)
-    return (f"compiled the per-sample core with mypyc in {time.monotonic() - started:.0f} s "
-            f"({target.name})")
+    return (f"compiled the per-sample core with mypyc in {time.monotonic() - started:.0f} s, "
+            f"{how} ({target.name})")
 
 
 def _register_c_math() -> None:
@@ -102,11 +105,34 @@ def _register_c_math() -> None:
               f"(mypyc's primitive registry: {type(exc).__name__}: {exc})", file=sys.stderr)
 
 
-def _compile(modules: tuple[str, ...], group: str, work: Path) -> None:
-    from mypyc.build import mypycify
-    from setuptools import Distribution
+TRAINING = """
+import sys
+import ehfls_ros.core as core
+core.__path__.insert(0, sys.argv[1])  # the instrumented build, before the sources
+from ehfls_ros.core import laws, native_active
+from ehfls_ros.core.config import load_controllers, load_experiment, load_rig
+from ehfls_ros.core.params import PLANT_MODELS
+from ehfls_ros.core.simulator import simulate
+if not native_active():
+    sys.exit("the instrumented build did not load")
+model, gains = load_rig("rig"), load_controllers()
+experiment = load_experiment().with_duration(1.0)
+for plant_model in PLANT_MODELS:
+    rig = model.with_plant_model(plant_model)
+    for law in laws.BUILTIN:
+        for scenario in ("random", "step"):
+            simulate(law, scenario, rig, gains, experiment, seed=0, model=model)
+"""
+TRAINING_TIMEOUT_S = 300
 
-    from ehfls_ros.core import NATIVE_CFLAGS
+
+def _compile(modules: tuple[str, ...], group: str, work: Path) -> str:
+    """Compile into ``work / "lib"``; what was done, a few words. Profile-guided
+    (core.NATIVE_PGO_GENERATE, then TRAINING, then core.NATIVE_PGO_USE) unless
+    EHFLS_NATIVE_PGO=0; a training that fails gives the build without a profile."""
+    from mypyc.build import mypycify
+
+    from ehfls_ros.core import NATIVE_PGO_GENERATE, NATIVE_PGO_USE
 
     _register_c_math()
 
@@ -119,17 +145,57 @@ def _compile(modules: tuple[str, ...], group: str, work: Path) -> None:
             group_name=group,
             target_dir=str(work / "c"),
         )
-        for ext in extensions:  # core.NATIVE_CFLAGS says why each
-            ext.extra_compile_args = [*ext.extra_compile_args, *NATIVE_CFLAGS]
-        dist = Distribution({"name": "ehfls_ros_native", "ext_modules": extensions})
-        build = dist.get_command_obj("build_ext")
-        build.build_lib = str(work / "lib")
-        build.build_temp = str(work / "obj")
-        build.parallel = os.cpu_count() or 1
-        dist.verbose = 0
-        dist.run_command("build_ext")
+        if os.environ.get("EHFLS_NATIVE_PGO", "1") in ("0", ""):
+            _build(extensions, work, "lib", ())
+            return "without a profile (EHFLS_NATIVE_PGO=0)"
+        profile = f"-fprofile-dir={work / 'profile'}"
+        # the same objects' paths in both builds: the profile is found by them
+        _build(extensions, work, "instrumented", (*NATIVE_PGO_GENERATE, profile))
+        failed = _train(work / "instrumented" / "ehfls_ros" / "core")
+        if failed:
+            _build(extensions, work, "lib", ())
+            return f"without a profile (its training failed: {failed})"
+        _build(extensions, work, "lib", (*NATIVE_PGO_USE, profile))
+        return "profile-guided"
     finally:
         os.chdir(cwd)
+
+
+def _build(extensions: list[Any], work: Path, lib: str, flags: tuple[str, ...]) -> None:
+    from setuptools import Distribution
+
+    from ehfls_ros.core import NATIVE_CFLAGS
+
+    for ext in extensions:  # core.NATIVE_CFLAGS says why each
+        if not hasattr(ext, "ehfls_base_args"):
+            ext.ehfls_base_args = (list(ext.extra_compile_args), list(ext.extra_link_args))
+        compile_args, link_args = ext.ehfls_base_args
+        ext.extra_compile_args = [*compile_args, *NATIVE_CFLAGS, *flags]
+        ext.extra_link_args = [*link_args, *(f for f in flags if f.startswith("-fprofile-gen"))]
+    dist = Distribution({"name": "ehfls_ros_native", "ext_modules": extensions})
+    build = dist.get_command_obj("build_ext")
+    build.build_lib = str(work / lib)
+    build.build_temp = str(work / "obj")
+    build.parallel = os.cpu_count() or 1
+    build.force = True  # the second build compiles the same objects anew
+    dist.verbose = 0
+    dist.run_command("build_ext")
+
+
+def _train(instrumented: Path) -> str:
+    """Run TRAINING on the instrumented build (it writes the profile as it exits); what went
+    wrong, or ''."""
+    env = dict(os.environ, EHFLS_PURE_PYTHON="1",
+               PYTHONPATH=os.pathsep.join([str(ROOT), *filter(None, [os.environ.get("PYTHONPATH")])]))
+    try:
+        run = subprocess.run([sys.executable, "-c", TRAINING, str(instrumented)], env=env,
+                             cwd=ROOT, capture_output=True, text=True, timeout=TRAINING_TIMEOUT_S)
+    except (OSError, subprocess.TimeoutExpired) as exc:
+        return f"{type(exc).__name__}: {exc}"
+    if run.returncode != 0:
+        lines = (run.stderr or run.stdout).strip().splitlines()
+        return lines[-1] if lines else f"exit status {run.returncode}"
+    return ""
 
 
 def _prune(keep: Path) -> None:

@@ -3,7 +3,10 @@ pip-installed colcon, and pip-installed with only its runtime requirements into 
 
 Both builds compile the per-sample core (setup.py, scripts/build_native.py) as the bootstrap
 does for the checkout; the commands a user runs first then work and say what is wrong in
-one line.
+one line. The pip install builds it profile-guided in pip's isolated build environment (its
+training needs the build requirements alone); the colcon build, in the development
+environment the bootstrap's profile-guided build already ran in, builds it in one pass
+(EHFLS_NATIVE_PGO=0: 80 s of the suite less).
 """
 
 from __future__ import annotations
@@ -54,7 +57,7 @@ def test_colcon_builds_the_package_and_its_tests_run_and_fail(tmp_path):
     ws = tmp_path / "ws"
     _source(ws / "src" / "ehfls_ros")
     colcon = str(VENV_BIN / "colcon")
-    build = _run([colcon, "build", "--event-handlers", "console_direct+"], ws)
+    build = _run([colcon, "build", "--event-handlers", "console_direct+"], ws, EHFLS_NATIVE_PGO="0")
     assert build.returncode == 0, build.stdout[-3000:] + build.stderr[-3000:]
     assert "ehfls_ros: compiled the per-sample core with mypyc" in build.stdout + build.stderr
     # sourced as a ROS user does: `ehfls` on the PATH, the nodes in lib/, the config found
@@ -101,6 +104,7 @@ def test_a_runtime_only_install_runs_the_first_commands(tmp_path):
     own = _run([*pip, "-v", str(_source(tmp_path / "src"))], tmp_path, timeout=600)
     assert own.returncode == 0, own.stderr[-2000:]
     assert "ehfls_ros: compiled the per-sample core with mypyc" in own.stdout + own.stderr
+    assert ", profile-guided (" in own.stdout + own.stderr, own.stderr[-2000:]
     ehfls = str(venv / "bin" / "ehfls")
     # on the PATH: `ehfls` alone; the nodes (`ehfls run NODE`) shadow no command (vim's view)
     assert not [n for n in NODES if (venv / "bin" / n).exists()], sorted(

@@ -56,6 +56,15 @@ def test_the_core_runs_compiled():
         "run scripts/bootstrap.sh (or scripts/build_native.py)")
 
 
+@pytest.mark.skipif(core.pure_python_requested(), reason="EHFLS_PURE_PYTHON is set")
+@pytest.mark.skipif(os.environ.get("EHFLS_NATIVE_PGO", "1") in ("0", ""),
+                    reason="EHFLS_NATIVE_PGO=0: built without a profile")
+def test_the_compiled_core_is_profile_guided():
+    # a training that fails leaves a working build without the profile: the same bits,
+    # 0.8-0.9x the speed, which only this says
+    assert core.native_build() == "profile-guided", core.native_build()
+
+
 def test_compiled_and_pure_python_runs_are_bit_identical(tmp_path):
     pure = tmp_path / "pure.npz"
     _python(PURE_RUN % (RUNS,), str(pure), EHFLS_PURE_PYTHON="1")

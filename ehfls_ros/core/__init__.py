@@ -39,6 +39,13 @@ NATIVE_C_MATH = ("tanh",)
 # paper plant 13 961 -> 12 846, bench/sim_instructions.py), the same bits (test_native.py).
 NATIVE_CFLAGS = ("-ffp-contract=off", "-fno-semantic-interposition", "-fvisibility=hidden",
                  "-finline-limit=1000")
+# profile-guided optimisation (scripts/build_native.py; EHFLS_NATIVE_PGO=0 builds in one pass
+# without it): a build instrumented for the profile, a training run of simulations on it, the
+# build again with the profile (which branches are taken, which calls are hot) for layout and
+# inlining. It changes no rounding (the flags above hold; test_native.py): NAFBC on the paper
+# plant 0.86 of the instructions a sample and 1.19x the speed (decision 019).
+NATIVE_PGO_GENERATE = ("-fprofile-generate", "-fprofile-update=single")
+NATIVE_PGO_USE = ("-fprofile-use", "-fprofile-partial-training", "-Wno-missing-profile")
 
 
 def source_digest(core_dir: Path | None = None) -> str:
@@ -80,6 +87,21 @@ def native_active() -> bool:
     return not (rig.__file__ or "").endswith(".py")
 
 
+def native_build() -> str:
+    """How the compiled core in use was built, as scripts/build_native.py said it
+    ('profile-guided', or 'without a profile (...)' and why); '' where it runs as plain
+    Python."""
+    if not native_active() or _native_dir is None:
+        return ""
+    try:
+        return (_native_dir / ".complete").read_text().strip() or "without a profile"
+    except OSError:
+        return "without a profile"
+
+
+_native_dir: Path | None = None  # the build _use_native_build() put first on __path__
+
+
 def _use_native_build() -> None:
     if pure_python_requested():
         return
@@ -87,6 +109,8 @@ def _use_native_build() -> None:
         if (package_dir / ".complete").exists():
             # searched before the source directory: its extension modules win over the .py
             __path__.insert(0, str(package_dir))
+            global _native_dir
+            _native_dir = package_dir
             return
 
 
