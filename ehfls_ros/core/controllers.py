@@ -348,59 +348,59 @@ class _FuzzyTerm:
         With g_l = exp(-d_l^2 / 2) (:meth:`_gaussians`), d_l = (z - c_l) / sigma and
         S = sum g_l: psi = g / S and the quotient rule for psi' and psi'', with
         a = S' / S and b = S'' / S: psi' = (g' - g a) / S and
-        psi'' = (g'' - 2 g' a - g b + 2 g a^2) / S. Plain indexed loops into vecs allocated
-        once: this runs three times per sample, and compiled (mypyc) they stay unboxed
-        floats. Each value is computed where it is used (d_l, g' and g'' again in the pass
-        that makes psi rather than stored and loaded, the weights' sums in that pass): a
-        vec's item is a bounds-checked load or store, and the same operations on the same
-        operands give the same bits. 1 / sigma and 1 / S multiply where the quotients divided (140
-        divisions a sample in the three terms; a division takes several times a
-        multiplication's cycles). One pair of loops per order, not one pair testing the
-        order per item: on the direct exponentials the tests cost NAFBC 528 of its 17 651
-        instructions a sample (callgrind).
+        psi'' = (g'' - 2 g' a - g b + 2 g a^2) / S. Loops over vecs allocated once: this
+        runs three times per sample, and compiled (mypyc) they stay unboxed floats. Items
+        are read through zip(), which mypyc compiles to loads without a bounds check (an
+        index checks each: NAFBC's instructions a sample, bench/sim_instructions.py), and
+        stored by index. Each value is computed where it is used (d_l, g' and g'' again in
+        the pass that makes psi rather than stored and loaded, the weights' sums in that
+        pass), and the same operations on the same operands give the same bits. 1 / sigma
+        and 1 / S multiply where the quotients divided (140 divisions a sample in the three
+        terms; a division takes several times a multiplication's cycles). One pair of loops
+        per order, not one pair testing the order per item: on the direct exponentials the
+        tests cost NAFBC 528 of its 17 651 instructions a sample (callgrind).
         """
         inv = self._inv_sigma
         centres = self.centres
         xi = self.xi
-        n = len(centres)
         g, psi = self._g, self._psi
         self._gaussians(z)
         s = r = 0.0
+        i: i64 = 0  # the item a pass stores (its loads come from zip: unchecked, compiled)
         if order == 0:
-            for i in range(n):
-                s += g[i]
+            for y in g:
+                s += y
             inv_s = 1.0 / s
-            for i in range(n):
-                p = g[i] * inv_s
+            for y, w in zip(g, xi):
+                p = y * inv_s
                 psi[i] = p
-                r += xi[i] * p
+                r += w * p
+                i += 1
             self.value, self.slope, self.curvature = r, 0.0, 0.0
             return psi, _NONE, _NONE
         dpsi = self._dpsi
         sp = rp = 0.0
         if order == 1:
-            for i in range(n):
-                y = g[i]
+            for y, c in zip(g, centres):
                 s += y
-                sp += -((z - centres[i]) * inv) * inv * y
+                sp += -((z - c) * inv) * inv * y
             inv_s = 1.0 / s
             a = sp * inv_s
-            for i in range(n):
-                y, w = g[i], xi[i]
-                yp = -((z - centres[i]) * inv) * inv * y
+            for y, w, c in zip(g, xi, centres):
+                yp = -((z - c) * inv) * inv * y
                 p = y * inv_s
                 dp = (yp - y * a) * inv_s
                 psi[i], dpsi[i] = p, dp
                 r += w * p
                 rp += w * dp
+                i += 1
             self.value, self.slope, self.curvature = r, rp, 0.0
             return psi, dpsi, _NONE
         ddpsi = self._ddpsi
         spp = rpp = 0.0
         inv2 = inv * inv
-        for i in range(n):
-            x = (z - centres[i]) * inv
-            y = g[i]
+        for y, c in zip(g, centres):
+            x = (z - c) * inv
             s += y
             sp += -x * inv * y
             spp += (x * x - 1.0) * inv2 * y
@@ -408,9 +408,8 @@ class _FuzzyTerm:
         a = sp * inv_s
         b = spp * inv_s
         a2 = 2.0 * a * a
-        for i in range(n):
-            y, w = g[i], xi[i]
-            x = (z - centres[i]) * inv
+        for y, w, c in zip(g, xi, centres):
+            x = (z - c) * inv
             yp = -x * inv * y
             ypp = (x * x - 1.0) * inv2 * y
             p = y * inv_s
@@ -420,6 +419,7 @@ class _FuzzyTerm:
             r += w * p
             rp += w * dp
             rpp += w * ddp
+            i += 1
         self.value, self.slope, self.curvature = r, rp, rpp
         return psi, dpsi, ddpsi
 
@@ -479,15 +479,16 @@ class _FuzzyTerm:
         lim, leak, dt = self.limit, self.leakage, self.dt
         xi, xi0, nxt = self.xi, self.xi0, self._next
         along = 0.0
-        for i in range(len(xi)):
-            w, p = xi[i], psi[i]
-            r = k * p - leak * (w - xi0[i])
+        i: i64 = 0
+        for w, p, w0 in zip(xi, psi, xi0):
+            r = k * p - leak * (w - w0)
             if (w >= lim and r > 0.0) or (w <= -lim and r < 0.0):
                 r = 0.0
             out[i] = r
             along += r * p
             x = w + dt * r
             nxt[i] = lim if x > lim else (-lim if x < -lim else x)
+            i += 1  # noqa: SIM113 (an i64 counter, a native int compiled; enumerate's is tagged)
         self.rate_along = along
         return out
 
@@ -768,8 +769,7 @@ class Backstepping(CompiledLaw):
             # instant), in one pass
             kz = f1.rate / f1.weight * s1
             rho1_w = dT1 = 0.0
-            for i in range(len(xr1)):
-                r, p, dp = xr1[i], psi1[i], dpsi1[i]
+            for r, p, dp in zip(xr1, psi1, dpsi1):
                 rho1_w += r * dp
                 if r != 0.0:
                     dT1 += (kz * (p + z1 * dp) - f1.leakage * r) * p
