@@ -150,12 +150,20 @@ def _compile(modules: tuple[str, ...], group: str, work: Path) -> str:
             return "without a profile (EHFLS_NATIVE_PGO=0)"
         profile = f"-fprofile-dir={work / 'profile'}"
         # the same objects' paths in both builds: the profile is found by them
-        _build(extensions, work, "instrumented", (*NATIVE_PGO_GENERATE, profile))
+        try:
+            _build(extensions, work, "instrumented", (*NATIVE_PGO_GENERATE, profile))
+        except (Exception, SystemExit) as exc:  # a compiler without GCC's profile flags
+            _build(extensions, work, "lib", ())
+            return f"without a profile (the instrumented build failed: {exc})"
         failed = _train(work / "instrumented" / "ehfls_ros" / "core")
         if failed:
             _build(extensions, work, "lib", ())
             return f"without a profile (its training failed: {failed})"
-        _build(extensions, work, "lib", (*NATIVE_PGO_USE, profile))
+        try:
+            _build(extensions, work, "lib", (*NATIVE_PGO_USE, profile))
+        except (Exception, SystemExit) as exc:
+            _build(extensions, work, "lib", ())
+            return f"without a profile (the build with it failed: {exc})"
         return "profile-guided"
     finally:
         os.chdir(cwd)

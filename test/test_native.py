@@ -94,3 +94,54 @@ def test_an_edited_source_is_never_shadowed_by_an_old_build(tmp_path):
     rig = copy / "ehfls_ros" / "core" / "rig.py"
     rig.write_text(rig.read_text() + "\n# edited\n")
     assert _python(probe, path=copy) == "False"
+
+
+def _build_native(monkeypatch):  # type: ignore[no-untyped-def]
+    """scripts/build_native.py with the C compiler and mypyc replaced: its order of builds."""
+    monkeypatch.syspath_prepend(str(ROOT / "scripts"))
+    import build_native
+    import mypyc.build
+
+    monkeypatch.setattr(mypyc.build, "mypycify", lambda *args, **kwargs: [])
+    monkeypatch.setattr(build_native, "_register_c_math", lambda: None)
+    return build_native
+
+
+@pytest.mark.parametrize("fails", ["nothing", "instrumented", "training", "with the profile"])
+def test_a_profile_guided_build_that_cannot_be_made_is_made_in_one_pass(monkeypatch, tmp_path, fails):
+    build_native = _build_native(monkeypatch)
+    monkeypatch.delenv("EHFLS_NATIVE_PGO", raising=False)
+    builds: list[tuple[str, tuple[str, ...]]] = []
+
+    def build(extensions, work, lib, flags):  # type: ignore[no-untyped-def]
+        builds.append((lib, flags))
+        if ((fails == "instrumented" and "-fprofile-generate" in flags)
+                or (fails == "with the profile" and "-fprofile-use" in flags)):
+            raise RuntimeError("gcc: error: unrecognized command-line option")
+
+    monkeypatch.setattr(build_native, "_build", build)
+    monkeypatch.setattr(build_native, "_train",
+                        lambda path: "no module named yaml" if fails == "training" else "")
+    how = build_native._compile(core.NATIVE_MODULES, "g", tmp_path)
+    profile = f"-fprofile-dir={tmp_path / 'profile'}"
+    generate = ("instrumented", (*core.NATIVE_PGO_GENERATE, profile))
+    if fails == "nothing":
+        assert how == "profile-guided"
+        assert builds == [generate, ("lib", (*core.NATIVE_PGO_USE, profile))]
+        return
+    assert how.startswith("without a profile ("), how
+    assert {"instrumented": "the instrumented build failed: gcc: error",
+            "training": "its training failed: no module named yaml",
+            "with the profile": "the build with it failed: gcc: error"}[fails] in how
+    assert builds[0] == generate and builds[-1] == ("lib", ())
+
+
+def test_a_training_without_its_instrumented_build_says_so(monkeypatch, tmp_path):
+    build_native = _build_native(monkeypatch)
+    assert build_native._train(tmp_path) == "the instrumented build did not load"
+    monkeypatch.setenv("EHFLS_NATIVE_PGO", "0")
+    builds: list[str] = []
+    monkeypatch.setattr(build_native, "_build", lambda e, w, lib, flags: builds.append(lib + str(flags)))
+    assert build_native._compile(core.NATIVE_MODULES, "g", tmp_path) == (
+        "without a profile (EHFLS_NATIVE_PGO=0)")
+    assert builds == ["lib()"]
