@@ -127,12 +127,9 @@ TRAINING_TIMEOUT_S = 300
 
 
 def _compile(modules: tuple[str, ...], group: str, work: Path) -> str:
-    """Compile into ``work / "lib"``; what was done, a few words. Profile-guided
-    (core.NATIVE_PGO_GENERATE, then TRAINING, then core.NATIVE_PGO_USE) unless
-    EHFLS_NATIVE_PGO=0; a training that fails gives the build without a profile."""
+    """Compile into ``work / "lib"``; what was done, a few words: profile-guided
+    (:func:`_profile_guided`), or in one pass where that cannot be, and why."""
     from mypyc.build import mypycify
-
-    from ehfls_ros.core import NATIVE_PGO_GENERATE, NATIVE_PGO_USE
 
     _register_c_math()
 
@@ -145,28 +142,41 @@ def _compile(modules: tuple[str, ...], group: str, work: Path) -> str:
             group_name=group,
             target_dir=str(work / "c"),
         )
-        if os.environ.get("EHFLS_NATIVE_PGO", "1") in ("0", ""):
-            _build(extensions, work, "lib", ())
-            return "without a profile (EHFLS_NATIVE_PGO=0)"
-        profile = f"-fprofile-dir={work / 'profile'}"
-        # the same objects' paths in both builds: the profile is found by them
         try:
-            _build(extensions, work, "instrumented", (*NATIVE_PGO_GENERATE, profile))
-        except (Exception, SystemExit) as exc:  # a compiler without GCC's profile flags
+            _profile_guided(extensions, work)
+        except _NoProfileError as reason:  # the same sources in one pass
             _build(extensions, work, "lib", ())
-            return f"without a profile (the instrumented build failed: {exc})"
-        failed = _train(work / "instrumented" / "ehfls_ros" / "core")
-        if failed:
-            _build(extensions, work, "lib", ())
-            return f"without a profile (its training failed: {failed})"
-        try:
-            _build(extensions, work, "lib", (*NATIVE_PGO_USE, profile))
-        except (Exception, SystemExit) as exc:
-            _build(extensions, work, "lib", ())
-            return f"without a profile (the build with it failed: {exc})"
+            return f"without a profile ({reason})"
         return "profile-guided"
     finally:
         os.chdir(cwd)
+
+
+class _NoProfileError(Exception):
+    """Why the build is made without a profile."""
+
+
+def _profile_guided(extensions: list[Any], work: Path) -> None:
+    """Build ``extensions`` into ``work / "lib"`` with a profile: the instrumented build, the
+    training on it, the build with the profile it wrote; or raise _NoProfileError saying why
+    not (a compiler without GCC's profile flags fails a build)."""
+    from ehfls_ros.core import NATIVE_PGO_GENERATE, NATIVE_PGO_USE
+
+    if os.environ.get("EHFLS_NATIVE_PGO", "1") in ("0", ""):
+        raise _NoProfileError("EHFLS_NATIVE_PGO=0")
+    profile = f"-fprofile-dir={work / 'profile'}"
+    # the same objects' paths in both builds: the profile is found by them
+    try:
+        _build(extensions, work, "instrumented", (*NATIVE_PGO_GENERATE, profile))
+    except (Exception, SystemExit) as exc:
+        raise _NoProfileError(f"the instrumented build failed: {exc}") from exc
+    failed = _train(work / "instrumented" / "ehfls_ros" / "core")
+    if failed:
+        raise _NoProfileError(f"its training failed: {failed}")
+    try:
+        _build(extensions, work, "lib", (*NATIVE_PGO_USE, profile))
+    except (Exception, SystemExit) as exc:
+        raise _NoProfileError(f"the build with it failed: {exc}") from exc
 
 
 def _build(extensions: list[Any], work: Path, lib: str, flags: tuple[str, ...]) -> None:
